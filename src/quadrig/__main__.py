@@ -1,0 +1,5 @@
+import sys
+
+from quadrig.cli import main
+
+sys.exit(main())

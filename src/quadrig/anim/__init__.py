@@ -1,0 +1,1 @@
+"""Animation: clips, keyframed IK targets, procedural gaits."""

@@ -1,0 +1,379 @@
+"""`apply_params`: control parameters → fitted skeleton, a pure function of the rest pose.
+
+`ParamModel` precomputes, once per rest skeleton, everything that does not depend on
+the parameter values; `apply_params` is the one-shot wrapper. Every call starts again
+from the rest pose, so edits never accumulate (this is the fix for the paper's
+Figure 4 foot drift).
+
+Most edits are linear in the parameters: the joint displacement field is
+``ΔP = M @ c`` with ``M`` precomputed and ``c`` the parameter deltas. The ankle edits
+re-solve each leg with two-bone IK, and the two rotation edits (neck bend, tail
+curl) go through forward kinematics of the subtrees they rotate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..ik.two_bone import two_bone_mid
+from .params import PARAM_NAMES, ControlParams, param_bounds
+from .skeleton import Skeleton
+
+__all__ = ["ParamModel", "apply_params", "param_model", "REQUIRED_JOINTS"]
+
+_LEGS = (  # (root, upper, ankle, paw, ankle parameter)
+    ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_ankle_angle"),
+    ("shoulder_r", "elbow_r", "wrist_r", "front_paw_r", "front_ankle_angle"),
+    ("hip_l", "knee_l", "hock_l", "hind_paw_l", "ankle_angle"),
+    ("hip_r", "knee_r", "hock_r", "hind_paw_r", "ankle_angle"),
+)
+_NECK_BEND_JOINTS = ("withers", "neck_base", "neck_upper")
+#: Joints `apply_params` needs by name.
+REQUIRED_JOINTS: tuple[str, ...] = (
+    "pelvis", "withers", "neck_base", "neck_upper", "head", "nose", "tail_base", "tail_tip",
+) + tuple(n for leg in _LEGS for n in leg[:4])
+
+# Order of the linear parameter deltas c in ΔP = M @ c.
+_LINEAR = ("body_length", "withers_rise", "pelvis_height", "front_stance_width", "hind_stance_width",
+           "neck_length", "head_length", "tail_length")
+
+
+def _ankle_angle(P: np.ndarray, ankle: int, paw: int) -> float:
+    """Angle (radians) between the floor and the segment ankle → paw."""
+    v = P[ankle] - P[paw]
+    return math.atan2(float(v[1]), math.hypot(float(v[0]), float(v[2])))
+
+
+def _chain_length(P: np.ndarray, chain: list[int]) -> float:
+    return float(np.linalg.norm(np.diff(P[chain], axis=0), axis=1).sum())
+
+
+class ParamModel:
+    """Precomputed control-parameter model of one rest skeleton.
+
+    Parameters
+    ----------
+    skeleton : Skeleton with every name in `REQUIRED_JOINTS`, standing on y = 0
+        with +Z forward (the reference skeleton or one with its topology).
+    """
+
+    def __init__(self, skeleton: Skeleton) -> None:
+        missing = [n for n in REQUIRED_JOINTS if not skeleton.has(n)]
+        if missing:
+            raise ValueError(f"skeleton: missing joint(s) {missing} that the control parameters need")
+        self.skeleton = skeleton
+        sk = skeleton
+        J = sk.num_joints
+        ix = sk.index
+        P0 = sk.world_positions().copy()
+        self._P0 = P0
+        self._Rw0 = sk.world_rotation_matrices()
+        self._par = np.array(sk.parents)
+        self._has_par = self._par >= 0
+        self._t0 = sk.translations
+        self._q0 = sk.rotations
+
+        # Joint groups, from topology.
+        legs = []
+        in_leg = np.zeros(J, dtype=bool)
+        for root, upper, ankle, paw, pname in _LEGS:
+            sub = sk.descendants(ix(root))
+            in_leg[sub] = True
+            legs.append((ix(root), ix(upper), ix(ankle), ix(paw), pname, sub))
+        self._legs = legs
+        spine = sk.chain("pelvis", "withers")[1:-1]
+        front = np.zeros(J, dtype=bool)
+        front[sk.descendants(ix("withers"))] = True
+        for leg in legs[:2]:
+            front[leg[5]] = True
+
+        p_, w_ = ix("pelvis"), ix("withers")
+        z_p, z_w = P0[p_, 2], P0[w_, 2]
+
+        # Interpolation weight along the spine for everything hanging off a spine joint.
+        f_spine = np.zeros(J)
+        for s in spine:
+            sub = sk.descendants(s)
+            f_spine[sub[~front[sub] & ~in_leg[sub]]] = (P0[s, 2] - z_p) / (z_w - z_p)
+        # Height fraction t of each leg joint relative to its leg root (eqs. 1–3).
+        t_leg = np.zeros(J)
+        for root, _, _, _, _, sub in legs:
+            t_leg[sub] = P0[sub, 1] / P0[root, 1]
+            t_leg[root] = 1.0
+
+        M = np.zeros((J, 3, len(_LINEAR)))
+        # body_length: front body moves forward, spine stretched.
+        M[:, 2, 0] = np.where(front, 1.0, f_spine)
+        # withers_rise: front body up; front legs interpolated; spine interpolated.
+        up_front = np.where(front & ~in_leg, 1.0, f_spine)
+        for leg in legs[:2]:
+            up_front[leg[5]] = t_leg[leg[5]]
+        M[:, 1, 1] = up_front
+        # pelvis_height: whole upper body up, legs interpolated, roots (ground) stay.
+        upper = np.ones(J)
+        upper[~self._has_par] = 0.0
+        upper[in_leg] = t_leg[in_leg]
+        M[:, 1, 2] = upper
+        # stance widths: whole leg chains sideways, half each side.
+        for k, pair in ((3, legs[:2]), (4, legs[2:])):
+            for leg, sign in zip(pair, (0.5, -0.5)):
+                M[leg[5], 0, k] = sign
+        # neck, head, tail lengths: offsets scaled about the chain start, as (k - 1) · offset.
+        neck = sk.chain("neck_base", "head")
+        head_sub = sk.descendants(ix("head"))
+        nb = neck[0]
+        for j in neck[1:]:
+            M[j, :, 5] = P0[j] - P0[nb]
+        M[head_sub, :, 5] = P0[ix("head")] - P0[nb]
+        M[head_sub, :, 6] = P0[head_sub] - P0[ix("head")]
+        tail_sub = sk.descendants(ix("tail_base"))
+        M[tail_sub, :, 7] = P0[tail_sub] - P0[ix("tail_base")]
+        self._M = M.reshape(J * 3, len(_LINEAR))
+
+        # Rest measurements at scale 1.
+        self._neck_chain = neck
+        self._tail_chain = sk.chain("tail_base", "tail_tip")
+        r = {
+            "scale": 1.0,
+            "pelvis_height": float(P0[p_, 1]),
+            "neck_bend": 0.0,
+            "ankle_angle": _ankle_angle(P0, ix("hock_l"), ix("hind_paw_l")),
+            "body_length": float(z_w - z_p),
+            "withers_rise": float(P0[w_, 1] - P0[p_, 1]),
+            "front_stance_width": float(P0[ix("front_paw_l"), 0] - P0[ix("front_paw_r"), 0]),
+            "hind_stance_width": float(P0[ix("hind_paw_l"), 0] - P0[ix("hind_paw_r"), 0]),
+            "neck_length": _chain_length(P0, neck),
+            "head_length": float(np.linalg.norm(P0[ix("nose")] - P0[ix("head")])),
+            "tail_length": _chain_length(P0, self._tail_chain),
+            "tail_curl": 0.0,
+            "front_ankle_angle": _ankle_angle(P0, ix("wrist_l"), ix("front_paw_l")),
+        }
+        for name in ("pelvis_height", "body_length", "neck_length", "head_length", "tail_length"):
+            if not r[name] > 0:
+                raise ValueError(f"skeleton: rest {name} is {r[name]}, expected > 0 (is it standing on y = 0, facing +Z?)")
+        self._rest1 = ControlParams(**r)
+        self._bounds_cache: dict[float, dict] = {}
+
+        # Rotation edits.
+        self._bend_idx = np.array([ix(n) for n in _NECK_BEND_JOINTS])
+        self._curl_idx = np.array(self._tail_chain[:-1])
+        self._subtree = {int(j): sk.descendants(int(j))
+                         for j in np.concatenate([self._bend_idx, self._curl_idx])}
+        # Cross-product matrices of each joint's rest local x axis, in world (Rodrigues).
+        self._I3 = np.eye(3)
+        self._Kx, self._KKx = {}, {}
+        for j in self._subtree:
+            k = self._Rw0[j][:, 0]
+            self._Kx[j] = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+            self._KKx[j] = np.outer(k, k)
+
+    # -- parameters ---------------------------------------------------------------------
+    def rest_params(self, scale: float = 1.0) -> ControlParams:
+        """Parameters that reproduce the rest skeleton scaled by ``scale``."""
+        if scale == 1.0:
+            return self._rest1
+        r = self._rest1
+        return r.replace(**{n: getattr(r, n) * scale for n in _LINEAR}, scale=float(scale))
+
+    def bounds(self, scale: float) -> dict[str, tuple[float, float]]:
+        """Valid range of each parameter at ``scale`` (see `param_bounds`)."""
+        b = self._bounds_cache.get(scale)
+        if b is None:
+            b = param_bounds(self._rest1, scale)
+            if len(self._bounds_cache) < 64:
+                self._bounds_cache[scale] = b
+        return b
+
+    def validate(self, params: ControlParams) -> None:
+        """Raise ``ValueError`` naming the first parameter outside its range."""
+        if not isinstance(params, ControlParams):
+            raise TypeError(f"params: expected ControlParams, got {type(params).__name__}")
+        s = params.scale
+        lo, hi = self.bounds(1.0)["scale"]
+        if not lo <= s <= hi:
+            raise ValueError(f"scale={s!r} is out of range [{lo:g}, {hi:g}]")
+        for name, (lo, hi) in self.bounds(s).items():
+            v = getattr(params, name)
+            if not lo <= v <= hi:
+                unit = "rad" if name in ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl") else "units"
+                raise ValueError(f"{name}={v!r} is out of range [{lo:.6g}, {hi:.6g}] {unit} (at scale {s:g})")
+
+    def ankle_reach(self, params: ControlParams, leg: str) -> tuple[float, float]:
+        """Range of ankle angles (radians) the leg rooted at ``leg`` (e.g. ``"hip_l"``) can reach."""
+        self.validate(params)
+        P = self._linear_positions(params)
+        for root, upper, ankle, paw, _, _ in self._legs:
+            if self.skeleton.names[root] == leg:
+                return self._reach_interval(P, root, upper, ankle, paw)
+        raise ValueError(f"leg: expected one of {[self.skeleton.names[l[0]] for l in self._legs]}, got {leg!r}")
+
+    # -- evaluation ---------------------------------------------------------------------
+    def _linear_positions(self, p: ControlParams) -> np.ndarray:
+        r, s = self._rest1, p.scale
+        c = np.array([
+            p.body_length - s * r.body_length,
+            p.withers_rise - s * r.withers_rise,
+            p.pelvis_height - s * r.pelvis_height,
+            p.front_stance_width - s * r.front_stance_width,
+            p.hind_stance_width - s * r.hind_stance_width,
+            s * (p.neck_length / (s * r.neck_length) - 1.0),
+            s * (p.head_length / (s * r.head_length) - 1.0),
+            s * (p.tail_length / (s * r.tail_length) - 1.0),
+        ])
+        P0 = self._P0 if s == 1.0 else self._P0 * s
+        if not c.any():
+            return P0.copy()
+        return P0 + (self._M @ c).reshape(-1, 3)
+
+    @staticmethod
+    def _reach_interval(P, root, upper, ankle, paw) -> tuple[float, float]:
+        a, b, c, d = (P[i].tolist() for i in (root, upper, ankle, paw))
+        l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.dist(c, d)
+        bx, bz = c[0] - d[0], c[2] - d[2]
+        bn = math.hypot(bx, bz)
+        bx, bz = (bx / bn, bz / bn) if bn > 1e-12 else (0.0, -1.0)
+        vx, vy, vz = a[0] - d[0], a[1] - d[1], a[2] - d[2]
+        # |root - ankle(φ)|² = A - 2·l3·R·cos(φ - α), with the ankle on a circle about the paw.
+        vb, vu = vx * bx + vz * bz, vy
+        R = math.hypot(vb, vu)
+        alpha = math.atan2(vu, vb)
+        A = vx * vx + vy * vy + vz * vz + l3 * l3
+        reach = (l1 + l2) * (1.0 - 1e-12)
+        cmin = (A - reach * reach) / (2.0 * l3 * R) if R > 0 else -2.0
+        if cmin <= -1.0:
+            return (-math.pi, math.pi)
+        if cmin >= 1.0:
+            return (alpha, alpha)
+        beta = math.acos(cmin)
+        return (alpha - beta, alpha + beta)
+
+    def _solve_legs(self, P: np.ndarray, p: ControlParams) -> None:
+        """Set each leg's ankle angle in place (eqs. 8–11): paw and root fixed, lengths kept."""
+        for root, upper, ankle, paw, pname, _ in self._legs:
+            phi = getattr(p, pname)
+            a, b, c, d = (P[i].tolist() for i in (root, upper, ankle, paw))
+            vx, vy, vz = c[0] - d[0], c[1] - d[1], c[2] - d[2]
+            horiz = math.hypot(vx, vz)
+            if math.atan2(vy, horiz) == phi:
+                continue
+            lo, hi = self._reach_interval(P, root, upper, ankle, paw)
+            phi = min(max(phi, lo), hi)
+            l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.sqrt(vx * vx + vy * vy + vz * vz)
+            bx, bz = (vx / horiz, vz / horiz) if horiz > 1e-12 else (0.0, -1.0)
+            cphi, sphi = math.cos(phi), math.sin(phi)
+            target = (d[0] + l3 * cphi * bx, d[1] + l3 * sphi, d[2] + l3 * cphi * bz)
+            mid, end, _ = two_bone_mid(a, target, l1, l2, b)
+            P[upper] = mid
+            P[ankle] = end
+
+    def _rotation_edits(self, p: ControlParams) -> list[tuple[int, float]]:
+        """(joint, angle about its local x axis) of every rotation edit, parents first."""
+        edits = []
+        if p.neck_bend != 0.0:
+            edits += [(int(j), p.neck_bend) for j in self._bend_idx]
+        if p.tail_curl != 0.0 and len(self._curl_idx):
+            # A positive rotation about +X lifts a tail that points backwards (-Z).
+            a = p.tail_curl / len(self._curl_idx)
+            edits += [(int(j), a) for j in self._curl_idx]
+        return edits
+
+    def _locals(self, P: np.ndarray, s: float) -> np.ndarray:
+        """Local translations whose FK (with rest rotations) reproduces world positions P."""
+        d = P - (self._P0 if s == 1.0 else self._P0 * s)
+        t = self._t0 * s if s != 1.0 else self._t0.copy()
+        par, m = self._par, self._has_par
+        rel = d[m] - d[par[m]]
+        t[m] += np.einsum("jki,jk->ji", self._Rw0[par[m]], rel)
+        t[~m] = P[~m]
+        return t
+
+    def _rotate_subtrees(self, P: np.ndarray, edits, Rw: np.ndarray | None) -> None:
+        """Apply rotation edits to world positions (and world rotations) in place.
+
+        Deepest joint first, each edit rotates its joint's subtree about the joint by
+        its rest-frame local x axis; ancestors' edits then carry the rotated subtree
+        along. This equals forward kinematics with the edits composed into the local
+        rotations (paper eqs. 4–7), at a fraction of the cost.
+        """
+        for j, a in reversed(edits):
+            c, s = math.cos(a), math.sin(a)
+            W = c * self._I3 + s * self._Kx[j] + (1.0 - c) * self._KKx[j]
+            sub = self._subtree[j]
+            P[sub] = P[j] + (P[sub] - P[j]) @ W.T
+            if Rw is not None:
+                Rw[sub] = W @ Rw[sub]
+
+    def _evaluate(self, params: ControlParams, with_rotations: bool):
+        self.validate(params)
+        P = self._linear_positions(params)
+        self._solve_legs(P, params)
+        edits = self._rotation_edits(params)
+        t = self._locals(P, params.scale) if with_rotations else None
+        Rw = None
+        if with_rotations and edits:
+            Rw = self._Rw0.copy()
+        if edits:
+            self._rotate_subtrees(P, edits, Rw)
+        return P, t, edits, Rw
+
+    def apply(self, params: ControlParams) -> Skeleton:
+        """The fitted skeleton for ``params`` (validated), same topology as the rest."""
+        P, t, edits, Rw = self._evaluate(params, with_rotations=True)
+        q = self._q0
+        if edits:
+            q = q.copy()
+            idx = np.array([j for j, _ in edits])
+            half = np.array([a for _, a in edits]) * 0.5
+            sx, cw = np.sin(half), np.cos(half)
+            x, y, z, w = q[idx].T
+            # q_rest ⊗ (sin a/2, 0, 0, cos a/2): a rotation about the joint's local x axis.
+            q[idx] = np.stack([w * sx + x * cw, y * cw + z * sx, z * cw - y * sx, w * cw - x * sx], axis=1)
+        out = self.skeleton.with_locals(translations=t, rotations=q)
+        # Seed the FK cache with the world transforms computed here (the same values
+        # up to rounding, and exact for joints no edit touched, such as planted paws).
+        P.flags.writeable = False
+        if Rw is None:
+            Rw = self._Rw0
+        else:
+            Rw.flags.writeable = False
+        out.__dict__["_fk"] = (Rw, P)
+        return out
+
+    def world_positions(self, params: ControlParams) -> np.ndarray:
+        """World joint positions (J, 3) for ``params``; the same as ``apply(params).world_positions()``."""
+        return self._evaluate(params, with_rotations=False)[0]
+
+
+def param_model(skeleton: Skeleton) -> ParamModel:
+    """The `ParamModel` of ``skeleton``, built once and cached on the (frozen) skeleton."""
+    m = skeleton.__dict__.get("_param_model")
+    if m is None:
+        m = ParamModel(skeleton)
+        skeleton.__dict__["_param_model"] = m
+    return m
+
+
+def apply_params(skeleton: Skeleton, params: ControlParams) -> Skeleton:
+    """Fitted skeleton: ``skeleton`` (the rest pose) reshaped by ``params``.
+
+    A pure function: it always starts from the rest pose, so the same params give
+    the same skeleton bit for bit whatever was applied before.
+
+    Parameters
+    ----------
+    skeleton : Skeleton, the rest skeleton (for example `reference_skeleton()`).
+    params : ControlParams, validated against the skeleton's ranges.
+
+    Returns
+    -------
+    Skeleton with the same names and parents.
+
+    Raises
+    ------
+    ValueError naming a parameter outside its range, or a missing joint.
+    """
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"skeleton: expected Skeleton, got {type(skeleton).__name__}")
+    return param_model(skeleton).apply(params)

@@ -1,0 +1,173 @@
+"""`ControlParams`: the control-parameter vector that reshapes the reference skeleton.
+
+Units. Lengths are in the *output* skeleton's units, that is after `scale` has been
+applied (metres times ``scale``; for a fitted mesh, mesh units). Angles are radians.
+Each field defaults to the rest skeleton's own value (`ControlParams.rest`).
+
+Semantics (DESIGN.md, paper eqs. 1–11), applied in this order by `apply_params`:
+
+``scale``
+    uniform scale of the whole rest skeleton about the world origin (on the floor).
+``body_length``
+    forward (z) distance from ``pelvis`` to ``withers``; the front body moves, the
+    spine between is stretched.
+``withers_rise``
+    height of ``withers`` above ``pelvis`` (a sloped back); the front body moves up,
+    front leg joints are interpolated so the front paws stay on the floor.
+``pelvis_height`` (h, eqs. 1–3)
+    height of ``pelvis`` above the floor. The upper body moves by Δh; a leg joint at
+    fraction t of its leg root's height moves by t·Δh, so paws stay on the floor.
+``front_stance_width``, ``hind_stance_width``
+    lateral (x) distance between the left and right front (hind) paws; whole leg
+    chains move sideways, nothing else.
+``neck_length``
+    summed bone length along ``neck_base`` → … → ``head``; the head moves rigidly.
+``head_length``
+    distance ``head`` → ``nose``; everything under the head scales about it.
+``tail_length``
+    summed bone length along ``tail_base`` → … → ``tail_tip``.
+``ankle_angle`` (φ, eqs. 8–11), ``front_ankle_angle``
+    angle between the floor and the hind metatarsus (hock → hind paw), resp. the
+    front metacarpus (wrist → front paw). The paw and the leg root stay fixed,
+    bone lengths are kept and the knee (elbow) is re-solved by two-bone IK. Where
+    the leg cannot reach, it straightens and the ankle takes the nearest reachable
+    angle (`ParamModel.ankle_reach` tells the reachable range).
+``neck_bend`` (θ, eqs. 4–7)
+    q = (sin θ/2, 0, 0, cos θ/2) composed into the local rotations of ``withers``,
+    ``neck_base`` (lower neck) and ``neck_upper``; the head pitches by 3θ. Positive θ
+    bends the neck down. Legs do not move.
+``tail_curl``
+    total bend of the tail about the lateral axis, spread evenly over the tail
+    joints before the tip; positive curls the tail up.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, fields
+
+__all__ = ["ControlParams", "PARAM_NAMES", "LENGTH_PARAMS", "ANGLE_PARAMS", "PARAMS_PAPER", "param_bounds"]
+
+#: Parameters that are lengths (output units); the others are angles or the scale.
+LENGTH_PARAMS: tuple[str, ...] = (
+    "pelvis_height", "body_length", "withers_rise", "front_stance_width", "hind_stance_width",
+    "neck_length", "head_length", "tail_length",
+)
+ANGLE_PARAMS: tuple[str, ...] = ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl")
+#: The paper's three parameters.
+PARAMS_PAPER: tuple[str, ...] = ("pelvis_height", "neck_bend", "ankle_angle")
+
+# Anatomical ranges. Lengths: a factor range times the scaled rest value (withers_rise:
+# times the scaled rest pelvis height). They span dachshund to giraffe-necked llama,
+# bob-tailed pug to long-tailed cat; angles span plantigrade (0) to past unguligrade.
+_LENGTH_FACTORS: dict[str, tuple[float, float]] = {
+    "pelvis_height": (0.35, 2.0),
+    "body_length": (0.4, 2.6),
+    "front_stance_width": (0.2, 3.5),
+    "hind_stance_width": (0.2, 3.5),
+    "neck_length": (0.2, 3.5),
+    "head_length": (0.3, 2.5),
+    "tail_length": (0.02, 3.5),
+}
+_WITHERS_RISE_FACTOR = (-0.45, 0.6)
+_ANGLE_RANGES: dict[str, tuple[float, float]] = {
+    "neck_bend": (-0.7, 0.7),
+    "ankle_angle": (0.0, 1.75),
+    "front_ankle_angle": (0.0, 1.75),
+    "tail_curl": (-math.pi, math.pi),
+}
+_SCALE_RANGE = (1e-4, 1e4)
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Control parameters of the quadruped skeleton (see the module docstring).
+
+    All fields are floats. Lengths are in output units (after ``scale``), angles in
+    radians. Use `ControlParams.rest` for the values that reproduce a skeleton.
+    """
+
+    scale: float
+    pelvis_height: float
+    neck_bend: float
+    ankle_angle: float
+    body_length: float
+    withers_rise: float
+    front_stance_width: float
+    hind_stance_width: float
+    neck_length: float
+    head_length: float
+    tail_length: float
+    tail_curl: float
+    front_ankle_angle: float
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise TypeError(f"ControlParams.{f.name}: expected a number, got {type(v).__name__} {v!r}")
+            v = float(v)
+            if not math.isfinite(v):
+                raise ValueError(f"ControlParams.{f.name}: expected a finite number, got {v}")
+            object.__setattr__(self, f.name, v)
+
+    @classmethod
+    def rest(cls, skeleton, scale: float = 1.0) -> "ControlParams":
+        """The values measured on ``skeleton`` (scaled by ``scale``): they reproduce it exactly."""
+        from .apply import param_model
+
+        return param_model(skeleton).rest_params(scale)
+
+    def replace(self, **changes: float) -> "ControlParams":
+        """A copy with some fields changed; an unknown name raises ``TypeError``."""
+        unknown = set(changes) - set(PARAM_NAMES)
+        if unknown:
+            raise TypeError(f"ControlParams: unknown parameter(s) {sorted(unknown)}; known: {list(PARAM_NAMES)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, float]:
+        return {n: getattr(self, n) for n in PARAM_NAMES}
+
+    @classmethod
+    def from_dict(cls, values: dict, base: "ControlParams | None" = None) -> "ControlParams":
+        """From ``{name: value}``. Missing names come from ``base`` (all required without one)."""
+        if not isinstance(values, dict):
+            raise TypeError(f"params: expected a mapping of name to number, got {type(values).__name__}")
+        unknown = set(values) - set(PARAM_NAMES)
+        if unknown:
+            raise ValueError(f"params: unknown parameter(s) {sorted(unknown)}; known: {list(PARAM_NAMES)}")
+        if base is None:
+            missing = [n for n in PARAM_NAMES if n not in values]
+            if missing:
+                raise ValueError(f"params: missing parameter(s) {missing}")
+            return cls(**values)
+        return base.replace(**values)
+
+    def to_vector(self, names=None) -> list[float]:
+        return [getattr(self, n) for n in (names or PARAM_NAMES)]
+
+
+PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(ControlParams))
+
+
+def param_bounds(rest: ControlParams, scale: float) -> dict[str, tuple[float, float]]:
+    """Valid range of every parameter, for a skeleton whose rest values are ``rest``.
+
+    Parameters
+    ----------
+    rest : ControlParams at scale 1 (``ControlParams.rest(skeleton)``).
+    scale : float, the scale the length ranges refer to.
+
+    Returns
+    -------
+    dict name → (lo, hi), lengths in output units, angles in radians.
+    """
+    out: dict[str, tuple[float, float]] = {"scale": _SCALE_RANGE}
+    for name, (lo, hi) in _LENGTH_FACTORS.items():
+        v = abs(getattr(rest, name)) * scale
+        out[name] = (lo * v, hi * v)
+    h = rest.pelvis_height * scale
+    out["withers_rise"] = (_WITHERS_RISE_FACTOR[0] * h, _WITHERS_RISE_FACTOR[1] * h)
+    out.update(_ANGLE_RANGES)
+    return {n: out[n] for n in PARAM_NAMES}
