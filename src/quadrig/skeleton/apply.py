@@ -159,15 +159,36 @@ class ParamModel:
         # Rotation edits.
         self._bend_idx = np.array([ix(n) for n in _NECK_BEND_JOINTS])
         self._curl_idx = np.array(self._tail_chain[:-1])
-        self._subtree = {int(j): sk.descendants(int(j))
-                         for j in np.concatenate([self._bend_idx, self._curl_idx])}
-        # Cross-product matrices of each joint's rest local x axis, in world (Rodrigues).
+        # Static structure of the rotation edits: each edit joint's nearest edited strict
+        # ancestor, and for every joint the edit whose composite moves it.
+        edit_idx = np.concatenate([self._bend_idx, self._curl_idx]).astype(np.int64)
+        self._edit_idx = edit_idx
+        n = len(edit_idx)
+        self._edit_angles_template = np.zeros(n)
+        where = {int(j): k for k, j in enumerate(edit_idx)}
+
+        def nearest_edit(j: int) -> int:
+            while j >= 0:
+                if j in where:
+                    return where[j]
+                j = sk.parents[j]
+            return n
+
+        self._edit_parent = [nearest_edit(sk.parents[int(j)]) for j in edit_idx]
+        pos_group = np.array([nearest_edit(sk.parents[i]) if sk.parents[i] >= 0 else n for i in range(J)])
+        rot_group = np.array([nearest_edit(i) for i in range(J)])
+        self._pos_joints = np.flatnonzero(pos_group < n)
+        self._pos_group = pos_group[self._pos_joints]
+        self._rot_joints = np.flatnonzero(rot_group < n)
+        self._rot_group = rot_group[self._rot_joints]
+        # Rodrigues terms of each edit joint's rest local x axis, in world.
         self._I3 = np.eye(3)
-        self._Kx, self._KKx = {}, {}
-        for j in self._subtree:
-            k = self._Rw0[j][:, 0]
-            self._Kx[j] = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-            self._KKx[j] = np.outer(k, k)
+        k = self._Rw0[edit_idx][:, :, 0]
+        Kx = np.zeros((n, 3, 3))
+        Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+        self._Kx = Kx - Kx.transpose(0, 2, 1)
+        self._KKx = np.einsum("ka,kb->kab", k, k)
+        self._leg_rows = [i for leg in legs for i in leg[:4]]
 
     # -- parameters ---------------------------------------------------------------------
     def rest_params(self, scale: float = 1.0) -> ControlParams:
@@ -206,7 +227,7 @@ class ParamModel:
         P = self._linear_positions(params)
         for root, upper, ankle, paw, _, _ in self._legs:
             if self.skeleton.names[root] == leg:
-                return self._reach_interval(P, root, upper, ankle, paw)
+                return self._reach_interval(*(P[i].tolist() for i in (root, upper, ankle, paw)))
         raise ValueError(f"leg: expected one of {[self.skeleton.names[l[0]] for l in self._legs]}, got {leg!r}")
 
     # -- evaluation ---------------------------------------------------------------------
@@ -228,8 +249,9 @@ class ParamModel:
         return P0 + (self._M @ c).reshape(-1, 3)
 
     @staticmethod
-    def _reach_interval(P, root, upper, ankle, paw) -> tuple[float, float]:
-        a, b, c, d = (P[i].tolist() for i in (root, upper, ankle, paw))
+    def _reach_interval(a, b, c, d) -> tuple[float, float]:
+        """Ankle angles (radians) at which root ``a`` reaches the ankle, for a leg
+        a → b → c → d (root, knee, ankle, paw) as 3-lists, with d and lengths fixed."""
         l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.dist(c, d)
         bx, bz = c[0] - d[0], c[2] - d[2]
         bn = math.hypot(bx, bz)
@@ -251,33 +273,39 @@ class ParamModel:
 
     def _solve_legs(self, P: np.ndarray, p: ControlParams) -> None:
         """Set each leg's ankle angle in place (eqs. 8–11): paw and root fixed, lengths kept."""
-        for root, upper, ankle, paw, pname, _ in self._legs:
+        rows = P[self._leg_rows].tolist()
+        idx, vals = [], []
+        for k, (_, upper, ankle, _, pname, _) in enumerate(self._legs):
             phi = getattr(p, pname)
-            a, b, c, d = (P[i].tolist() for i in (root, upper, ankle, paw))
+            a, b, c, d = rows[4 * k: 4 * k + 4]
             vx, vy, vz = c[0] - d[0], c[1] - d[1], c[2] - d[2]
             horiz = math.hypot(vx, vz)
             if math.atan2(vy, horiz) == phi:
                 continue
-            lo, hi = self._reach_interval(P, root, upper, ankle, paw)
-            phi = min(max(phi, lo), hi)
             l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.sqrt(vx * vx + vy * vy + vz * vz)
             bx, bz = (vx / horiz, vz / horiz) if horiz > 1e-12 else (0.0, -1.0)
-            cphi, sphi = math.cos(phi), math.sin(phi)
-            target = (d[0] + l3 * cphi * bx, d[1] + l3 * sphi, d[2] + l3 * cphi * bz)
-            mid, end, _ = two_bone_mid(a, target, l1, l2, b)
-            P[upper] = mid
-            P[ankle] = end
+            tx, ty, tz = d[0] + l3 * math.cos(phi) * bx, d[1] + l3 * math.sin(phi), d[2] + l3 * math.cos(phi) * bz
+            if math.dist(a, (tx, ty, tz)) > (l1 + l2) * (1.0 - 1e-12):
+                # Out of reach: the leg straightens at the nearest reachable angle.
+                lo, hi = self._reach_interval(a, b, c, d)
+                phi = min(max(phi, lo), hi)
+                tx, ty, tz = d[0] + l3 * math.cos(phi) * bx, d[1] + l3 * math.sin(phi), d[2] + l3 * math.cos(phi) * bz
+            mid, end, _ = two_bone_mid(a, (tx, ty, tz), l1, l2, b)
+            idx += (upper, ankle)
+            vals += (mid, end)
+        if idx:
+            P[idx] = vals
 
-    def _rotation_edits(self, p: ControlParams) -> list[tuple[int, float]]:
-        """(joint, angle about its local x axis) of every rotation edit, parents first."""
-        edits = []
-        if p.neck_bend != 0.0:
-            edits += [(int(j), p.neck_bend) for j in self._bend_idx]
-        if p.tail_curl != 0.0 and len(self._curl_idx):
-            # A positive rotation about +X lifts a tail that points backwards (-Z).
-            a = p.tail_curl / len(self._curl_idx)
-            edits += [(int(j), a) for j in self._curl_idx]
-        return edits
+    def _rotation_angles(self, p: ControlParams) -> np.ndarray | None:
+        """Angle (radians) about the local x axis of each rotation-edit joint, or None if all 0."""
+        if p.neck_bend == 0.0 and p.tail_curl == 0.0:
+            return None
+        ang = self._edit_angles_template.copy()
+        ang[: len(self._bend_idx)] = p.neck_bend
+        # A positive rotation about +X lifts a tail that points backwards (-Z).
+        if len(self._curl_idx):
+            ang[len(self._bend_idx):] = p.tail_curl / len(self._curl_idx)
+        return ang
 
     def _locals(self, P: np.ndarray, s: float) -> np.ndarray:
         """Local translations whose FK (with rest rotations) reproduces world positions P."""
@@ -289,43 +317,52 @@ class ParamModel:
         t[~m] = P[~m]
         return t
 
-    def _rotate_subtrees(self, P: np.ndarray, edits, Rw: np.ndarray | None) -> None:
-        """Apply rotation edits to world positions (and world rotations) in place.
+    def _rotate_subtrees(self, P: np.ndarray, angles: np.ndarray, Rw: np.ndarray | None) -> None:
+        """Apply the rotation edits to world positions (and world rotations) in place.
 
-        Deepest joint first, each edit rotates its joint's subtree about the joint by
-        its rest-frame local x axis; ancestors' edits then carry the rotated subtree
-        along. This equals forward kinematics with the edits composed into the local
-        rotations (paper eqs. 4–7), at a fraction of the cost.
+        Each edit joint k rotates its subtree about itself, about its rest-frame local x
+        axis: G_k(x) = W_k (x - P_k) + P_k. A joint's new position is the composition of
+        the edits of its edited strict ancestors, outermost first, applied to its
+        unrotated position; this equals forward kinematics with the edits composed
+        into the local rotations (paper eqs. 4–7), at a fraction of the cost.
         """
-        for j, a in reversed(edits):
-            c, s = math.cos(a), math.sin(a)
-            W = c * self._I3 + s * self._Kx[j] + (1.0 - c) * self._KKx[j]
-            sub = self._subtree[j]
-            P[sub] = P[j] + (P[sub] - P[j]) @ W.T
-            if Rw is not None:
-                Rw[sub] = W @ Rw[sub]
+        c, s = np.cos(angles), np.sin(angles)
+        W = c[:, None, None] * self._I3 + s[:, None, None] * self._Kx + (1.0 - c)[:, None, None] * self._KKx
+        piv = P[self._edit_idx]
+        off = piv - np.einsum("kab,kb->ka", W, piv)
+        n = len(angles)
+        A = np.empty((n + 1, 3, 3))
+        t = np.empty((n + 1, 3))
+        A[n], t[n] = self._I3, 0.0  # slot n: no edited ancestor
+        for k in range(n):
+            q = self._edit_parent[k]
+            A[k] = A[q] @ W[k]
+            t[k] = A[q] @ off[k] + t[q]
+        g = self._pos_group
+        P[self._pos_joints] = np.einsum("jab,jb->ja", A[g], P[self._pos_joints]) + t[g]
+        if Rw is not None:
+            Rw[self._rot_joints] = A[self._rot_group] @ Rw[self._rot_joints]
 
     def _evaluate(self, params: ControlParams, with_rotations: bool):
         self.validate(params)
         P = self._linear_positions(params)
         self._solve_legs(P, params)
-        edits = self._rotation_edits(params)
+        angles = self._rotation_angles(params)
         t = self._locals(P, params.scale) if with_rotations else None
         Rw = None
-        if with_rotations and edits:
-            Rw = self._Rw0.copy()
-        if edits:
-            self._rotate_subtrees(P, edits, Rw)
-        return P, t, edits, Rw
+        if angles is not None:
+            Rw = self._Rw0.copy() if with_rotations else None
+            self._rotate_subtrees(P, angles, Rw)
+        return P, t, angles, Rw
 
     def apply(self, params: ControlParams) -> Skeleton:
         """The fitted skeleton for ``params`` (validated), same topology as the rest."""
-        P, t, edits, Rw = self._evaluate(params, with_rotations=True)
+        P, t, angles, Rw = self._evaluate(params, with_rotations=True)
         q = self._q0
-        if edits:
+        if angles is not None:
             q = q.copy()
-            idx = np.array([j for j, _ in edits])
-            half = np.array([a for _, a in edits]) * 0.5
+            idx = self._edit_idx
+            half = angles * 0.5
             sx, cw = np.sin(half), np.cos(half)
             x, y, z, w = q[idx].T
             # q_rest ⊗ (sin a/2, 0, 0, cos a/2): a rotation about the joint's local x axis.

@@ -1,0 +1,279 @@
+"""Control parameters: the paper's three (eqs. 1–11) and the extended ones, as properties."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from quadrig import PARAM_NAMES, ControlParams, apply_params, param_model, reference_skeleton
+
+SK = reference_skeleton()
+MODEL = param_model(SK)
+REST = ControlParams.rest(SK)
+P_REST = SK.world_positions()
+IX = SK.index
+LEGS = {
+    "front_l": ["shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_toe_l"],
+    "front_r": ["shoulder_r", "elbow_r", "wrist_r", "front_paw_r", "front_toe_r"],
+    "hind_l": ["hip_l", "knee_l", "hock_l", "hind_paw_l", "hind_toe_l"],
+    "hind_r": ["hip_r", "knee_r", "hock_r", "hind_paw_r", "hind_toe_r"],
+}
+LEG_JOINTS = [IX(n) for leg in LEGS.values() for n in leg]
+PAWS = [IX(n) for n in ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r")]
+SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+@st.composite
+def valid_params(draw, scale=None):
+    s = draw(st.floats(0.01, 100.0)) if scale is None else scale
+    bounds = MODEL.bounds(s)
+    values = {"scale": s}
+    for name in PARAM_NAMES[1:]:
+        lo, hi = bounds[name]
+        values[name] = draw(st.floats(lo, hi, allow_nan=False))
+    return ControlParams(**values)
+
+
+def angle_to_floor(P, top, bottom):
+    """Angle of bottom → top to the floor, measured from the rest pose's horizontal
+    direction (so angles past 90°, with the ankle ahead of the paw, read as > π/2)."""
+    v = P[IX(top)] - P[IX(bottom)]
+    b = (P_REST[IX(top)] - P_REST[IX(bottom)]) * [1, 0, 1]
+    return math.atan2(v[1], v @ b / np.linalg.norm(b))
+
+
+def test_rest_params_give_rest_skeleton_exactly():
+    out = apply_params(SK, REST)
+    assert out == SK
+    np.testing.assert_array_equal(out.world_positions(), P_REST)
+    np.testing.assert_array_equal(MODEL.world_positions(REST), P_REST)
+
+
+def test_rest_values_are_measured():
+    assert REST.pelvis_height == P_REST[IX("pelvis"), 1]
+    assert REST.neck_bend == 0.0 and REST.tail_curl == 0.0
+    assert REST.ankle_angle == pytest.approx(angle_to_floor(P_REST, "hock_l", "hind_paw_l"))
+    assert 1.0 < REST.ankle_angle < 1.45  # digitigrade dog
+    scaled = ControlParams.rest(SK, scale=2.0)
+    np.testing.assert_allclose(apply_params(SK, scaled).world_positions(), 2.0 * P_REST, atol=1e-14)
+
+
+@SETTINGS
+@given(valid_params())
+def test_pelvis_height_and_paws_on_floor(p):
+    P = apply_params(SK, p).world_positions()
+    assert P[IX("pelvis"), 1] == pytest.approx(p.pelvis_height, rel=1e-12)
+    assert np.all(P[PAWS, 1] == 0.0)
+    # The fast path and FK of the returned skeleton agree.
+    np.testing.assert_allclose(MODEL.world_positions(p), P, atol=1e-12 * p.scale)
+    fresh = type(SK)(SK.names, SK.parents, apply_params(SK, p).translations, apply_params(SK, p).rotations)
+    np.testing.assert_allclose(fresh.world_positions(), P, atol=1e-12 * p.scale)
+
+
+@SETTINGS
+@given(valid_params(), st.floats(-0.7, 0.7))
+def test_neck_bend_pitches_head_by_3theta_and_leaves_legs(p, theta):
+    a = apply_params(SK, p.replace(neck_bend=0.0))
+    b = apply_params(SK, p.replace(neck_bend=theta))
+    R_rel = b.world_rotation_matrices()[IX("head")] @ a.world_rotation_matrices()[IX("head")].T
+    rv = Rotation.from_matrix(R_rel).as_rotvec()
+    np.testing.assert_allclose(rv, [3 * theta, 0, 0], atol=1e-9)
+    np.testing.assert_array_equal(a.world_positions()[LEG_JOINTS], b.world_positions()[LEG_JOINTS])
+    for n in ("withers", "neck_base", "neck_upper"):
+        np.testing.assert_allclose(b.rotations[IX(n)], [math.sin(theta / 2), 0, 0, math.cos(theta / 2)], atol=1e-15)
+    if theta > 0.05:  # positive bends the neck down
+        assert b.position("nose")[1] < a.position("nose")[1]
+
+
+@SETTINGS
+@given(valid_params(), st.floats(0.0, 1.75), st.sampled_from(["hip_l", "hip_r"]))
+def test_ankle_angle_keeps_paw_hip_and_lengths(p, phi, hip):
+    side = hip[-1]
+    chain = [IX(n) for n in LEGS[f"hind_{side}"]]
+    a = apply_params(SK, p).world_positions()
+    b = apply_params(SK, p.replace(ankle_angle=phi)).world_positions()
+    lo, hi = MODEL.ankle_reach(p.replace(ankle_angle=phi), hip)
+    expected = min(max(phi, lo), hi)
+    assert angle_to_floor(b, f"hock_{side}", f"hind_paw_{side}") == pytest.approx(expected, abs=1e-9)
+    # Hip and paw (and toe) fixed, bone lengths kept, nothing else moves.
+    np.testing.assert_array_equal(a[[chain[0], chain[3], chain[4]]], b[[chain[0], chain[3], chain[4]]])
+    la = np.linalg.norm(np.diff(a[chain], axis=0), axis=1)
+    lb = np.linalg.norm(np.diff(b[chain], axis=0), axis=1)
+    np.testing.assert_allclose(la, lb, rtol=1e-9)
+    others = [i for i in range(SK.num_joints) if i not in chain[1:3] and i not in [IX(f"knee_{o}") for o in "lr"]
+              and i not in [IX(f"hock_{o}") for o in "lr"]]
+    np.testing.assert_array_equal(a[others], b[others])
+
+
+def test_unreachable_ankle_straightens_leg_at_nearest_angle():
+    p = REST.replace(pelvis_height=REST.pelvis_height * 1.3, ankle_angle=0.0)
+    lo, hi = MODEL.ankle_reach(p, "hip_l")
+    assert lo > 0.0  # plantigrade is out of reach this tall
+    P = apply_params(SK, p).world_positions()
+    assert angle_to_floor(P, "hock_l", "hind_paw_l") == pytest.approx(lo, abs=1e-9)
+    l1 = np.linalg.norm(P[IX("knee_l")] - P[IX("hip_l")])
+    l2 = np.linalg.norm(P[IX("hock_l")] - P[IX("knee_l")])
+    assert np.linalg.norm(P[IX("hock_l")] - P[IX("hip_l")]) == pytest.approx(l1 + l2, rel=1e-9)
+
+
+def test_pelvis_height_moves_upper_body_by_delta():
+    dh = 0.1
+    P = apply_params(SK, REST.replace(pelvis_height=REST.pelvis_height + dh)).world_positions()
+    upper = ["pelvis", "spine_1", "spine_3", "withers", "head", "nose", "tail_base", "tail_tip", "hip_l", "shoulder_r"]
+    for n in upper:
+        np.testing.assert_allclose(P[IX(n)] - P_REST[IX(n)], [0, dh, 0], atol=1e-12)
+    np.testing.assert_array_equal(P[PAWS], P_REST[PAWS])
+
+
+def test_pelvis_height_interpolates_leg_joints_before_ankle_solve():
+    # With each ankle parameter set to the angle the stretched leg ends up at, the
+    # knee/hock re-solve is a no-op and eqs. 1–3 are visible: a joint at fraction t of
+    # the leg root's height moves by t·Δh (the paper's mid-leg α = 0.5).
+    dh = 0.06
+    t = P_REST[:, 1] / P_REST[IX("hip_l"), 1]
+    stretched = P_REST.copy()
+    stretched[:, 1] += t * dh
+    phi = angle_to_floor(stretched, "hock_l", "hind_paw_l")
+    ts = P_REST[:, 1] / P_REST[IX("shoulder_l"), 1]
+    fs = P_REST.copy()
+    fs[:, 1] += ts * dh
+    phi_f = angle_to_floor(fs, "wrist_l", "front_paw_l")
+    P = apply_params(SK, REST.replace(pelvis_height=REST.pelvis_height + dh, ankle_angle=phi,
+                                      front_ankle_angle=phi_f)).world_positions()
+    for n in ("knee_l", "hock_r"):
+        np.testing.assert_allclose(P[IX(n), 1] - P_REST[IX(n), 1], t[IX(n)] * dh, atol=1e-12)
+    for n in ("elbow_l", "wrist_r"):
+        np.testing.assert_allclose(P[IX(n), 1] - P_REST[IX(n), 1], ts[IX(n)] * dh, atol=1e-12)
+
+
+@settings(max_examples=5, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_random_walk_of_1000_edits_is_drift_free(seed):
+    rng = np.random.default_rng(seed)
+    start = REST.replace(pelvis_height=0.5, ankle_angle=1.1, neck_bend=0.2)
+    ref = apply_params(SK, start)
+    p = start
+    bounds = MODEL.bounds(1.0)
+    for _ in range(999):
+        name = PARAM_NAMES[1 + rng.integers(len(PARAM_NAMES) - 1)]
+        lo, hi = bounds[name]
+        p = p.replace(**{name: float(rng.uniform(lo, hi))})
+        apply_params(SK, p)
+    back = apply_params(SK, ControlParams(**start.to_dict()))
+    assert back == ref
+    np.testing.assert_array_equal(back.world_positions(), ref.world_positions())
+
+
+def changed(a, b, atol=0.0):
+    return {SK.names[i] for i in np.flatnonzero(np.any(np.abs(a - b) > atol, axis=1))}
+
+
+def test_stance_width_changes_only_lateral_offsets_of_leg_chains():
+    for name, prefix in (("front_stance_width", "front"), ("hind_stance_width", "hind")):
+        w = getattr(REST, name) * 1.5
+        P = apply_params(SK, REST.replace(**{name: w})).world_positions()
+        moved = changed(P, P_REST)
+        assert moved == set(LEGS[f"{prefix}_l"]) | set(LEGS[f"{prefix}_r"])
+        np.testing.assert_array_equal(P[:, 1:], P_REST[:, 1:])  # only x changes
+        paws = IX(f"{prefix}_paw_l"), IX(f"{prefix}_paw_r")
+        assert P[paws[0], 0] - P[paws[1], 0] == pytest.approx(w)
+
+
+def test_body_length_moves_front_body_forward_only():
+    L = REST.body_length * 1.4
+    P = apply_params(SK, REST.replace(body_length=L)).world_positions()
+    assert P[IX("withers"), 2] - P[IX("pelvis"), 2] == pytest.approx(L)
+    np.testing.assert_array_equal(P[:, :2], P_REST[:, :2])
+    moved = changed(P, P_REST)
+    assert "pelvis" not in moved and not moved & set(LEGS["hind_l"] + LEGS["hind_r"])
+    assert {"withers", "head", "nose", "front_paw_l", "spine_2"} <= moved
+    assert not any(n.startswith("tail") for n in moved)
+
+
+def test_withers_rise_slopes_the_back_and_keeps_front_paws():
+    r = 0.08
+    P = apply_params(SK, REST.replace(withers_rise=r)).world_positions()
+    assert P[IX("withers"), 1] - P[IX("pelvis"), 1] == pytest.approx(r)
+    # Only heights change, except the elbows and wrists that the front ankle re-solve places.
+    solved = [IX(n) for n in ("elbow_l", "wrist_l", "elbow_r", "wrist_r")]
+    rest_of = [i for i in range(SK.num_joints) if i not in solved]
+    np.testing.assert_array_equal(P[rest_of][:, [0, 2]], P_REST[rest_of][:, [0, 2]])
+    assert angle_to_floor(P, "wrist_l", "front_paw_l") == pytest.approx(REST.front_ankle_angle, abs=1e-12)
+    moved = changed(P, P_REST)
+    assert not moved & set(LEGS["hind_l"] + LEGS["hind_r"] + ["pelvis", "tail_base", "tail_tip"])
+    assert P[IX("front_paw_l"), 1] == 0.0 and "front_paw_l" not in moved
+
+
+@pytest.mark.parametrize(
+    "name, factor, measure, allowed",
+    [
+        ("neck_length", 1.6, lambda P: sum(np.linalg.norm(P[IX(b)] - P[IX(a)]) for a, b in
+                                           (("neck_base", "neck_upper"), ("neck_upper", "head"))),
+         {"neck_upper", "head", "jaw", "nose", "ear_l", "ear_r"}),
+        ("head_length", 0.7, lambda P: np.linalg.norm(P[IX("nose")] - P[IX("head")]), {"jaw", "nose", "ear_l", "ear_r"}),
+        ("tail_length", 2.0, lambda P: sum(np.linalg.norm(np.diff(P[SK.chain("tail_base", "tail_tip")], axis=0), axis=1)),
+         {"tail_1", "tail_2", "tail_3", "tail_tip"}),
+    ],
+)
+def test_length_params_change_what_they_name(name, factor, measure, allowed):
+    v = getattr(REST, name) * factor
+    P = apply_params(SK, REST.replace(**{name: v})).world_positions()
+    assert measure(P) == pytest.approx(v, rel=1e-12)
+    assert changed(P, P_REST) == allowed
+
+
+def test_tail_curl_bends_only_the_tail_and_keeps_lengths():
+    P = apply_params(SK, REST.replace(tail_curl=1.0)).world_positions()
+    assert changed(P, P_REST, atol=1e-15) == {"tail_1", "tail_2", "tail_3", "tail_tip"}
+    assert P[IX("tail_tip"), 1] > P_REST[IX("tail_tip"), 1]  # positive curls up
+    chain = SK.chain("tail_base", "tail_tip")
+    np.testing.assert_allclose(np.linalg.norm(np.diff(P[chain], axis=0), axis=1),
+                               np.linalg.norm(np.diff(P_REST[chain], axis=0), axis=1), rtol=1e-12)
+
+
+def test_front_ankle_angle_changes_only_front_legs():
+    P = apply_params(SK, REST.replace(front_ankle_angle=1.5)).world_positions()
+    assert changed(P, P_REST) == {"elbow_l", "wrist_l", "elbow_r", "wrist_r"}
+    assert angle_to_floor(P, "wrist_r", "front_paw_r") == pytest.approx(1.5, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"pelvis_height": 5.0}, r"pelvis_height=5\.0 is out of range \[0\.1925, 1\.1\] units"),
+        ({"neck_bend": 1.0}, r"neck_bend=1\.0 is out of range \[-0\.7, 0\.7\] rad"),
+        ({"ankle_angle": -0.1}, r"ankle_angle=-0\.1 is out of range"),
+        ({"scale": 0.0}, r"scale=0\.0 is out of range"),
+        ({"tail_length": 0.0}, r"tail_length=0\.0 is out of range"),
+    ],
+)
+def test_out_of_range_values_are_named(change, match):
+    with pytest.raises(ValueError, match=match):
+        apply_params(SK, REST.replace(**change))
+
+
+def test_bad_values_and_names():
+    with pytest.raises(ValueError, match="ControlParams.neck_bend: expected a finite number, got nan"):
+        REST.replace(neck_bend=float("nan"))
+    with pytest.raises(TypeError, match="ControlParams.scale: expected a number"):
+        REST.replace(scale="big")
+    with pytest.raises(TypeError, match="unknown parameter"):
+        REST.replace(pelvis_hieght=0.5)
+    with pytest.raises(TypeError, match="expected ControlParams"):
+        apply_params(SK, {"scale": 1.0})
+    with pytest.raises(ValueError, match="unknown parameter"):
+        ControlParams.from_dict({"bogus": 1.0}, base=REST)
+    with pytest.raises(ValueError, match="missing parameter"):
+        ControlParams.from_dict({"scale": 1.0})
+
+
+def test_missing_joint_is_named():
+    keep = [i for i, n in enumerate(SK.names) if not n.startswith("tail")]
+    remap = {old: new for new, old in enumerate(keep)}
+    sk = type(SK).from_world_positions([SK.names[i] for i in keep],
+                                       [remap.get(SK.parents[i], -1) for i in keep], P_REST[keep])
+    with pytest.raises(ValueError, match=r"missing joint\(s\) \['tail_base', 'tail_tip'\]"):
+        ControlParams.rest(sk)
