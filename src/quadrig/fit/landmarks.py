@@ -1,0 +1,425 @@
+"""Landmark fitting (the paper's eq. 12): control parameters and placement from target joints.
+
+``fit_landmarks`` minimises Σ wⱼ ‖pⱼ(c, T) − pⱼ*‖² over the control parameters c (all
+of them, or those named in ``free``) within their bounds, and over a root placement T
+(translation and yaw about the up axis), since a mesh is rarely centred on the origin
+facing +Z. Targets and results are in the *file's* frame; an `Orientation` says how
+that frame relates to quadrig's canonical one (+Y up, +Z forward), identity by default.
+
+The optimiser (scipy ``least_squares``, trust-region reflective) works in normalised
+variables whose bounds are a box: each length is ``scale · (lo₁ + u · (hi₁ − lo₁))``
+with ``u ∈ [0, 1]`` and the range ``[lo₁, hi₁]`` of `ParamModel.bounds` at scale 1, each
+angle is ``lo + u · (hi − lo)``, and the scale is ``scale₀ · exp(v)``. A length that is
+not free keeps its ``u``, so it follows the scale.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from ..skeleton import PARAM_NAMES, ControlParams, Skeleton, param_model
+from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
+from .errors import JointErrors, joint_errors
+from .orient import Orientation
+
+__all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "ROOT_DOFS", "place_skeleton"]
+
+#: Degrees of freedom of the root placement: translation along canonical x, y, z and yaw about +Y.
+ROOT_DOFS: tuple[str, ...] = ("x", "y", "z", "yaw")
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The outcome of a skeleton fit.
+
+    Attributes
+    ----------
+    params : ControlParams, lengths in mesh units.
+    skeleton : Skeleton in the file's frame (its root carries the placement).
+    skeleton_canonical : Skeleton standing on y = 0 facing +Z (``apply_params`` output).
+    errors : JointErrors of the fitted joints against the targets (file frame, mesh units).
+    total_sum, total_rss : float, Σeⱼ and √(Σeⱼ²) of ``errors``.
+    seconds : float, wall time of the fit.
+    iterations : int, objective evaluations of the optimiser.
+    T_file_skel : (4, 4) float64, maps ``skeleton_canonical`` points into the file frame.
+    yaw : float, radians about canonical +Y. translation : (3,) canonical-frame offset.
+    orientation : Orientation between file and canonical frames.
+    targets : dict name → (3,) file-frame targets that were fitted.
+    """
+
+    params: ControlParams
+    skeleton: Skeleton
+    skeleton_canonical: Skeleton
+    errors: JointErrors
+    total_sum: float
+    total_rss: float
+    seconds: float
+    iterations: int
+    T_file_skel: np.ndarray
+    yaw: float
+    translation: np.ndarray
+    orientation: Orientation
+    targets: dict
+
+    def joints(self) -> dict[str, list[float]]:
+        """Every joint's position in the file frame, name → [x, y, z]."""
+        return self.skeleton.joint_dict()
+
+    def to_json(self) -> dict:
+        return {"params": self.params.to_dict(), "joints": self.joints(), "seconds": self.seconds}
+
+
+def identity_orientation() -> Orientation:
+    return Orientation(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.eye(3), np.zeros(3), 0.0, ())
+
+
+# -- landmark files ---------------------------------------------------------------------
+def landmarks_from_json(doc, label: str = "landmarks") -> dict[str, np.ndarray]:
+    """Parse ``{"landmarks": {name: [x, y, z]}}`` (other top-level keys are ignored).
+
+    Raises
+    ------
+    ValueError naming the entry that is not a finite 3-vector, or an empty set.
+    """
+    if not isinstance(doc, dict):
+        raise ValueError(f"{label}: expected a JSON object, got {type(doc).__name__}")
+    marks = doc.get("landmarks")
+    if not isinstance(marks, dict):
+        raise ValueError(f"{label}: expected a 'landmarks' object of name → [x, y, z]")
+    if not marks:
+        raise ValueError(f"{label}: 'landmarks' is empty, expected at least one joint")
+    out = {}
+    for name, v in marks.items():
+        ok = isinstance(v, (list, tuple)) and len(v) == 3 and all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) for c in v)
+        if not ok or not all(math.isfinite(c) for c in v):
+            raise ValueError(f"{label}: landmark {name!r} must be [x, y, z] of finite numbers, got {v!r}")
+        out[str(name)] = np.array(v, dtype=np.float64)
+    return out
+
+
+def load_landmarks(path) -> dict[str, np.ndarray]:
+    """Read a landmark JSON file (like ``../shared/models/*/*.landmarks.json``), file frame."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ValueError(f"landmarks file {str(p)!r}: cannot read ({e.strerror})") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"landmarks file {str(p)!r}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    return landmarks_from_json(doc, f"landmarks file {str(p)!r}")
+
+
+# -- placement --------------------------------------------------------------------------
+def _yaw_matrix(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _T_file_skel(orientation: Orientation, yaw: float, translation: np.ndarray) -> np.ndarray:
+    R_fc = orientation.R_file_canon
+    T = np.eye(4)
+    T[:3, :3] = R_fc @ _yaw_matrix(yaw)
+    T[:3, 3] = R_fc @ (translation - orientation.t_canon_file)
+    return T
+
+
+def place_skeleton(skeleton: Skeleton, T_file_skel: np.ndarray) -> Skeleton:
+    """``skeleton`` with its root(s) moved by the rigid transform ``T_file_skel`` (4, 4)."""
+    t = skeleton.translations.copy()
+    q = skeleton.rotations.copy()
+    R = T_file_skel[:3, :3]
+    r = Rotation.from_matrix(R)
+    for j, p in enumerate(skeleton.parents):
+        if p < 0:
+            t[j] = R @ t[j] + T_file_skel[:3, 3]
+            q[j] = (r * Rotation.from_quat(q[j])).as_quat()
+    return skeleton.with_locals(translations=t, rotations=q)
+
+
+def _similarity_init(P: np.ndarray, Q: np.ndarray, w: np.ndarray):
+    """Scale, yaw and translation that best map rest points P onto canonical targets Q."""
+    wn = w / w.sum()
+    pc, qc = wn @ P, wn @ Q
+    dp, dq = P - pc, Q - qc
+    sp = float(wn @ (dp * dp).sum(axis=1))
+    sq = float(wn @ (dq * dq).sum(axis=1))
+    scale = math.sqrt(sq / sp) if sp > 0 and sq > 0 else None
+    # Yaw about +Y: with a = z + i·x, Ry(θ) multiplies a by e^{iθ}.
+    a = (dp[:, 2] + 1j * dp[:, 0]) * (scale or 1.0)
+    b = dq[:, 2] + 1j * dq[:, 0]
+    z = complex((wn * np.conj(a) * b).sum())
+    yaw = math.atan2(z.imag, z.real) if abs(z) > 1e-12 * (np.abs(b).max() + 1e-300) ** 2 else 0.0
+    return scale, yaw, qc, pc
+
+
+# -- the fit ----------------------------------------------------------------------------
+class _Cached:
+    """A vector function that remembers its last evaluation (the Jacobian reuses it)."""
+
+    def __init__(self, fun):
+        self.fun = fun
+        self.x = self.f = None
+
+    def __call__(self, x):
+        f = self.fun(x)
+        self.x, self.f = np.array(x, dtype=np.float64), f
+        return f
+
+    def value_at(self, x):
+        if self.x is not None and np.array_equal(self.x, x):
+            return self.f
+        return self(x)
+
+
+class _BroydenJacobian:
+    """Jacobian for ``least_squares``: forward differences once, then Broyden rank-1 updates.
+
+    An exact Jacobian costs one objective evaluation per variable (≈ 17); the update
+    reuses the step the optimiser just took, so a fit costs a few dozen evaluations
+    instead of ~200 (the ≤ 10 ms goal for live dragging). Every ``refresh`` calls the
+    Jacobian is recomputed from differences, so errors in the updates cannot pile up.
+    """
+
+    def __init__(self, fun, refresh: int = 8):
+        self.fun = fun  # a `_Problem`-style callable that remembers its last (x, f)
+        self.refresh = refresh
+        self.J = None
+        self.calls = 0
+
+    def _differences(self, x, f):
+        J = np.empty((len(f), len(x)))
+        for i in range(len(x)):
+            h = 1.49e-8 * max(1.0, abs(x[i]))
+            xp = x.copy()
+            xp[i] += h
+            J[:, i] = (self.fun(xp) - f) / h
+        return J
+
+    def __call__(self, x):
+        x = np.asarray(x, dtype=np.float64)
+        f = self.fun.value_at(x)
+        if self.J is None or self.calls % self.refresh == 0:
+            self.J = self._differences(x, f)
+        else:
+            dx = x - self.x
+            n2 = float(dx @ dx)
+            if n2 > 0:
+                self.J = self.J + np.outer(f - self.f - self.J @ dx, dx) / n2
+        self.calls += 1
+        self.x, self.f = x.copy(), f.copy()
+        return self.J
+
+
+class _Problem:
+    """Normalised variables ↔ (params, placement), and the eq. 12 residuals."""
+
+    def __init__(self, model, init: ControlParams, free, root_free, idx, Q, sw, orient_T, reg):
+        self.model = model
+        self.b1 = model.bounds(1.0)
+        self.init = init
+        self.free = free
+        self.root_free = root_free
+        self.idx = idx
+        self.Q = Q  # canonical-frame targets
+        self.sw = sw  # sqrt weights, (N, 1)
+        self.reg = reg
+        self.s0 = init.scale
+        self.u0 = {n: self._to_u(n, getattr(init, n), init.scale) for n in PARAM_NAMES if n != "scale"}
+        # Vector form of the map u → value, in PARAM_NAMES order (the scale's slot is set apart).
+        self._si = PARAM_NAMES.index("scale")
+        self._lo = np.array([0.0 if n == "scale" else self.b1[n][0] for n in PARAM_NAMES])
+        self._span = np.array([0.0 if n == "scale" else self.b1[n][1] - self.b1[n][0] for n in PARAM_NAMES])
+        self._u = np.array([0.0 if n == "scale" else self.u0[n] for n in PARAM_NAMES])
+        self._is_len = np.array([n in LENGTH_PARAMS for n in PARAM_NAMES])
+        self._fixed_ang = np.array([n in ANGLE_PARAMS and n not in free for n in PARAM_NAMES])
+        self._init_vec = np.array(init.to_vector())
+        self._free_ix = np.array([PARAM_NAMES.index(n) for n in free], dtype=int)
+        self._scale_pos = free.index("scale") if "scale" in free else None
+        self.nfev = 0
+
+    def _to_u(self, name, value, scale):
+        lo, hi = self.b1[name]
+        if name in LENGTH_PARAMS:
+            value = value / scale
+        return (value - lo) / (hi - lo)
+
+    def bounds_box(self):
+        lo, hi = [], []
+        for n in self.free:
+            if n == "scale":
+                a, b = self.b1["scale"]
+                lo.append(math.log(a / self.s0))
+                hi.append(math.log(b / self.s0))
+            else:
+                lo.append(0.0)
+                hi.append(1.0)
+        lo += [-np.inf] * len(self.root_free)
+        hi += [np.inf] * len(self.root_free)
+        return np.array(lo), np.array(hi)
+
+    def x0(self, yaw0, tr0):
+        x = [0.0 if n == "scale" else min(max(self.u0[n], 0.0), 1.0) for n in self.free]
+        root = {"x": tr0[0] / self.s0, "y": tr0[1] / self.s0, "z": tr0[2] / self.s0, "yaw": yaw0}
+        return np.array(x + [root[d] for d in self.root_free])
+
+    def decode(self, x, yaw0, tr0):
+        """Normalised variables → (ControlParams, yaw, canonical translation)."""
+        k = len(self.free)
+        u = self._u.copy()
+        u[self._free_ix] = x[:k]
+        scale = self.s0 * math.exp(x[self._scale_pos]) if self._scale_pos is not None else self.s0
+        # u is kept a hair inside [0, 1] so rounding never leaves the validated range.
+        v = self._lo + np.clip(u, 1e-13, 1.0 - 1e-13) * self._span
+        v[self._is_len] *= scale
+        v[self._fixed_ang] = self._init_vec[self._fixed_ang]
+        v[self._si] = scale
+        params = ControlParams(**dict(zip(PARAM_NAMES, v.tolist())))
+        root = dict(zip(self.root_free, x[k:]))
+        yaw = root.get("yaw", yaw0)
+        tr = np.array([tr0[i] if d not in root else root[d] * self.s0 for i, d in enumerate("xyz")])
+        return params, yaw, tr
+
+    def residuals(self, x, yaw0, tr0):
+        self.nfev += 1
+        params, yaw, tr = self.decode(x, yaw0, tr0)
+        P = self.model.world_positions(params)[self.idx]
+        r = (P @ _yaw_matrix(yaw).T + tr - self.Q) * self.sw
+        r = r.ravel()
+        if self.reg > 0:
+            k = len(self.free)
+            prior = [x[i] if n == "scale" else x[i] - self.u0[n] for i, n in enumerate(self.free)]
+            r = np.concatenate([r, self.reg * self.s0 * np.asarray(prior[:k])])
+        return r
+
+
+def _check_names(names, skeleton: Skeleton, label: str):
+    unknown = [n for n in names if not skeleton.has(n)]
+    if unknown:
+        raise ValueError(f"{label}: unknown joint name(s) {unknown}; the skeleton has {list(skeleton.names)}")
+
+
+def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None, free=None, *,
+                  init: ControlParams | None = None, orientation: Orientation | None = None,
+                  root_free=ROOT_DOFS, regularization: float = 0.0, tol: float = 1e-10,
+                  broyden: bool = True, max_nfev: int | None = None) -> FitResult:
+    """Fit control parameters and root placement to target joint positions (paper eq. 12).
+
+    Parameters
+    ----------
+    skeleton : Skeleton, the rest skeleton (e.g. `reference_skeleton()`), +Y up, +Z forward.
+    targets : dict joint name → (3,) position in the file frame, mesh units.
+    weights : dict joint name → weight ≥ 0 (default 1 for every target).
+    free : iterable of parameter names to optimise (default: all of `PARAM_NAMES`).
+        The others keep their value in ``init`` (lengths keep their ratio to the scale).
+    init : ControlParams to start from (default: the rest values at the scale that best
+        matches the targets' spread).
+    orientation : Orientation from the file frame to the canonical one (default: identity,
+        the file is already +Y up and +Z forward).
+    root_free : subset of `ROOT_DOFS` of the placement to optimise (others stay at the
+        similarity estimate).
+    regularization : float ≥ 0, pulls each free normalised parameter towards ``init``
+        (useful with few targets; 0 reproduces eq. 12 exactly).
+    tol : float, ``least_squares`` ftol/xtol/gtol.
+    max_nfev : int or None, cap on objective evaluations.
+
+    Returns
+    -------
+    FitResult, joints in the file frame.
+
+    Raises
+    ------
+    ValueError for unknown joint or parameter names, non-finite targets, negative weights.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"skeleton: expected Skeleton, got {type(skeleton).__name__}")
+    if not isinstance(targets, dict) or not targets:
+        raise ValueError(f"targets: expected a non-empty dict of joint name → (3,) position, got {targets!r:.80}")
+    model = param_model(skeleton)
+    names = list(targets)
+    _check_names(names, skeleton, "targets")
+    T = np.array([np.asarray(targets[n], dtype=np.float64).reshape(-1) for n in names]) if names else None
+    if T.shape != (len(names), 3):
+        raise ValueError(f"targets: each position must be (3,), got array of shape {T.shape}")
+    if not np.isfinite(T).all():
+        raise ValueError("targets: positions must be finite numbers")
+    w = np.ones(len(names))
+    if weights is not None:
+        if not isinstance(weights, dict):
+            raise TypeError(f"weights: expected a dict name → weight, got {type(weights).__name__}")
+        extra = set(weights) - set(names)
+        if extra:
+            raise ValueError(f"weights: name(s) {sorted(extra)} are not in targets")
+        for i, n in enumerate(names):
+            if n in weights:
+                v = float(weights[n])
+                if not (math.isfinite(v) and v >= 0):
+                    raise ValueError(f"weights: {n!r} must be a finite number ≥ 0, got {weights[n]!r}")
+                w[i] = v
+        if not w.sum() > 0:
+            raise ValueError("weights: at least one target needs a positive weight")
+    free = tuple(PARAM_NAMES) if free is None else tuple(free)
+    bad = [n for n in free if n not in PARAM_NAMES]
+    if bad:
+        raise ValueError(f"free: unknown parameter(s) {bad}; known: {list(PARAM_NAMES)}")
+    free = tuple(n for n in PARAM_NAMES if n in free)
+    root_free = tuple(root_free)
+    bad = [d for d in root_free if d not in ROOT_DOFS]
+    if bad:
+        raise ValueError(f"root_free: unknown placement dof(s) {bad}; expected a subset of {list(ROOT_DOFS)}")
+    if not (isinstance(regularization, (int, float)) and regularization >= 0):
+        raise ValueError(f"regularization: expected a number ≥ 0, got {regularization!r}")
+    orientation = orientation or identity_orientation()
+    if not isinstance(orientation, Orientation):
+        raise TypeError(f"orientation: expected Orientation, got {type(orientation).__name__}")
+
+    idx = np.array([skeleton.index(n) for n in names])
+    Q = orientation.to_canonical(T)
+    P1 = model.world_positions(model.rest_params(1.0))[idx]
+    s_est, yaw0, qc, pc = _similarity_init(P1, Q, w)
+    if init is None:
+        scale = s_est if s_est and len(names) >= 3 else 1.0
+        lo, hi = model.bounds(1.0)["scale"]
+        init = model.rest_params(min(max(scale, lo), hi))
+    elif not isinstance(init, ControlParams):
+        raise TypeError(f"init: expected ControlParams, got {type(init).__name__}")
+    model.validate(init)
+    # Translation that puts the (scaled, yawed) rest centroid on the target centroid.
+    tr0 = qc - _yaw_matrix(yaw0) @ (model.world_positions(init)[idx].T @ (w / w.sum()))
+
+    prob = _Problem(model, init, free, root_free, idx, Q, np.sqrt(w)[:, None], None, float(regularization))
+    lo, hi = prob.bounds_box()
+    x0 = np.clip(prob.x0(yaw0, tr0), lo, hi)
+    if len(x0):
+        fun = _Cached(lambda x: prob.residuals(x, yaw0, tr0))
+        jac = _BroydenJacobian(fun) if broyden else "2-point"
+        sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev)
+        x = sol.x
+    else:
+        x = x0
+    params, yaw, tr = prob.decode(x, yaw0, tr0)
+    return _result(skeleton, params, yaw, tr, orientation, targets, names, prob.nfev, t_start)
+
+
+def _result(skeleton, params, yaw, tr, orientation, targets, names, nfev, t_start) -> FitResult:
+    model = param_model(skeleton)
+    canon = model.apply(params)
+    T = _T_file_skel(orientation, yaw, tr)
+    placed = place_skeleton(canon, T)
+    P = placed.world_positions()
+    actual = {n: P[skeleton.index(n)] for n in names}
+    errs = joint_errors(actual, {n: np.asarray(targets[n], dtype=np.float64) for n in names})
+    return FitResult(params, placed, canon, errs, errs.total_sum, errs.total_rss,
+                     time.perf_counter() - t_start, int(nfev), T, float(yaw), np.asarray(tr, dtype=np.float64),
+                     orientation, {n: np.asarray(targets[n], dtype=np.float64) for n in names})
