@@ -1,0 +1,483 @@
+"""Automatic skin weights by bone heat (Baran & Popović 2007, "Pinocchio"), made robust.
+
+For every bone i the weights w_i solve the heat equilibrium
+
+    (L + M H) w_i = M H p_i
+
+on the welded mesh, where L is the (positive semi-definite) Laplacian of
+robust-laplacian's intrinsic tufted cover (it tolerates non-manifold edges,
+degenerate and duplicated faces), M the lumped vertex area, H_jj = 1 / d_j² with
+d_j the distance from vertex j to its nearest *visible* bone, and p_i(j) = 1 when
+that bone is i. Blender's "Bone Heat Weighting" is the same method; it fails
+("failed to find solution") when one island sees no bone, because it solves the
+whole mesh as one system. Here:
+
+- the mesh is welded by position first, so unwelded UV/normal seams do not split it;
+- each connected component gets its own heat sources: visibility is tested against
+  the component's own triangles only, so an eye inside the head or a fur shell over
+  the body still sees the bones it belongs to;
+- a component in which no vertex sees any bone takes its nearest bones regardless of
+  visibility, so the system is never singular;
+- a vertex left with no weight (unreferenced, degenerate or non-finite) gets its
+  nearest bone, so every vertex ends with 1 to 4 weights that sum to 1.
+
+The equation is scale invariant (H scales as 1/length², M as length²), so tiny or
+huge coordinates behave alike. The components are decoupled, so the block-diagonal
+system is factorised once (sparse LU) and all bones are solved together.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spl
+from scipy.spatial import cKDTree
+
+__all__ = ["BoneHeatSolver", "SkinWeights", "joint_bones", "skin_weights", "MAX_INFLUENCES"]
+
+#: Influences kept per vertex (what glTF's JOINTS_0 / WEIGHTS_0 hold).
+MAX_INFLUENCES = 4
+
+# Components with fewer faces than this skip the occlusion test: a few triangles
+# (an eye, a tooth, a fur card) cannot hide a bone from themselves in any useful way.
+_MIN_FACES_FOR_OCCLUSION = 32
+# Bones tried per vertex, nearest first, when looking for a visible one.
+_VISIBILITY_CANDIDATES = 4
+# Heat weights below this are dropped before keeping the top influences.
+_WEIGHT_FLOOR = 1e-4
+
+
+@dataclass(frozen=True, eq=False)
+class SkinWeights:
+    """Sparse skin weights: at most 4 influences per vertex.
+
+    Attributes
+    ----------
+    indices : (V, 4) int64
+        Influence indices (bones for `skin_weights`, joints after `to_joints`).
+        Unused slots repeat the first index with weight 0.
+    weights : (V, 4) float64
+        Influence weights in [0, 1], sorted largest first; each row sums to 1.
+    num_influences : int
+        Number of columns of the dense matrix (B bones or J joints).
+    fallback_vertices : int
+        Vertices that got their nearest bone because heat gave them nothing
+        (unreferenced vertices, components that see no bone, numerical zeros).
+    components : int
+        Connected components of the welded mesh.
+    blind_components : int
+        Components in which no vertex could see a bone; they used nearest bones.
+    seconds : float
+        Wall time of the computation.
+    """
+
+    indices: np.ndarray
+    weights: np.ndarray
+    num_influences: int
+    fallback_vertices: int = 0
+    components: int = 1
+    blind_components: int = 0
+    seconds: float = 0.0
+
+    @property
+    def num_vertices(self) -> int:
+        return int(self.indices.shape[0])
+
+    def dense(self) -> np.ndarray:
+        """The (V, num_influences) float64 weight matrix; rows sum to 1."""
+        W = np.zeros((self.num_vertices, self.num_influences))
+        rows = np.repeat(np.arange(self.num_vertices), self.indices.shape[1])
+        np.add.at(W, (rows, self.indices.ravel()), self.weights.ravel())
+        return W
+
+    def to_joints(self, joint_index, num_joints: int) -> "SkinWeights":
+        """Re-index bone influences to joints.
+
+        Parameters
+        ----------
+        joint_index : (B,) int array, the joint of each bone (``Skeleton.bone_segments()[0]``).
+        num_joints : int, J, the number of joints (columns of the result).
+        """
+        ji = np.asarray(joint_index, dtype=np.int64)
+        if ji.shape != (self.num_influences,):
+            raise ValueError(f"joint_index: expected shape ({self.num_influences},) (one joint per bone), got {ji.shape}")
+        if ji.size and (ji.min() < 0 or ji.max() >= num_joints):
+            raise ValueError(f"joint_index: expected values in [0, {num_joints - 1}], got [{ji.min()}, {ji.max()}]")
+        return SkinWeights(ji[self.indices], self.weights, int(num_joints), self.fallback_vertices,
+                           self.components, self.blind_components, self.seconds)
+
+
+@dataclass(frozen=True, eq=False)
+class Bones:
+    """Bone segments for skinning.
+
+    Attributes
+    ----------
+    joint_index : (B,) int64, the joint each bone moves with.
+    heads, tails : (B, 3) float64, segment end points, same frame as the mesh.
+    """
+
+    joint_index: np.ndarray
+    heads: np.ndarray
+    tails: np.ndarray
+
+
+def joint_bones(positions, parents, joints=None) -> Bones:
+    """One bone per chosen joint, for rigs whose leaves carry weight (artist rigs).
+
+    A joint with chosen children runs to the mean of their positions; a joint with
+    none (a leaf such as a head or an ear tip) continues its parent's direction
+    for half the parent bone's length, like Blender's bone-tail heuristic.
+
+    Parameters
+    ----------
+    positions : (J, 3) float64, world joint positions (same frame as the mesh).
+    parents : (J,) int, parent index per joint, -1 for roots.
+    joints : (K,) int or bool mask, the joints that get a bone (default all).
+
+    Returns
+    -------
+    Bones with B = K segments.
+    """
+    P = np.asarray(positions, dtype=np.float64)
+    par = np.asarray(parents, dtype=np.int64)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"positions: expected shape (J, 3), got {P.shape}")
+    if par.shape != (len(P),):
+        raise ValueError(f"parents: expected shape ({len(P)},), got {par.shape}")
+    if joints is None:
+        chosen = np.arange(len(P))
+    else:
+        j = np.asarray(joints)
+        chosen = np.flatnonzero(j) if j.dtype == bool else j.astype(np.int64)
+    if chosen.size == 0:
+        raise ValueError("joints: expected at least one joint to make a bone from, got none")
+    span = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) or 1.0
+    is_chosen = np.zeros(len(P), dtype=bool)
+    is_chosen[chosen] = True
+    heads, tails = P[chosen].copy(), P[chosen].copy()
+    for k, j in enumerate(chosen):
+        kids = [c for c in np.flatnonzero(par == j) if is_chosen[c]]
+        if kids:
+            tails[k] = P[kids].mean(axis=0)
+        if not kids or np.linalg.norm(tails[k] - heads[k]) < 1e-9 * span:
+            p = par[j]
+            d = P[j] - P[p] if p >= 0 else np.zeros(3)
+            tails[k] = P[j] + 0.5 * d if np.linalg.norm(d) > 1e-9 * span else P[j]
+    return Bones(chosen.astype(np.int64), heads, tails)
+
+
+# -- geometry helpers ----------------------------------------------------------------------
+def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray):
+    """Distances (N, B) from points to segments, and the (N, B) segment parameters t."""
+    d = tails - heads  # (B, 3)
+    dd = np.einsum("bi,bi->b", d, d)
+    dd = np.where(dd > 0, dd, 1.0)
+    t = np.clip(((X @ d.T) - np.einsum("bi,bi->b", heads, d)) / dd, 0.0, 1.0)  # (N, B)
+    dist2 = np.zeros(t.shape)
+    for k in range(3):  # per coordinate keeps memory at (N, B)
+        diff = X[:, k:k + 1] - (heads[:, k] + t * d[:, k])
+        dist2 += diff * diff
+    return np.sqrt(dist2), t
+
+
+def _weld(V: np.ndarray, F: np.ndarray, tol: float):
+    """Merge vertices closer than ``tol``; returns (welded V, faces, index per input vertex)."""
+    pairs = cKDTree(V).query_pairs(tol, output_type="ndarray") if tol > 0 else np.zeros((0, 2), int)
+    n = len(V)
+    if len(pairs):
+        G = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        _, label = csgraph.connected_components(G, directed=False)
+    else:
+        label = np.arange(n)
+    _, first, index = np.unique(label, return_index=True, return_inverse=True)
+    index = index.reshape(-1)
+    WF = index[F]
+    ok = (WF[:, 0] != WF[:, 1]) & (WF[:, 1] != WF[:, 2]) & (WF[:, 0] != WF[:, 2])
+    return V[first], WF[ok], index
+
+
+def _check_points(name: str, a, width: int) -> np.ndarray:
+    try:
+        x = np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected a ({'N'}, {width}) array of numbers, got {type(a).__name__}") from None
+    if x.ndim != 2 or x.shape[1] != width:
+        raise ValueError(f"{name}: expected shape (N, {width}), got {x.shape}")
+    if not np.isfinite(x).all():
+        raise ValueError(f"{name}: expected finite values, got {int((~np.isfinite(x)).any(axis=1).sum())} row(s) with NaN/Inf")
+    return x
+
+
+class _Progress:
+    """tqdm bar on stderr for long interactive runs; silent otherwise."""
+
+    def __init__(self, enabled, n_vertices: int, total: int) -> None:
+        if enabled is None:
+            enabled = n_vertices >= 100_000 and sys.stderr.isatty()
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc="skin weights", unit="step", file=sys.stderr, leave=False)
+
+    def step(self, label: str) -> None:
+        if self.bar is not None:
+            self.bar.set_postfix_str(label)
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+class BoneHeatSolver:
+    """Precomputes everything that depends on the mesh only; `solve` takes the bones.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float array, any units and frame (bones must share them).
+    faces : (F, 3) int array, triangles into ``vertices``. Non-manifold, duplicated,
+        degenerate or unwelded faces are all accepted.
+    progress : bool or None, show a tqdm bar on stderr (None: only for ≥ 100k
+        vertices on an interactive terminal).
+
+    Examples
+    --------
+    >>> solver = BoneHeatSolver(V, F)
+    >>> w = solver.solve(heads, tails)     # SkinWeights over the B bones
+    """
+
+    def __init__(self, vertices, faces, progress=None) -> None:
+        import robust_laplacian
+
+        t0 = time.perf_counter()
+        V = _check_points("vertices", vertices, 3)
+        try:
+            F = np.asarray(faces)
+        except (TypeError, ValueError):
+            raise TypeError(f"faces: expected an (F, 3) integer array, got {type(faces).__name__}") from None
+        if F.size == 0:
+            F = F.reshape(0, 3).astype(np.int64)
+        if F.ndim != 2 or F.shape[1] != 3:
+            raise ValueError(f"faces: expected shape (F, 3), got {F.shape}")
+        if not np.issubdtype(F.dtype, np.integer):
+            raise TypeError(f"faces: expected integer indices, got dtype {F.dtype}")
+        if len(V) == 0:
+            raise ValueError("vertices: expected at least one vertex, got 0")
+        if F.size and (F.min() < 0 or F.max() >= len(V)):
+            raise ValueError(f"faces: expected indices in [0, {len(V) - 1}], got [{F.min()}, {F.max()}]")
+        self._progress_opt = progress
+        bar = _Progress(progress, len(V), 3)
+        self.vertices = V
+        self.num_input_vertices = len(V)
+        span = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+        self.span = span if span > 0 else 1.0
+
+        Vw, Fw, index = _weld(V, F.astype(np.int64), 1e-7 * self.span)
+        # Compact to vertices that are in a face; the rest are weighted by nearest bone.
+        used = np.zeros(len(Vw), dtype=bool)
+        used[Fw.ravel()] = True
+        compact = -np.ones(len(Vw), dtype=np.int64)
+        compact[used] = np.arange(int(used.sum()))
+        self.index = compact[index]  # (V,) welded vertex of each input vertex, -1 if faceless
+        self.V = Vw[used]
+        self.F = compact[Fw]
+        bar.step("weld")
+
+        n = len(self.V)
+        if n:
+            L, M = robust_laplacian.mesh_laplacian(np.ascontiguousarray(self.V), np.ascontiguousarray(self.F))
+            self.L = L.tocsc()
+            self.mass = np.asarray(M.diagonal(), dtype=np.float64)
+            adj = sp.coo_matrix((np.ones(3 * len(self.F)),
+                                 (self.F.ravel(), np.roll(self.F, 1, axis=1).ravel())), shape=(n, n))
+            self.num_components, self.component = csgraph.connected_components(adj, directed=False)
+        else:
+            self.L, self.mass = sp.csc_matrix((0, 0)), np.zeros(0)
+            self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
+        bar.step("laplacian")
+        self._intersectors = self._build_intersectors()
+        bar.step("ray scenes")
+        bar.close()
+        self.setup_seconds = time.perf_counter() - t0
+
+    def _build_intersectors(self) -> dict:
+        """One ray intersector per component big enough to occlude itself."""
+        import trimesh
+
+        out = {}
+        if not len(self.F):
+            return out
+        face_comp = self.component[self.F[:, 0]]
+        counts = np.bincount(face_comp, minlength=self.num_components)
+        for c in np.flatnonzero(counts >= _MIN_FACES_FOR_OCCLUSION):
+            tri = trimesh.Trimesh(self.V, self.F[face_comp == c], process=False, validate=False)
+            out[int(c)] = tri.ray
+        return out
+
+    # -- visibility --------------------------------------------------------------------
+    def _visible(self, verts: np.ndarray, targets: np.ndarray, comp: int) -> np.ndarray:
+        """True where the segment vertex → target is not blocked by component ``comp``."""
+        ray = self._intersectors.get(comp)
+        if ray is None or len(verts) == 0:
+            return np.ones(len(verts), dtype=bool)
+        d = targets - self.V[verts]
+        dist = np.linalg.norm(d, axis=1)
+        ok = dist > 1e-9 * self.span
+        vis = np.ones(len(verts), dtype=bool)
+        if not ok.any():
+            return vis
+        eps = 1e-5 * self.span
+        dirs = d[ok] / dist[ok, None]
+        origins = self.V[verts[ok]] + eps * dirs  # step off the surface the ray starts on
+        tri, ray_i, loc = ray.intersects_id(origins, dirs, multiple_hits=False, return_locations=True)
+        if len(ray_i):
+            hit_dist = np.linalg.norm(loc - origins[ray_i], axis=1)
+            blocked = hit_dist < dist[ok][ray_i] - 2 * eps
+            sub = np.flatnonzero(ok)
+            vis[sub[ray_i[blocked]]] = False
+        return vis
+
+    def _heat_sources(self, dist: np.ndarray, tpar: np.ndarray, heads, tails):
+        """Nearest visible bone per vertex (-1 if none) and its distance."""
+        n, B = dist.shape
+        K = min(B, _VISIBILITY_CANDIDATES)
+        order = np.argsort(dist, axis=1)[:, :K]
+        nearest = -np.ones(n, dtype=np.int64)
+        d_near = np.zeros(n)
+        for c in range(self.num_components):
+            verts = np.flatnonzero(self.component == c)
+            pending = verts
+            for k in range(K):
+                if not len(pending):
+                    break
+                b = order[pending, k]
+                target = heads[b] + tpar[pending, b][:, None] * (tails[b] - heads[b])
+                vis = self._visible(pending, target, c)
+                nearest[pending[vis]] = b[vis]
+                d_near[pending[vis]] = dist[pending[vis], b[vis]]
+                pending = pending[~vis]
+        return nearest, d_near, order[:, 0]
+
+    # -- solve -------------------------------------------------------------------------
+    def solve(self, bone_heads, bone_tails) -> SkinWeights:
+        """Bone-heat weights for the given bones.
+
+        Parameters
+        ----------
+        bone_heads, bone_tails : (B, 3) float arrays, segment end points in the mesh's
+            frame and units. A zero-length bone is a point.
+
+        Returns
+        -------
+        SkinWeights over the B bones, one row per *input* vertex.
+        """
+        t0 = time.perf_counter()
+        heads = _check_points("bone_heads", bone_heads, 3)
+        tails = _check_points("bone_tails", bone_tails, 3)
+        if heads.shape != tails.shape:
+            raise ValueError(f"bone_tails: expected shape {heads.shape} (same as bone_heads), got {tails.shape}")
+        B = len(heads)
+        if B == 0:
+            raise ValueError("bone_heads: expected at least one bone, got 0")
+        bar = _Progress(self._progress_opt, self.num_input_vertices, 4)
+        n = len(self.V)
+        Wc = np.zeros((n, B))
+        blind = 0
+        if n:
+            dist, tpar = _closest_on_segments(self.V, heads, tails)
+            nearest, d_near, closest = self._heat_sources(dist, tpar, heads, tails)
+            # A component where no vertex sees a bone would make the system singular:
+            # its vertices take their nearest bone regardless of visibility.
+            seen = np.bincount(self.component[nearest >= 0], minlength=self.num_components) > 0
+            blind = int((~seen).sum())
+            if blind:
+                m = ~seen[self.component]
+                nearest[m] = closest[m]
+                d_near[m] = dist[m, closest[m]]
+            bar.step("visibility")
+            src = nearest >= 0
+            d2 = np.maximum(d_near, 1e-4 * self.span) ** 2
+            h = np.where(src, self.mass / d2, 0.0)
+            # Vertices of zero lumped area would leave rows empty; give them a tiny source.
+            h = np.where(src & (h <= 0), 1e-12 * h.max(initial=1.0), h)
+            A = (self.L + sp.diags(h)).tocsc()
+            # Bones as near as the nearest one (ties at a shared joint) share the source,
+            # as in Pinocchio; otherwise a mirror-symmetric setup gets lopsided weights.
+            rows = np.flatnonzero(src)
+            tie = dist[rows] <= (d_near[rows] * (1 + 1e-6) + 1e-9 * self.span)[:, None]
+            tie[np.arange(len(rows)), nearest[rows]] = True
+            share = tie / tie.sum(axis=1, keepdims=True)
+            rhs = np.zeros((n, B))
+            rhs[rows] = share * h[rows, None]
+            lu = spl.splu(A, permc_spec="COLAMD")
+            bar.step("factorise")
+            Wc = lu.solve(rhs)
+            bar.step("solve")
+        out = self._finish(Wc, heads, tails, blind, t0)
+        bar.step("finish")
+        bar.close()
+        return out
+
+    def _finish(self, Wc: np.ndarray, heads, tails, blind: int, t0: float) -> SkinWeights:
+        """Top-4 per input vertex, normalised, with nearest-bone fallback."""
+        B = len(heads)
+        N = self.num_input_vertices
+        K = min(MAX_INFLUENCES, B)
+        idx = np.zeros((N, MAX_INFLUENCES), dtype=np.int64)
+        w = np.zeros((N, MAX_INFLUENCES))
+        has = self.index >= 0
+        fallback = ~has
+        if len(Wc):
+            Wc = np.where(np.isfinite(Wc), np.clip(Wc, 0.0, None), 0.0)
+            Wc[Wc < _WEIGHT_FLOOR * Wc.max(axis=1, keepdims=True)] = 0.0
+            Wc[Wc < _WEIGHT_FLOOR] = 0.0
+            top = np.argpartition(-Wc, K - 1, axis=1)[:, :K] if K < B else np.tile(np.arange(B), (len(Wc), 1))
+            tw = np.take_along_axis(Wc, top, axis=1)
+            order = np.argsort(-tw, axis=1, kind="stable")
+            top = np.take_along_axis(top, order, axis=1)
+            tw = np.take_along_axis(tw, order, axis=1)
+            s = tw.sum(axis=1)
+            good = s > 1e-12
+            tw[good] /= s[good, None]
+            rows = self.index[has]
+            idx[has, :K] = top[rows]
+            w[has, :K] = tw[rows]
+            fallback[has] = ~good[rows]
+        if fallback.any():
+            d, _ = _closest_on_segments(self.vertices[fallback], heads, tails)
+            idx[fallback] = np.argmin(d, axis=1)[:, None]
+            w[fallback] = 0.0
+            w[fallback, 0] = 1.0
+        # Unused slots point at the vertex's main influence, with weight 0.
+        empty = w <= 0
+        idx[empty] = np.broadcast_to(idx[:, :1], idx.shape)[empty]
+        return SkinWeights(idx, w, B, int(fallback.sum()), int(self.num_components), blind,
+                           float(time.perf_counter() - t0 + self.setup_seconds))
+
+
+def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None) -> SkinWeights:
+    """Automatic bone-heat skin weights for any bones on any triangle mesh.
+
+    One-shot wrapper of `BoneHeatSolver` (use the class to weight one mesh for
+    several bone sets).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float array, mesh units, any frame.
+    faces : (F, 3) int array. Non-manifold meshes, islands and unwelded seams are fine.
+    bone_heads, bone_tails : (B, 3) float arrays, bone segments in the same frame.
+    progress : bool or None, tqdm bar on stderr (None: only for long interactive runs).
+
+    Returns
+    -------
+    SkinWeights with (V, 4) ``indices`` into the B bones and (V, 4) ``weights``
+    (rows sum to 1, largest first); ``.dense()`` gives the (V, B) matrix.
+    """
+    return BoneHeatSolver(vertices, faces, progress=progress).solve(bone_heads, bone_tails)

@@ -1,0 +1,208 @@
+"""Bone-heat skin weights: exact behaviour on small meshes, robustness, every real model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from quadrig.io.mesh import load_mesh
+from quadrig.skeleton import reference_skeleton
+from quadrig.skin import BoneHeatSolver, SkinWeights, joint_bones, skin_weights
+
+from conftest import MODELS
+
+
+def _capsule(height=2.0, radius=0.3):
+    """Capsule along z from -height/2 to height/2 (cylinder part), with its two bones."""
+    m = trimesh.creation.capsule(height=height, radius=radius, count=[16, 16])
+    V, F = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, max_edge=0.1)
+    m = trimesh.Trimesh(V, F)  # merges the subdivision's duplicate vertices
+    heads = np.array([[0, 0, -height / 2], [0, 0, 0.0]])
+    tails = np.array([[0, 0, 0.0], [0, 0, height / 2]])
+    return np.asarray(m.vertices), np.asarray(m.faces), heads, tails
+
+
+def _assert_valid(w: SkinWeights, n_vertices: int, n_bones: int) -> None:
+    assert w.indices.shape == (n_vertices, 4) and w.weights.shape == (n_vertices, 4)
+    assert np.isfinite(w.weights).all()
+    assert (w.weights >= 0).all() and (w.weights <= 1 + 1e-12).all()
+    np.testing.assert_allclose(w.weights.sum(axis=1), 1.0, atol=1e-9)
+    count = (w.weights > 0).sum(axis=1)
+    assert count.min() >= 1 and count.max() <= 4
+    assert w.indices.min() >= 0 and w.indices.max() < n_bones
+
+
+def test_capsule_two_bones():
+    V, F, heads, tails = _capsule()
+    w = skin_weights(V, F, heads, tails)
+    _assert_valid(w, len(V), 2)
+    D = w.dense()
+    z = V[:, 2]
+    # Far ends belong to their own bone, the middle is shared about equally.
+    assert D[z < -0.6, 0].min() > 0.9
+    assert D[z > 0.6, 1].min() > 0.9
+    assert D[z < -1.0, 0].min() > 0.97
+    mid = np.abs(z) < 0.05
+    assert np.abs(D[mid, 0] - 0.5).max() < 0.15
+    # Bone 1's weight grows with z along the cylinder (binned means are monotone).
+    bins = np.linspace(-1.0, 1.0, 11)
+    means = [D[(z >= a) & (z < b), 1].mean() for a, b in zip(bins[:-1], bins[1:])]
+    assert np.all(np.diff(means) > -1e-6)
+    # Mirror symmetry of the setup gives mirrored weights.
+    tree = trimesh.points.PointCloud(V).kdtree
+    _, mirror = tree.query(V * [1, 1, -1])
+    np.testing.assert_allclose(D[:, 0], D[mirror, 1], atol=0.05)
+    assert w.fallback_vertices == 0 and w.components == 1 and w.blind_components == 0
+
+
+def test_solver_reuse_matches_one_shot():
+    V, F, heads, tails = _capsule()
+    solver = BoneHeatSolver(V, F)
+    a = solver.solve(heads, tails)
+    b = skin_weights(V, F, heads, tails)
+    np.testing.assert_array_equal(a.indices, b.indices)
+    np.testing.assert_allclose(a.weights, b.weights)
+    # A second bone set on the same solver: one bone takes everything.
+    c = solver.solve(heads[:1], tails[:1])
+    np.testing.assert_array_equal(c.weights[:, 0], 1.0)
+
+
+def test_islands_and_unwelded_get_full_weights():
+    V, F, heads, tails = _capsule()
+    eye = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    eye_inside = np.asarray(eye.vertices) + [0.0, 0.0, 0.5]  # island inside the body (an eye in a socket)
+    far = np.asarray(eye.vertices) * 3 + [5.0, 0.0, 0.0]  # island far from every bone
+    SV, SF, _, _ = _capsule(radius=0.36)  # a fur shell around the body
+    parts = [(V, F), (eye_inside, eye.faces), (far, eye.faces), (SV, SF)]
+    verts, faces, off = [], [], 0
+    for v, f in parts:
+        verts.append(v)
+        faces.append(np.asarray(f) + off)
+        off += len(v)
+    V2, F2 = np.concatenate(verts), np.concatenate(faces)
+    # Unweld everything (every face gets its own three vertices), as in many game files.
+    V3, F3 = V2[F2.ravel()], np.arange(3 * len(F2)).reshape(-1, 3)
+    # And one vertex that is in no face at all.
+    V3 = np.vstack([V3, [[0.0, 3.0, 0.0]]])
+    w = skin_weights(V3, F3, heads, tails)
+    _assert_valid(w, len(V3), 2)
+    assert w.components == 4
+    assert w.fallback_vertices == 1
+    # The shell follows the body: its upper end belongs to the upper bone.
+    D = w.dense()
+    top_shell = (np.arange(len(V3)) < 3 * len(F2)) & (V3[:, 2] > 0.8)
+    assert D[top_shell, 1].min() > 0.9
+
+
+def test_non_manifold_and_degenerate_faces():
+    # Three fins sharing one edge (non-manifold), a duplicated face and a zero-area face.
+    V = np.array([[0, 0, 0], [0, 0, 1], [1, 0, 0.5], [-1, 0, 0.5], [0, 1, 0.5], [0.5, 0, 0.25]], float)
+    F = np.array([[0, 1, 2], [0, 1, 3], [0, 1, 4], [0, 1, 4], [0, 5, 2]])
+    heads = np.array([[0.0, -0.2, 0.0], [0.0, -0.2, 0.5]])
+    tails = np.array([[0.0, -0.2, 0.5], [0.0, -0.2, 1.0]])
+    w = skin_weights(V, F, heads, tails)
+    _assert_valid(w, len(V), 2)
+
+
+def test_single_triangle_single_bone():
+    w = skin_weights([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], [[0, 0, 1]], [[1, 0, 1]])
+    np.testing.assert_array_equal(w.weights[:, 0], 1.0)
+    np.testing.assert_array_equal(w.indices, 0)
+    np.testing.assert_array_equal(w.dense(), np.ones((3, 1)))
+
+
+def test_scale_invariance():
+    V, F, heads, tails = _capsule()
+    a = skin_weights(V, F, heads, tails).dense()
+    b = skin_weights(V * 1e-3, F, heads * 1e-3, tails * 1e-3).dense()
+    c = skin_weights(V * 1e3 + 7.0, F, heads * 1e3 + 7.0, tails * 1e3 + 7.0).dense()
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    np.testing.assert_allclose(a, c, atol=1e-6)
+
+
+def test_to_joints_and_joint_bones():
+    sk = reference_skeleton()
+    b = joint_bones(sk.world_positions(), sk.parents)
+    assert len(b.joint_index) == sk.num_joints
+    lengths = np.linalg.norm(b.tails - b.heads, axis=1)
+    assert (lengths > 0).all()  # leaves extend their parent's direction
+    V, F, heads, tails = _capsule()
+    w = skin_weights(V, F, heads, tails).to_joints([3, 1], 5)
+    assert w.num_influences == 5 and set(np.unique(w.indices)) <= {1, 3}
+    assert w.dense().shape == (len(V), 5)
+
+
+@pytest.mark.parametrize(
+    "args, exc, match",
+    [
+        (([[0, 0]], [[0, 0, 0]], [[0, 0, 0]], [[1, 0, 0]]), ValueError, "vertices: expected shape"),
+        (([[0, 0, np.nan]], [[0, 0, 0]], [[0, 0, 0]], [[1, 0, 0]]), ValueError, "vertices: expected finite"),
+        (([[0, 0, 0]], [[0, 1]], [[0, 0, 0]], [[1, 0, 0]]), ValueError, "faces: expected shape"),
+        (([[0, 0, 0]], [[0.0, 0.0, 0.0]], [[0, 0, 0]], [[1, 0, 0]]), TypeError, "faces: expected integer"),
+        (([[0, 0, 0]], [[0, 0, 5]], [[0, 0, 0]], [[1, 0, 0]]), ValueError, "faces: expected indices"),
+        ((np.zeros((0, 3)), np.zeros((0, 3), int), [[0, 0, 0]], [[1, 0, 0]]), ValueError, "at least one vertex"),
+        (([[0, 0, 0]], [[0, 0, 0]], np.zeros((0, 3)), np.zeros((0, 3))), ValueError, "at least one bone"),
+        (([[0, 0, 0]], [[0, 0, 0]], [[0, 0, 0]], [[1, 0, 0], [2, 0, 0]]), ValueError, "bone_tails: expected shape"),
+        (([[0, 0, 0]], [[0, 0, 0]], "abc", [[1, 0, 0]]), TypeError, "bone_heads"),
+    ],
+)
+def test_input_errors(args, exc, match):
+    with pytest.raises(exc, match=match):
+        skin_weights(*args)
+
+
+def test_helper_input_errors():
+    V, F, heads, tails = _capsule()
+    w = skin_weights(V, F, heads, tails)
+    with pytest.raises(ValueError, match="joint_index: expected shape"):
+        w.to_joints([0], 3)
+    with pytest.raises(ValueError, match="joint_index: expected values"):
+        w.to_joints([0, 7], 3)
+    with pytest.raises(ValueError, match="positions: expected shape"):
+        joint_bones(np.zeros((3, 2)), [-1, 0, 1])
+    with pytest.raises(ValueError, match="parents: expected shape"):
+        joint_bones(np.zeros((3, 3)), [-1, 0])
+    with pytest.raises(ValueError, match="joints: expected at least one"):
+        joint_bones(np.zeros((3, 3)), [-1, 0, 1], joints=np.zeros(3, bool))
+
+
+def _box_bones(V: np.ndarray):
+    """The reference dog skeleton stretched onto the mesh's bounding box.
+
+    The longest horizontal axis is taken as forward, so models that face X work too.
+    These bones are deliberately rough: the test is that weighting never fails.
+    """
+    sk = reference_skeleton()
+    P = sk.world_positions()
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    ext = hi - lo
+    fwd = 0 if ext[0] > ext[2] else 2
+    side = 2 if fwd == 0 else 0
+    rlo, rhi = P.min(axis=0), P.max(axis=0)
+    u = (P - rlo) / np.maximum(rhi - rlo, 1e-9)
+    Q = np.empty_like(P)
+    Q[:, fwd] = lo[fwd] + u[:, 2] * ext[fwd]
+    Q[:, 1] = lo[1] + u[:, 1] * ext[1]
+    Q[:, side] = lo[side] + (0.25 + 0.5 * u[:, 0]) * ext[side]
+    idx, _, _ = sk.bone_segments()
+    kids = [np.flatnonzero(np.array(sk.parents) == j) for j in idx]
+    return Q[idx], np.array([Q[k].mean(axis=0) for k in kids])
+
+
+def _all_models():
+    if not MODELS.is_dir():
+        return []
+    files = []
+    for d in sorted(MODELS.iterdir()):
+        for suffix in ("*.glb", "*.gltf", "*.obj"):
+            files += sorted(d.glob(suffix))
+    return files
+
+
+@pytest.mark.parametrize("path", _all_models(), ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_every_model_gets_full_weights(path, models_dir):
+    mesh = load_mesh(path)
+    heads, tails = _box_bones(mesh.vertices)
+    w = skin_weights(mesh.vertices, mesh.faces, heads, tails)
+    _assert_valid(w, mesh.num_vertices, len(heads))
