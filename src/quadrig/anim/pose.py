@@ -1,0 +1,208 @@
+"""Posing a `Skeleton`: batched forward kinematics and IK-solved legs as local rotations.
+
+glTF clips animate joint rotations (and the root's translation), so IK results,
+which are world joint positions, become local rotations that keep the rest bone
+lengths. A leg joint's world rotation is the rest one carried by the frame that its
+bone direction and its leg plane span (so the twist about the bone follows the leg
+plane rather than drifting), which makes forward kinematics of the rest local
+translations land every leg joint exactly on its IK position.
+
+Shapes: T frames, J joints. ``R_*`` are (…, 3, 3) rotation matrices, ``P_*`` world
+positions, ``t_*`` local translations; quaternions are xyzw (scipy).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ..ik.leg import LegChain, leg_chains, solve_leg
+from ..ik.result import IKResult
+from ..skeleton.skeleton import quat_to_matrix
+
+__all__ = [
+    "Poses", "LegPoser", "forward_kinematics", "local_from_world", "matrices_to_quats", "rest_local_matrices",
+    "poses_world",
+]
+
+
+@dataclass(frozen=True)
+class Poses:
+    """A sequence of skeleton poses as local transforms.
+
+    Attributes
+    ----------
+    translations : (T, J, 3) float64, local translations (the rest ones except the root).
+    rotations : (T, J, 4) float64, local rotations, unit quaternions xyzw.
+    """
+
+    translations: np.ndarray
+    rotations: np.ndarray
+
+    def __post_init__(self) -> None:
+        t, q = np.asarray(self.translations), np.asarray(self.rotations)
+        if t.ndim != 3 or t.shape[2] != 3 or q.shape != t.shape[:2] + (4,):
+            raise ValueError(f"Poses: expected translations (T, J, 3) and rotations (T, J, 4), got {t.shape} and {q.shape}")
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.translations.shape[0])
+
+
+def matrices_to_quats(R: np.ndarray) -> np.ndarray:
+    """(…, 3, 3) rotation matrices → (…, 4) unit quaternions xyzw."""
+    R = np.asarray(R, dtype=np.float64)
+    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(R.shape[:-2] + (4,))
+
+
+def rest_local_matrices(skeleton, num_frames: int) -> np.ndarray:
+    """The rest local rotations broadcast to (T, J, 3, 3) (a writable copy)."""
+    R = quat_to_matrix(skeleton.rotations)
+    return np.broadcast_to(R, (num_frames,) + R.shape).copy()
+
+
+def forward_kinematics(skeleton, R_local: np.ndarray, t_local: np.ndarray | None = None):
+    """World transforms of a batch of poses.
+
+    Parameters
+    ----------
+    skeleton : Skeleton, gives the parents (and the rest translations when
+        ``t_local`` is None).
+    R_local : (T, J, 3, 3) float64, local rotation matrices R_parent_joint.
+    t_local : None, (J, 3) or (T, J, 3) local translations.
+
+    Returns
+    -------
+    R_world : (T, J, 3, 3) float64, R_world_joint.
+    P_world : (T, J, 3) float64, world joint positions.
+    """
+    R_local = np.asarray(R_local, dtype=np.float64)
+    T, J = R_local.shape[:2]
+    if R_local.shape != (T, skeleton.num_joints, 3, 3):
+        raise ValueError(f"R_local: expected (T, {skeleton.num_joints}, 3, 3), got {R_local.shape}")
+    t = skeleton.translations if t_local is None else np.asarray(t_local, dtype=np.float64)
+    if t.ndim == 2:
+        t = np.broadcast_to(t, (T, J, 3))
+    if t.shape != (T, J, 3):
+        raise ValueError(f"t_local: expected ({J}, 3) or ({T}, {J}, 3), got {t.shape}")
+    R_world = np.empty_like(R_local)
+    P_world = np.empty((T, J, 3))
+    for j, p in enumerate(skeleton.parents):
+        if p < 0:
+            R_world[:, j] = R_local[:, j]
+            P_world[:, j] = t[:, j]
+        else:
+            R_world[:, j] = R_world[:, p] @ R_local[:, j]
+            P_world[:, j] = P_world[:, p] + np.einsum("tab,tb->ta", R_world[:, p], t[:, j])
+    return R_world, P_world
+
+
+def local_from_world(skeleton, R_world: np.ndarray) -> np.ndarray:
+    """Local rotations R_parent_joint = R_world_parentᵀ · R_world_joint, (T, J, 3, 3)."""
+    par = np.array(skeleton.parents)
+    R_local = np.array(R_world, dtype=np.float64, copy=True)
+    m = par >= 0
+    R_local[:, m] = np.swapaxes(R_world[:, par[m]], -1, -2) @ R_world[:, m]
+    return R_local
+
+
+def poses_world(skeleton, poses: Poses):
+    """World transforms (R_world (T, J, 3, 3), P_world (T, J, 3)) of ``poses``."""
+    return forward_kinematics(skeleton, quat_to_matrix(poses.rotations), poses.translations)
+
+
+def _frames(d: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Orthonormal frames (…, 3, 3) with columns d, the part of n ⟂ d, and their cross product."""
+    e1 = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    e2 = n - np.sum(n * e1, axis=-1, keepdims=True) * e1
+    e2 /= np.linalg.norm(e2, axis=-1, keepdims=True)
+    return np.stack([e1, e2, np.cross(e1, e2)], axis=-1)
+
+
+def _normals(a: np.ndarray, b: np.ndarray, c: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Unit normals of the planes (a, b, c); ``fallback`` where the three are in line."""
+    n = np.cross(b - a, c - b)
+    nn = np.linalg.norm(n, axis=-1, keepdims=True)
+    scale = np.linalg.norm(b - a, axis=-1, keepdims=True) * np.linalg.norm(c - b, axis=-1, keepdims=True)
+    bad = nn < 1e-9 * np.maximum(scale, 1e-30)
+    return np.where(bad, fallback, n / np.where(bad, 1.0, nn))
+
+
+class LegPoser:
+    """Solves the four legs of one skeleton by IK and writes their world transforms.
+
+    Precomputes, once per skeleton, each leg's `LegChain` and the rest frames that
+    turn leg-plane frames into joint rotations.
+
+    Parameters
+    ----------
+    skeleton : Skeleton with the four legs of `quadrig.ik.LEGS`.
+    """
+
+    def __init__(self, skeleton) -> None:
+        self.skeleton = skeleton
+        self.chains: tuple[LegChain, ...] = leg_chains(skeleton)
+        P0 = skeleton.world_positions()
+        R0 = skeleton.world_rotation_matrices()
+        self._R0 = R0
+        self._legs = []
+        for ch in self.chains:
+            r, u, k, w = ch.joints
+            n_up = _normals(P0[r], P0[u], P0[k], np.array([1.0, 0.0, 0.0]))
+            n_lo = _normals(P0[u], P0[k], P0[w], n_up)
+            M_r = _frames(P0[u] - P0[r], n_up)
+            M_u = _frames(P0[k] - P0[u], n_up)
+            M_k = _frames(P0[w] - P0[k], n_lo)
+            # R_world = M · C, with C the rest rotation in its rest leg frame.
+            C = np.stack([M_r.T @ R0[r], M_u.T @ R0[u], M_k.T @ R0[k]])
+            par = skeleton.parents[r]
+            extra = [int(j) for j in skeleton.descendants(w) if j != w]
+            self._legs.append((ch, par, n_up, n_lo, C, extra))
+
+    def pose(self, R_world: np.ndarray, P_world: np.ndarray, paw_targets: np.ndarray, *,
+             paw_rotation: np.ndarray | None = None, phi: np.ndarray | None = None) -> list[IKResult]:
+        """Solve every leg for its paw target and update the legs' world transforms in place.
+
+        Parameters
+        ----------
+        R_world, P_world : (T, J, 3, 3) and (T, J, 3), world transforms of a posed
+            body (legs at rest relative to their roots are fine; only the leg roots'
+            positions and parents' rotations are read). Leg joints are overwritten.
+        paw_targets : (T, 4, 3) world paw targets, legs in the order LH, LF, RH, RF.
+        paw_rotation : None or (T, 4, 3, 3), world rotation applied to each paw's rest
+            world orientation (its heading and ground tilt); it also turns the side
+            of the paw the ankle sits on. None: the leg root's parent's turn.
+        phi : None or (T, 4) radians, wanted ankle angles; None keeps each leg's rest φ.
+
+        Returns
+        -------
+        list of 4 `IKResult` (batched over T), legs in the order LH, LF, RH, RF.
+        """
+        T = R_world.shape[0]
+        if paw_targets.shape != (T, 4, 3):
+            raise ValueError(f"paw_targets: expected ({T}, 4, 3), got {paw_targets.shape}")
+        results = []
+        for i, (ch, par, n_up, n_lo, C, extra) in enumerate(self._legs):
+            r, u, k, w = ch.joints
+            turn = R_world[:, par] @ self._R0[par].T  # the body's turn since rest
+            H = turn if paw_rotation is None else paw_rotation[:, i]
+            res = solve_leg(ch, P_world[:, r], paw_targets[:, i], heading=H,
+                            phi=None if phi is None else phi[:, i], pole=P_world[:, r] + turn @ ch.bend)
+            pr, pu, pk, pw = (res.positions[:, m] for m in range(4))
+            fb_up = turn @ n_up
+            nu = _normals(pr, pu, pk, fb_up)
+            nl = _normals(pu, pk, pw, nu)
+            R_world[:, r] = _frames(pu - pr, nu) @ C[0]
+            R_world[:, u] = _frames(pk - pu, nu) @ C[1]
+            R_world[:, k] = _frames(pw - pk, nl) @ C[2]
+            R_world[:, w] = H @ self._R0[w]
+            P_world[:, u], P_world[:, k], P_world[:, w] = pu, pk, pw
+            for j in extra:  # toes etc.: rigid below the paw
+                p = self.skeleton.parents[j]
+                R_loc = self._R0[p].T @ self._R0[j]
+                R_world[:, j] = R_world[:, p] @ R_loc
+                P_world[:, j] = P_world[:, p] + np.einsum("tab,b->ta", R_world[:, p], self.skeleton.translations[j])
+            results.append(res)
+        return results
