@@ -311,7 +311,7 @@ def _check_names(names, skeleton: Skeleton, label: str):
 
 def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None, free=None, *,
                   init: ControlParams | None = None, orientation: Orientation | None = None,
-                  root_free=ROOT_DOFS, regularization: float = 0.0, tol: float = 1e-10,
+                  root_free=ROOT_DOFS, root_fixed: dict | None = None, regularization: float = 0.0, tol: float = 1e-10,
                   broyden: bool = True, max_nfev: int | None = None) -> FitResult:
     """Fit control parameters and root placement to target joint positions (paper eq. 12).
 
@@ -327,7 +327,10 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
     orientation : Orientation from the file frame to the canonical one (default: identity,
         the file is already +Y up and +Z forward).
     root_free : subset of `ROOT_DOFS` of the placement to optimise (others stay at the
-        similarity estimate).
+        similarity estimate, or at ``root_fixed``).
+    root_fixed : dict dof → value fixing placement dofs not in ``root_free``: "x", "y", "z"
+        in canonical mesh units, "yaw" in radians (e.g. ``{"y": 0.0}`` keeps the paws on
+        the detected floor).
     regularization : float ≥ 0, pulls each free normalised parameter towards ``init``
         (useful with few targets; 0 reproduces eq. 12 exactly).
     tol : float, ``least_squares`` ftol/xtol/gtol.
@@ -397,6 +400,13 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
     model.validate(init)
     # Translation that puts the (scaled, yawed) rest centroid on the target centroid.
     tr0 = qc - _yaw_matrix(yaw0) @ (model.world_positions(init)[idx].T @ (w / w.sum()))
+    for dof, value in (root_fixed or {}).items():
+        if dof not in ROOT_DOFS or dof in root_free:
+            raise ValueError(f"root_fixed: {dof!r} must be one of {list(ROOT_DOFS)} and not in root_free {list(root_free)}")
+        if dof == "yaw":
+            yaw0 = float(value)
+        else:
+            tr0[ROOT_DOFS.index(dof)] = float(value)
 
     prob = _Problem(model, init, free, root_free, idx, Q, np.sqrt(w)[:, None], None, float(regularization))
     lo, hi = prob.bounds_box()

@@ -21,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Mesh", "MeshPart", "WeldedMesh", "load_mesh", "mesh_from_arrays", "parse_axis", "MESH_SUFFIXES"]
+__all__ = ["Mesh", "MeshPart", "WeldedMesh", "load_mesh", "mesh_from_arrays", "parse_axis", "winding_number",
+           "MESH_SUFFIXES"]
 
 #: File suffixes `load_mesh` reads.
 MESH_SUFFIXES: tuple[str, ...] = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
@@ -132,6 +133,25 @@ class Mesh:
             self._cache["welded"] = w
         return w
 
+    def winding_number(self, points) -> np.ndarray:
+        """Generalized winding number of the welded surface at ``points`` (N, 3), file frame.
+
+        About 1 inside and 0 outside; robust to holes, cracks and several parts, so it
+        works where ``trimesh.contains`` needs a watertight mesh (Jacobson et al. 2013).
+        """
+        return winding_number(self.welded().vertices, self.welded().faces, points)
+
+    def contains(self, points) -> np.ndarray:
+        """(N,) bool: is each point inside the surface?
+
+        Watertight meshes use ray parity (trimesh, embree when available); others the
+        generalized winding number (> 0.5), which tolerates holes and several parts.
+        """
+        t = self.trimesh()
+        if t.is_watertight:
+            return np.asarray(t.contains(np.asarray(points, dtype=np.float64).reshape(-1, 3)), dtype=bool)
+        return self.winding_number(points) > 0.5
+
     def trimesh(self):
         """The welded copy as a ``trimesh.Trimesh`` (cached; do not modify it)."""
         t = self._cache.get("trimesh")
@@ -142,6 +162,30 @@ class Mesh:
             t = trimesh.Trimesh(w.vertices, w.faces, process=False, validate=False)
             self._cache["trimesh"] = t
         return t
+
+
+def winding_number(vertices: np.ndarray, faces: np.ndarray, points) -> np.ndarray:
+    """Generalized winding number (N,) of the triangles at each query point.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64. faces : (F, 3) int64. points : (N, 3) or (3,) array-like.
+
+    Each triangle contributes its signed solid angle (Van Oosterom & Strackee 1983)
+    over 4π; the sum is 1 inside a closed, outward-oriented surface and 0 outside.
+    """
+    Q = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    T = vertices[faces]  # (F, 3, 3)
+    out = np.empty(len(Q))
+    step = max(1, 2_000_000 // max(len(T), 1))
+    for s in range(0, len(Q), step):
+        q = Q[s:s + step, None, None, :]
+        a, b, c = (T[None, :, k, :] - q[:, :, 0, :] for k in range(3))
+        la, lb, lc = (np.sqrt((x * x).sum(axis=-1)) for x in (a, b, c))
+        det = (a * np.cross(b, c)).sum(axis=-1)
+        den = la * lb * lc + (a * b).sum(axis=-1) * lc + (b * c).sum(axis=-1) * la + (c * a).sum(axis=-1) * lb
+        out[s:s + step] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
+    return out
 
 
 def _check_arrays(vertices: np.ndarray, faces: np.ndarray, label: str) -> None:

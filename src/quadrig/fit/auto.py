@@ -1,0 +1,404 @@
+"""Automatic fitting: estimate target joints from the mesh alone, then solve eq. 12.
+
+Everything happens in quadrig's canonical frame (+Y up, +Z forward, floor y = 0),
+reached through `detect_orientation`, and results are mapped back to the file frame.
+
+1. **Legs, from the floor up.** The lowest slab of the surface holds the paws; it is
+   split into front and hind at its largest gap along the body and into left and
+   right at the midline. From each paw a column of horizontal cross-sections is
+   followed upwards (each centred on the previous one) until the slab meets the
+   midline: that is the belly, the top of the free leg. The column's centres give
+   the paw, wrist/hock and elbow/knee at fixed fractions of the leg height, so the
+   joints sit centred in the limb.
+2. **Torso.** Over each leg pair the back's top and the belly bound the body; the
+   pelvis, withers, hips and shoulders are placed at fractions of that depth.
+3. **Head, neck and tail**, from geodesic distances on the surface graph (parts
+   are linked at their closest vertices). The nose is the front vertex farthest
+   from the torso, the tail tip the rear one; rings of equal geodesic distance from
+   each tip have centroids that trace the head–neck and tail centrelines (a curve
+   skeleton, which follows a raised neck or a curled tail where slicing would not).
+4. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor. A
+   semantic joint that ends outside the mesh gets its target replaced by the nearest
+   centreline point, with more weight, and the fit is repeated (at most twice).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from ..io.mesh import Mesh
+from ..skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
+from .landmarks import FitResult, fit_landmarks
+from .orient import Orientation, detect_orientation
+
+__all__ = ["fit_auto", "estimate_targets", "AutoTargets"]
+
+# Where joints sit. Torso joints: (fraction of the body depth between the belly (0)
+# and the back (1), forward offset from the leg pair's top as a fraction of the body
+# length). Leg joints: (fraction of the leg root's height, forward offset from the
+# leg column's centre, fraction of body length). These are the medians measured on
+# the twelve artist rigs of ../shared/models (Quaternius, Fox); the reference dog's
+# own leg ratios are close (knee 0.64, hock 0.26, elbow 0.64, wrist 0.2).
+_TORSO = {"pelvis": (0.56, 0.06), "hip": (0.29, 0.047), "withers": (0.42, -0.03),
+          "shoulder": (0.21, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.74, 0.0)}
+_LEG = {"knee": (0.76, 0.10), "hock": (0.46, -0.02), "elbow": (0.5, 0.0), "wrist": (0.18, 0.0),
+        "front_paw": (0.0, -0.029), "hind_paw": (0.0, -0.017)}
+#: Height of the paw joints above the floor, fraction of the mesh height: inside the
+#: paw rather than on its sole.
+_PAW_LIFT = 0.03
+_WEIGHTS = {
+    "pelvis": 1.0, "withers": 1.0, "head": 1.0, "neck_base": 0.5, "nose": 0.5,
+    "tail_base": 0.5, "tail_tip": 0.3,
+    "shoulder": 1.0, "elbow": 0.5, "wrist": 0.5, "front_paw": 1.0,
+    "hip": 1.0, "knee": 0.5, "hock": 0.5, "hind_paw": 1.0,
+}
+_LEGS = (  # name suffix, front?, left?
+    ("front", True, True), ("front", True, False), ("hind", False, True), ("hind", False, False),
+)
+
+
+@dataclass(frozen=True)
+class AutoTargets:
+    """Targets estimated from the mesh, in the canonical frame (+Y up, +Z forward, floor 0).
+
+    Attributes
+    ----------
+    targets : dict semantic name → (3,) float64, mesh units.
+    weights : dict semantic name → float.
+    leg_tops : dict leg ("front_l", …) → float, belly height above each paw.
+    body_length : float, extent along the forward axis (mesh units).
+    height : float, extent along the up axis.
+    head_line, tail_line : (K, 3) float64 centrelines from the nose / tail tip inwards.
+    body : dict of the torso measurements: "belly_hind", "back_hind", "z_hind",
+        "belly_front", "back_front", "z_front" (canonical heights and z, mesh units).
+    """
+
+    targets: dict
+    weights: dict
+    leg_tops: dict
+    body_length: float
+    height: float
+    head_line: np.ndarray
+    tail_line: np.ndarray
+    body: dict
+
+
+# -- surface sampling with provenance ----------------------------------------------------
+def _sample(V: np.ndarray, F: np.ndarray, n: int, seed: int = 0):
+    T = V[F]
+    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    if not area.sum() > 0:
+        raise ValueError("mesh: every triangle has zero area; cannot fit a skeleton to it")
+    rng = np.random.default_rng(seed)
+    fi = rng.choice(len(F), n, p=area / area.sum())
+    u = rng.random((n, 2))
+    flip = u.sum(axis=1) > 1
+    u[flip] = 1 - u[flip]
+    bary = np.column_stack([1 - u.sum(axis=1), u])
+    P = np.einsum("nk,nkd->nd", bary, T[fi])
+    return P, fi, bary
+
+
+# -- legs -------------------------------------------------------------------------------
+def _split_gap(z: np.ndarray, L: float) -> float:
+    """Front/hind split: the middle of the largest gap between paw contacts along z."""
+    zs = np.sort(z)
+    gaps = np.diff(zs)
+    # Ignore gaps at the far ends (a toe that reaches out alone).
+    k = int(np.argmax(gaps))
+    if gaps[k] < 0.03 * L:
+        return float(np.median(zs))
+    return float((zs[k] + zs[k + 1]) / 2)
+
+
+def _trace_leg(S, H, W, paw_xz, r0, front, left, z_split):
+    """Follow one leg up from its paw; returns (K, 4) rows (y, x, z, radius) and the top height."""
+    side = S[:, 0] > 0 if left else S[:, 0] < 0
+    half = S[:, 2] > z_split if front else S[:, 2] <= z_split
+    Q = S[side & half]
+    mid = np.abs(S[:, 0]) < 0.08 * W
+    c = np.array(paw_xz, dtype=np.float64)
+    r = max(r0, 0.02 * H)
+    dy = 0.02 * H
+    rows = []
+    top = None
+    y = 0.02 * H
+    while y < 0.95 * H:
+        slab = Q[np.abs(Q[:, 1] - y) < dy]
+        near = slab[np.hypot(slab[:, 0] - c[0], slab[:, 2] - c[1]) < 2.0 * r]
+        if len(near) < 3:
+            y += dy
+            continue
+        # The belly: surface near the midline, over this leg, at this height.
+        m = mid & (np.abs(S[:, 1] - y) < dy) & (np.abs(S[:, 2] - c[1]) < 2.0 * r)
+        if rows and m.sum() >= 3:
+            top = y
+            break
+        c = np.array([0.5 * (near[:, 0].min() + near[:, 0].max()), 0.5 * (near[:, 2].min() + near[:, 2].max())])
+        rad = 0.5 * max(np.ptp(near[:, 0]), np.ptp(near[:, 2]))
+        if len(rows) >= 3:
+            r = min(max(r, 0.5 * rad), 1.5 * np.median([q[3] for q in rows]))
+        else:
+            r = max(r, 0.5 * rad)
+        rows.append((y, c[0], c[1], rad))
+        y += dy
+    if top is None:
+        top = rows[-1][0] if rows else 0.5 * H
+    if not rows:
+        rows.append((0.0, paw_xz[0], paw_xz[1], r0))
+    return np.array(rows), float(top)
+
+
+def _at_height(rows: np.ndarray, y: float) -> np.ndarray:
+    """Leg column centre (x, z) at height y (clamped to the traced range)."""
+    return np.array([np.interp(y, rows[:, 0], rows[:, 1]), np.interp(y, rows[:, 0], rows[:, 2])])
+
+
+# -- surface graph ------------------------------------------------------------------------
+def _graph(V: np.ndarray, F: np.ndarray):
+    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    e = np.unique(np.sort(e, axis=1), axis=0)
+    w = np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1)
+    n = len(V)
+    G = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    ncomp, lab = connected_components(G, directed=False)
+    if ncomp > 1:
+        # Link every part to the rest at its closest vertex pair (multi-part meshes:
+        # eyes, horns, a separate tail).
+        extra_i, extra_j, extra_w = [], [], []
+        sizes = np.bincount(lab)
+        main = int(np.argmax(sizes))
+        rest_mask = lab == main
+        for c in range(ncomp):
+            if c == main:
+                continue
+            mine = np.flatnonzero(lab == c)
+            others = np.flatnonzero(rest_mask)
+            tree = cKDTree(V[others])
+            d, k = tree.query(V[mine])
+            a = int(np.argmin(d))
+            extra_i.append(mine[a])
+            extra_j.append(others[k[a]])
+            extra_w.append(max(float(d[a]), 1e-12))
+            rest_mask = rest_mask | (lab == c)
+        G = G + coo_matrix((extra_w, (extra_i, extra_j)), shape=(n, n)).tocsr()
+    return G
+
+
+def _centreline(d_samples: np.ndarray, S: np.ndarray, step: float, stop: float):
+    """Centroids and radii of rings of equal geodesic distance, from 0 outwards to ``stop``."""
+    pts, rad = [], []
+    lv = 0.5 * step
+    while lv < stop:
+        ring = S[np.abs(d_samples - lv) < 0.5 * step]
+        if len(ring) >= 4:
+            c = ring.mean(axis=0)
+            pts.append(c)
+            rad.append(float(np.sqrt(((ring - c) ** 2).sum(axis=1).mean())))
+        lv += step
+    return np.array(pts).reshape(-1, 3), np.array(rad)
+
+
+def _nearest_on(line: np.ndarray, p: np.ndarray) -> np.ndarray:
+    if len(line) == 0:
+        return p
+    return line[int(np.argmin(np.linalg.norm(line - p, axis=1)))]
+
+
+# -- estimation -------------------------------------------------------------------------
+def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) -> AutoTargets:
+    """Estimate semantic joint targets from the geometry (see the module docstring).
+
+    Parameters
+    ----------
+    mesh : Mesh, file frame. orientation : Orientation of that mesh.
+    samples : int, surface samples used for slicing.
+
+    Returns
+    -------
+    AutoTargets in the canonical frame.
+
+    Raises
+    ------
+    ValueError when no paws are found on the floor.
+    """
+    w = mesh.welded()
+    V = orientation.to_canonical(w.vertices)
+    F = w.faces
+    S, fi, bary = _sample(V, F, samples)
+    H = float(S[:, 1].max())
+    L = float(np.ptp(S[:, 2]))
+    W = float(np.ptp(S[:, 0]))
+    if not (H > 0 and L > 0 and W > 0):
+        raise ValueError(f"mesh {mesh.path!r}: flat along an axis (extents {W:g}, {H:g}, {L:g}); expected a 3D body")
+
+    # 1. Legs.
+    slab = S[S[:, 1] < 0.05 * H]
+    if len(slab) < 8:
+        raise ValueError(f"mesh {mesh.path!r}: found no paws on the floor (is the up axis right? try --up)")
+    z_split = _split_gap(slab[:, 2], L)
+    legs = {}
+    for part, front, left in _LEGS:
+        key = f"{part}_{'l' if left else 'r'}"
+        sel = ((slab[:, 0] > 0) if left else (slab[:, 0] < 0)) & ((slab[:, 2] > z_split) if front else (slab[:, 2] <= z_split))
+        pts = slab[sel]
+        if len(pts) < 3:  # one paw missing or on the midline: mirror the other side
+            mirror = slab[((slab[:, 0] < 0) if left else (slab[:, 0] > 0)) & ((slab[:, 2] > z_split) if front else (slab[:, 2] <= z_split))]
+            if len(mirror) < 3:
+                raise ValueError(f"mesh {mesh.path!r}: found no {part} paws on the floor")
+            pts = mirror * np.array([-1.0, 1.0, 1.0])
+        paw = np.array([np.median(pts[:, 0]), np.median(pts[:, 2])])
+        r0 = float(np.sqrt(((pts[:, [0, 2]] - paw) ** 2).sum(axis=1).mean()))
+        legs[key] = (paw,) + _trace_leg(S, H, W, paw, r0, front, left, z_split)
+
+    def pair_top(part):
+        return float(np.mean([legs[f"{part}_{s}"][2] for s in "lr"]))
+
+    B_h, B_f = pair_top("hind"), pair_top("front")
+    z_h = float(np.mean([_at_height(legs[f"hind_{s}"][1], B_h)[1] for s in "lr"]))
+    z_f = float(np.mean([_at_height(legs[f"front_{s}"][1], B_f)[1] for s in "lr"]))
+
+    def back_top(z0):
+        band = S[(np.abs(S[:, 2] - z0) < 0.04 * L) & (np.abs(S[:, 0]) < 0.2 * W)]
+        return float(np.percentile(band[:, 1], 98)) if len(band) else H
+
+    T_h, T_f = back_top(z_h), back_top(z_f)
+    t = {}
+    def torso(name, front):
+        B, T, z = (B_f, T_f, z_f) if front else (B_h, T_h, z_h)
+        fy, fz = _TORSO[name]
+        return B + fy * (T - B), z + fz * L
+
+    for name, front in (("pelvis", False), ("withers", True), ("neck_base", True), ("tail_base", False)):
+        y, z = torso(name, front)
+        t[name] = np.array([0.0, y, z])
+    for part, front, left in _LEGS:
+        s = "l" if left else "r"
+        paw, rows, top = legs[f"{part}_{s}"]
+        names = ("shoulder", "elbow", "wrist", "front_paw") if front else ("hip", "knee", "hock", "hind_paw")
+        root_y, root_z = torso(names[0], front)
+        xz_top = _at_height(rows, top)
+        t[f"{names[0]}_{s}"] = np.array([xz_top[0], root_y, root_z])
+        for name in names[1:3]:
+            f, fz = _LEG[name]
+            xz = _at_height(rows, f * root_y)
+            t[f"{name}_{s}"] = np.array([xz[0], f * root_y, xz[1] + fz * L])
+        t[f"{names[3]}_{s}"] = np.array([paw[0], _PAW_LIFT * H, paw[1] + _LEG[names[3]][1] * L])
+
+    # 3. Head, neck and tail along geodesic centrelines.
+    G = _graph(V, F)
+    centre = np.array([0.0, 0.5 * (B_h + T_h + B_f + T_f) / 2, 0.5 * (z_h + z_f)])
+    in_leg = np.zeros(len(V), dtype=bool)
+    for part, front, left in _LEGS:
+        _, rows, top = legs[f"{part}_{'l' if left else 'r'}"]
+        xz = np.column_stack([np.interp(V[:, 1], rows[:, 0], rows[:, 1]), np.interp(V[:, 1], rows[:, 0], rows[:, 2])])
+        rad = np.interp(V[:, 1], rows[:, 0], rows[:, 3])
+        in_leg |= (V[:, 1] < top) & (np.hypot(V[:, 0] - xz[:, 0], V[:, 2] - xz[:, 1]) < 1.5 * rad + 0.01 * H)
+    vc = int(np.argmin(np.linalg.norm(V - centre, axis=1)))
+    d_c = dijkstra(G, indices=vc)
+    d_c[~np.isfinite(d_c)] = -1.0
+
+    def tip(mask):
+        cand = np.flatnonzero(mask & ~in_leg & (d_c >= 0))
+        if len(cand) == 0:
+            cand = np.flatnonzero(mask & (d_c >= 0))
+        return int(cand[np.argmax(d_c[cand])]) if len(cand) else vc
+
+    # The nose is the most forward point above the front legs (the geodesically
+    # farthest one could be an ear, a horn or an antler tip).
+    front = np.flatnonzero((V[:, 2] > z_f) & (V[:, 1] > B_f) & ~in_leg)
+    nose_v = int(front[np.argmax(V[front, 2])]) if len(front) else tip((V[:, 2] > z_f) & (V[:, 1] > 0.5 * B_f))
+    tail_v = tip((V[:, 2] < z_h) & (V[:, 1] > 0.3 * B_h))
+    step = 0.025 * L
+
+    def line_from(v0):
+        d = dijkstra(G, indices=v0)
+        d[~np.isfinite(d)] = np.inf
+        ds = (bary * d[F[fi]]).sum(axis=1)
+        return _centreline(ds, S, step, float(d_c[v0]) + step if d_c[v0] > 0 else L)
+
+    head_line, head_rad = line_from(nose_v)
+    tail_line, tail_rad = line_from(tail_v)
+
+    # Head: the narrowest ring (the neck) behind the widest one (the skull), in the
+    # first part of the line; nose: the first ring.
+    t["nose"] = head_line[0] if len(head_line) else V[nose_v]
+    if len(head_line) >= 4:
+        k = len(head_line)
+        first = max(2, int(0.6 * k))
+        peak = int(np.argmax(head_rad[:first]))
+        after = head_rad[peak:first]
+        neck = peak + (int(np.argmin(after)) if len(after) else 0)
+        t["head"] = head_line[min(neck, k - 1)] * np.array([0.0, 1.0, 1.0])
+    else:
+        t["head"] = 0.5 * (t["nose"] + t["withers"])
+    t["tail_tip"] = tail_line[0] if len(tail_line) else V[tail_v]
+
+    weights = {}
+    for n in t:
+        base = n.rsplit("_", 1)[0] if n.endswith(("_l", "_r")) else n
+        weights[n] = _WEIGHTS[base]
+    tops = {k: v[2] for k, v in legs.items()}
+    body = {"belly_hind": B_h, "back_hind": T_h, "z_hind": z_h, "belly_front": B_f, "back_front": T_f, "z_front": z_f}
+    return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body)
+
+
+def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None, *,
+             samples: int = 8000, regularization: float = 0.02) -> FitResult:
+    """Fit the skeleton to ``mesh`` with no landmarks.
+
+    Parameters
+    ----------
+    mesh : Mesh (``load_mesh``), any orientation, watertight or not, one or several parts.
+    skeleton : rest Skeleton (default `reference_skeleton()`).
+    up, forward : optional axis overrides (``"+y"``, ``"-x"``, …).
+    samples : int, surface samples used by the estimation.
+    regularization : float, pull of the parameters towards the rest proportions.
+
+    Returns
+    -------
+    FitResult in the file frame; ``targets`` holds the estimated targets (file frame).
+
+    Raises
+    ------
+    TypeError for a non-Mesh; ValueError when the geometry has no recognisable legs.
+    """
+    t_start = time.perf_counter()
+    if not isinstance(mesh, Mesh):
+        raise TypeError(f"mesh: expected a quadrig Mesh (load_mesh), got {type(mesh).__name__}")
+    skeleton = skeleton or reference_skeleton()
+    orient = detect_orientation(mesh, up, forward)
+    est = estimate_targets(mesh, orient, samples)
+    targets = {n: orient.to_file(p) for n, p in est.targets.items()}
+    weights = dict(est.weights)
+    kw = dict(orientation=orient, root_free=("x", "z", "yaw"), root_fixed={"y": _PAW_LIFT * est.height},
+              regularization=regularization, tol=1e-8)
+    fit = fit_landmarks(skeleton, targets, weights, **kw)
+    lines = np.concatenate([est.head_line, est.tail_line]).reshape(-1, 3)
+    for _ in range(2):
+        names = [n for n in SEMANTIC_JOINTS if skeleton.has(n)]
+        P = np.array([fit.skeleton.position(n) for n in names])
+        inside = mesh.contains(P)
+        if inside.all():
+            break
+        for n, ok in zip(names, inside):
+            if ok or n not in targets:
+                continue
+            p_c = orient.to_canonical(fit.skeleton.position(n))
+            # Pull the target towards the inside: its own estimate, re-centred on the
+            # nearest centreline point for head/neck/tail joints.
+            q = est.targets[n]
+            if n in ("nose", "head", "neck_base", "tail_base", "tail_tip") and len(lines):
+                q = _nearest_on(lines, p_c)
+            targets[n] = orient.to_file(q)
+            weights[n] = weights[n] * 4.0
+        fit = fit_landmarks(skeleton, targets, weights, init=fit.params, **kw)
+    return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
