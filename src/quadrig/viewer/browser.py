@@ -1,0 +1,180 @@
+"""Drive the viewer page in headless Chromium (Playwright): tests, benchmarks, screenshots.
+
+Uses the system's Chromium (Debian's ``/usr/bin/chromium`` by default, or
+``$QUADRIG_CHROMIUM``); Playwright never downloads a browser here. A probe script,
+installed before the page loads, timestamps in the page itself every key press
+and every batch of scene updates the viewer's websocket worker hands to the page,
+and the animation frame after it. So latencies are measured where the user sees
+them, not in Python.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CHROMIUM_ARGS", "chromium_path", "open_page", "PageDriver", "UpdateTiming"]
+
+#: Flags for headless Chromium without a GPU, sandbox or network side traffic.
+CHROMIUM_ARGS: tuple[str, ...] = (
+    "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
+)
+
+# Installed with `add_init_script`: wraps `Worker` so that every "message_batch" the
+# viser websocket worker posts to the page is timestamped on arrival, with the
+# names of the scene nodes it updates and the time of the next animation frame.
+_PROBE_JS = r"""
+(() => {
+  const rec = { keys: [], batches: [] };
+  window.__quadrigProbe = rec;
+  window.addEventListener("keydown", () => rec.keys.push(performance.now()), true);
+  const NativeWorker = window.Worker;
+  function ProbedWorker(url, opts) {
+    const w = new NativeWorker(url, opts);
+    w.addEventListener("message", (e) => {
+      const d = e.data;
+      if (!d || d.type !== "message_batch") return;
+      const names = [];
+      for (const m of d.messages) if (m.name) names.push(m.name);
+      const entry = { t: performance.now(), names: names, frame: null };
+      rec.batches.push(entry);
+      if (rec.batches.length > 20000) rec.batches.shift();
+      requestAnimationFrame(() => { entry.frame = performance.now(); });
+    });
+    return w;
+  }
+  ProbedWorker.prototype = NativeWorker.prototype;
+  window.Worker = ProbedWorker;
+})();
+"""
+
+
+def chromium_path() -> Path | None:
+    """The Chromium executable to use, or None when there is none."""
+    env = os.environ.get("QUADRIG_CHROMIUM")
+    for cand in ([env] if env else []) + ["/usr/bin/chromium", shutil.which("chromium") or ""]:
+        if cand and Path(cand).is_file():
+            return Path(cand)
+    return None
+
+
+@dataclass(frozen=True)
+class UpdateTiming:
+    """One slider change, timed in the page (milliseconds, page clock).
+
+    Attributes
+    ----------
+    to_batch_ms : key press → the batch with the new bone transforms reaches the page.
+    to_frame_ms : key press → the end of the next animation frame after that batch.
+    """
+
+    to_batch_ms: float
+    to_frame_ms: float
+
+
+class PageDriver:
+    """A loaded viewer page with helpers to find controls and read the probe."""
+
+    def __init__(self, page) -> None:
+        self.page = page
+
+    def wait_ready(self, timeout_ms: float = 60000) -> None:
+        """Wait until the page is connected and the first scene is drawn."""
+        self.page.wait_for_selector("text=Connected", timeout=timeout_ms)
+        self.page.wait_for_function(
+            "() => window.__quadrigProbe.batches.some(b => b.names.includes('/skeleton/joints'))",
+            timeout=timeout_ms,
+        )
+        # viser fades the scene in; wait for two quiet seconds of frames after it.
+        self.page.wait_for_timeout(2500)
+        with contextlib.suppress(Exception):  # the software-WebGL notice, when shown
+            note = self.page.locator(".mantine-Notification-root", has_text="Software WebGL")
+            note.locator("button").first.click(timeout=1000)
+
+    def slider_thumb(self, text: str):
+        """The slider thumb whose label contains ``text``."""
+        label = self.page.locator("label", has_text=text).first
+        sid = label.get_attribute("for")
+        return self.page.locator(f'[id="{sid}"] [role=slider]')
+
+    def probe(self) -> dict:
+        return self.page.evaluate("window.__quadrigProbe")
+
+    def batches_since(self, n: int, node: str) -> list[dict]:
+        """Probe batches after the first ``n`` that update scene node ``node``."""
+        return [b for b in self.probe()["batches"][n:] if node in b["names"]]
+
+    def time_slider_steps(self, text: str, steps: int, key: str = "ArrowRight", node: str = "/skeleton/joints",
+                          pause_ms: float = 120.0) -> list[UpdateTiming]:
+        """Press ``key`` on a slider ``steps`` times and time each update in the page.
+
+        The pause between presses is longer than viser's 50 ms GUI throttle, so every
+        press is sent at once; each press is matched with the first batch updating
+        ``node`` after it.
+        """
+        thumb = self.slider_thumb(text)
+        thumb.focus()
+        out = []
+        for _ in range(steps):
+            n_keys = len(self.probe()["keys"])
+            n_batches = len(self.probe()["batches"])
+            thumb.press(key)
+            deadline = time.monotonic() + 10.0
+            while True:
+                self.page.wait_for_timeout(pause_ms)
+                rec = self.probe()
+                hits = [b for b in rec["batches"][n_batches:] if node in b["names"] and b["frame"] is not None]
+                if hits or time.monotonic() > deadline:
+                    break
+            if not hits:
+                raise RuntimeError(f"no update of {node!r} reached the page within 10 s of pressing {key}")
+            t0 = rec["keys"][n_keys]
+            out.append(UpdateTiming(hits[0]["t"] - t0, hits[0]["frame"] - t0))
+        return out
+
+    def canvas_rgb(self) -> np.ndarray:
+        """A screenshot of the 3D canvas as an (H, W, 3) uint8 array."""
+        from io import BytesIO
+
+        from PIL import Image
+
+        png = self.page.locator("canvas").first.screenshot()
+        return np.asarray(Image.open(BytesIO(png)).convert("RGB"))
+
+
+@contextlib.contextmanager
+def open_page(url: str, width: int = 960, height: int = 640, downloads: Path | None = None):
+    """Open ``url`` in a fresh headless Chromium profile; yields a `PageDriver`.
+
+    Raises
+    ------
+    FileNotFoundError when no Chromium executable is found.
+    """
+    from playwright.sync_api import sync_playwright
+
+    exe = chromium_path()
+    if exe is None:
+        raise FileNotFoundError("no Chromium found (looked at $QUADRIG_CHROMIUM and /usr/bin/chromium)")
+    with tempfile.TemporaryDirectory(prefix="quadrig-chromium-") as profile, sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(
+            profile, executable_path=str(exe), args=list(CHROMIUM_ARGS), headless=True,
+            viewport={"width": width, "height": height}, accept_downloads=True,
+            downloads_path=str(downloads) if downloads else None,
+        )
+        try:
+            page = ctx.new_page()
+            page.add_init_script(_PROBE_JS)
+            page.goto(url)
+            driver = PageDriver(page)
+            driver.wait_ready()
+            yield driver
+        finally:
+            ctx.close()

@@ -1,0 +1,312 @@
+"""The browser viewer: session logic without a browser, and the page in headless Chromium.
+
+The browser tests start the viewer in this process on a free port and drive
+Debian's Chromium through Playwright (no browser download). They move the h slider
+from the page, check the server's skeleton, read the mesh and the skeleton back from
+screenshot pixels, and validate the GLB the Export button downloads.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+from conftest import _missing
+
+from quadrig import ControlParams, load_params, reference_skeleton
+from quadrig.examples import example_path
+from quadrig.io.mesh import load_mesh
+from quadrig.viewer import ViewerSession, initial_placement, read_landmarks
+
+# -- the session, without a browser ------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def husky_session():
+    m = load_mesh(example_path())
+    return ViewerSession(m.vertices, m.faces, reference_skeleton())
+
+
+def test_initial_placement_stands_on_the_mesh_floor():
+    m = load_mesh(example_path())
+    pl = initial_placement(m.vertices, reference_skeleton())
+    s = ViewerSession(m.vertices, m.faces, reference_skeleton(), pl)
+    P = s.joint_positions()
+    paws = [s.skeleton.index(n) for n in ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r")]
+    assert np.allclose(P[paws, 1], m.vertices[:, 1].min())
+    # Nose-to-tail length equals the mesh's z extent.
+    assert P[:, 2].max() - P[:, 2].min() == pytest.approx(np.ptp(m.vertices[:, 2]))
+
+
+def test_set_param_moves_pelvis_keeps_paws(husky_session):
+    s = husky_session
+    s.reset()
+    i_p, i_paw = s.skeleton.index("pelvis"), s.skeleton.index("hind_paw_l")
+    before = s.joint_positions().copy()
+    s.set_param("pelvis_height", s.params.pelvis_height + 0.1)
+    after = s.joint_positions()
+    assert after[i_p, 1] - before[i_p, 1] == pytest.approx(0.1)
+    assert np.allclose(after[i_paw], before[i_paw])
+    # Back to the same value gives the same skeleton bit for bit.
+    s.reset()
+    assert np.array_equal(s.joint_positions(), before)
+
+
+def test_scale_slider_keeps_proportions(husky_session):
+    s = husky_session
+    s.reset()
+    P0 = s.skeleton.world_positions().copy()
+    s.set_param("scale", s.params.scale * 1.5)
+    assert np.allclose(s.skeleton.world_positions(), P0 * 1.5)
+    s.reset()
+
+
+def test_slider_specs_cover_every_parameter_in_display_units(husky_session):
+    s = husky_session
+    s.reset()
+    from quadrig import PARAM_NAMES
+
+    for name in PARAM_NAMES:
+        spec = s.slider(name)
+        assert spec.lo < spec.hi and spec.lo <= spec.value <= spec.hi, name
+        assert spec.step > 0
+    phi = s.slider("ankle_angle")
+    assert phi.unit == "°" and phi.value == pytest.approx(math.degrees(s.params.ankle_angle))
+    assert ViewerSession.from_display("ankle_angle", 90.0) == pytest.approx(math.pi / 2)
+    assert "[u]" in s.slider("pelvis_height").label and s.slider("pelvis_height").label.startswith("h ")
+
+
+def test_bone_poses_are_wxyz_of_the_world_rotations(husky_session):
+    s = husky_session
+    s.reset()
+    s.set_param("neck_bend", 0.3)
+    wxyz, pos = s.bone_poses_wxyz()
+    from scipy.spatial.transform import Rotation
+
+    R = Rotation.from_quat(wxyz[:, [1, 2, 3, 0]]).as_matrix()
+    assert np.allclose(R, s.skeleton.world_rotation_matrices(), atol=1e-12)
+    assert np.allclose(pos, s.joint_positions())
+    s.reset()
+
+
+def test_error_table_against_ground_truth(husky_session, models_dir):
+    s = husky_session
+    s.reset()
+    marks = read_landmarks((models_dir / "quaternius-husky" / "Husky.landmarks.json").read_bytes())
+    t = s.error_table(marks)
+    assert set(t.errors.names) == {n for n in marks if s.skeleton.has(n)}
+    e = np.array([np.linalg.norm(t.actual[n] - marks[n]) for n in t.errors.names])
+    assert np.allclose(t.errors.per_joint, e)
+    assert t.errors.total_rss == pytest.approx(np.sqrt((e * e).sum()))
+    md = t.markdown()
+    assert "| pelvis |" in md and "Σe" in md
+
+
+def test_params_json_roundtrip(husky_session, tmp_path):
+    s = husky_session
+    s.reset()
+    s.set_param("tail_curl", 0.5)
+    (tmp_path / "p.json").write_text(s.params_json())
+    assert load_params(tmp_path / "p.json", reference_skeleton()) == s.params
+    s.reset()
+
+
+def test_bad_inputs_raise(husky_session):
+    s = husky_session
+    with pytest.raises(ValueError, match="name: expected one of"):
+        s.set_param("tail_wag", 1.0)
+    with pytest.raises(ValueError, match="name: expected one of"):
+        s.slider("tail_wag")
+    with pytest.raises(ValueError, match="scale: expected a positive"):
+        s.set_param("scale", -1.0)
+    with pytest.raises(ValueError, match="pelvis_height"):
+        s.set_param("pelvis_height", 1e6)
+    with pytest.raises(ValueError, match="vertices: expected a non-empty"):
+        initial_placement(np.zeros((0, 3)), reference_skeleton())
+    with pytest.raises(ValueError, match="no extent along z"):
+        initial_placement(np.zeros((4, 3)), reference_skeleton())
+    with pytest.raises(ValueError, match="not valid JSON"):
+        read_landmarks(b"{nope")
+    with pytest.raises(ValueError, match='"landmarks" mapping'):
+        read_landmarks(b'{"joints": {}}')
+    with pytest.raises(ValueError, match="three finite numbers"):
+        read_landmarks(b'{"landmarks": {"pelvis": [1, 2]}}')
+    with pytest.raises(ValueError, match="none of"):
+        s.error_table({"not_a_joint": np.zeros(3)})
+
+
+def test_viewer_app_checks_port():
+    from quadrig.viewer.app import ViewerApp
+
+    with pytest.raises(ValueError, match="port: expected an integer"):
+        ViewerApp(port=-1)
+
+
+def test_missing_viser_names_the_extra(monkeypatch):
+    import sys
+
+    from quadrig.viewer._deps import require_viser
+
+    monkeypatch.setitem(sys.modules, "viser", None)  # makes `import viser` raise ImportError
+    with pytest.raises(ImportError, match=r"pip install \"quadrig\[viewer\]\""):
+        require_viser()
+
+
+def test_cli_view_rejects_a_missing_mesh(tmp_path, capsys):
+    from quadrig.cli import main
+
+    assert main(["view", str(tmp_path / "nope.glb"), "--port", "0"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+# -- the page in headless Chromium -------------------------------------------------------------
+
+_BONE = np.array([20, 50, 210])
+
+
+def _bone_mask(rgb: np.ndarray) -> np.ndarray:
+    """Pixels of the bone lines: strongly blue (lines are unlit, drawn in _BONE_COLOR)."""
+    c = rgb.astype(np.int32)
+    return (c[..., 2] > 150) & (c[..., 2] - c[..., 0] > 100) & (c[..., 2] - c[..., 1] > 70)
+
+
+def _mesh_mask(rgb: np.ndarray) -> np.ndarray:
+    """Pixels of the see-through mesh: warm brown over the white background."""
+    c = rgb.astype(np.int32)
+    return (c[..., 0] - c[..., 2] > 35) & (c[..., 0] > 110) & (c[..., 1] > c[..., 2])
+
+
+@pytest.fixture(scope="module")
+def viewer_page(tmp_path_factory):
+    pytest.importorskip("playwright.sync_api")
+    from quadrig.viewer.browser import chromium_path, open_page
+
+    if chromium_path() is None:
+        _missing("Chromium (/usr/bin/chromium) for the browser tests")
+    from quadrig.viewer.app import ViewerApp
+
+    app = ViewerApp(port=0)
+    downloads = tmp_path_factory.mktemp("downloads")
+    try:
+        with open_page(app.url, width=960, height=640, downloads=downloads) as page:
+            yield app, page
+    finally:
+        app.stop()
+
+
+def _wait(cond, timeout=15.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.05)
+
+
+def test_page_shows_mesh_and_skeleton_and_h_slider_moves_them(viewer_page):
+    app, page = viewer_page
+    s = app.session
+    rgb0 = page.canvas_rgb()
+    bone0, mesh0 = _bone_mask(rgb0), _mesh_mask(rgb0)
+    # Both are on screen: hundreds of pixels each, in the middle of the canvas.
+    assert bone0.sum() > 300, f"only {bone0.sum()} bone pixels"
+    assert mesh0.sum() > 5000, f"only {mesh0.sum()} mesh pixels"
+
+    # Hiding the mesh from the server removes exactly the mesh pixels.
+    app.mesh.visible = False
+    page.page.wait_for_timeout(1500)
+    assert _mesh_mask(page.canvas_rgb()).sum() < 0.05 * mesh0.sum()
+    app.mesh.visible = True
+    page.page.wait_for_timeout(1500)
+
+    # Move h from the page: focus its slider and press End (its maximum).
+    h_before = s.params.pelvis_height
+    pelvis = s.skeleton.index("pelvis")
+    P_before = s.joint_positions().copy()
+    thumb = page.slider_thumb("pelvis height")
+    thumb.focus()
+    thumb.press("End")
+    _wait(lambda: s.params.pelvis_height != h_before, what="the server's pelvis_height to change")
+    hi = app.sliders["pelvis_height"].max
+    _wait(lambda: abs(s.params.pelvis_height - hi) < 1e-6, what="pelvis_height to reach the slider maximum")
+    P_after = s.joint_positions()
+    assert P_after[pelvis, 1] - P_before[pelvis, 1] == pytest.approx(hi - h_before, rel=1e-6)
+    paw = s.skeleton.index("hind_paw_l")
+    assert np.allclose(P_after[paw], P_before[paw])
+    assert float(thumb.get_attribute("aria-valuenow")) == pytest.approx(hi, rel=1e-4)
+
+    # The page redraws the raised skeleton: the bone pixels move, and upwards.
+    page.page.wait_for_timeout(1500)
+    bone1 = _bone_mask(page.canvas_rgb())
+    assert (bone0 ^ bone1).sum() > 200
+    rows = np.arange(bone0.shape[0])[:, None]
+    top0 = (rows * bone0).sum() / bone0.sum()
+    top1 = (rows * bone1).sum() / bone1.sum()
+    assert top1 < top0 - 5, f"bone pixels' mean row {top0:.1f} → {top1:.1f}, expected them to rise"
+
+    # Reset from the page puts the skeleton back exactly.
+    page.page.get_by_role("button", name="Reset parameters").click()
+    _wait(lambda: s.params == s.base, what="reset")
+    assert np.array_equal(s.joint_positions(), P_before)
+
+
+def test_export_downloads_a_valid_glb_and_params(viewer_page, gltf_validator, tmp_path):
+    app, page = viewer_page
+    page.page.get_by_role("tab", name="Export").click()
+    with page.page.expect_download(timeout=30000) as dl:
+        page.page.get_by_role("button", name="Export GLB").click()
+    glb = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(glb)
+    assert glb.suffix == ".glb" and glb.read_bytes()[:4] == b"glTF"
+    report = gltf_validator(glb)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    import trimesh
+
+    scene = trimesh.load(glb, force="scene")
+    names = set(scene.graph.nodes)
+    assert set(app.session.skeleton.names) <= names
+
+    with page.page.expect_download(timeout=30000) as dl:
+        page.page.get_by_role("button", name="Export params JSON").click()
+    pj = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(pj)
+    assert load_params(pj, reference_skeleton()) == app.session.params
+    page.page.get_by_role("tab", name="Fit").click()
+
+
+def test_errors_show_in_the_page_and_the_server_keeps_serving(viewer_page, tmp_path):
+    app, page = viewer_page
+    bad = tmp_path / "bad.landmarks.json"
+    bad.write_text(json.dumps({"landmarks": {"pelvis": [1, 2]}}))
+    with page.page.expect_file_chooser() as fc:
+        page.page.get_by_role("button", name="Load landmarks (.json)").click()
+    fc.value.set_files(str(bad))
+    page.page.wait_for_selector("text=three finite numbers", timeout=15000)
+    assert any("three finite numbers" in e for e in app.errors)
+    # Still alive: a slider change from the page still reaches the server.
+    h = app.session.params.pelvis_height
+    t = page.time_slider_steps("pelvis height", 1, key="ArrowLeft")
+    assert len(t) == 1 and app.session.params.pelvis_height < h
+
+
+def test_ground_truth_table_in_the_page(viewer_page, models_dir):
+    app, page = viewer_page
+    with page.page.expect_file_chooser() as fc:
+        page.page.get_by_role("button", name="Load landmarks (.json)").click()
+    fc.value.set_files(str(models_dir / "quaternius-husky" / "Husky.landmarks.json"))
+    page.page.wait_for_selector("td:has-text('withers')", timeout=15000)
+    text = page.page.locator("table").first.inner_text()
+    expect = app.session.error_table(read_landmarks((models_dir / "quaternius-husky" / "Husky.landmarks.json").read_bytes()))
+    assert f"{expect.errors.total_rss:.4f}" in text
+
+
+def test_controls_exist_for_every_parameter(viewer_page):
+    app, page = viewer_page
+    from quadrig import PARAM_NAMES
+
+    for name in PARAM_NAMES:
+        label = app.session.slider(name).label
+        assert page.page.locator("label", has_text=label).count() >= 1, label
+    assert isinstance(app.session.params, ControlParams)
