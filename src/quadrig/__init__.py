@@ -4,7 +4,10 @@ Pipeline: mesh → orient → fit → skin → animate → export. Frame: +Y up,
 +X the animal's left, floor y = 0; quaternions (x, y, z, w).
 """
 
+from .fit.auto import fit_auto
 from .fit.errors import JointErrors, joint_errors
+from .fit.landmarks import FitResult, fit_landmarks
+from .io.mesh import Mesh, load_mesh
 from .skeleton import (
     PARAM_NAMES,
     SEMANTIC_JOINTS,
@@ -21,7 +24,8 @@ from .skeleton.params_io import load_params, save_params
 __version__ = "0.1.0"
 
 __all__ = [
-    "PARAM_NAMES", "SEMANTIC_JOINTS", "ControlParams", "JointErrors", "ParamModel", "Skeleton",
+    "PARAM_NAMES", "SEMANTIC_JOINTS", "ControlParams", "FitResult", "JointErrors", "Mesh", "ParamModel", "Skeleton",
+    "fit_auto", "fit_landmarks", "load_mesh",
     "apply_params", "joint_errors", "load_params", "param_bounds", "param_model", "reference_skeleton",
     "save_params",
 ]

@@ -7,11 +7,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-import trimesh
 
 from ..examples import example_path
+from ..fit.auto import fit_auto
 from ..io.gltf import write_skeleton_glb
-from ..skeleton import ControlParams, apply_params, reference_skeleton
+from ..io.mesh import load_mesh
+from ..skeleton import reference_skeleton
 from ..skeleton.params_io import save_params
 
 
@@ -27,12 +28,10 @@ def run(args) -> int:
     mesh_path = example_path("Husky.glb")
     t0 = time.perf_counter()
     rest = reference_skeleton()
-    # Stage: size the reference skeleton to the mesh (its length along +Z).
-    bounds = trimesh.load(mesh_path, force="scene").bounds
-    P = rest.world_positions()
-    scale = float((bounds[1, 2] - bounds[0, 2]) / (P[:, 2].max() - P[:, 2].min()))
-    params = ControlParams.rest(rest, scale=scale)
-    skel = apply_params(rest, params)
+    # Stage: fit the reference skeleton to the mesh automatically (no landmarks).
+    fit = fit_auto(load_mesh(mesh_path), rest)
+    params, skel = fit.params, fit.skeleton  # skeleton in the mesh file's frame
+    scale = params.scale
     save_params(out / "husky.params.json", params)
     write_skeleton_glb(out / "husky.skeleton.glb", skel)
     summary = {

@@ -1,0 +1,72 @@
+"""``quadrig fit``: fit the skeleton to a mesh, automatically or from landmarks.
+
+Joint positions are reported in the mesh file's own frame. ``-o`` writes a params
+file (``.json``, loadable by ``quadrig skeleton --params``) or the fitted skeleton
+as a GLB node hierarchy (``.glb``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..fit.auto import fit_auto
+from ..fit.landmarks import fit_landmarks, load_landmarks
+from ..fit.orient import detect_orientation
+from ..fit.report import truth_table, write_report
+from ..io.atomic import atomic_write_text
+from ..io.gltf import write_skeleton_glb
+from ..io.mesh import load_mesh
+from ..skeleton import reference_skeleton
+from ..skeleton.params_io import params_document
+
+_OUT_SUFFIXES = (".json", ".glb")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("fit", help="fit the skeleton to a mesh (automatic, or from landmarks)")
+    p.add_argument("mesh", metavar="MESH", help="mesh file: .glb, .gltf, .obj, .ply, .stl or .off")
+    p.add_argument("--landmarks", metavar="L.json", help="fit to these landmarks instead of automatically")
+    p.add_argument("--up", metavar="AXIS", help="up axis of the file, e.g. +y or -z (default: detected)")
+    p.add_argument("--forward", metavar="AXIS", help="forward (head) axis, e.g. +z or -x (default: detected)")
+    p.add_argument("-o", "--out", metavar="OUT.json|OUT.glb", help="write the params (.json) or the skeleton (.glb)")
+    p.add_argument("--truth", metavar="L.json", help="compare with these joint positions (Table 1: ideal, actual, error)")
+    p.add_argument("--report", metavar="DIR", help="write the error table and a PNG of three views into DIR")
+    p.add_argument("--json", action="store_true", help='print {"params": {...}, "joints": {...}, "seconds": s}')
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    if args.out and Path(args.out).suffix.lower() not in _OUT_SUFFIXES:
+        raise ValueError(f"-o: expected a .json (params) or .glb (skeleton) path, got {args.out!r}")
+    truth = load_landmarks(args.truth) if args.truth else None
+    marks = load_landmarks(args.landmarks) if args.landmarks else None
+    mesh = load_mesh(args.mesh, up=args.up, forward=args.forward)
+    rest = reference_skeleton()
+    if marks is not None:
+        fit = fit_landmarks(rest, marks, orientation=detect_orientation(mesh), regularization=1e-3)
+    else:
+        fit = fit_auto(mesh, rest)
+    table = truth_table(fit, truth) if truth is not None else None
+    if args.out:
+        inputs = [p for p in (args.mesh, args.landmarks, args.truth) if p]
+        if Path(args.out).suffix.lower() == ".glb":
+            write_skeleton_glb(args.out, fit.skeleton, inputs=inputs)
+        else:
+            doc = params_document(fit.params)
+            doc["units"] = "mesh units"
+            atomic_write_text(args.out, json.dumps(doc, indent=2) + "\n", inputs=inputs)
+    if args.report:
+        write_report(args.report, mesh, fit, truth)
+    if args.json:
+        json.dump(fit.to_json(), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        how = "landmarks" if marks is not None else "automatic"
+        print(f"{args.mesh}: {how} fit, {fit.orientation.describe()}, {fit.seconds:.3f} s; "
+              f"targets Σe = {fit.total_sum:.6g}, E = {fit.total_rss:.6g}")
+        if table is not None:
+            print(table)
+    return 0
+
