@@ -10,10 +10,11 @@ import numpy as np
 
 from ..examples import example_path
 from ..fit.auto import fit_auto
-from ..io.gltf import write_skeleton_glb
+from ..io.gltf import write_rigged_glb, write_skeleton_glb
 from ..io.mesh import load_mesh
 from ..skeleton import reference_skeleton
 from ..skeleton.params_io import save_params
+from ..skin import skin_weights
 
 
 def add_parser(sub) -> None:
@@ -29,11 +30,16 @@ def run(args) -> int:
     t0 = time.perf_counter()
     rest = reference_skeleton()
     # Stage: fit the reference skeleton to the mesh automatically (no landmarks).
-    fit = fit_auto(load_mesh(mesh_path), rest)
+    mesh = load_mesh(mesh_path)
+    fit = fit_auto(mesh, rest)
     params, skel = fit.params, fit.skeleton  # skeleton in the mesh file's frame
     scale = params.scale
     save_params(out / "husky.params.json", params)
     write_skeleton_glb(out / "husky.skeleton.glb", skel)
+    # Stage: automatic skin weights on the fitted bones, then the rigged GLB.
+    joint_index, heads, tails = skel.bone_segments()
+    weights = skin_weights(mesh.vertices, mesh.faces, heads, tails).to_joints(joint_index, skel.num_joints)
+    write_rigged_glb(out / "husky.rigged.glb", mesh, skel, weights, inputs=[mesh_path])
     summary = {
         "mesh": str(mesh_path),
         "outputs": sorted(str(p) for p in out.iterdir() if p.is_file()),
