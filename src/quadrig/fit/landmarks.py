@@ -398,15 +398,16 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
     elif not isinstance(init, ControlParams):
         raise TypeError(f"init: expected ControlParams, got {type(init).__name__}")
     model.validate(init)
-    # Translation that puts the (scaled, yawed) rest centroid on the target centroid.
-    tr0 = qc - _yaw_matrix(yaw0) @ (model.world_positions(init)[idx].T @ (w / w.sum()))
-    for dof, value in (root_fixed or {}).items():
+    root_fixed = dict(root_fixed or {})
+    for dof in root_fixed:
         if dof not in ROOT_DOFS or dof in root_free:
             raise ValueError(f"root_fixed: {dof!r} must be one of {list(ROOT_DOFS)} and not in root_free {list(root_free)}")
-        if dof == "yaw":
-            yaw0 = float(value)
-        else:
-            tr0[ROOT_DOFS.index(dof)] = float(value)
+    yaw0 = float(root_fixed.get("yaw", yaw0))
+    # Translation that puts the (scaled, yawed) rest centroid on the target centroid.
+    tr0 = qc - _yaw_matrix(yaw0) @ (model.world_positions(init)[idx].T @ (w / w.sum()))
+    for i, dof in enumerate("xyz"):
+        if dof in root_fixed:
+            tr0[i] = float(root_fixed[dof])
 
     prob = _Problem(model, init, free, root_free, idx, Q, np.sqrt(w)[:, None], None, float(regularization))
     lo, hi = prob.bounds_box()

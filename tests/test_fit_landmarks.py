@@ -1,0 +1,164 @@
+"""Landmark fitting (paper eq. 12): synthetic recovery, subsets, placement, files, errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from quadrig.fit.landmarks import FitResult, fit_landmarks, landmarks_from_json, load_landmarks
+from quadrig.fit.orient import detect_orientation
+from quadrig.io.mesh import load_mesh, mesh_from_arrays
+from quadrig.skeleton import PARAM_NAMES, PARAMS_PAPER, SEMANTIC_JOINTS, param_model, reference_skeleton
+
+SK = reference_skeleton()
+MODEL = param_model(SK)
+
+
+def random_params(rng, scale=None):
+    """Valid params well inside their bounds, with ankle angles the legs can reach."""
+    s = float(scale if scale is not None else rng.uniform(0.3, 8.0))
+    b = MODEL.bounds(s)
+    vals = {n: rng.uniform(lo + 0.25 * (hi - lo), hi - 0.25 * (hi - lo)) for n, (lo, hi) in b.items() if n != "scale"}
+    p = MODEL.rest_params(s).replace(**vals)
+    for leg, name in (("hip_l", "ankle_angle"), ("shoulder_l", "front_ankle_angle")):
+        lo, hi = MODEL.ankle_reach(p, leg)
+        lo, hi = max(lo, b[name][0]), min(hi, b[name][1])
+        p = p.replace(**{name: lo + rng.uniform(0.3, 0.7) * (hi - lo)})
+    return p
+
+
+def placed_targets(params, names, yaw, t):
+    P = MODEL.world_positions(params)
+    R = Rotation.from_euler("y", yaw).as_matrix()
+    return {n: R @ P[SK.index(n)] + t for n in names}
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_synthetic_recovery_of_every_parameter(seed):
+    rng = np.random.default_rng(seed)
+    truth = random_params(rng)
+    targets = placed_targets(truth, SK.names, rng.uniform(-np.pi, np.pi), rng.uniform(-5, 5, 3))
+    fit = fit_landmarks(SK, targets)
+    assert isinstance(fit, FitResult)
+    for n in PARAM_NAMES:
+        tol = 1e-6 * (truth.scale if n not in ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl") else 1.0)
+        assert abs(getattr(fit.params, n) - getattr(truth, n)) < tol, n
+    assert fit.total_rss < 1e-6 * truth.scale
+    # Joints are reported in the targets' (file) frame.
+    for n in ("pelvis", "nose", "hind_paw_l"):
+        np.testing.assert_allclose(fit.skeleton.position(n), targets[n], atol=1e-6 * truth.scale)
+
+
+def test_recovery_through_an_orientation(models_dir):
+    """Targets in a file that is +Z up and faces -X: the same params come back."""
+    rng = np.random.default_rng(11)
+    truth = random_params(rng, scale=2.0)
+    m = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    R = np.round(Rotation.from_euler("xyz", (90, 0, 90), degrees=True).as_matrix())
+    turned = mesh_from_arrays(m.vertices @ R.T, m.faces)
+    orient = detect_orientation(turned)
+    canon = placed_targets(truth, SK.names, 0.3, np.array([0.1, 0.0, -0.2]))
+    targets = {n: orient.to_file(p) for n, p in canon.items()}
+    fit = fit_landmarks(SK, targets, orientation=orient)
+    assert abs(fit.params.pelvis_height - truth.pelvis_height) < 1e-6
+    assert abs(fit.yaw - 0.3) < 1e-6
+    np.testing.assert_allclose(fit.skeleton.position("nose"), targets["nose"], atol=1e-6)
+
+
+def test_paper_params_only():
+    """With the other parameters known, the paper's three (h, θ, φ) are recovered."""
+    rng = np.random.default_rng(3)
+    truth = random_params(rng, scale=1.5)
+    init = truth.replace(pelvis_height=truth.pelvis_height * 0.9, neck_bend=0.0,
+                         ankle_angle=MODEL.ankle_reach(truth, "hip_l")[0] * 0.5 + MODEL.ankle_reach(truth, "hip_l")[1] * 0.5)
+    targets = placed_targets(truth, SEMANTIC_JOINTS, 0.0, np.zeros(3))
+    fit = fit_landmarks(SK, targets, free=PARAMS_PAPER, init=init, root_free=(),
+                        root_fixed={"x": 0.0, "y": 0.0, "z": 0.0, "yaw": 0.0})
+    for n in PARAMS_PAPER:
+        assert abs(getattr(fit.params, n) - getattr(truth, n)) < 1e-6, n
+    for n in set(PARAM_NAMES) - set(PARAMS_PAPER):
+        assert getattr(fit.params, n) == pytest.approx(getattr(init, n), rel=1e-12, abs=1e-12), n
+
+
+def test_bounds_are_respected():
+    """Targets of a skeleton stretched beyond the ranges give a fit on the bounds."""
+    targets = placed_targets(MODEL.rest_params(1.0), SEMANTIC_JOINTS, 0.0, np.zeros(3))
+    targets["nose"] = targets["nose"] + np.array([0.0, 0.0, 50.0])
+    fit = fit_landmarks(SK, targets)
+    MODEL.validate(fit.params)  # raises if outside
+
+
+def test_zero_weight_ignores_a_target():
+    truth = MODEL.rest_params(1.0).replace(neck_bend=0.2)
+    targets = placed_targets(truth, SK.names, 0.0, np.zeros(3))
+    targets["tail_tip"] = targets["tail_tip"] + 10.0  # an outlier
+    fit = fit_landmarks(SK, targets, weights={"tail_tip": 0.0})
+    assert abs(fit.params.neck_bend - 0.2) < 1e-6
+    assert fit.errors.per_joint[fit.errors.names.index("tail_tip")] > 9.0
+
+
+def test_real_landmarks_give_a_table(models_dir):
+    marks = load_landmarks(models_dir / "quaternius-husky" / "Husky.landmarks.json")
+    fit = fit_landmarks(SK, marks, regularization=1e-3)
+    assert set(fit.errors.names) == set(marks)
+    P = {n: fit.skeleton.position(n) for n in marks}
+    e = np.array([np.linalg.norm(P[n] - marks[n]) for n in fit.errors.names])
+    np.testing.assert_allclose(fit.errors.per_joint, e)
+    assert fit.total_sum == pytest.approx(e.sum()) and fit.total_rss == pytest.approx(np.sqrt((e * e).sum()))
+    doc = fit.to_json()
+    assert set(doc) == {"params", "joints", "seconds"} and len(doc["joints"]) == SK.num_joints
+
+
+# -- landmark files -------------------------------------------------------------------------
+def test_landmark_file_errors(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{oops")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_landmarks(bad)
+    with pytest.raises(ValueError, match="cannot read"):
+        load_landmarks(tmp_path / "missing.json")
+    with pytest.raises(ValueError, match="expected a 'landmarks' object"):
+        landmarks_from_json({"pelvis": [0, 0, 0]})
+    with pytest.raises(ValueError, match="'landmarks' is empty"):
+        landmarks_from_json({"landmarks": {}})
+    with pytest.raises(ValueError, match="landmark 'pelvis' must be"):
+        landmarks_from_json({"landmarks": {"pelvis": [0, 1]}})
+    with pytest.raises(ValueError, match="landmark 'head' must be"):
+        landmarks_from_json(json.loads('{"landmarks": {"head": [0, NaN, 1]}}'))
+    with pytest.raises(ValueError, match="expected a JSON object"):
+        landmarks_from_json([1, 2])
+
+
+# -- argument errors --------------------------------------------------------------------------
+TARGETS = placed_targets(MODEL.rest_params(1.0), SEMANTIC_JOINTS, 0.0, np.zeros(3))
+
+
+@pytest.mark.parametrize("kwargs,exc,match", [
+    (dict(targets={}), ValueError, "targets: expected a non-empty dict"),
+    (dict(targets={"paw": [0, 0, 0]}), ValueError, r"targets: unknown joint name\(s\) \['paw'\]"),
+    (dict(targets={"pelvis": [0, 0]}), ValueError, "must be \\(3,\\)"),
+    (dict(targets={"pelvis": [0, np.nan, 0]}), ValueError, "must be finite"),
+    (dict(weights={"pelvis": -1.0}), ValueError, "weights: 'pelvis' must be a finite number ≥ 0"),
+    (dict(weights={"jaw": 1.0}), ValueError, "not in targets"),
+    (dict(weights=[1.0]), TypeError, "weights: expected a dict"),
+    (dict(weights={n: 0.0 for n in SEMANTIC_JOINTS}), ValueError, "at least one target"),
+    (dict(free=["scale", "leg_length"]), ValueError, r"free: unknown parameter\(s\) \['leg_length'\]"),
+    (dict(root_free=["roll"]), ValueError, "root_free: unknown placement dof"),
+    (dict(root_free=["x"], root_fixed={"x": 0.0}), ValueError, "root_fixed"),
+    (dict(regularization=-1), ValueError, "regularization: expected a number ≥ 0"),
+    (dict(init={"scale": 1.0}), TypeError, "init: expected ControlParams"),
+    (dict(orientation="up"), TypeError, "orientation: expected Orientation"),
+])
+def test_argument_errors(kwargs, exc, match):
+    args = dict(targets=TARGETS)
+    args.update(kwargs)
+    with pytest.raises(exc, match=match):
+        fit_landmarks(SK, **args)
+
+
+def test_skeleton_type_error():
+    with pytest.raises(TypeError, match="skeleton: expected Skeleton"):
+        fit_landmarks("dog", TARGETS)
