@@ -263,6 +263,9 @@ def read_rig(path, mesh=None, fps: float = 30.0, clips: bool = True) -> ArtistRi
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"glTF file {str(p)!r} does not exist")
+    if p.suffix.lower() not in (".glb", ".gltf"):
+        raise ValueError(f"glTF file {str(p)!r}: expected a skinned .glb or .gltf file, got {p.suffix or 'no suffix'!r} "
+                         "(an artist skeleton can only be read from glTF)")
     if not (isinstance(fps, (int, float)) and fps > 0):
         raise ValueError(f"fps: expected a positive number of frames per second, got {fps!r}")
     doc = _Doc(p)
@@ -313,8 +316,9 @@ def read_rig(path, mesh=None, fps: float = 30.0, clips: bool = True) -> ArtistRi
                 chans.append((ch.target.node, ch.target.path, tin, doc.accessor(smp.output), smp.interpolation or "LINEAR"))
             if not chans:
                 continue
-            times = np.arange(0.0, end + 0.5 / fps, 1.0 / fps) if end > 0 else np.zeros(1)
-            times = np.minimum(times, end)
+            times = np.arange(0.0, end, 1.0 / fps) if end > 0 else np.zeros(1)
+            if times[-1] < end - 1e-9:
+                times = np.append(times, end)  # the clip's last key is always a frame
             trs = np.repeat(base[None], len(times), axis=0)  # (K, N, 10)
             sl = {"translation": slice(0, 3), "rotation": slice(3, 7), "scale": slice(7, 10)}
             for node, pth, tin, vals, interp in chans:
