@@ -235,6 +235,19 @@ class _Body:
         self.head = sk.index("head") if sk.has("head") else None
         self.tail = sk.chain("tail_base", "tail_tip")[:-1] if sk.has("tail_base") and sk.has("tail_tip") else []
 
+    def stance_cap(self, gait: str, reach_margin: float = 0.8) -> float:
+        """Longest stance (units) the legs reach in ``gait``.
+
+        The paw sweeps ± half a stance about the point under its leg root, with the
+        root lowered by the gait's crouch and the leg at most ``reach_margin`` of
+        straight; spine flex swings the shoulders about the pelvis, so that much
+        reach is kept spare.
+        """
+        spec = GAITS[gait]
+        h = self.root_h - spec.crouch * self.pelvis_h
+        half = (reach_margin - spec.spine_flex) * np.sqrt(np.maximum(self.leg_len**2 - h**2, 0.0))
+        return 2.0 * float(half.min())
+
     def params(self, gait: str, speed, reach_margin: float = 0.8) -> GaitParams:
         spec = GAITS[gait]
         v = float(speed)
@@ -243,12 +256,7 @@ class _Body:
         f = float(frequency_from_froude(fr, self.hip_h, self.upm))
         stride = v / f
         stance = duty * stride
-        # Longest stance the legs reach: paw ± half-stance about the leg root's foot,
-        # the root lowered by the crouch, the leg at most `reach_margin` of straight.
-        # Spine flex swings the shoulders about the pelvis: keep that much reach spare.
-        h = self.root_h - spec.crouch * self.pelvis_h
-        half = (reach_margin - spec.spine_flex) * np.sqrt(np.maximum(self.leg_len**2 - h**2, 0.0))
-        cap = 2.0 * float(half.min())
+        cap = self.stance_cap(gait, reach_margin)
         limited = stance > cap
         if limited:
             stance = cap
@@ -438,6 +446,9 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
 
     freq = mixed(lambda g, v: par(g, v).frequency)
     duty = mixed(lambda g, v: par(g, v).duty)
+    # Blended (or accelerating) strides keep within reach too: shorter, quicker strides.
+    cap = mixed(lambda g, v: body.stance_cap(g))
+    freq = np.maximum(freq, duty * vg / (0.9 * cap) if len(used) > 1 or not constant else duty * vg / cap)
     if in_place:
         freq[:] = f_loop
     off = np.zeros((tg.size, 4))

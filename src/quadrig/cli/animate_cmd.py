@@ -1,0 +1,113 @@
+"""``quadrig animate``: add a gait (or keyframed IK) clip to a rigged GLB.
+
+    quadrig animate RIGGED.glb [--gait G] [--speed V] [--duration S] [--path P]
+                    [--terrain FILE] [--fps N] [--in-place] [--name NAME]
+                    -o OUT.glb [--bvh OUT.bvh] [--footfall OUT.png] [--json]
+    quadrig animate RIGGED.glb --keys spec.json -o OUT.glb [...]
+
+The skeleton is read back from the GLB's joint nodes (names, parents, local TRS), so
+any GLB with quadrig's joint names works: ``quadrig rig`` output or
+``quadrig skeleton -o``. The clip is made in the canonical frame (paws on the
+ground, facing +Z) and written in the file's. The output is written atomically and
+never replaces the input.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from ..anim.frame import clip_to_file, to_canonical
+from ..anim.gait import generate_gait
+from ..anim.keys import bake_keys, load_keys
+from ..anim.metrics import footfall_diagram, motion_metrics
+from ..anim.path import parse_path
+from ..anim.terrain import load_terrain
+from ..io.bvh import write_bvh
+from ..io.gltf_anim import add_clips_to_glb, read_glb_skeleton
+
+__all__ = ["add_parser", "run", "parse_speed"]
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("animate", help="add a gait or keyframed clip to a rigged GLB",
+                       description="Generate a gait with planted feet (or bake a keyframed IK spec) for the "
+                                   "skeleton of RIGGED.glb and write it as a glTF animation.")
+    p.add_argument("rigged", metavar="RIGGED.glb", help="GLB whose joint nodes carry quadrig's joint names")
+    p.add_argument("-o", "--out", metavar="OUT.glb", required=True, help="output GLB (input plus the new clip)")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--gait", metavar="G", default="auto",
+                     help="walk, amble, trot, pace, canter, transverse_gallop, rotary_gallop (gallop), bound, "
+                          "pronk, or auto (chosen by Froude number; default)")
+    src.add_argument("--keys", metavar="spec.json", help="keyframed IK targets (JSON spec) instead of a gait")
+    p.add_argument("--speed", metavar="V", default="1.0",
+                   help="speed in file units per second, or V0:V1 for a ramp over the clip (default 1.0)")
+    p.add_argument("--duration", metavar="S", type=float, default=4.0, help="seconds (default 4)")
+    p.add_argument("--path", metavar="P", default="straight",
+                   help="straight[:DEG] | circle:RADIUS (negative: turn right) | waypoints:x,z;x,z;...")
+    p.add_argument("--terrain", metavar="FILE", help="ground: a mesh file or an .npz heightfield (x, z, heights)")
+    p.add_argument("--fps", metavar="N", type=float, default=None, help="frames per second (default 60; keys: spec's)")
+    p.add_argument("--in-place", action="store_true", help="a seamless treadmill cycle instead of root motion")
+    p.add_argument("--name", metavar="NAME", help="clip name (default: the gait or the spec's name)")
+    p.add_argument("--units-per-metre", metavar="U", type=float, default=1.0,
+                   help="file units per metre, for gravity in the Froude number (default 1)")
+    p.add_argument("--bvh", metavar="OUT.bvh", help="also write the clip as BVH")
+    p.add_argument("--footfall", metavar="OUT.png", help="also draw the footfall (Hildebrand) diagram")
+    p.add_argument("--json", action="store_true", help="print the motion metrics as JSON")
+    p.set_defaults(run=run)
+
+
+def parse_speed(text: str):
+    """``"1.5"`` → 1.5; ``"0.5:3"`` → a ramp marker (v0, v1)."""
+    a, sep, b = str(text).partition(":")
+    try:
+        v = (float(a), float(b)) if sep else float(a)
+    except ValueError:
+        raise ValueError(f"--speed: expected a number or V0:V1, got {text!r}") from None
+    vals = v if sep else (v,)
+    if any(not (x > 0 and x < float("inf")) for x in vals):
+        raise ValueError(f"--speed: expected speeds > 0, got {text!r}")
+    return v
+
+
+def run(args) -> int:
+    glb = read_glb_skeleton(args.rigged)
+    skel, frame = to_canonical(glb.skeleton)
+    root = skel.names[[j for j, p in enumerate(skel.parents) if p < 0][0]]
+    terrain = load_terrain(args.terrain) if args.terrain else None
+    inputs = [args.rigged] + ([args.keys] if args.keys else []) + ([args.terrain] if args.terrain else [])
+    if args.keys:
+        spec = load_keys(args.keys)
+        res = bake_keys(skel, spec, fps=args.fps)
+        clip, targets, info = res.clip, res.paw_targets, {"source": "keys", "spec": args.keys}
+        if args.name:
+            from ..anim.clip import Clip
+
+            clip = Clip(args.name, clip.duration, clip.tracks, clip.ground_velocity, clip.loop)
+    else:
+        v = parse_speed(args.speed)
+        if not (args.duration > 0):
+            raise ValueError(f"--duration: expected seconds > 0, got {args.duration}")
+        speed = [(0.0, v[0]), (args.duration, v[1])] if isinstance(v, tuple) else v
+        res = generate_gait(skel, args.gait, speed, args.duration, fps=args.fps or 60.0, path=parse_path(args.path),
+                            terrain=terrain, in_place=args.in_place, name=args.name,
+                            units_per_metre=args.units_per_metre)
+        clip, targets = res.clip, res.paw_targets
+        p = res.params
+        info = {"source": "gait", "gait": p.gait, "speed": p.speed, "froude": p.froude, "duty_factor": p.duty,
+                "stride_frequency_hz": p.frequency, "stride_length": p.stride, "stride_length_fit": p.stride_fit,
+                "stance_limited_by_reach": p.stance_limited,
+                "gaits_used": sorted(set(res.gait.tolist()))}
+    metrics = motion_metrics(clip, skel, terrain, paw_targets=targets)
+    file_clip = clip_to_file(clip, frame, root)
+    add_clips_to_glb(args.rigged, [file_clip], args.out)
+    if args.bvh:
+        write_bvh(args.bvh, file_clip, glb.skeleton, inputs=inputs)
+    if args.footfall:
+        footfall_diagram(metrics, args.footfall, title=f"{clip.name}: footfalls (LH, LF, RH, RF)")
+    if args.json:
+        doc = {"clip": clip.name, "duration": clip.duration, "frames": metrics.frames, "out": args.out, **info,
+               "metrics": metrics.to_dict()}
+        json.dump(doc, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    return 0
