@@ -4,6 +4,7 @@ Pipeline: mesh → orient → fit → skin → animate → export. Frame: +Y up,
 +X the animal's left, floor y = 0; quaternions (x, y, z, w).
 """
 
+from .anim import Clip, Track, generate_gait, motion_metrics
 from .fit.auto import fit_auto
 from .fit.errors import JointErrors, joint_errors
 from .fit.landmarks import FitResult, fit_landmarks
@@ -26,6 +27,7 @@ __version__ = "0.1.0"
 __all__ = [
     "PARAM_NAMES", "SEMANTIC_JOINTS", "ControlParams", "FitResult", "JointErrors", "Mesh", "ParamModel", "Skeleton",
     "fit_auto", "fit_landmarks", "load_mesh",
+    "Clip", "Track", "generate_gait", "motion_metrics",
     "apply_params", "joint_errors", "load_params", "param_bounds", "param_model", "reference_skeleton",
     "save_params",
 ]
