@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 from ..io.mesh import Mesh
 from ..skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
 from .landmarks import FitResult, fit_landmarks
-from .orient import Orientation, detect_orientation
+from .orient import Orientation, detect_orientation, surface_samples
 
 __all__ = ["fit_auto", "estimate_targets", "AutoTargets"]
 
@@ -89,22 +89,6 @@ class AutoTargets:
     head_line: np.ndarray
     tail_line: np.ndarray
     body: dict
-
-
-# -- surface sampling with provenance ----------------------------------------------------
-def _sample(V: np.ndarray, F: np.ndarray, n: int, seed: int = 0):
-    T = V[F]
-    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
-    if not area.sum() > 0:
-        raise ValueError("mesh: every triangle has zero area; cannot fit a skeleton to it")
-    rng = np.random.default_rng(seed)
-    fi = rng.choice(len(F), n, p=area / area.sum())
-    u = rng.random((n, 2))
-    flip = u.sum(axis=1) > 1
-    u[flip] = 1 - u[flip]
-    bary = np.column_stack([1 - u.sum(axis=1), u])
-    P = np.einsum("nk,nkd->nd", bary, T[fi])
-    return P, fi, bary
 
 
 # -- legs -------------------------------------------------------------------------------
@@ -233,7 +217,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
     w = mesh.welded()
     V = orientation.to_canonical(w.vertices)
     F = w.faces
-    S, fi, bary = _sample(V, F, samples)
+    S, fi, bary = surface_samples(V, F, samples, with_faces=True)
     H = float(S[:, 1].max())
     L = float(np.ptp(S[:, 2]))
     W = float(np.ptp(S[:, 0]))

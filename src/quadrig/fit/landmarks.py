@@ -164,67 +164,82 @@ def _similarity_init(P: np.ndarray, Q: np.ndarray, w: np.ndarray):
 
 
 # -- the fit ----------------------------------------------------------------------------
-class _Cached:
-    """A vector function that remembers its last evaluation (the Jacobian reuses it)."""
-
-    def __init__(self, fun):
-        self.fun = fun
-        self.x = self.f = None
-
-    def __call__(self, x):
-        f = self.fun(x)
-        self.x, self.f = np.array(x, dtype=np.float64), f
-        return f
-
-    def value_at(self, x):
-        if self.x is not None and np.array_equal(self.x, x):
-            return self.f
-        return self(x)
+def _forward_differences(fun, x, f, hi):
+    """(m, n) Jacobian by forward differences, stepping inwards at an upper bound."""
+    J = np.empty((len(f), len(x)))
+    for i in range(len(x)):
+        h = 1.49e-8 * max(1.0, abs(x[i]))
+        if x[i] + h > hi[i]:
+            h = -h
+        xp = x.copy()
+        xp[i] += h
+        J[:, i] = (fun(xp) - f) / h
+    return J
 
 
-class _BroydenJacobian:
-    """Jacobian for ``least_squares``: forward differences once, then Broyden rank-1 updates.
+def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int):
+    """Box-constrained Levenberg–Marquardt with Broyden Jacobian updates.
 
-    An exact Jacobian costs one objective evaluation per variable (≈ 17); the update
-    reuses the step the optimiser just took, so a fit costs a few dozen evaluations
-    instead of ~200 (the ≤ 10 ms goal for live dragging). Every ``refresh`` calls the
-    Jacobian is recomputed from differences, so errors in the updates cannot pile up.
+    The Jacobian comes from forward differences once (n evaluations) and is then
+    updated by Broyden's rank-1 rule from every step taken, so an iteration costs one
+    evaluation; after two rejected steps in a row it is recomputed. Variables on a
+    bound whose gradient pushes outwards are held there (active set). This keeps a
+    20-target fit of the full vector within a few dozen evaluations (≈ 10 ms).
+
+    Returns
+    -------
+    (x, nfev)
     """
-
-    def __init__(self, fun, refresh: int = 8):
-        self.fun = fun  # a `_Problem`-style callable that remembers its last (x, f)
-        self.refresh = refresh
-        self.J = None
-        self.calls = 0
-
-    def _differences(self, x, f):
-        J = np.empty((len(f), len(x)))
-        for i in range(len(x)):
-            h = 1.49e-8 * max(1.0, abs(x[i]))
-            xp = x.copy()
-            xp[i] += h
-            J[:, i] = (self.fun(xp) - f) / h
-        return J
-
-    def __call__(self, x):
-        x = np.asarray(x, dtype=np.float64)
-        f = self.fun.value_at(x)
-        if self.J is None or self.calls % self.refresh == 0:
-            self.J = self._differences(x, f)
+    x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
+    f = fun(x)
+    nfev = 1
+    cost = float(f @ f)
+    J = _forward_differences(fun, x, f, hi)
+    nfev += len(x)
+    lam = 1e-3
+    rejects = 0
+    while nfev < max_nfev and cost > 0:
+        g = J.T @ f
+        free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+        if not free.any() or np.max(np.abs(g[free])) <= tol * max(cost, 1e-300) ** 0.5 * 1e-3:
+            break
+        A = J[:, free].T @ J[:, free]
+        d = np.maximum(np.diag(A), 1e-12)
+        step = np.zeros_like(x)
+        try:
+            step[free] = np.linalg.solve(A + lam * np.diag(d), -g[free])
+        except np.linalg.LinAlgError:
+            lam *= 10
+            continue
+        x_new = np.clip(x + step, lo, hi)
+        dx = x_new - x
+        if np.linalg.norm(dx) <= tol * (np.linalg.norm(x) + tol):
+            break
+        f_new = fun(x_new)
+        nfev += 1
+        cost_new = float(f_new @ f_new)
+        J += np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
+        if cost_new < cost:
+            done = cost - cost_new <= tol * cost
+            x, f, cost = x_new, f_new, cost_new
+            lam = max(lam / 3.0, 1e-12)
+            rejects = 0
+            if done:
+                break
         else:
-            dx = x - self.x
-            n2 = float(dx @ dx)
-            if n2 > 0:
-                self.J = self.J + np.outer(f - self.f - self.J @ dx, dx) / n2
-        self.calls += 1
-        self.x, self.f = x.copy(), f.copy()
-        return self.J
+            lam = min(lam * 4.0, 1e12)
+            rejects += 1
+            if rejects >= 2:
+                J = _forward_differences(fun, x, f, hi)
+                nfev += len(x)
+                rejects = 0
+    return x, nfev
 
 
 class _Problem:
     """Normalised variables ↔ (params, placement), and the eq. 12 residuals."""
 
-    def __init__(self, model, init: ControlParams, free, root_free, idx, Q, sw, orient_T, reg):
+    def __init__(self, model, init: ControlParams, free, root_free, idx, Q, sw, reg):
         self.model = model
         self.b1 = model.bounds(1.0)
         self.init = init
@@ -294,8 +309,7 @@ class _Problem:
         self.nfev += 1
         params, yaw, tr = self.decode(x, yaw0, tr0)
         P = self.model.world_positions(params)[self.idx]
-        r = (P @ _yaw_matrix(yaw).T + tr - self.Q) * self.sw
-        r = r.ravel()
+        r = ((P @ _yaw_matrix(yaw).T + tr - self.Q) * self.sw).ravel()
         if self.reg > 0:
             k = len(self.free)
             prior = [x[i] if n == "scale" else x[i] - self.u0[n] for i, n in enumerate(self.free)]
@@ -312,7 +326,7 @@ def _check_names(names, skeleton: Skeleton, label: str):
 def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None, free=None, *,
                   init: ControlParams | None = None, orientation: Orientation | None = None,
                   root_free=ROOT_DOFS, root_fixed: dict | None = None, regularization: float = 0.0, tol: float = 1e-10,
-                  broyden: bool = True, max_nfev: int | None = None) -> FitResult:
+                  method: str = "lm", max_nfev: int | None = None) -> FitResult:
     """Fit control parameters and root placement to target joint positions (paper eq. 12).
 
     Parameters
@@ -333,7 +347,9 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
         the detected floor).
     regularization : float ≥ 0, pulls each free normalised parameter towards ``init``
         (useful with few targets; 0 reproduces eq. 12 exactly).
-    tol : float, ``least_squares`` ftol/xtol/gtol.
+    tol : float, relative tolerance on the cost decrease, the step and the gradient.
+    method : "lm" (default: box Levenberg–Marquardt with Broyden updates, fast) or
+        "trf" (scipy ``least_squares`` with a finite-difference Jacobian, the reference).
     max_nfev : int or None, cap on objective evaluations.
 
     Returns
@@ -381,6 +397,8 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
     bad = [d for d in root_free if d not in ROOT_DOFS]
     if bad:
         raise ValueError(f"root_free: unknown placement dof(s) {bad}; expected a subset of {list(ROOT_DOFS)}")
+    if method not in ("lm", "trf"):
+        raise ValueError(f"method: expected 'lm' or 'trf', got {method!r}")
     if not (isinstance(regularization, (int, float)) and regularization >= 0):
         raise ValueError(f"regularization: expected a number ≥ 0, got {regularization!r}")
     orientation = orientation or identity_orientation()
@@ -409,14 +427,18 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
         if dof in root_fixed:
             tr0[i] = float(root_fixed[dof])
 
-    prob = _Problem(model, init, free, root_free, idx, Q, np.sqrt(w)[:, None], None, float(regularization))
+    prob = _Problem(model, init, free, root_free, idx, Q, np.sqrt(w)[:, None], float(regularization))
     lo, hi = prob.bounds_box()
     x0 = np.clip(prob.x0(yaw0, tr0), lo, hi)
     if len(x0):
-        fun = _Cached(lambda x: prob.residuals(x, yaw0, tr0))
-        jac = _BroydenJacobian(fun) if broyden else "2-point"
-        sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale="jac", ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev)
-        x = sol.x
+        def fun(x):
+            return prob.residuals(x, yaw0, tr0)
+
+        if method == "lm":
+            x, _ = _lm_box(fun, x0, lo, hi, tol, max_nfev or 200 * (len(x0) + 1))
+        else:
+            x = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
+                              ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev).x
     else:
         x = x0
     params, yaw, tr = prob.decode(x, yaw0, tr0)

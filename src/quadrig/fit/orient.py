@@ -88,8 +88,15 @@ class Orientation:
         return f"up {axis_name(self.up)}, forward {axis_name(self.forward)}"
 
 
-def surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int = 6000, seed: int = 0) -> np.ndarray:
-    """(n, 3) points spread uniformly by area over the triangles (deterministic for a seed)."""
+def surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int = 6000, seed: int = 0,
+                    with_faces: bool = False):
+    """Points spread uniformly by area over the triangles (deterministic for a seed).
+
+    Returns
+    -------
+    (n, 3) float64 points; with ``with_faces``, also the (n,) face index and the (n, 3)
+    barycentric coordinates of each point.
+    """
     T = vertices[faces]
     area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
     total = area.sum()
@@ -100,8 +107,9 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int = 6000, seed
     u = rng.random((n, 2))
     flip = u.sum(axis=1) > 1
     u[flip] = 1 - u[flip]
-    T = T[fi]
-    return T[:, 0] + u[:, :1] * (T[:, 1] - T[:, 0]) + u[:, 1:] * (T[:, 2] - T[:, 0])
+    bary = np.column_stack([1 - u.sum(axis=1), u])
+    P = np.einsum("nk,nkd->nd", bary, T[fi])
+    return (P, fi, bary) if with_faces else P
 
 
 def _hull_area(Q: np.ndarray) -> float:

@@ -1,0 +1,169 @@
+"""Fitting benchmark: automatic and landmark fits against the artist rigs of ../shared/models.
+
+Run: ``.venv/bin/python benchmarks/bench_fit.py [--quick]``
+
+Every error is divided by the model's body length (the mesh's extent along its
+detected forward axis) and given in percent. Sections:
+
+1. Automatic fit per rigged model: time, mean and max error over the landmark joints,
+   the worst joint; beside it the *floor*: a landmark fit to all of that model's
+   landmarks, the best the control parameters can do on that rig.
+2. Landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints.
+3. The paper's failure case (a horse too long and narrow for the skeleton): fit to all
+   landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
+4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), and of the
+   automatic fit on the 50k-vertex koala (goal ≤ 1 s).
+5. Per joint, averaged over the models that map it: error of the estimated target,
+   of the automatic fit, and of the floor; so one sees whether error comes from the
+   estimate (geometry) or from what the parameters can express (rig convention).
+
+Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0 PixelMannen/tomkranis/Khronos),
+koala by Yahoo Japan (CC BY 3.0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from quadrig.fit.auto import fit_auto
+from quadrig.fit.landmarks import fit_landmarks, load_landmarks
+from quadrig.fit.orient import detect_orientation
+from quadrig.io.mesh import load_mesh
+from quadrig.skeleton import PARAMS_PAPER, SEMANTIC_JOINTS, param_model, reference_skeleton
+
+MODELS = Path(__file__).resolve().parents[2] / "shared" / "models"
+SIX = ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "head", "pelvis")
+
+
+def _errors(fit, truth, names, body):
+    e = np.array([np.linalg.norm(fit.skeleton.position(n) - truth[n]) for n in names]) / body
+    return dict(zip(names, e))
+
+
+def _pct(x):
+    return f"{100 * x:5.1f}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer timing repeats")
+    args = ap.parse_args(argv)
+    if not MODELS.is_dir():
+        print(f"models folder {MODELS} not found")
+        return 1
+    sk = reference_skeleton()
+    rigged = sorted(MODELS.glob("*/*.landmarks.json"))
+    per_joint = {n: {"target": [], "auto": [], "floor": []} for n in SEMANTIC_JOINTS}
+    rows, six_rows = [], []
+    print("1. automatic fit vs artist landmarks (error / body length, %)")
+    print(f"{'model':<24} {'verts':>6} {'sec':>6} {'mean':>6} {'max':>6}  {'worst joint':<16}"
+          f"{'floor mean':>11} {'floor max':>10}")
+    for lm in rigged:
+        name = lm.parent.name
+        mesh = load_mesh(lm.with_name(lm.name.replace(".landmarks.json", ".glb")))
+        truth = load_landmarks(lm)
+        names = [n for n in truth if sk.has(n)]
+        orient = detect_orientation(mesh)
+        body = float(np.ptp(mesh.vertices @ orient.forward))
+        try:
+            t0 = time.perf_counter()
+            fit = fit_auto(mesh, sk)
+            sec = time.perf_counter() - t0
+        except ValueError as e:  # reported, not hidden: the acceptance says no model errors out
+            print(f"{name:<24} ERROR {e}")
+            continue
+        ea = _errors(fit, truth, names, body)
+        floor = fit_landmarks(sk, truth, orientation=orient, regularization=1e-3)
+        ef = _errors(floor, truth, names, body)
+        for n in names:
+            per_joint[n]["auto"].append(ea[n])
+            per_joint[n]["floor"].append(ef[n])
+            per_joint[n]["target"].append(np.linalg.norm(fit.targets[n] - truth[n]) / body if n in fit.targets else np.nan)
+        worst = max(ea, key=ea.get)
+        rows.append((np.mean(list(ea.values())), max(ea.values()), np.mean(list(ef.values())), max(ef.values()), sec))
+        print(f"{name:<24} {len(mesh.vertices):>6} {sec:6.3f} {_pct(rows[-1][0]):>6} {_pct(rows[-1][1]):>6}  "
+              f"{worst + ' ' + _pct(ea[worst]).strip():<16}{_pct(rows[-1][2]):>11} {_pct(rows[-1][3]):>10}")
+        # 2. six landmarks only.
+        six = {n: truth[n] for n in SIX if n in truth}
+        fit6 = fit_landmarks(sk, six, orientation=orient, regularization=1e-2)
+        rest = [n for n in names if n not in six]
+        e6 = _errors(fit6, truth, rest, body)
+        six_rows.append((name, len(six), np.mean(list(e6.values())), max(e6.values()), max(e6, key=e6.get)))
+    R = np.array(rows)
+    print(f"{'average over ' + str(len(R)) + ' models':<38} {_pct(R[:, 0].mean()):>6} {_pct(R[:, 1].mean()):>6}  "
+          f"{'(worst ' + _pct(R[:, 1].max()).strip() + ')':<16}{_pct(R[:, 2].mean()):>11} {_pct(R[:, 3].mean()):>10}")
+    print(f"targets: mean ≤ 3 % -> {'met' if R[:, 0].mean() <= 0.03 else 'NOT met'}; "
+          f"every model's max ≤ 8 % -> {'met' if R[:, 1].max() <= 0.08 else 'NOT met'}; "
+          f"slowest auto fit {R[:, 4].max():.3f} s")
+
+    print("\n2. landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints (%)")
+    print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  worst")
+    for name, k, mean, mx, worst in six_rows:
+        print(f"{name:<24} {k:>5} {_pct(mean):>6} {_pct(mx):>6}  {worst}")
+    print(f"{'average':<24} {'':>5} {_pct(np.mean([r[2] for r in six_rows])):>6} "
+          f"{_pct(np.mean([r[3] for r in six_rows])):>6}")
+
+    print("\n3. the paper's failure case: fit to all landmarks, paper's 3 params vs all params (%)")
+    print(f"{'model':<24} {'params':<8} {'mean':>6} {'max':>6} {'Σe':>8} {'E':>8}")
+    for folder, file in (("quaternius-farm-horse", "Horse"), ("quaternius-horse", "Horse")):
+        lm = MODELS / folder / f"{file}.landmarks.json"
+        if not lm.exists():
+            continue
+        mesh = load_mesh(lm.with_name(f"{file}.glb"))
+        truth = load_landmarks(lm)
+        orient = detect_orientation(mesh)
+        body = float(np.ptp(mesh.vertices @ orient.forward))
+        for label, free in (("paper 3", PARAMS_PAPER), ("all", None)):
+            fit = fit_landmarks(sk, truth, free=free, orientation=orient)
+            e = _errors(fit, truth, list(truth), body)
+            print(f"{folder:<24} {label:<8} {_pct(np.mean(list(e.values()))):>6} {_pct(max(e.values())):>6} "
+                  f"{fit.total_sum / body:8.4f} {fit.total_rss / body:8.4f}")
+    print("(Σe and E also divided by body length; 'paper 3' keeps the scale of the best similarity fit)")
+
+    print("\n4. timing")
+    model = param_model(sk)
+    rng = np.random.default_rng(0)
+    twenty = SEMANTIC_JOINTS[:20]
+    times = []
+    reps = 10 if args.quick else 40
+    for i in range(reps):
+        s = float(rng.uniform(0.5, 5.0))
+        b = model.bounds(s)
+        p = model.rest_params(s).replace(**{n: float(rng.uniform(lo + 0.3 * (hi - lo), hi - 0.3 * (hi - lo)))
+                                            for n, (lo, hi) in b.items() if n not in ("scale", "ankle_angle",
+                                                                                       "front_ankle_angle")})
+        P = model.world_positions(p)
+        targets = {n: P[sk.index(n)] + rng.normal(0, 0.01 * s, 3) for n in twenty}
+        t0 = time.perf_counter()
+        fit_landmarks(sk, targets, tol=1e-8)
+        times.append(time.perf_counter() - t0)
+    print(f"landmark fit, all {len(model.rest_params().to_dict())} params + placement, 20 targets: "
+          f"median {1e3 * statistics.median(times):.2f} ms, p90 {1e3 * np.percentile(times, 90):.2f} ms "
+          f"over {reps} fits (goal ≤ 10 ms)")
+    koala = MODELS / "koala-yahoojapan-thingiverse" / "koala.obj"
+    if koala.exists():
+        mesh = load_mesh(koala)
+        t0 = time.perf_counter()
+        fit_auto(mesh, sk)
+        print(f"automatic fit on koala.obj ({len(mesh.vertices)} vertices): {time.perf_counter() - t0:.3f} s "
+              "(goal ≤ 1 s, loading excluded)")
+
+    print("\n5. per joint, mean over the models that map it (error / body length, %)")
+    print(f"{'joint':<14} {'models':>6} {'target':>7} {'auto':>6} {'floor':>6}   where the error comes from")
+    for n, d in per_joint.items():
+        if not d["auto"]:
+            continue
+        t, a, f = (float(np.nanmean(d[k])) for k in ("target", "auto", "floor"))
+        why = ("the rig convention / parameters (floor is high)" if f > 0.6 * a else
+               "the geometric estimate (target is off)" if t > 0.6 * a else "the compromise between joints")
+        print(f"{n:<14} {len(d['auto']):>6} {_pct(t):>7} {_pct(a):>6} {_pct(f):>6}   {why}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
