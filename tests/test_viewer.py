@@ -26,14 +26,13 @@ from quadrig.viewer import ViewerSession, initial_placement, read_landmarks
 
 @pytest.fixture(scope="module")
 def husky_session():
-    m = load_mesh(example_path())
-    return ViewerSession(m.vertices, m.faces, reference_skeleton())
+    return ViewerSession(load_mesh(example_path()), reference_skeleton())
 
 
 def test_initial_placement_stands_on_the_mesh_floor():
     m = load_mesh(example_path())
     pl = initial_placement(m.vertices, reference_skeleton())
-    s = ViewerSession(m.vertices, m.faces, reference_skeleton(), pl)
+    s = ViewerSession(m, reference_skeleton(), pl)
     P = s.joint_positions()
     paws = [s.skeleton.index(n) for n in ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r")]
     assert np.allclose(P[paws, 1], m.vertices[:, 1].min())
@@ -114,6 +113,51 @@ def test_params_json_roundtrip(husky_session, tmp_path):
     s.reset()
 
 
+def test_auto_fit_and_landmark_fit_go_through_the_fit_module(husky_session):
+    s = husky_session
+    fit = s.auto_fit()
+    assert s.params == fit.params == s.base
+    assert np.allclose(s.joint_positions(), fit.skeleton.world_positions())
+    # Drag one handle 0.1 units up: the landmark fit follows it.
+    targets = s.landmark_targets()
+    targets["withers"] = targets["withers"] + [0.0, 0.1, 0.0]
+    fit2 = s.fit_to_landmarks(targets)
+    assert np.allclose(s.joint_positions(), fit2.skeleton.world_positions())
+    w = s.skeleton.index("withers")
+    assert np.linalg.norm(s.joint_positions()[w] - targets["withers"]) < np.linalg.norm(fit.skeleton.world_positions()[w] - targets["withers"])
+
+
+def test_weights_follow_the_skeleton_and_export_rigged_animated_glb(husky_session, tmp_path, gltf_validator):
+    s = husky_session
+    s.auto_fit()
+    msgs = []
+    w = s.compute_weights(lambda f, t: msgs.append(f))
+    assert msgs[0] < msgs[-1] == 1.0
+    assert np.allclose(w.dense().sum(axis=1), 1.0)
+    # At the bind pose the skinned mesh is the mesh; bones' bind poses are the skeleton's.
+    assert np.allclose(s.skinned_vertices(), s.vertices, atol=1e-9)
+    wxyz, P = s.bind_poses_wxyz()
+    assert np.allclose(P, s.joint_positions())
+    colors = s.weight_colors("hip_l")
+    assert colors.shape == (len(s.vertices), 3) and colors.dtype == np.uint8
+    # Lower the pelvis: the mesh follows (paws stay, the back comes down).
+    s.set_param("pelvis_height", s.params.pelvis_height * 0.8)
+    V = s.skinned_vertices()
+    top = np.argmax(s.vertices[:, 1] * (np.abs(s.vertices[:, 2] - s.joint_positions()[s.skeleton.index("pelvis"), 2]) < 0.3))
+    assert V[top, 1] < s.vertices[top, 1] - 0.1
+    pb = s.make_clip("trot", 1.5, "straight", 1.0, in_place=True)
+    assert pb.wxyz.shape == (pb.num_frames, s.skeleton.num_joints, 4) and pb.clip.loop
+    glb = tmp_path / "husky.glb"
+    glb.write_bytes(s.rigged_glb())
+    report = gltf_validator(glb)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    import pygltflib
+
+    g = pygltflib.GLTF2.load(str(glb))
+    assert len(g.skins) == 1 and len(g.animations) == 1 and len(g.skins[0].joints) == s.skeleton.num_joints
+    s.reset()
+
+
 def test_bad_inputs_raise(husky_session):
     s = husky_session
     with pytest.raises(ValueError, match="name: expected one of"):
@@ -130,12 +174,19 @@ def test_bad_inputs_raise(husky_session):
         initial_placement(np.zeros((4, 3)), reference_skeleton())
     with pytest.raises(ValueError, match="not valid JSON"):
         read_landmarks(b"{nope")
-    with pytest.raises(ValueError, match='"landmarks" mapping'):
+    with pytest.raises(ValueError, match="'landmarks' object"):
         read_landmarks(b'{"joints": {}}')
-    with pytest.raises(ValueError, match="three finite numbers"):
+    with pytest.raises(ValueError, match="finite numbers"):
         read_landmarks(b'{"landmarks": {"pelvis": [1, 2]}}')
     with pytest.raises(ValueError, match="none of"):
         s.error_table({"not_a_joint": np.zeros(3)})
+    with pytest.raises(TypeError, match="mesh: expected a quadrig Mesh"):
+        ViewerSession(np.zeros((3, 3)), reference_skeleton())
+    fresh = ViewerSession(load_mesh(example_path()), reference_skeleton())
+    with pytest.raises(ValueError, match="skin weights: none computed yet"):
+        fresh.weight_colors("hip_l")
+    with pytest.raises(ValueError, match="path"):
+        fresh.make_clip("walk", 1.0, "zigzag")
 
 
 def test_viewer_app_checks_port():
@@ -283,8 +334,8 @@ def test_errors_show_in_the_page_and_the_server_keeps_serving(viewer_page, tmp_p
     with page.page.expect_file_chooser() as fc:
         page.page.get_by_role("button", name="Load landmarks (.json)").click()
     fc.value.set_files(str(bad))
-    page.page.wait_for_selector("text=three finite numbers", timeout=15000)
-    assert any("three finite numbers" in e for e in app.errors)
+    page.page.wait_for_selector("text=of finite numbers", timeout=15000)
+    assert any("of finite numbers" in e for e in app.errors)
     # Still alive: a slider change from the page still reaches the server.
     h = app.session.params.pelvis_height
     t = page.time_slider_steps("pelvis height", 1, key="ArrowLeft")
@@ -300,6 +351,24 @@ def test_ground_truth_table_in_the_page(viewer_page, models_dir):
     text = page.page.locator("table").first.inner_text()
     expect = app.session.error_table(read_landmarks((models_dir / "quaternius-husky" / "Husky.landmarks.json").read_bytes()))
     assert f"{expect.errors.total_rss:.4f}" in text
+
+
+def test_skin_and_play_stream_bone_updates_to_the_page(viewer_page):
+    app, page = viewer_page
+    pg = page.page
+    pg.get_by_role("tab", name="Skin").click()
+    pg.get_by_role("button", name="Compute weights").click()
+    pg.wait_for_selector("text=now follows", timeout=30000)
+    assert app.skinned is not None and app.session.weights is not None
+    pg.get_by_role("tab", name="Animate").click()
+    n = len(page.probe()["batches"])
+    pg.get_by_role("button", name="Play").click()
+    pg.wait_for_timeout(2000)
+    pg.get_by_role("button", name="Pause").click()
+    hits = page.batches_since(n, "/skinned")
+    assert len(hits) > 20, f"only {len(hits)} bone updates reached the page in 2 s"
+    assert not app.errors[-1:] or "animation" not in app.errors[-1]
+    pg.get_by_role("tab", name="Fit").click()
 
 
 def test_controls_exist_for_every_parameter(viewer_page):

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..anim.gait import GAITS
 from ..examples import example_path
 from ..io.mesh import load_mesh
 from ..skeleton import PARAM_NAMES, SEMANTIC_JOINTS, reference_skeleton
@@ -32,7 +33,10 @@ _MESH_COLOR = (190, 120, 60)
 _BONE_COLOR = (20, 50, 210)
 _JOINT_COLOR = (255, 170, 0)
 _SEMANTIC_COLOR = (230, 40, 60)
+_HANDLE_COLOR = (40, 200, 90)
 _SEE_THROUGH_OPACITY = 0.4
+#: Animation streaming rate (updates per second sent to the page).
+STREAM_HZ = 60.0
 
 
 def _sphere(subdivisions: int = 1):
@@ -67,25 +71,40 @@ class ViewerApp:
     host : str, interface to listen on (127.0.0.1 by default: this machine only).
     port : int, HTTP and websocket port; 0 picks a free one (see `port`).
     verbose : bool, let viser print its banner.
+    auto_fit : bool, fit the skeleton automatically at start (`quadrig.fit.fit_auto`);
+        when False, or when the fit fails, the skeleton is only sized to the mesh.
     """
 
-    def __init__(self, mesh_path=None, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False) -> None:
+    def __init__(self, mesh_path=None, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False,
+                 auto_fit: bool = True) -> None:
         viser = require_viser()
         if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
             raise ValueError(f"port: expected an integer in 0..65535, got {port!r}")
         path = Path(mesh_path) if mesh_path is not None else example_path()
         mesh = load_mesh(path)
         self.mesh_path = path
-        self.session = ViewerSession(mesh.vertices, mesh.faces, reference_skeleton())
+        self.session = ViewerSession(mesh, reference_skeleton())
+        self.errors: list[str] = []
+        startup_error = None
+        if auto_fit:
+            try:
+                self.session.auto_fit()
+            except ValueError as e:  # no recognisable legs: keep the bounding-box placement
+                startup_error = f"automatic fit: {e}; the skeleton is only sized to the mesh"
         self._lock = threading.RLock()
         self._rate = _Rate()
         self.last_latency_ms = float("nan")
-        self.errors: list[str] = []
+        self._playing = False
+        self._play_t = 0.0
+        self._stream_thread: threading.Thread | None = None
+        self._stop = threading.Event()
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self._build_scene()
         self._build_gui()
         self._push_skeleton()
+        if startup_error:
+            self._report_error(startup_error)
 
     @property
     def port(self) -> int:
@@ -96,19 +115,25 @@ class ViewerApp:
         return f"http://{self.server.get_host()}:{self.port}/"
 
     def stop(self) -> None:
+        self._stop.set()
+        self._playing = False
+        if self._stream_thread is not None:
+            self._stream_thread.join(timeout=2.0)
         self.server.stop()
 
     # -- errors -----------------------------------------------------------------------------
     def _guard(self, fn):
         """Wrap a GUI callback: any exception becomes a message in the page."""
 
-        @functools.wraps(fn)
+        name = getattr(fn, "__name__", None) or getattr(getattr(fn, "func", None), "__name__", "callback")
+        what = name.strip("_").removeprefix("on_").replace("_", " ")
+
         def wrapper(*args, **kwargs):
             try:
                 return fn(*args, **kwargs)
             except Exception as e:  # the GUI boundary: report it and keep serving
-                self._report_error(f"{fn.__name__.strip('_').replace('_', ' ')}: {e}")
-                log.exception("viewer callback %s failed", fn.__name__)
+                self._report_error(f"{what}: {e}")
+                log.exception("viewer callback %s failed", name)
                 return None
 
         return wrapper
@@ -139,17 +164,20 @@ class ViewerApp:
         cell = 10.0 ** math.floor(math.log10(size / 4.0))
         self.grid = scene.add_grid(
             "/floor", width=3.0 * size, height=3.0 * size, plane="xz", cell_size=cell, section_size=10 * cell,
-            position=(float(0.5 * (lo[0] + hi[0])), float(s.T_mesh_skel[1, 3]), float(0.5 * (lo[2] + hi[2]))),
+            position=(float(0.5 * (lo[0] + hi[0])), float(lo[1]), float(0.5 * (lo[2] + hi[2]))),
         )
         self.mesh = scene.add_mesh_simple(
             "/mesh", s.vertices.astype(np.float32), s.faces.astype(np.uint32), color=_MESH_COLOR,
             opacity=_SEE_THROUGH_OPACITY, side="double", cast_shadow=False, receive_shadow=False,
         )
+        self.skinned = None
+        self.heat = None
         names = s.skeleton.names
         semantic = np.array([n in SEMANTIC_JOINTS for n in names])
         colors = np.where(semantic[:, None], _SEMANTIC_COLOR, _JOINT_COLOR).astype(np.uint8)
-        radius = 0.016 * size
+        self._radius = radius = 0.016 * size
         sv, sf = _sphere()
+        self._sphere_mesh = (sv, sf)
         P = s.joint_positions().astype(np.float32)
         self.joints = scene.add_batched_meshes_simple(
             "/skeleton/joints", sv, sf, batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(names), 1)),
@@ -165,6 +193,9 @@ class ViewerApp:
             for j, n in enumerate(names)
         }
         self.joints.on_click(self._guard(self._on_joint_click))
+        self.handles: dict = {}
+        self._targets: dict = {}
+        self._drag: dict = {}
         # Start the camera three-quarter front-left of the animal, looking at its middle.
         centre = 0.5 * (lo + hi)
         self._camera = (tuple(centre + np.array([0.75, 0.35, 0.65]) * size), tuple(centre))
@@ -182,18 +213,27 @@ class ViewerApp:
         label.position = tuple(self.session.joint_positions()[j])
         label.visible = not label.visible
         self.gui_joint.content = f"Joint **{name}**" + (" (semantic)" if name in SEMANTIC_JOINTS else "")
+        if name in self.gui_bone.options:
+            self.gui_bone.value = name
 
-    def _push_skeleton(self) -> None:
-        """Send the current skeleton to the page in one atomic batch, then flush."""
-        s = self.session
-        P = s.joint_positions().astype(np.float32)
+    def _show_pose(self, P: np.ndarray, wxyz: np.ndarray | None = None) -> None:
+        """Send joint positions P (J, 3) (and bone orientations, for the skinned mesh) in one batch."""
         with self.server.atomic():
-            self.joints.batched_positions = P
-            self.bones.points = s.bone_segments()
-            for j, (n, label) in enumerate(self.labels.items()):
+            self.joints.batched_positions = P.astype(np.float32)
+            self.bones.points = self.session.segments(P)
+            if self.skinned is not None and wxyz is not None:
+                for b, q, p in zip(self.skinned.bones, wxyz, P):
+                    b.wxyz = q
+                    b.position = p
+            for j, label in enumerate(self.labels.values()):
                 if label.visible:
                     label.position = tuple(P[j])
         self.server.flush()
+
+    def _push_skeleton(self) -> None:
+        """Send the current skeleton to the page in one atomic batch, then flush."""
+        wxyz, P = self.session.bone_poses_wxyz()
+        self._show_pose(P, wxyz)
 
     # -- GUI --------------------------------------------------------------------------------
     def _build_gui(self) -> None:
@@ -209,11 +249,18 @@ class ViewerApp:
         tabs = gui.add_tab_group()
         with tabs.add_tab("Fit"):
             self._build_fit_tab()
+        with tabs.add_tab("Skin"):
+            self._build_skin_tab()
+        with tabs.add_tab("Animate"):
+            self._build_animate_tab()
         with tabs.add_tab("Export"):
             self._build_export_tab()
 
     def _on_see_through(self, event) -> None:
-        self.mesh.opacity = _SEE_THROUGH_OPACITY if self.gui_see_through.value else None
+        opacity = _SEE_THROUGH_OPACITY if self.gui_see_through.value else None
+        for h in (self.mesh, self.skinned, self.heat):
+            if h is not None:
+                h.opacity = opacity
 
     def _on_all_names(self, event) -> None:
         P = self.session.joint_positions()
@@ -222,18 +269,34 @@ class ViewerApp:
                 label.position = tuple(P[j])
                 label.visible = self.gui_names.value
 
+    def _after_update(self, t0: float) -> None:
+        now = time.perf_counter()
+        self.last_latency_ms = (now - t0) * 1e3
+        rate = self._rate.tick(now)
+        self._clear_error()
+        self.gui_readout.content = f"update latency: {self.last_latency_ms:.2f} ms · updates/s: {rate:.0f}"
+        if self._landmarks is not None:
+            self._show_table()
+
     # Fit tab.
     def _build_fit_tab(self) -> None:
         gui = self.server.gui
+        self.gui_autofit = gui.add_button("Auto-fit", hint="fit the skeleton to the mesh from its shape alone")
+        self.gui_autofit.on_click(self._guard(self._on_auto_fit))
+        self.gui_landmark_mode = gui.add_checkbox(
+            "Landmark mode", initial_value=False,
+            hint="drag the green handles (semantic joint targets); the landmark fit runs while you drag")
+        self.gui_landmark_mode.on_update(self._guard(self._on_landmark_mode))
         self.sliders = {}
         with gui.add_folder("Control parameters"):
             for name in PARAM_NAMES:
                 spec = self.session.slider(name)
+                unit = {"°": "degrees", "u": "mesh units"}.get(spec.unit, "times the reference size")
                 h = gui.add_slider(spec.label, min=spec.lo, max=spec.hi, step=spec.step, initial_value=spec.value,
-                                   hint=f"{name}, in {'degrees' if spec.unit == '°' else 'mesh units' if spec.unit == 'u' else 'times the reference size'}")
+                                   hint=f"{name}, in {unit}")
                 h.on_update(self._guard(functools.partial(self._on_slider, name)))
                 self.sliders[name] = h
-            self.gui_reset = gui.add_button("Reset parameters", icon=None)
+            self.gui_reset = gui.add_button("Reset parameters")
             self.gui_reset.on_click(self._guard(self._on_reset))
         with gui.add_folder("Ground truth"):
             self.gui_gt = gui.add_upload_button("Load landmarks (.json)", mime_type="application/json",
@@ -254,15 +317,6 @@ class ViewerApp:
                 self._sync_sliders()
         self._after_update(t0)
 
-    def _after_update(self, t0: float) -> None:
-        now = time.perf_counter()
-        self.last_latency_ms = (now - t0) * 1e3
-        rate = self._rate.tick(now)
-        self._clear_error()
-        self.gui_readout.content = f"update latency: {self.last_latency_ms:.2f} ms · updates/s: {rate:.0f}"
-        if self._landmarks is not None:
-            self._show_table()
-
     def _sync_sliders(self) -> None:
         """Set every slider's range and value from the session (no callbacks act on it)."""
         for name, h in self.sliders.items():
@@ -278,6 +332,58 @@ class ViewerApp:
             self._sync_sliders()
         self._after_update(t0)
 
+    def _on_auto_fit(self, event) -> None:
+        t0 = time.perf_counter()
+        with self._lock:
+            fit = self.session.auto_fit()
+            self._push_skeleton()
+            self._sync_sliders()
+            self._move_handles()
+        self._after_update(t0)
+        self.gui_joint.content = f"Auto-fit in {fit.seconds * 1e3:.0f} ms · Σe to its targets {fit.total_sum:.4f}"
+
+    def _on_landmark_mode(self, event) -> None:
+        with self._lock:
+            on = self.gui_landmark_mode.value
+            if on and not self.handles:
+                self._targets = self.session.landmark_targets()
+                for name, p in self._targets.items():
+                    h = self.server.scene.add_icosphere(
+                        f"/landmarks/{name}", radius=1.4 * self._radius, color=_HANDLE_COLOR, subdivisions=1,
+                        position=tuple(p), cast_shadow=False, receive_shadow=False)
+                    h.on_drag(self._guard(functools.partial(self._on_handle_drag, name)))
+                    self.handles[name] = h
+            for h in self.handles.values():
+                h.visible = on
+
+    def _move_handles(self) -> None:
+        """Put the landmark handles back on the skeleton's semantic joints."""
+        if not self.handles:
+            return
+        self._targets = self.session.landmark_targets()
+        for name, h in self.handles.items():
+            h.position = tuple(self._targets[name])
+
+    def _on_handle_drag(self, name: str, event) -> None:
+        # The drag plane faces the camera through the grab point; the handle keeps its
+        # offset from the pointer.
+        with self._lock:
+            if event.phase == "start" or name not in self._drag:
+                self._drag[name] = (np.array(self.handles[name].position), np.array(event.end_position))
+            p0, grab = self._drag[name]
+            p = p0 + (np.array(event.end_position) - grab)
+            if event.phase == "end":
+                self._drag.pop(name, None)
+            t0 = time.perf_counter()
+            self.handles[name].position = tuple(p)
+            self._targets[name] = p
+            fit = self.session.fit_to_landmarks(self._targets)
+            self._push_skeleton()
+            self._sync_sliders()
+        self._after_update(t0)
+        self.gui_joint.content = (f"Landmark fit in {fit.seconds * 1e3:.0f} ms · Σe {fit.total_sum:.4f}, "
+                                  f"E {fit.total_rss:.4f} (mesh units)")
+
     def _on_ground_truth(self, event) -> None:
         f = self.gui_gt.value
         self._landmarks = read_landmarks(f.content, label=f"landmarks file {f.name!r}")
@@ -287,9 +393,165 @@ class ViewerApp:
         table = self.session.error_table(self._landmarks)
         self.gui_table.content = table.markdown()
 
+    # Skin tab.
+    def _build_skin_tab(self) -> None:
+        gui = self.server.gui
+        self.gui_skin = gui.add_button("Compute weights", hint="automatic bone-heat weights for the current skeleton")
+        self.gui_skin.on_click(self._guard(self._on_compute_weights))
+        self.gui_skin_progress = gui.add_progress_bar(0.0, visible=False, animated=True)
+        self.gui_skin_status = gui.add_markdown("No weights yet: the mesh is static.")
+        bones = [n for n in self.session.skeleton.names if self.session.skeleton.children(self.session.skeleton.index(n))]
+        self.gui_bone = gui.add_dropdown("Bone", bones, initial_value="hip_l" if "hip_l" in bones else bones[0])
+        self.gui_bone.on_update(self._guard(self._on_heat))
+        self.gui_heat = gui.add_checkbox("Heat map of its weights", initial_value=False)
+        self.gui_heat.on_update(self._guard(self._on_heat))
+
+    def _on_compute_weights(self, event) -> None:
+        bar = self.gui_skin_progress
+        bar.visible = True
+
+        def progress(frac: float, text: str) -> None:
+            bar.value = 100.0 * frac
+            self.gui_skin_status.content = f"Weights: {text}"
+            self.server.flush()
+
+        t0 = time.perf_counter()
+        with self._lock:
+            w = self.session.compute_weights(progress)
+            self._show_skinned()
+        bar.visible = False
+        self.gui_skin_status.content = (f"Weights in {time.perf_counter() - t0:.2f} s for {w.num_vertices} vertices "
+                                        f"({w.components} component(s), {w.fallback_vertices} fallback). "
+                                        "The mesh now follows the skeleton.")
+
+    def _show_skinned(self) -> None:
+        """Replace the static mesh with the skinned one (bind pose = the current skeleton)."""
+        s = self.session
+        if self.skinned is not None:
+            self.skinned.remove()
+        wxyz, P = s.bind_poses_wxyz()
+        self.skinned = self.server.scene.add_mesh_skinned(
+            "/skinned", s.vertices.astype(np.float32), s.faces.astype(np.uint32), bone_wxyzs=wxyz,
+            bone_positions=P, skin_weights=s.weights.dense().astype(np.float32), color=_MESH_COLOR,
+            opacity=_SEE_THROUGH_OPACITY if self.gui_see_through.value else None, side="double",
+            cast_shadow=False, receive_shadow=False,
+        )
+        self.mesh.visible = False
+        self._on_heat(None)
+
+    def _on_heat(self, event) -> None:
+        if self.heat is not None:
+            self.heat.remove()
+            self.heat = None
+        if not self.gui_heat.value:
+            if self.skinned is not None:
+                self.skinned.visible = True
+            return
+        import trimesh
+
+        s = self.session
+        with self._lock:
+            colors = s.weight_colors(self.gui_bone.value)
+            V = s.skinned_vertices()
+        tm = trimesh.Trimesh(V, s.faces, vertex_colors=np.c_[colors, np.full(len(colors), 255, np.uint8)],
+                             process=False)
+        self.heat = self.server.scene.add_mesh_trimesh("/heat", tm, cast_shadow=False, receive_shadow=False)
+        if self.skinned is not None:
+            self.skinned.visible = False
+
+    # Animate tab.
+    def _build_animate_tab(self) -> None:
+        gui = self.server.gui
+        self.gui_gait = gui.add_dropdown("Gait", ("auto",) + tuple(GAITS), initial_value="walk")
+        self.gui_speed = gui.add_slider("Speed [m/s]", min=0.2, max=8.0, step=0.1, initial_value=1.0,
+                                        hint="metres per second for a dog of the reference size, scaled to the mesh")
+        self.gui_path = gui.add_text("Path", "straight", hint="straight · straight:DEG · circle:R · waypoints:x,z;x,z")
+        self.gui_in_place = gui.add_checkbox("In place", initial_value=True,
+                                             hint="a treadmill cycle that loops (straight path only); off: root motion")
+        self.gui_duration = gui.add_slider("Duration [s]", min=1.0, max=10.0, step=0.5, initial_value=2.0)
+        self.gui_generate = gui.add_button("Generate clip")
+        self.gui_generate.on_click(self._guard(self._on_generate))
+        buttons = gui.add_button_group("Playback", ("Play", "Pause"))
+        buttons.on_click(self._guard(self._on_play_pause))
+        self.gui_playback = buttons
+        self.gui_time = gui.add_slider("Time [s]", min=0.0, max=2.0, step=1.0 / 60.0, initial_value=0.0)
+        self.gui_time.on_update(self._guard(self._on_scrub))
+        self.gui_anim_status = gui.add_markdown("No clip yet.")
+
+    def _on_generate(self, event) -> None:
+        with self._lock:
+            pb = self.session.make_clip(self.gui_gait.value, self.gui_speed.value, self.gui_path.value.strip(),
+                                        self.gui_duration.value, in_place=self.gui_in_place.value)
+        self.gui_time.max = pb.clip.duration
+        self.gui_time.value = 0.0
+        self._play_t = 0.0
+        self.gui_anim_status.content = (f"Clip **{pb.clip.name}**: {pb.clip.duration:.2f} s, {pb.num_frames} frames "
+                                        f"at {pb.fps:.0f} fps, {len(pb.clip.tracks)} tracks.")
+        self._show_frame(0)
+
+    def _on_play_pause(self, event) -> None:
+        if self.gui_playback.value == "Pause":
+            self._playing = False
+            return
+        if self.session.playback is None:
+            self._on_generate(event)
+        self.play()
+
+    def play(self) -> None:
+        """Start streaming the current clip to the page at `STREAM_HZ`."""
+        if self.session.playback is None:
+            raise ValueError("animation: no clip yet; press 'Generate clip' first")
+        self._playing = True
+        if self._stream_thread is None or not self._stream_thread.is_alive():
+            self._stream_thread = threading.Thread(target=self._stream, name="quadrig-viewer-stream", daemon=True)
+            self._stream_thread.start()
+
+    def pause(self) -> None:
+        self._playing = False
+
+    def _stream(self) -> None:
+        period = 1.0 / STREAM_HZ
+        next_t = time.perf_counter()
+        last_gui = 0.0
+        while not self._stop.is_set() and self._playing:
+            t0 = time.perf_counter()
+            try:
+                pb = self.session.playback
+                self._play_t = (self._play_t + period) % max(pb.clip.duration, period)
+                self._show_frame(pb.frame(self._play_t))
+                if t0 - last_gui > 0.25:  # the scrub slider and readout at 4 Hz, not 60
+                    self.gui_time.value = round(self._play_t, 4)
+                    last_gui = t0
+                    self._after_update(t0)
+                else:
+                    self.last_latency_ms = (time.perf_counter() - t0) * 1e3
+                    self._rate.tick(time.perf_counter())
+            except Exception as e:  # the streaming thread must not die silently
+                self._playing = False
+                self._report_error(f"animation: {e}")
+                log.exception("animation streaming failed")
+                return
+            next_t += period
+            time.sleep(max(0.0, next_t - time.perf_counter()))
+            if time.perf_counter() - next_t > 0.25:  # fell far behind: do not burst to catch up
+                next_t = time.perf_counter()
+
+    def _show_frame(self, k: int) -> None:
+        pb = self.session.playback
+        self._show_pose(pb.positions[k], pb.wxyz[k])
+
+    def _on_scrub(self, event) -> None:
+        if event.client is None or self.session.playback is None:
+            return
+        self._playing = False
+        self._play_t = float(self.gui_time.value)
+        self._show_frame(self.session.playback.frame(self._play_t))
+
     # Export tab.
     def _build_export_tab(self) -> None:
         gui = self.server.gui
+        gui.add_markdown("The GLB holds the mesh skinned to the skeleton and the current clip "
+                         "(weights and a walk are made first if missing).")
         self.gui_export_glb = gui.add_button("Export GLB")
         self.gui_export_glb.on_click(self._guard(self._on_export_glb))
         self.gui_export_params = gui.add_button("Export params JSON")
@@ -300,7 +562,10 @@ class ViewerApp:
 
     def _on_export_glb(self, event) -> None:
         with self._lock:
-            data = self.session.skeleton_glb()
+            had_weights = self.session.weights is not None
+            data = self.session.rigged_glb()
+            if not had_weights:
+                self._show_skinned()
         event.client.send_file_download(f"{self._stem()}.rigged.glb", data, save_immediately=True)
 
     def _on_export_params(self, event) -> None:

@@ -98,6 +98,7 @@ class PageDriver:
         with contextlib.suppress(Exception):  # the software-WebGL notice, when shown
             note = self.page.locator(".mantine-Notification-root", has_text="Software WebGL")
             note.locator("button").first.click(timeout=1000)
+            self.page.wait_for_timeout(800)
 
     def slider_thumb(self, text: str):
         """The slider thumb whose label contains ``text``."""

@@ -13,6 +13,7 @@ conversion to viser's (w, x, y, z) happens in `bone_poses_wxyz`, at the edge.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -20,12 +21,24 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..anim.clip import Clip, bake_clip
+from ..anim.gait import generate_gait
+from ..anim.path import parse_path
+from ..anim.pose import Poses, poses_world
 from ..fit.errors import JointErrors, joint_errors
+from ..fit.landmarks import FitResult, fit_landmarks, identity_orientation, landmarks_from_json, place_skeleton
 from ..io.gltf import GlbBuilder
-from ..skeleton import ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, ControlParams, Skeleton, apply_params, param_model
+from ..io.gltf_anim import add_clips
+from ..io.mesh import Mesh
+from ..skeleton import (
+    ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, SEMANTIC_JOINTS, ControlParams, Skeleton, apply_params, param_model,
+)
 from ..skeleton.params_io import params_document
+from ..skin import BoneHeatSolver, SkinWeights, deform_lbs
 
-__all__ = ["ViewerSession", "SliderSpec", "ErrorTable", "initial_placement", "Placement", "read_landmarks"]
+__all__ = [
+    "ViewerSession", "SliderSpec", "ErrorTable", "initial_placement", "Placement", "read_landmarks", "Playback",
+]
 
 #: Paper symbols shown beside the parameter names.
 _SYMBOLS = {"pelvis_height": "h", "neck_bend": "θ", "ankle_angle": "φ", "scale": "s"}
@@ -58,16 +71,49 @@ class SliderSpec:
 
 @dataclass(frozen=True)
 class Placement:
-    """Where the reference skeleton starts on a mesh.
+    """Where the reference skeleton sits on a mesh.
 
     Attributes
     ----------
-    params : ControlParams, the starting parameters (their ``scale`` sizes the skeleton).
+    params : ControlParams, the parameters (their ``scale`` sizes the skeleton).
     T_mesh_skel : (4, 4) float64, canonical skeleton frame → mesh file frame.
+    orientation : `quadrig.fit.Orientation` between the file frame and the canonical
+        one (what landmark fits start from); identity when None.
     """
 
     params: ControlParams
     T_mesh_skel: np.ndarray
+    orientation: object = None
+
+    @classmethod
+    def from_fit(cls, fit: FitResult) -> "Placement":
+        return cls(fit.params, fit.T_file_skel, fit.orientation)
+
+
+@dataclass(frozen=True)
+class Playback:
+    """A baked animation clip, ready to stream frame by frame.
+
+    Attributes
+    ----------
+    clip : Clip of the canonical skeleton (root motion in the canonical frame).
+    fps : float, frames per second of the arrays below.
+    wxyz : (T, J, 4) float32, world joint orientations, mesh frame, scalar FIRST (viser).
+    positions : (T, J, 3) float32, world joint positions, mesh frame.
+    """
+
+    clip: Clip
+    fps: float
+    wxyz: np.ndarray
+    positions: np.ndarray
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.wxyz.shape[0])
+
+    def frame(self, t: float) -> int:
+        """The frame index at time ``t`` seconds, looping over the clip."""
+        return int(round(t * self.fps)) % self.num_frames
 
 
 @dataclass(frozen=True)
@@ -124,21 +170,12 @@ def initial_placement(vertices: np.ndarray, rest: Skeleton) -> Placement:
 
 
 def read_landmarks(data: bytes | str, label: str = "landmarks file") -> dict[str, np.ndarray]:
-    """Parse a ground-truth landmarks file (``{"landmarks": {name: [x, y, z]}}``, file frame)."""
+    """Parse the bytes of a landmarks file (``{"landmarks": {name: [x, y, z]}}``, file frame)."""
     try:
         doc = json.loads(data)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"{label}: not valid JSON ({e})") from None
-    marks = doc.get("landmarks") if isinstance(doc, dict) else None
-    if not isinstance(marks, dict) or not marks:
-        raise ValueError(f'{label}: expected an object with a non-empty "landmarks" mapping of name → [x, y, z]')
-    out = {}
-    for name, p in marks.items():
-        a = np.asarray(p, dtype=np.float64) if isinstance(p, list) else np.zeros(0)
-        if a.shape != (3,) or not np.isfinite(a).all():
-            raise ValueError(f"{label}: landmark {name!r} must be three finite numbers, got {p!r}")
-        out[str(name)] = a
-    return out
+    return landmarks_from_json(doc, label)
 
 
 class ViewerSession:
@@ -146,16 +183,22 @@ class ViewerSession:
 
     Parameters
     ----------
-    vertices : (V, 3) float64, mesh file frame. faces : (F, 3) int64.
+    mesh : `quadrig.io.mesh.Mesh`, file frame (``load_mesh``).
     rest : Skeleton, the rest skeleton (canonical frame).
-    placement : Placement or None; None uses `initial_placement`.
+    placement : Placement or None; None uses `initial_placement` (see `auto_fit`).
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, rest: Skeleton, placement: Placement | None = None):
-        self.vertices = np.asarray(vertices, dtype=np.float64)
-        self.faces = np.asarray(faces, dtype=np.int64)
+    def __init__(self, mesh: Mesh, rest: Skeleton, placement: Placement | None = None):
+        if not isinstance(mesh, Mesh):
+            raise TypeError(f"mesh: expected a quadrig Mesh (load_mesh), got {type(mesh).__name__}")
+        self.mesh = mesh
+        self.vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        self.faces = np.asarray(mesh.faces, dtype=np.int64)
         self.rest = rest
         self.model = param_model(rest)
+        self.weights: SkinWeights | None = None
+        self.bind_skeleton: Skeleton | None = None
+        self.playback: Playback | None = None
         self.place(placement or initial_placement(self.vertices, rest))
 
     # -- parameters -------------------------------------------------------------------------
@@ -164,6 +207,7 @@ class ViewerSession:
         self.model.validate(placement.params)
         self.base = placement.params
         self.T_mesh_skel = np.array(placement.T_mesh_skel, dtype=np.float64)
+        self.orientation = placement.orientation or identity_orientation()
         self.set_params(placement.params)
 
     def set_params(self, params: ControlParams) -> Skeleton:
@@ -215,23 +259,49 @@ class ViewerSession:
         """A slider value in display units (degrees for angles) → API units (radians)."""
         return math.radians(value) if name in ANGLE_PARAMS else float(value)
 
+    # -- fitting ----------------------------------------------------------------------------
+    def auto_fit(self) -> FitResult:
+        """Fit automatically from the mesh alone (`quadrig.fit.fit_auto`) and start from it."""
+        from ..fit.auto import fit_auto
+
+        fit = fit_auto(self.mesh, self.rest)
+        self.place(Placement.from_fit(fit))
+        return fit
+
+    def landmark_targets(self) -> dict[str, np.ndarray]:
+        """The current semantic joints, file frame: where landmark handles start."""
+        P = self.joint_positions()
+        return {n: P[self.skeleton.index(n)].copy() for n in SEMANTIC_JOINTS if self.skeleton.has(n)}
+
+    def fit_to_landmarks(self, targets: dict) -> FitResult:
+        """Fit to target joint positions (file frame, `quadrig.fit.fit_landmarks`), from the current state."""
+        fit = fit_landmarks(self.rest, dict(targets), init=self.params, orientation=self.orientation)
+        self.place(Placement.from_fit(fit))
+        return fit
+
     # -- geometry for display (mesh file frame) -----------------------------------------------
     def to_mesh_frame(self, points: np.ndarray) -> np.ndarray:
         """(N, 3) canonical-frame points → (N, 3) mesh file frame."""
         T = self.T_mesh_skel
         return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
 
+    def placed_skeleton(self, skeleton: Skeleton | None = None) -> Skeleton:
+        """The current (or given canonical) skeleton placed in the mesh file frame."""
+        return place_skeleton(skeleton or self.skeleton, self.T_mesh_skel)
+
     def joint_positions(self, skeleton: Skeleton | None = None) -> np.ndarray:
         """(J, 3) float64 world joint positions of the current (or given) skeleton, mesh frame."""
         return self.to_mesh_frame((skeleton or self.skeleton).world_positions())
 
-    def bone_segments(self, skeleton: Skeleton | None = None) -> np.ndarray:
-        """(J - roots, 2, 3) float32 parent → child segments, mesh frame, for drawing."""
-        sk = skeleton or self.skeleton
-        P = self.joint_positions(sk)
-        par = np.array(sk.parents)
+    def segments(self, P: np.ndarray) -> np.ndarray:
+        """(J - roots, 2, 3) float32 parent → child segments of joint positions ``P`` (J, 3)."""
+        par = np.array(self.skeleton.parents)
         m = par >= 0
         return np.stack([P[par[m]], P[m]], axis=1).astype(np.float32)
+
+    def bone_segments(self, skeleton: Skeleton | None = None) -> np.ndarray:
+        """(J - roots, 2, 3) float32 parent → child segments, mesh frame, for drawing."""
+        return self.segments(self.joint_positions(skeleton))
 
     def bone_poses_wxyz(self, skeleton: Skeleton | None = None) -> tuple[np.ndarray, np.ndarray]:
         """World joint orientations and positions in the mesh frame, for viser bones.
@@ -242,9 +312,89 @@ class ViewerSession:
         positions : (J, 3) float64, mesh frame.
         """
         sk = skeleton or self.skeleton
-        R = self.T_mesh_skel[:3, :3] @ sk.world_rotation_matrices()
-        xyzw = Rotation.from_matrix(R).as_quat()
-        return xyzw[:, [3, 0, 1, 2]], self.joint_positions(sk)
+        return _wxyz(self.T_mesh_skel[:3, :3] @ sk.world_rotation_matrices()), self.joint_positions(sk)
+
+    # -- skinning ---------------------------------------------------------------------------
+    def compute_weights(self, progress=None) -> SkinWeights:
+        """Bone-heat weights of the mesh for the current skeleton, which becomes the bind pose.
+
+        Parameters
+        ----------
+        progress : callable(fraction, text) or None, told when each stage starts.
+        """
+        say = progress or (lambda f, t: None)
+        bind = self.placed_skeleton()
+        joint_index, heads, tails = bind.bone_segments()
+        say(0.05, "welding and factorising the mesh Laplacian")
+        solver = BoneHeatSolver(self.vertices, self.faces)
+        say(0.5, f"solving heat equilibrium for {len(joint_index)} bones")
+        w = solver.solve(heads, tails).to_joints(joint_index, bind.num_joints)
+        say(1.0, f"done: {w.num_vertices} vertices, {w.components} component(s)")
+        self.weights, self.bind_skeleton, self.bind_params = w, bind, self.params
+        return w
+
+    def bind_poses_wxyz(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bind-pose (wxyz, positions) of every joint, mesh frame (needs `compute_weights`)."""
+        self._need_weights()
+        b = self.bind_skeleton
+        return _wxyz(b.world_rotation_matrices()), b.world_positions()
+
+    def weight_colors(self, joint: str) -> np.ndarray:
+        """(V, 3) uint8 heat-map colours of ``joint``'s weights (dark blue 0 → yellow 1)."""
+        self._need_weights()
+        j = self.skeleton.index(joint)
+        w = self.weights.dense()[:, j]
+        return _heat(w)
+
+    def skinned_vertices(self) -> np.ndarray:
+        """(V, 3) float64 mesh vertices deformed (LBS) from the bind pose to the current skeleton."""
+        self._need_weights()
+        T = self.placed_skeleton().world_matrices()
+        IB = np.linalg.inv(self.bind_skeleton.world_matrices())
+        return deform_lbs(self.vertices, self.weights.dense(), T, IB)
+
+    def _need_weights(self) -> None:
+        if self.weights is None:
+            raise ValueError("skin weights: none computed yet; press 'Compute weights' first")
+
+    # -- animation --------------------------------------------------------------------------
+    def make_clip(self, gait: str, speed_mps: float, path: str = "straight", duration: float = 2.0,
+                  fps: float = 60.0, in_place: bool = False) -> Playback:
+        """Generate a gait clip for the current skeleton (`quadrig.anim.gait.generate_gait`).
+
+        Parameters
+        ----------
+        gait : a gait name or "auto". speed_mps : float, metres per second for the
+            reference dog's size; scaled by ``scale`` into mesh units per second.
+        path : the CLI spelling of a path ("straight", "circle:R", "waypoints:...").
+        duration : seconds. fps : frames per second to bake and stream.
+        in_place : a looping treadmill cycle (straight path only) instead of root motion.
+        """
+        s = self.params.scale
+        res = generate_gait(self.skeleton, gait, speed=float(speed_mps) * s, duration=float(duration), fps=fps,
+                            path=parse_path(path), units_per_metre=s, in_place=bool(in_place))
+        clip = res.clip
+        times = np.arange(int(round(clip.duration * fps)) + 1) / fps
+        R, P = poses_world(self.skeleton, clip.sample(self.skeleton, times))
+        R = np.einsum("ij,tkjl->tkil", self.T_mesh_skel[:3, :3], R)
+        P = P @ self.T_mesh_skel[:3, :3].T + self.T_mesh_skel[:3, 3]
+        wxyz = _wxyz(R.reshape(-1, 3, 3)).reshape(len(times), -1, 4)
+        self.playback = Playback(clip, fps, wxyz.astype(np.float32), P.astype(np.float32))
+        return self.playback
+
+    def placed_clip(self, skeleton: Skeleton) -> Clip:
+        """The current clip re-baked for ``skeleton`` (file frame): root motion moved by ``T_mesh_skel``."""
+        pb = self.playback
+        times = np.arange(pb.num_frames) / pb.fps
+        poses = pb.clip.sample(self.skeleton, times)
+        t, q = poses.translations.copy(), poses.rotations.copy()
+        R = self.T_mesh_skel[:3, :3]
+        for j, p in enumerate(self.skeleton.parents):
+            if p < 0:
+                t[:, j] = t[:, j] @ R.T + self.T_mesh_skel[:3, 3]
+                q[:, j] = (Rotation.from_matrix(R) * Rotation.from_quat(q[:, j])).as_quat()
+        return bake_clip(pb.clip.name, skeleton, Poses(t, q), pb.fps,
+                         ground_velocity=R @ pb.clip.ground_velocity, loop=pb.clip.loop)
 
     # -- outputs ----------------------------------------------------------------------------
     def error_table(self, landmarks: dict) -> ErrorTable:
@@ -263,16 +413,45 @@ class ViewerSession:
 
     def skeleton_glb(self) -> bytes:
         """The current skeleton, placed in the mesh frame, as a GLB node hierarchy."""
-        sk = self.skeleton
-        roots = [j for j, p in enumerate(sk.parents) if p < 0]
-        t = np.array(sk.translations)
-        q = np.array(sk.rotations)
-        R = Rotation.from_matrix(self.T_mesh_skel[:3, :3])
-        t[roots] = self.to_mesh_frame(t[roots])
-        q[roots] = (R * Rotation.from_quat(q[roots])).as_quat()
         b = GlbBuilder()
-        b.add_skeleton(sk.with_locals(translations=t, rotations=q))
+        b.add_skeleton(self.placed_skeleton())
         return b.to_bytes()
+
+    def rigged_glb(self) -> bytes:
+        """The mesh skinned to the current skeleton, with the current clip, as GLB bytes.
+
+        Weights are computed first when there are none. When the parameters changed
+        since the weights were computed, the mesh is deformed (LBS) to the current
+        skeleton, which becomes the exported bind pose. Without a clip, the default
+        walk is generated, so the file is always animated.
+        """
+        if self.weights is None:
+            self.compute_weights()
+        if self.playback is None:
+            self.make_clip("walk", 1.0)
+        skel = self.placed_skeleton()
+        mesh = self.mesh
+        if self.params != self.bind_params:
+            mesh = dataclasses.replace(mesh, vertices=self.skinned_vertices())
+        b = GlbBuilder()
+        nodes = b.add_skeleton(skel)
+        b.add_skinned_mesh(mesh, self.weights, nodes, np.linalg.inv(skel.world_matrices()), name="mesh")
+        add_clips(b, [self.placed_clip(skel)], dict(zip(skel.names, nodes)))
+        return b.to_bytes()
+
+
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices → (N, 4) quaternions, scalar FIRST (viser's order)."""
+    return Rotation.from_matrix(R).as_quat()[:, [3, 0, 1, 2]]
+
+
+def _heat(w: np.ndarray) -> np.ndarray:
+    """(V,) weights in [0, 1] → (V, 3) uint8 colours: dark blue, magenta, orange, yellow."""
+    stops = np.array([[20, 20, 90], [150, 30, 140], [240, 110, 40], [255, 240, 60]], dtype=np.float64)
+    x = np.clip(w, 0.0, 1.0) * (len(stops) - 1)
+    i = np.minimum(x.astype(np.int64), len(stops) - 2)
+    f = (x - i)[:, None]
+    return (stops[i] * (1 - f) + stops[i + 1] * f).round().astype(np.uint8)
 
 
 def _nice_step(raw: float) -> float:
