@@ -166,7 +166,7 @@ def _continuous(q: np.ndarray) -> np.ndarray:
 
 
 def bake_clip(name: str, skeleton, poses: Poses, fps: float, *, translated=None, ground_velocity=None,
-              loop: bool = False, tol: float = 1e-9) -> Clip:
+              loop: bool = False, every_joint: bool = True, tol: float = 1e-9) -> Clip:
     """Bake a pose sequence sampled at ``fps`` into a Clip.
 
     Parameters
@@ -180,13 +180,16 @@ def bake_clip(name: str, skeleton, poses: Poses, fps: float, *, translated=None,
         value by more than ``tol``.
     ground_velocity : None or (3,), see `Clip.ground_velocity`.
     loop : bool, mark the clip as a seamless cycle.
+    every_joint : bool, give every joint a rotation track, moved or not. Players that
+        keep a channel's last value when the next clip does not key it (Blender's
+        actions) then show each clip exactly; False keys only the joints that move.
     tol : float, skeleton units / quaternion distance below which a joint counts as
-        unanimated (it gets no track, unless it is a root).
+        unanimated (with ``every_joint=False`` it gets no track, unless it is a root).
 
     Returns
     -------
-    Clip with one rotation track per animated joint and translation tracks for
-    ``translated``, every track keyed at every frame, LINEAR.
+    Clip with rotation tracks and translation tracks for ``translated``, every track
+    keyed at every frame, LINEAR.
     """
     if not (isinstance(fps, (int, float)) and np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps: expected a positive number of frames per second, got {fps!r}")
@@ -206,6 +209,8 @@ def bake_clip(name: str, skeleton, poses: Poses, fps: float, *, translated=None,
         tj = [skeleton.index(n) for n in translated]
     rest_q = skeleton.rotations
     turned = (1.0 - np.abs(np.einsum("tji,ji->tj", q, rest_q))).max(axis=0) > tol
+    if every_joint:
+        turned[:] = True
     tracks = []
     for j in range(J):
         if j in tj:

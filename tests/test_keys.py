@@ -1,0 +1,145 @@
+"""Keyframed IK targets (paper §3.3): the JSON spec is validated, interpolated, solved and baked."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from quadrig import reference_skeleton
+from quadrig.anim.keys import bake_keys, keys_from_json, load_keys
+from quadrig.anim.pose import poses_world
+from quadrig.cli import main
+from quadrig.ik import LEGS
+
+SK = reference_skeleton()
+P0 = SK.world_positions()
+PAWS = [SK.index(v[3]) for v in LEGS.values()]
+
+SPEC = {
+    "format_version": 1,
+    "name": "reach",
+    "fps": 30,
+    "interpolation": "smooth",
+    "body": [{"time": 0.0}, {"time": 1.0, "offset": [0.0, -0.05, 0.03], "rotation": [-6.0, 10.0, 0.0]},
+             {"time": 2.0}],
+    "paws": {
+        "LF": [{"time": 0.0, "position": [0.095, 0.0, 0.19]}, {"time": 0.5, "position": [0.095, 0.12, 0.26]},
+               {"time": 1.0, "position": [0.1, 0.0, 0.3]}],
+        "hind_paw_r": [{"time": 0.2, "position": [-0.085, 0.0, -0.22]}, {"time": 1.5, "position": [-0.1, 0.06, -0.2]}],
+    },
+    "look_at": [{"time": 0.0, "position": [0.0, 0.7, 2.0]}, {"time": 2.0, "position": [1.2, 0.4, 1.0]}],
+}
+
+
+def test_keys_bake_solves_every_frame():
+    spec = keys_from_json(SPEC)
+    assert spec.name == "reach" and spec.duration == 2.0 and set(spec.paws) == {"LF", "RH"}
+    res = bake_keys(SK, spec)
+    assert res.clip.name == "reach" and res.times.size == 61
+    assert res.reached.all() and res.look_reached.all()
+    _, P = poses_world(SK, res.clip.sample(SK))
+    np.testing.assert_allclose(P[:, PAWS], res.paw_targets, atol=1e-9)
+    # Keys are met at their times; unkeyed paws stay planted where they stand.
+    k = int(0.5 * 30)
+    np.testing.assert_allclose(P[k, SK.index("front_paw_l")], [0.095, 0.12, 0.26], atol=1e-9)
+    for leg in ("LH", "RF"):
+        j = SK.index(LEGS[leg][3])
+        np.testing.assert_allclose(P[:, j], np.broadcast_to(P0[j], (61, 3)), atol=1e-9)
+    # Before its first key a paw holds it (RH's first key is at 0.2 s).
+    np.testing.assert_allclose(P[:6, SK.index("hind_paw_r")], np.broadcast_to([-0.085, 0.0, -0.22], (6, 3)),
+                               atol=1e-9)
+    # The body key: root offset and pelvis turn at t = 1 s.
+    poses = res.clip.sample(SK, [1.0])
+    np.testing.assert_allclose(poses.translations[0, 0], [0.0, -0.05, 0.03], atol=1e-9)
+    R = Rotation.from_quat(poses.rotations[0, SK.index("pelvis")]).as_euler("YXZ", degrees=True)
+    np.testing.assert_allclose(R, [10.0, -6.0, 0.0], atol=1e-6)
+    # The head looks at its target.
+    h, n = SK.index("head"), SK.index("nose")
+    aim = P[-1, n] - P[-1, h]
+    want = np.array([1.2, 0.4, 1.0]) - P[-1, h]
+    assert np.degrees(np.arccos(aim @ want / np.linalg.norm(aim) / np.linalg.norm(want))) < 0.1
+
+
+def test_linear_interpolation_and_fps_override():
+    doc = dict(SPEC, interpolation="linear")
+    del doc["look_at"]
+    res = bake_keys(SK, keys_from_json(doc), fps=20)
+    assert res.times.size == 41 and res.look_reached is None
+    # Halfway between two linear keys the target is their midpoint.
+    mid = 0.5 * (np.array([0.095, 0.0, 0.19]) + np.array([0.095, 0.12, 0.26]))
+    np.testing.assert_allclose(res.paw_targets[5, 1], mid, atol=1e-12)
+
+
+def test_unreachable_key_is_flagged_not_raised():
+    doc = {"paws": {"LH": [{"time": 0, "position": [0.085, 0.0, -0.22]}, {"time": 1, "position": [0.085, 0.0, 1.5]}]}}
+    res = bake_keys(SK, keys_from_json(doc))
+    assert res.reached[0, 0] and not res.reached[-1, 0]
+
+
+@pytest.mark.parametrize("doc, match", [
+    ([], "top level"),
+    ({"paws": {}, "speed": 3}, r"unknown field\(s\) \['speed'\]"),
+    ({"format_version": 2}, "format_version"),
+    ({"fps": 0, "duration": 1}, "keys.fps"),
+    ({"fps": "30", "duration": 1}, "keys.fps"),
+    ({"interpolation": "cubic", "duration": 1}, "interpolation"),
+    ({"name": "", "duration": 1}, "keys.name"),
+    ({"duration": -1}, "keys.duration"),
+    ({"paws": {"LH": [{"time": 0, "position": [0, 0, 0]}]}}, "duration"),
+    ({"paws": {"XX": [{"time": 0, "position": [0, 0, 0]}]}}, "unknown leg 'XX'"),
+    ({"paws": {"LF": [{"time": 0, "position": [0, 0, 0]}], "front_paw_l": [{"time": 1, "position": [0, 0, 0]}]}},
+     "keyed twice"),
+    ({"paws": {"LH": []}}, r"keys.paws.LH: expected a non-empty list"),
+    ({"paws": {"LH": [{"position": [0, 0, 0]}]}}, r"keys.paws.LH\[0\]: missing 'time'"),
+    ({"paws": {"LH": [{"time": 0}]}}, r"keys.paws.LH\[0\]: missing 'position'"),
+    ({"paws": {"LH": [{"time": 0, "position": [0, 0]}]}}, r"keys.paws.LH\[0\].position: expected a list of 3"),
+    ({"paws": {"LH": [{"time": 0, "position": [0, "a", 0]}]}}, r"position\[1\]: expected a finite number"),
+    ({"paws": {"LH": [{"time": 1, "position": [0, 0, 0]}, {"time": 0.5, "position": [0, 0, 0]}]}},
+     r"keys.paws.LH\[1\].time: key times must increase"),
+    ({"paws": {"LH": [{"time": -1, "position": [0, 0, 0]}]}}, "seconds >= 0"),
+    ({"body": [{"time": 0, "offset": [0, 0, 0], "spin": 3}]}, r"keys.body\[0\]: unknown field"),
+    ({"look_at": [{"time": 0, "position": [0, 0, "x"]}], "duration": 1}, r"keys.look_at\[0\].position\[2\]"),
+    ({"paws": []}, "keys.paws: expected an object"),
+])
+def test_bad_specs_give_clear_errors(doc, match):
+    with pytest.raises(ValueError, match=match):
+        keys_from_json(doc)
+
+
+def test_load_keys_files(tmp_path):
+    good = tmp_path / "reach.json"
+    good.write_text(json.dumps({k: v for k, v in SPEC.items() if k != "name"}))
+    assert load_keys(good).name == "reach"  # the file stem
+    bad = tmp_path / "bad.json"
+    bad.write_text("{ nope")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_keys(bad)
+    with pytest.raises(ValueError, match="cannot read"):
+        load_keys(tmp_path / "missing.json")
+    wrong = tmp_path / "wrong.json"
+    wrong.write_text(json.dumps({"fps": -3}))
+    with pytest.raises(ValueError, match=r"wrong.json: keys.fps"):
+        load_keys(wrong)
+    with pytest.raises(TypeError, match="spec"):
+        bake_keys(SK, SPEC)
+
+
+def test_cli_keys(tmp_path, capsys):
+    from quadrig.io.gltf import write_skeleton_glb
+
+    rig = tmp_path / "dog.glb"
+    write_skeleton_glb(rig, SK)
+    spec = tmp_path / "reach.json"
+    spec.write_text(json.dumps(SPEC))
+    out = tmp_path / "out.glb"
+    assert main(["animate", str(rig), "--keys", str(spec), "-o", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["source"] == "keys" and doc["clip"] == "reach" and doc["metrics"]["ik_residual"] < 1e-6
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"paws": {"LH": [{"time": 0}]}}))
+    assert main(["animate", str(rig), "--keys", str(bad), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "missing 'position'" in err and err.count("\n") == 1
