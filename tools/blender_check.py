@@ -15,7 +15,7 @@ and reports the deformed vertices (Blender's armature modifier).
 
 ``autoweights`` imports an artist-rigged GLB, throws away the artist's weights and
 parents the mesh to the armature with Blender's automatic weights (bone heat,
-``ARMATURE_AUTO``), as a user would. ``--bones`` (JSON list of names) limits the
+``ARMATURE_AUTO``), as a user would (``--repeats N``: N times, the fastest reported). ``--bones`` (JSON list of names) limits the
 deforming bones to those; ``--workarounds`` first applies the usual fixes (apply
 transforms, merge by distance). It reports the seconds spent in the operator,
 whether Blender said "failed to find solution", the vertices left unweighted, and
@@ -114,6 +114,14 @@ def _mesh_world_vertices(bpy, ob) -> np.ndarray:
     M = np.array(ev.matrix_world)
     ev.to_mesh_clear()
     return _to_gltf(co @ M[:3, :3].T + M[:3, 3])
+
+
+def _mesh_data_world_vertices(ob) -> np.ndarray:
+    """Vertex positions of the mesh data (no modifiers, so no pose), glTF frame."""
+    co = np.zeros(len(ob.data.vertices) * 3)
+    ob.data.vertices.foreach_get("co", co)
+    M = np.array(ob.matrix_world)
+    return _to_gltf(co.reshape(-1, 3) @ M[:3, :3].T + M[:3, 3])
 
 
 def _group_weights(ob) -> tuple[list[str], list[list[list]]]:
@@ -221,11 +229,25 @@ def cmd_autoweights(args) -> dict:
     ob.select_set(True)
     arm.select_set(True)
     bpy.context.view_layer.objects.active = arm
-    with _capture_fd(1) as out1, _capture_fd(2) as out2:
-        t0 = time.perf_counter()
-        result = bpy.ops.object.parent_set(type="ARMATURE_AUTO")
-        seconds = time.perf_counter() - t0
-    log = out1.getvalue() + out2.getvalue()
+    times, log = [], ""
+    for k in range(max(1, args.repeats)):
+        if k:  # start again from an unparented, unweighted mesh
+            M = ob.matrix_world.copy()
+            ob.parent = None
+            ob.matrix_world = M
+            ob.vertex_groups.clear()
+            for m in list(ob.modifiers):
+                ob.modifiers.remove(m)
+            bpy.ops.object.select_all(action="DESELECT")
+            ob.select_set(True)
+            arm.select_set(True)
+            bpy.context.view_layer.objects.active = arm
+        with _capture_fd(1) as out1, _capture_fd(2) as out2:
+            t0 = time.perf_counter()
+            result = bpy.ops.object.parent_set(type="ARMATURE_AUTO")
+            times.append(time.perf_counter() - t0)
+        log += out1.getvalue() + out2.getvalue()
+    seconds = min(times)
     _, per_vertex = _group_weights(ob)
     unweighted = sum(1 for v in per_vertex if not v)
     return {
@@ -236,7 +258,7 @@ def cmd_autoweights(args) -> dict:
         "vertices": len(per_vertex),
         "merged_vertices": merged,
         "unweighted": unweighted,
-        "positions": _mesh_world_vertices(bpy, ob).tolist() if not args.no_positions else None,
+        "positions": _mesh_data_world_vertices(ob).tolist() if not args.no_positions else None,
         "weights": per_vertex if not args.no_positions else None,
     }
 
@@ -252,6 +274,7 @@ def main() -> None:
     a.add_argument("--bones")
     a.add_argument("--workarounds", action="store_true")
     a.add_argument("--no-positions", action="store_true")
+    a.add_argument("--repeats", type=int, default=1, help="run the operator this many times, report the fastest")
     args = ap.parse_args()
     out = cmd_check(args) if args.cmd == "check" else cmd_autoweights(args)
     sys.stdout.write("\n@@JSON@@\n" + json.dumps(out) + "\n")

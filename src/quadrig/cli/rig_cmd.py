@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 from ..io.gltf import write_rigged_glb
 from ..io.mesh import load_mesh
 from ..skeleton import Skeleton, apply_params, reference_skeleton
-from ..skin import BoneHeatSolver, SkinWeights, joint_bones
+from ..skin import BoneHeatSolver, SkinWeights
 
 __all__ = ["add_parser", "run", "RigResult", "rig_mesh", "skeleton_from_rig"]
 
@@ -133,9 +133,10 @@ def rig_mesh(mesh, mode: str = "auto", landmarks=None, params=None, up=None, for
             raise ValueError("mesh: --keep-skeleton needs a mesh loaded from a skinned glTF file")
         rig = read_rig(mesh.path, mesh, clips=False)
         skeleton, order = skeleton_from_rig(rig)
-        deforming = rig.deforming()[order]
-        bones = joint_bones(skeleton.world_positions(), skeleton.parents, deforming)
-        joint_index, heads, tails = bones.joint_index, bones.heads, bones.tails
+        where = np.empty_like(order)
+        where[order] = np.arange(len(order))
+        bones = rig.bones()  # the deforming joints, along the artist's bone axes
+        joint_index, heads, tails = where[bones.joint_index], bones.heads, bones.tails
     else:
         if mode == "landmarks":
             from ..fit.landmarks import fit_landmarks, load_landmarks

@@ -60,6 +60,7 @@ class ArtistRig:
         file-frame vertices.
     T_rest : (J, 4, 4) float64, world transforms of the node default pose (differs from
         the bind pose in some files).
+
     weights : SkinWeights over the J joints for the given mesh's vertices, or None
         when no mesh was given.
     unmatched_vertices : int, mesh vertices with no skinned glTF vertex at their
@@ -83,6 +84,41 @@ class ArtistRig:
     def bind_positions(self) -> np.ndarray:
         """(J, 3) float64 bind-pose joint positions, file frame."""
         return self.T_bind[:, :3, 3].copy()
+
+    def bone_axes(self) -> np.ndarray:
+        """(J, 3) float64 unit vectors: each joint's local +Y axis in the bind pose, file
+        frame. Rigs made in Blender keep the bone direction there."""
+        Y = self.T_bind[:, :3, 1]
+        return Y / np.linalg.norm(Y, axis=1, keepdims=True)
+
+    def keeps_bones_on_y(self) -> bool:
+        """True when the rig stores bone directions on the joints' local +Y axes (rigs
+        made in Blender): at least 80 % of the joints with one child have it there."""
+        P, A = self.bind_positions(), self.bone_axes()
+        hits = []
+        for j in range(self.num_joints):
+            kids = np.flatnonzero(self.parents == j)
+            if len(kids) == 1:
+                d = P[kids[0]] - P[j]
+                n = np.linalg.norm(d)
+                if n > 0:
+                    hits.append(d @ A[j] / n > 0.99)
+        return bool(hits) and float(np.mean(hits)) >= 0.8
+
+    def bones(self, joints=None):
+        """Bone segments for skinning this rig; ``joints`` defaults to the deforming
+        ones (needs ``weights``).
+
+        When the rig keeps its bones on the joints' +Y axes (`keeps_bones_on_y`) they
+        run along those axes, as Blender's glTF importer builds them by default;
+        otherwise they run from each joint to its children (see
+        `quadrig.skin.joint_bones`).
+        """
+        from ..skin.weights import joint_bones
+
+        chosen = self.deforming() if joints is None else joints
+        axes = self.bone_axes() if self.keeps_bones_on_y() else None
+        return joint_bones(self.bind_positions(), self.parents, chosen, axes=axes)
 
     def deforming(self) -> np.ndarray:
         """(J,) bool: joints that carry skin weight on the mesh (needs ``weights``)."""

@@ -127,18 +127,25 @@ class Bones:
     tails: np.ndarray
 
 
-def joint_bones(positions, parents, joints=None) -> Bones:
+def joint_bones(positions, parents, joints=None, axes=None) -> Bones:
     """One bone per chosen joint, for rigs whose leaves carry weight (artist rigs).
 
-    A joint with chosen children runs to the mean of their positions; a joint with
-    none (a leaf such as a head or an ear tip) continues its parent's direction
-    for half the parent bone's length, like Blender's bone-tail heuristic.
+    Without ``axes``, a joint with chosen children runs to the mean of their
+    positions, and a leaf (a head, an ear tip) continues its parent's direction for
+    half the parent bone's length.
+
+    With ``axes`` (each joint's bone direction, e.g. the local +Y axis of its bind
+    transform, which is where Blender-made rigs keep the bone), every bone runs along
+    its axis, as long as the distance to its nearest child joint, or for a leaf as
+    long as its parent's bone. That is Blender's glTF importer's default bone
+    heuristic, so both tools then weight the very same segments.
 
     Parameters
     ----------
     positions : (J, 3) float64, world joint positions (same frame as the mesh).
     parents : (J,) int, parent index per joint, -1 for roots.
     joints : (K,) int or bool mask, the joints that get a bone (default all).
+    axes : (J, 3) float64 or None, bone direction of each joint (need not be unit).
 
     Returns
     -------
@@ -158,6 +165,28 @@ def joint_bones(positions, parents, joints=None) -> Bones:
     if chosen.size == 0:
         raise ValueError("joints: expected at least one joint to make a bone from, got none")
     span = float(np.linalg.norm(P.max(axis=0) - P.min(axis=0))) or 1.0
+    tiny = 1e-6 * span
+    if axes is not None:
+        A = np.asarray(axes, dtype=np.float64)
+        if A.shape != P.shape:
+            raise ValueError(f"axes: expected shape {P.shape} (one direction per joint), got {A.shape}")
+        n = np.linalg.norm(A, axis=1)
+        if not (np.isfinite(n).all() and (n > 0).all()):
+            raise ValueError("axes: expected finite non-zero directions for every joint")
+        A = A / n[:, None]
+        length = np.zeros(len(P))
+        for i in range(len(P)):  # parents first, so a leaf can take its parent's length
+            d = [np.linalg.norm(P[c] - P[i]) for c in np.flatnonzero(par == i)]
+            d = [x for x in d if x > tiny]
+            if d:
+                length[i] = min(d)
+            elif par[i] >= 0 and length[par[i]] > 0:
+                length[i] = length[par[i]]
+            else:
+                length[i] = np.linalg.norm(P[i] - P[par[i]]) if par[i] >= 0 else 0.0
+        length = np.where(length > tiny, length, 0.05 * span)
+        heads = P[chosen].copy()
+        return Bones(chosen.astype(np.int64), heads, heads + A[chosen] * length[chosen, None])
     is_chosen = np.zeros(len(P), dtype=bool)
     is_chosen[chosen] = True
     heads, tails = P[chosen].copy(), P[chosen].copy()
@@ -165,10 +194,10 @@ def joint_bones(positions, parents, joints=None) -> Bones:
         kids = [c for c in np.flatnonzero(par == j) if is_chosen[c]]
         if kids:
             tails[k] = P[kids].mean(axis=0)
-        if not kids or np.linalg.norm(tails[k] - heads[k]) < 1e-9 * span:
+        if not kids or np.linalg.norm(tails[k] - heads[k]) < tiny:
             p = par[j]
             d = P[j] - P[p] if p >= 0 else np.zeros(3)
-            tails[k] = P[j] + 0.5 * d if np.linalg.norm(d) > 1e-9 * span else P[j]
+            tails[k] = P[j] + 0.5 * d if np.linalg.norm(d) > tiny else P[j]
     return Bones(chosen.astype(np.int64), heads, tails)
 
 

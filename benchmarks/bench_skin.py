@@ -1,0 +1,272 @@
+"""Skin weights: quadrig's bone heat against Blender's automatic weights, side by side.
+
+    .venv/bin/python benchmarks/bench_skin.py [--quick] [--blender-timeout S] [--json OUT.json]
+
+For every rigged model in ../shared/models, both methods weight the *artist's own
+skeleton* (its joints that carry weight in the file):
+
+- quadrig: `BoneHeatSolver` on the file as it comes (seconds include all setup);
+  both on the same bone segments (`ArtistRig.bones`: Blender's importer's segments
+  for rigs that keep bones on +Y, which is every Quaternius rig); best of 3 runs each;
+- Blender (bpy, ``parent_set(type="ARMATURE_AUTO")``) on the file as it comes, and again
+  after the usual workarounds (apply transforms, merge by distance).
+
+Reported: (a) seconds of each; (b) failures: vertices left unweighted, and whether
+Blender said "failed to find solution"; (c) deformation error against the artist's
+own weights while every one of the model's clips plays (sampled at 30 fps): mean
+and max vertex distance over all frames, divided by body length (the larger
+horizontal extent of the bind-pose mesh). Blender's weights are used in full (all
+influences, normalised, as its Armature modifier does); unweighted vertices stay at
+rest, as they do in Blender.
+
+Then scaling: the koala (Yahoo Japan, CC BY 3.0) at 3.5k, 14k, 50k and 200k vertices
+(midpoint subdivision), weighted on quadrig's automatically fitted skeleton, with
+Blender's time beside ours where it finishes within the timeout.
+
+Models: Quaternius (CC0), Fox (mesh CC0 PixelMannen, rig CC BY 4.0 @tomkranis), koala
+(CC BY 3.0, Yahoo Japan / Thingiverse); see ../shared/models/*/SOURCE.txt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT.parent / "shared" / "models"
+BLENDER_PY = ROOT / ".venv-blender" / "bin" / "python"
+DRIVER = ROOT / "tools" / "blender_check.py"
+
+sys.path.insert(0, str(ROOT / "src"))
+
+from quadrig.io.gltf import write_rigged_glb  # noqa: E402
+from quadrig.io.gltf_read import read_rig  # noqa: E402
+from quadrig.io.mesh import load_mesh, mesh_from_arrays  # noqa: E402
+from quadrig.skin import BoneHeatSolver, deform_lbs  # noqa: E402
+
+
+def blender(args, timeout: float) -> dict | None:
+    """Run the Blender driver; None when it times out."""
+    try:
+        out = subprocess.run([str(BLENDER_PY), str(DRIVER), *map(str, args)], capture_output=True, text=True,
+                             timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None
+    if out.returncode != 0 or "@@JSON@@" not in out.stdout:
+        raise RuntimeError(f"Blender driver failed: {out.stderr[-1500:]}")
+    return json.loads(out.stdout.split("@@JSON@@", 1)[1])
+
+
+def ours(vertices, faces, heads, tails, repeats: int = 3):
+    """Best-of-``repeats`` wall time (setup + solve) and the weights."""
+    best, w = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        w = BoneHeatSolver(vertices, faces, progress=False).solve(heads, tails)
+        best = min(best, time.perf_counter() - t0)
+    return best, w
+
+
+def blender_dense(doc: dict, vertices: np.ndarray, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Blender's per-vertex group weights on our vertices (matched by position), (V, J), a
+    (V,) mask of vertices Blender left unweighted, and the largest matching distance."""
+    P = np.asarray(doc["positions"])
+    col = {n: k for k, n in enumerate(names)}
+    Wb = np.zeros((len(P), len(names)))
+    for i, groups in enumerate(doc["weights"]):
+        for name, w in groups:
+            if name in col:
+                Wb[i, col[name]] += w
+    dist, idx = cKDTree(P).query(vertices)
+    W = Wb[idx]
+    s = W.sum(axis=1)
+    empty = s <= 0
+    W[~empty] /= s[~empty, None]
+    return W, empty, float(dist.max())
+
+
+def clip_errors(mesh_v, rig, W_ref, candidates: dict, body: float) -> dict:
+    """Mean and max vertex distance / body length over every frame of every clip."""
+    acc = {k: [0.0, 0.0, 0] for k in candidates}
+    for clip in rig.clips:
+        for T in clip.T_world_joint:
+            ref = deform_lbs(mesh_v, W_ref, T, rig.inverse_bind)
+            for k, (W, frozen) in candidates.items():
+                v = deform_lbs(mesh_v, W, T, rig.inverse_bind)
+                if frozen is not None and frozen.any():
+                    v[frozen] = mesh_v[frozen]  # Blender leaves unweighted vertices in place
+                d = np.linalg.norm(v - ref, axis=1) / body
+                acc[k][0] += d.sum()
+                acc[k][1] = max(acc[k][1], float(d.max()))
+                acc[k][2] += len(d)
+    return {k: (a[0] / max(a[2], 1), a[1]) for k, a in acc.items()}
+
+
+def bench_models(timeout: float, quick: bool) -> list[dict]:
+    rows = []
+    files = sorted(p.with_name(p.name.replace(".landmarks.json", ".glb")) for p in MODELS.glob("*/*.landmarks.json"))
+    if quick:
+        files = files[:3]
+    for path in files:
+        mesh = load_mesh(path)
+        rig = read_rig(path, mesh, fps=30)
+        deforming = rig.deforming()
+        bones = rig.bones()  # Blender's importer's bone segments: the same bones for both
+        names = list(rig.names)
+        t_ours, w = ours(mesh.vertices, mesh.faces, bones.heads, bones.tails)
+        W_ours = w.to_joints(bones.joint_index, rig.num_joints).dense()
+        with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+            json.dump([names[j] for j in np.flatnonzero(deforming)], f)
+            bones_file = f.name
+        raw = blender(["autoweights", path, "--bones", bones_file, "--repeats", 3], timeout)
+        fixed = blender(["autoweights", path, "--bones", bones_file, "--workarounds", "--repeats", 3], timeout)
+        Path(bones_file).unlink()
+        ext = np.ptp(mesh.vertices, axis=0)
+        body = float(max(ext[0], ext[2]))
+        cands = {"ours": (W_ours, None)}
+        row = {
+            "model": f"{path.parent.name}/{path.name}", "vertices": mesh.num_vertices, "bones": len(bones.heads),
+            "frames": int(sum(len(c.times) for c in rig.clips)), "clips": len(rig.clips),
+            "ours_s": t_ours, "ours_unweighted": int((w.weights.sum(axis=1) <= 0).sum()),
+            "ours_fallback": w.fallback_vertices,
+        }
+        for key, doc in (("blender", raw), ("blender_fixed", fixed)):
+            if doc is None:
+                row.update({f"{key}_s": None, f"{key}_failed": None, f"{key}_unweighted": None})
+                continue
+            Wb, empty, match = blender_dense(doc, mesh.vertices, names)
+            if match > 1e-4 * body:
+                raise RuntimeError(f"{path}: Blender's vertices are {match / body:.1e} body lengths from ours")
+            cands[key] = (Wb, empty)
+            row.update({f"{key}_s": doc["seconds"], f"{key}_failed": doc["failed_to_find_solution"],
+                        f"{key}_unweighted": int(doc["unweighted"]), f"{key}_vertices": doc["vertices"]})
+        errs = clip_errors(mesh.vertices, rig, rig.weights.dense(), cands, body)
+        for k, (mean, mx) in errs.items():
+            row[f"{k}_err_mean"], row[f"{k}_err_max"] = mean, mx
+        rows.append(row)
+        print(f"  {row['model']}: ours {t_ours:.3f} s, Blender {row.get('blender_fixed_s')}", file=sys.stderr)
+    return rows
+
+
+def bench_scaling(timeout: float, quick: bool) -> list[dict]:
+    import trimesh
+
+    from quadrig.fit.auto import fit_auto
+
+    base = load_mesh(MODELS / "koala-yahoojapan-thingiverse" / "koala.obj")
+    low = load_mesh(MODELS / "koala-yahoojapan-thingiverse" / "koala_low_resolution.obj")
+    skel = fit_auto(base).skeleton  # one skeleton for every size (same shape, same frame)
+    ji, heads, tails = skel.bone_segments()
+
+    def sub(m, times):
+        v, f = m.vertices, m.faces
+        for _ in range(times):
+            v, f = trimesh.remesh.subdivide(v, f)
+        return mesh_from_arrays(v, f)
+
+    sizes = [(low, 0), (low, 1), (base, 0), (base, 1)]
+    if quick:
+        sizes = sizes[:3]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for m0, k in sizes:
+            m = sub(m0, k) if k else m0
+            t_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=1 if m.num_vertices > 100_000 else 3)
+            glb = Path(tmp) / f"koala_{m.num_vertices}.glb"
+            write_rigged_glb(glb, m, skel, w.to_joints(ji, skel.num_joints))
+            doc = blender(["autoweights", glb, "--no-positions", "--repeats", 1 if m.num_vertices > 100_000 else 3],
+                          timeout)
+            rows.append({"vertices": m.num_vertices, "bones": len(heads), "ours_s": t_ours,
+                         "ours_fallback": w.fallback_vertices,
+                         "blender_s": None if doc is None else doc["seconds"],
+                         "blender_failed": None if doc is None else doc["failed_to_find_solution"],
+                         "blender_unweighted": None if doc is None else doc["unweighted"]})
+            print(f"  koala {m.num_vertices}: ours {t_ours:.2f} s, Blender {rows[-1]['blender_s']}", file=sys.stderr)
+    return rows
+
+
+def _f(x, fmt="{:.3f}"):
+    return "—" if x is None else fmt.format(x)
+
+
+def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> None:
+    print("\n(a) seconds, (b) failures, (c) deformation error / body length vs the artist's weights, all clips")
+    print("Blender as-is = the file as it comes; Blender fixed = after apply transforms + merge by distance.\n")
+    hdr = (f"{'model':34} {'verts':>6} {'bones':>5} {'frames':>6} | {'ours s':>7} {'B as-is s':>9} {'B fixed s':>9}"
+           f" {'speed-up':>8} | {'ours unw':>8} {'B as-is unw (fail)':>18} {'B fixed unw (fail)':>18} |"
+           f" {'ours mean':>9} {'B fix mean':>10} {'ratio':>5} {'ours max':>8} {'B fix max':>9}")
+    print(hdr)
+    print("-" * len(hdr))
+    for r in models:
+        sp = None if r.get("blender_fixed_s") is None else r["blender_fixed_s"] / r["ours_s"]
+        ratio = (None if r.get("blender_fixed_err_mean") in (None, 0) else r["ours_err_mean"] / r["blender_fixed_err_mean"])
+
+        def fails(k):
+            if r.get(f"{k}_s") is None:
+                return "timeout"
+            return f"{r[f'{k}_unweighted']} ({'yes' if r[f'{k}_failed'] else 'no'})"
+
+        print(f"{r['model']:34} {r['vertices']:>6} {r['bones']:>5} {r['frames']:>6} | {r['ours_s']:>7.3f}"
+              f" {_f(r.get('blender_s')):>9} {_f(r.get('blender_fixed_s')):>9} {_f(sp, '{:.1f}x'):>8} |"
+              f" {r['ours_unweighted']:>8} {fails('blender'):>18} {fails('blender_fixed'):>18} |"
+              f" {r['ours_err_mean']:>9.5f} {_f(r.get('blender_fixed_err_mean'), '{:.5f}'):>10}"
+              f" {_f(ratio, '{:.2f}'):>5} {r['ours_err_max']:>8.4f} {_f(r.get('blender_fixed_err_max'), '{:.4f}'):>9}")
+    t_o = sum(r["ours_s"] for r in models)
+    fixed = [r for r in models if r.get("blender_fixed_s") is not None]
+    t_b = sum(r["blender_fixed_s"] for r in fixed)
+    t_o_same = sum(r["ours_s"] for r in fixed)
+    n_fail = sum(bool(r.get("blender_failed")) for r in models)
+    n_fail_fixed = sum(bool(r.get("blender_fixed_failed")) for r in models)
+    m_o = np.mean([r["ours_err_mean"] for r in fixed]) if fixed else float("nan")
+    m_b = np.mean([r["blender_fixed_err_mean"] for r in fixed]) if fixed else float("nan")
+    m_raw = np.mean([r["blender_err_mean"] for r in models if r.get("blender_err_mean") is not None] or [np.nan])
+    print("-" * len(hdr))
+    print(f"totals: ours {t_o:.3f} s on {len(models)} models, 0 = {sum(r['ours_unweighted'] for r in models)} "
+          f"unweighted vertices; Blender fixed {t_b:.3f} s (speed-up {t_b / max(t_o_same, 1e-12):.1f}x on the same models)")
+    print(f"Blender 'failed to find solution': {n_fail}/{len(models)} files as they come, "
+          f"{n_fail_fixed}/{len(models)} after workarounds")
+    print(f"mean deformation error (average over models): ours {m_o:.5f}, Blender fixed {m_b:.5f} "
+          f"(ratio {m_o / m_b:.2f}), Blender as-is {m_raw:.5f}")
+    print(f"\nscaling on the subdivided koala (quadrig's fitted skeleton; Blender capped at {timeout:.0f} s):\n")
+    print(f"{'vertices':>9} {'bones':>5} {'ours s':>8} {'us/vertex':>9} {'Blender s':>10} {'speed-up':>8} {'B unweighted':>12}")
+    for r in scaling:
+        sp = None if r["blender_s"] is None else r["blender_s"] / r["ours_s"]
+        print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {1e6 * r['ours_s'] / r['vertices']:>9.1f}"
+              f" {_f(r['blender_s']) if r['blender_s'] is not None else 'timeout':>10} {_f(sp, '{:.1f}x'):>8}"
+              f" {_f(r['blender_unweighted'], '{}'):>12}")
+    if len(scaling) >= 2:
+        n = np.log([r["vertices"] for r in scaling])
+        t = np.log([r["ours_s"] for r in scaling])
+        print(f"growth exponent of our time (log-log slope, 1 = linear): {np.polyfit(n, t, 1)[0]:.2f}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="three models and the three smaller koalas")
+    ap.add_argument("--blender-timeout", type=float, default=300.0, help="cap per Blender run, seconds")
+    ap.add_argument("--json", metavar="OUT.json", help="also write the raw figures as JSON")
+    args = ap.parse_args()
+    if not MODELS.is_dir():
+        print(f"bench_skin: the models folder {MODELS} is missing", file=sys.stderr)
+        return 2
+    if not BLENDER_PY.exists():
+        print(f"bench_skin: {BLENDER_PY} is missing; run `make .venv-blender/.installed`", file=sys.stderr)
+        return 2
+    models = bench_models(args.blender_timeout, args.quick)
+    scaling = bench_scaling(args.blender_timeout, args.quick)
+    print_tables(models, scaling, args.blender_timeout)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"models": models, "scaling": scaling}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
