@@ -49,14 +49,23 @@ __all__ = ["fit_auto", "estimate_targets", "AutoTargets"]
 # own leg ratios are close (knee 0.64, hock 0.26, elbow 0.64, wrist 0.2).
 _TORSO = {"pelvis": (0.56, 0.06), "hip": (0.29, 0.047), "withers": (0.42, -0.03),
           "shoulder": (0.21, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.74, 0.0)}
+# Head and neck along the head–neck centreline (same rigs): the head joint 0.21 body
+# lengths behind the nose, the neck base 55 % of the way from there to the withers.
+_HEAD_ARC, _NECK_ARC = 0.21, 0.55
 _LEG = {"knee": (0.76, 0.10), "hock": (0.46, -0.02), "elbow": (0.5, 0.0), "wrist": (0.18, 0.0),
-        "front_paw": (0.0, -0.029), "hind_paw": (0.0, -0.017)}
+        "front_paw": (0.0, 0.0), "hind_paw": (0.0, 0.0)}
 #: Height of the paw joints above the floor, fraction of the mesh height: inside the
 #: paw rather than on its sole.
 _PAW_LIFT = 0.03
+#: Refits that pull joints found outside the mesh back in: at most this many, each
+#: targeting the centroid of the surface within this fraction of the body length,
+#: with this weight factor.
+_INSIDE_ROUNDS, _CENTRE_RADIUS, _INSIDE_WEIGHT = 3, 0.06, 3.0
+#: Extra starting tail curls (radians) tried by `fit_auto`.
+_CURL_STARTS = (-1.5, 1.5)
 _WEIGHTS = {
     "pelvis": 1.0, "withers": 1.0, "head": 1.0, "neck_base": 0.5, "nose": 0.5,
-    "tail_base": 0.5, "tail_tip": 0.3,
+    "tail_base": 0.5, "tail_2": 0.3, "tail_tip": 0.3,
     "shoulder": 1.0, "elbow": 0.5, "wrist": 0.5, "front_paw": 1.0,
     "hip": 1.0, "knee": 0.5, "hock": 0.5, "hind_paw": 1.0,
 }
@@ -77,6 +86,7 @@ class AutoTargets:
     body_length : float, extent along the forward axis (mesh units).
     height : float, extent along the up axis.
     head_line, tail_line : (K, 3) float64 centrelines from the nose / tail tip inwards.
+    samples : (n, 3) float64 surface samples, canonical frame.
     body : dict of the torso measurements: "belly_hind", "back_hind", "z_hind",
         "belly_front", "back_front", "z_front" (canonical heights and z, mesh units).
     """
@@ -89,6 +99,7 @@ class AutoTargets:
     head_line: np.ndarray
     tail_line: np.ndarray
     body: dict
+    samples: np.ndarray
 
 
 # -- legs -------------------------------------------------------------------------------
@@ -222,12 +233,12 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
     L = float(np.ptp(S[:, 2]))
     W = float(np.ptp(S[:, 0]))
     if not (H > 0 and L > 0 and W > 0):
-        raise ValueError(f"mesh {mesh.path!r}: flat along an axis (extents {W:g}, {H:g}, {L:g}); expected a 3D body")
+        raise ValueError(f"mesh {mesh.path or '(arrays)'!r}: flat along an axis (extents {W:g}, {H:g}, {L:g}); expected a 3D body")
 
     # 1. Legs.
     slab = S[S[:, 1] < 0.05 * H]
     if len(slab) < 8:
-        raise ValueError(f"mesh {mesh.path!r}: found no paws on the floor (is the up axis right? try --up)")
+        raise ValueError(f"mesh {mesh.path or '(arrays)'!r}: found no paws on the floor (is the up axis right? try --up)")
     z_split = _split_gap(slab[:, 2], L)
     legs = {}
     for part, front, left in _LEGS:
@@ -237,7 +248,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
         if len(pts) < 3:  # one paw missing or on the midline: mirror the other side
             mirror = slab[((slab[:, 0] < 0) if left else (slab[:, 0] > 0)) & ((slab[:, 2] > z_split) if front else (slab[:, 2] <= z_split))]
             if len(mirror) < 3:
-                raise ValueError(f"mesh {mesh.path!r}: found no {part} paws on the floor")
+                raise ValueError(f"mesh {mesh.path or '(arrays)'!r}: found no {part} paws on the floor")
             pts = mirror * np.array([-1.0, 1.0, 1.0])
         paw = np.array([np.median(pts[:, 0]), np.median(pts[:, 2])])
         r0 = float(np.sqrt(((pts[:, [0, 2]] - paw) ** 2).sum(axis=1).mean()))
@@ -287,7 +298,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
         rad = np.interp(V[:, 1], rows[:, 0], rows[:, 3])
         in_leg |= (V[:, 1] < top) & (np.hypot(V[:, 0] - xz[:, 0], V[:, 2] - xz[:, 1]) < 1.5 * rad + 0.01 * H)
     vc = int(np.argmin(np.linalg.norm(V - centre, axis=1)))
-    d_c = dijkstra(G, indices=vc)
+    d_c = dijkstra(G, directed=False, indices=vc)
     d_c[~np.isfinite(d_c)] = -1.0
 
     def tip(mask):
@@ -298,13 +309,19 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
 
     # The nose is the most forward point above the front legs (the geodesically
     # farthest one could be an ear, a horn or an antler tip).
-    front = np.flatnonzero((V[:, 2] > z_f) & (V[:, 1] > B_f) & ~in_leg)
-    nose_v = int(front[np.argmax(V[front, 2])]) if len(front) else tip((V[:, 2] > z_f) & (V[:, 1] > 0.5 * B_f))
+    front = np.flatnonzero((V[:, 2] > z_f) & (V[:, 1] > B_f + 0.25 * (T_f - B_f)) & ~in_leg)
+    if len(front):
+        # Among the vertices within 1 % of the most forward one, the one nearest the
+        # midline, then the highest: a choice that does not depend on vertex order.
+        cand = front[V[front, 2] >= V[front, 2].max() - 0.01 * L]
+        nose_v = int(cand[np.lexsort((-V[cand, 1], np.abs(V[cand, 0])))[0]])
+    else:
+        nose_v = tip((V[:, 2] > z_f) & (V[:, 1] > 0.5 * B_f))
     tail_v = tip((V[:, 2] < z_h) & (V[:, 1] > 0.3 * B_h))
     step = 0.025 * L
 
     def line_from(v0):
-        d = dijkstra(G, indices=v0)
+        d = dijkstra(G, directed=False, indices=v0)
         d[~np.isfinite(d)] = np.inf
         ds = (bary * d[F[fi]]).sum(axis=1)
         return _centreline(ds, S, step, float(d_c[v0]) + step if d_c[v0] > 0 else L)
@@ -312,19 +329,31 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
     head_line, head_rad = line_from(nose_v)
     tail_line, tail_rad = line_from(tail_v)
 
-    # Head: the narrowest ring (the neck) behind the widest one (the skull), in the
-    # first part of the line; nose: the first ring.
-    t["nose"] = head_line[0] if len(head_line) else V[nose_v]
-    if len(head_line) >= 4:
-        k = len(head_line)
-        first = max(2, int(0.6 * k))
-        peak = int(np.argmax(head_rad[:first]))
-        after = head_rad[peak:first]
-        neck = peak + (int(np.argmin(after)) if len(after) else 0)
-        t["head"] = head_line[min(neck, k - 1)] * np.array([0.0, 1.0, 1.0])
+    # Along the head–neck centreline (arc length from the nose): the skull/atlas joint
+    # at _HEAD_ARC body lengths, the neck base _NECK_ARC of the way on to the withers.
+    # The nose joint sits inside the snout, one ring behind its tip.
+    t["nose"] = head_line[min(1, len(head_line) - 1)] if len(head_line) else V[nose_v]
+    if len(head_line) >= 3:
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(head_line, axis=0), axis=1))])
+
+        def at_arc(a):
+            return np.array([np.interp(a, arc, head_line[:, i]) for i in range(3)]) * [0.0, 1.0, 1.0]
+
+        a_head = min(_HEAD_ARC * L, arc[-1])
+        a_withers = arc[int(np.argmin(np.linalg.norm(head_line - t["withers"], axis=1)))]
+        t["head"] = at_arc(a_head)
+        if a_withers > a_head:
+            t["neck_base"] = at_arc(a_head + _NECK_ARC * (a_withers - a_head))
     else:
         t["head"] = 0.5 * (t["nose"] + t["withers"])
     t["tail_tip"] = tail_line[0] if len(tail_line) else V[tail_v]
+    # Mid-tail: halfway (by arc length) from the tip to where the line passes the base.
+    if len(tail_line) >= 3:
+        kb = int(np.argmin(np.linalg.norm(tail_line - t["tail_base"], axis=1)))
+        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tail_line[:kb + 1], axis=0), axis=1))])
+        t["tail_2"] = tail_line[int(np.searchsorted(arc, 0.5 * arc[-1]))] if kb >= 2 else None
+        if t["tail_2"] is None:
+            del t["tail_2"]
 
     weights = {}
     for n in t:
@@ -332,7 +361,12 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
         weights[n] = _WEIGHTS[base]
     tops = {k: v[2] for k, v in legs.items()}
     body = {"belly_hind": B_h, "back_hind": T_h, "z_hind": z_h, "belly_front": B_f, "back_front": T_f, "z_front": z_f}
-    return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body)
+    return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S)
+
+
+def _weighted_cost(fit: FitResult, weights: dict) -> float:
+    e = fit.errors
+    return float(sum(weights[n] * v * v for n, v in zip(e.names, e.per_joint)))
 
 
 def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None, *,
@@ -366,23 +400,34 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     kw = dict(orientation=orient, root_free=("x", "z", "yaw"), root_fixed={"y": _PAW_LIFT * est.height},
               regularization=regularization, tol=1e-8)
     fit = fit_landmarks(skeleton, targets, weights, **kw)
-    lines = np.concatenate([est.head_line, est.tail_line]).reshape(-1, 3)
-    for _ in range(2):
-        names = [n for n in SEMANTIC_JOINTS if skeleton.has(n)]
+    # The tail curl has local minima (a raised tail can be reached curling either
+    # way): restart from both sides and keep the best weighted fit.
+    for curl in _CURL_STARTS:
+        other = fit_landmarks(skeleton, targets, weights, init=fit.params.replace(tail_curl=curl), **kw)
+        if _weighted_cost(other, weights) < _weighted_cost(fit, weights):
+            fit = other
+    names = [n for n in SEMANTIC_JOINTS if skeleton.has(n)]
+    tree = cKDTree(est.samples)
+    for _ in range(_INSIDE_ROUNDS):
         P = np.array([fit.skeleton.position(n) for n in names])
         inside = mesh.contains(P)
         if inside.all():
             break
-        for n, ok in zip(names, inside):
-            if ok or n not in targets:
+        P_c = orient.to_canonical(P[~inside])
+        moved = False
+        for n, p_c in zip(np.array(names)[~inside], P_c):
+            # A nearby point centred in the limb: the centroid of the surface around
+            # the joint (for a tube, close to its axis). Pull the joint there.
+            near = tree.query_ball_point(p_c, _CENTRE_RADIUS * est.body_length)
+            if len(near) < 8:
                 continue
-            p_c = orient.to_canonical(fit.skeleton.position(n))
-            # Pull the target towards the inside: its own estimate, re-centred on the
-            # nearest centreline point for head/neck/tail joints.
-            q = est.targets[n]
-            if n in ("nose", "head", "neck_base", "tail_base", "tail_tip") and len(lines):
-                q = _nearest_on(lines, p_c)
+            q = est.samples[near].mean(axis=0)
+            if not mesh.contains(orient.to_file(q)[None])[0]:
+                continue
             targets[n] = orient.to_file(q)
-            weights[n] = weights[n] * 4.0
+            weights[n] = max(weights.get(n, 0.0), 1.0) * _INSIDE_WEIGHT
+            moved = True
+        if not moved:
+            break
         fit = fit_landmarks(skeleton, targets, weights, init=fit.params, **kw)
     return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)

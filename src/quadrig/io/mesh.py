@@ -209,7 +209,13 @@ def _weld(vertices: np.ndarray, faces: np.ndarray) -> WeldedMesh:
     tol = max(span, 1e-300) * 1e-9
     key = np.round((vertices - vertices.min(axis=0)) / tol).astype(np.int64)
     _, first, index = np.unique(key, axis=0, return_index=True, return_inverse=True)
-    index = index.reshape(-1).astype(np.int64)
+    # Number welded vertices in order of first occurrence, not by coordinates, so the
+    # result does not depend on how the file is turned.
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    first = first[order]
+    index = rank[index.reshape(-1)].astype(np.int64)
     wf = index[faces]
     ok = (wf[:, 0] != wf[:, 1]) & (wf[:, 1] != wf[:, 2]) & (wf[:, 0] != wf[:, 2])
     wv = np.ascontiguousarray(vertices[first], dtype=np.float64)
