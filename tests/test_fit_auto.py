@@ -7,6 +7,8 @@ koala by Yahoo Japan (CC BY 3.0), cat by BillyD (CC BY 4.0), shiba by zixisun02
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -104,3 +106,72 @@ def test_errors():
         fit_auto(flat)
     with pytest.raises(ValueError, match="up: expected one of"):
         fit_auto(flat, up="north")
+
+
+# -- report and CLI ----------------------------------------------------------------------------
+def test_report_table_and_png(models_dir, tmp_path):
+    from PIL import Image
+
+    from quadrig.fit.landmarks import load_landmarks
+    from quadrig.fit.report import truth_table, write_report
+
+    mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    truth = load_landmarks(models_dir / "quaternius-husky" / "Husky.landmarks.json")
+    fit = fit_auto(mesh, SK)
+    table = truth_table(fit, truth)
+    assert table.splitlines()[0].split()[:2] == ["joint", "ideal"]
+    assert "sum e" in table and "E = rss(e)" in table and len(table.splitlines()) == len(truth) + 3
+    paths = write_report(tmp_path / "rep", mesh, fit, truth)
+    img = Image.open(paths["image"])
+    pixels = np.asarray(img.convert("RGB")).reshape(-1, 3)
+    assert img.size[0] == 3 * (img.size[1] - 24) and len(np.unique(pixels, axis=0)) > 20  # drawn, not blank
+    assert "against the truth" in open(paths["table"]).read()
+    with pytest.raises(ValueError, match=r"truth: unknown joint name\(s\) \['paw'\]"):
+        truth_table(fit, {"paw": [0, 0, 0]})
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ValueError, match="not a directory"):
+        write_report(tmp_path / "file", mesh, fit)
+
+
+def _cli(capsys, *args):
+    from quadrig.cli import main
+
+    code = main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_cli_fit_json_params_glb_report(models_dir, tmp_path, capsys):
+    mesh = str(models_dir / "quaternius-husky" / "Husky.glb")
+    marks = str(models_dir / "quaternius-husky" / "Husky.landmarks.json")
+    code, out, err = _cli(capsys, "fit", mesh, "--json", "-o", str(tmp_path / "p.json"))
+    assert code == 0, err
+    doc = json.loads(out)
+    assert set(doc) == {"params", "joints", "seconds"} and set(doc["joints"]) == set(SK.names)
+    from quadrig import load_params
+
+    assert load_params(tmp_path / "p.json", SK).scale == pytest.approx(doc["params"]["scale"])
+    code, out, err = _cli(capsys, "fit", mesh, "--landmarks", marks, "--truth", marks, "-o", str(tmp_path / "s.glb"),
+                          "--report", str(tmp_path / "rep"), "--up", "+y", "--forward", "+z")
+    assert code == 0, err
+    assert "landmarks fit" in out and "E = rss(e)" in out
+    assert (tmp_path / "s.glb").stat().st_size > 0
+    assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == ["Husky.fit.png", "Husky.fit.txt"]
+
+
+@pytest.mark.parametrize("args,match", [
+    (["fit", "/no/such/mesh.obj"], "does not exist"),
+    (["fit", "{mesh}", "--up", "sideways"], "up: expected one of"),
+    (["fit", "{mesh}", "--up", "+y", "--forward=-y"], "two different axes"),
+    (["fit", "{mesh}", "-o", "out.txt"], "-o: expected a .json"),
+    (["fit", "{mesh}", "--landmarks", "{bad}"], "not valid JSON"),
+    (["fit", "{mesh}", "--truth", "{nomarks}"], "expected a 'landmarks' object"),
+])
+def test_cli_errors_exit_2_with_one_line(models_dir, tmp_path, capsys, args, match):
+    (tmp_path / "bad.json").write_text("{")
+    (tmp_path / "nomarks.json").write_text("{}")
+    fill = dict(mesh=str(models_dir / "quaternius-husky" / "Husky.glb"), bad=str(tmp_path / "bad.json"),
+                nomarks=str(tmp_path / "nomarks.json"))
+    code, out, err = _cli(capsys, *[a.format(**fill) for a in args])
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and err.startswith("quadrig fit: error:") and match in err
