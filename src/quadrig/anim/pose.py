@@ -150,16 +150,18 @@ class LegPoser:
         self._legs = []
         for ch in self.chains:
             r, u, k, w = ch.joints
+            # One plane normal per leg, that of root–upper–ankle: the two-bone solve keeps
+            # it well defined, while the ankle–paw segment can pass through straight
+            # (which would flip a normal taken there and twist the ankle by 180°).
             n_up = _normals(P0[r], P0[u], P0[k], np.array([1.0, 0.0, 0.0]))
-            n_lo = _normals(P0[u], P0[k], P0[w], n_up)
             M_r = _frames(P0[u] - P0[r], n_up)
             M_u = _frames(P0[k] - P0[u], n_up)
-            M_k = _frames(P0[w] - P0[k], n_lo)
+            M_k = _frames(P0[w] - P0[k], n_up)
             # R_world = M · C, with C the rest rotation in its rest leg frame.
             C = np.stack([M_r.T @ R0[r], M_u.T @ R0[u], M_k.T @ R0[k]])
             par = skeleton.parents[r]
             extra = [int(j) for j in skeleton.descendants(w) if j != w]
-            self._legs.append((ch, par, n_up, n_lo, C, extra))
+            self._legs.append((ch, par, n_up, C, extra))
 
     def pose(self, R_world: np.ndarray, P_world: np.ndarray, paw_targets: np.ndarray, *,
              paw_rotation: np.ndarray | None = None, phi: np.ndarray | None = None) -> list[IKResult]:
@@ -184,7 +186,7 @@ class LegPoser:
         if paw_targets.shape != (T, 4, 3):
             raise ValueError(f"paw_targets: expected ({T}, 4, 3), got {paw_targets.shape}")
         results = []
-        for i, (ch, par, n_up, n_lo, C, extra) in enumerate(self._legs):
+        for i, (ch, par, n_up, C, extra) in enumerate(self._legs):
             r, u, k, w = ch.joints
             turn = R_world[:, par] @ self._R0[par].T  # the body's turn since rest
             H = turn if paw_rotation is None else paw_rotation[:, i]
@@ -193,10 +195,9 @@ class LegPoser:
             pr, pu, pk, pw = (res.positions[:, m] for m in range(4))
             fb_up = turn @ n_up
             nu = _normals(pr, pu, pk, fb_up)
-            nl = _normals(pu, pk, pw, nu)
             R_world[:, r] = _frames(pu - pr, nu) @ C[0]
             R_world[:, u] = _frames(pk - pu, nu) @ C[1]
-            R_world[:, k] = _frames(pw - pk, nl) @ C[2]
+            R_world[:, k] = _frames(pw - pk, nu) @ C[2]
             R_world[:, w] = H @ self._R0[w]
             P_world[:, u], P_world[:, k], P_world[:, w] = pu, pk, pw
             for j in extra:  # toes etc.: rigid below the paw

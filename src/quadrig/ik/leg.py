@@ -157,7 +157,9 @@ def solve_leg(chain: LegChain, root, target, *, heading=None, phi=None, pole=Non
     def feasible(ph):
         col = (slice(None),) + (None,) * (ph.ndim - 1)
         c = np.cos(ph - alpha[col])
-        return (c >= c_far[col]) & (c <= c_near[col]) & (ph >= lo - 1e-12) & (ph <= hi + 1e-12)
+        # The tolerance accepts candidates on the reach boundary itself (reach_max already
+        # keeps a 1e-9 margin inside the two-bone reach).
+        return (c >= c_far[col] - 1e-12) & (c <= c_near[col] + 1e-12) & (ph >= lo - 1e-12) & (ph <= hi + 1e-12)
 
     phi_used = np.clip(want, lo, hi)
     ok = feasible(phi_used)
