@@ -202,6 +202,24 @@ def _centreline(d_samples: np.ndarray, S: np.ndarray, step: float, stop: float):
     return np.array(pts).reshape(-1, 3), np.array(rad)
 
 
+def _pull_inside(mesh: Mesh, orientation: Orientation, targets: dict, anchors: dict) -> None:
+    """Move each target that lies outside the mesh towards its anchor until it is inside (in place)."""
+    names = list(targets)
+    P = np.array([targets[n] for n in names])
+    inside = mesh.contains(orientation.to_file(P))
+    if inside.all():
+        return
+    fr = np.linspace(0.1, 1.0, 10)
+    bad = [n for n, ok in zip(names, inside) if not ok]
+    path = np.concatenate([targets[n] + fr[:, None] * (anchors[n] - targets[n]) for n in bad])
+    ok = mesh.contains(orientation.to_file(path)).reshape(len(bad), len(fr))
+    for k, n in enumerate(bad):
+        hit = np.flatnonzero(ok[k])
+        if len(hit):  # a little past the surface, so the joint is not on the skin
+            f = min(1.0, fr[hit[0]] + 0.1)
+            targets[n] = targets[n] + f * (anchors[n] - targets[n])
+
+
 def _nearest_on(line: np.ndarray, p: np.ndarray) -> np.ndarray:
     if len(line) == 0:
         return p
@@ -354,6 +372,20 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
         t["tail_2"] = tail_line[int(np.searchsorted(arc, 0.5 * arc[-1]))] if kb >= 2 else None
         if t["tail_2"] is None:
             del t["tail_2"]
+
+    # Every target inside the mesh: one that is not slides towards an anchor that is
+    # (its leg column's centre at the same height, or the torso's midline).
+    anchors = {}
+    for part, front, left in _LEGS:
+        sfx = "l" if left else "r"
+        _, rows, _top = legs[f"{part}_{sfx}"]
+        for n in (("elbow", "wrist", "front_paw") if front else ("knee", "hock", "hind_paw")):
+            xz = _at_height(rows, t[f"{n}_{sfx}"][1])
+            anchors[f"{n}_{sfx}"] = np.array([xz[0], t[f"{n}_{sfx}"][1], xz[1]])
+    mid_y = 0.25 * (B_h + T_h + B_f + T_f)
+    for n, q in t.items():
+        anchors.setdefault(n, np.array([0.0, mid_y, float(np.clip(q[2], min(z_h, z_f), max(z_h, z_f)))]))
+    _pull_inside(mesh, orientation, t, anchors)
 
     weights = {}
     for n in t:
