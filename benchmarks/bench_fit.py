@@ -83,7 +83,8 @@ def main(argv=None) -> int:
         for n in names:
             per_joint[n]["auto"].append(ea[n])
             per_joint[n]["floor"].append(ef[n])
-            per_joint[n]["target"].append(np.linalg.norm(fit.targets[n] - truth[n]) / body if n in fit.targets else np.nan)
+            est = fit.targets.get(n)
+            per_joint[n]["target"].append(np.nan if est is None else np.linalg.norm(est - truth[n]) / body)
         worst = max(ea, key=ea.get)
         rows.append((np.mean(list(ea.values())), max(ea.values()), np.mean(list(ef.values())), max(ef.values()), sec))
         print(f"{name:<24} {len(mesh.vertices):>6} {sec:6.3f} {_pct(rows[-1][0]):>6} {_pct(rows[-1][1]):>6}  "

@@ -72,8 +72,8 @@ def test_paper_params_only():
     """With the other parameters known, the paper's three (h, θ, φ) are recovered."""
     rng = np.random.default_rng(3)
     truth = random_params(rng, scale=1.5)
-    init = truth.replace(pelvis_height=truth.pelvis_height * 0.9, neck_bend=0.0,
-                         ankle_angle=MODEL.ankle_reach(truth, "hip_l")[0] * 0.5 + MODEL.ankle_reach(truth, "hip_l")[1] * 0.5)
+    reach = MODEL.ankle_reach(truth, "hip_l")
+    init = truth.replace(pelvis_height=truth.pelvis_height * 0.9, neck_bend=0.0, ankle_angle=0.5 * (reach[0] + reach[1]))
     targets = placed_targets(truth, SEMANTIC_JOINTS, 0.0, np.zeros(3))
     fit = fit_landmarks(SK, targets, free=PARAMS_PAPER, init=init, root_free=(),
                         root_fixed={"x": 0.0, "y": 0.0, "z": 0.0, "yaw": 0.0})

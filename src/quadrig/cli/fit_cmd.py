@@ -31,7 +31,8 @@ def add_parser(sub) -> None:
     p.add_argument("--up", metavar="AXIS", help="up axis of the file, e.g. +y or -z (default: detected)")
     p.add_argument("--forward", metavar="AXIS", help="forward (head) axis, e.g. +z or -x (default: detected)")
     p.add_argument("-o", "--out", metavar="OUT.json|OUT.glb", help="write the params (.json) or the skeleton (.glb)")
-    p.add_argument("--truth", metavar="L.json", help="compare with these joint positions (Table 1: ideal, actual, error)")
+    p.add_argument("--truth", metavar="L.json",
+                   help="compare with these joint positions (Table 1: ideal, actual, error)")
     p.add_argument("--report", metavar="DIR", help="write the error table and a PNG of three views into DIR")
     p.add_argument("--json", action="store_true", help='print {"params": {...}, "joints": {...}, "seconds": s}')
     p.set_defaults(run=run)

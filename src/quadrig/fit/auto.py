@@ -13,19 +13,24 @@ reached through `detect_orientation`, and results are mapped back to the file fr
 2. **Torso.** Over each leg pair the back's top and the belly bound the body; the
    pelvis, withers, hips and shoulders are placed at fractions of that depth.
 3. **Head, neck and tail**, from geodesic distances on the surface graph (parts
-   are linked at their closest vertices). The nose is the front vertex farthest
-   from the torso, the tail tip the rear one; rings of equal geodesic distance from
-   each tip have centroids that trace the head–neck and tail centrelines (a curve
-   skeleton, which follows a raised neck or a curled tail where slicing would not).
-4. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor. A
-   semantic joint that ends outside the mesh gets its target replaced by the nearest
-   centreline point, with more weight, and the fit is repeated (at most twice).
+   are linked at their closest vertices). The nose is the most forward point above
+   the front legs, the tail tip the rear vertex farthest from the torso; rings of
+   equal geodesic distance from each tip have centroids that trace the head–neck
+   and tail centrelines (a curve skeleton, which follows a raised neck or a curled
+   tail where slicing would not). Head and neck base sit at arc lengths along it.
+   Any target that falls outside the mesh slides towards its limb's axis.
+4. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor,
+   restarting from both tail-curl directions. A semantic joint that still ends
+   outside the mesh is pulled towards the centroid of the surface around it (near
+   the limb's axis) with more weight, and the fit is repeated (at most 3 times).
+
+The fractions and offsets below were measured (medians) on the artist rigs of
+``../shared/models``; `benchmarks/bench_fit.py` reports how well they carry over.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass
 
@@ -137,7 +142,7 @@ def _trace_leg(S, H, W, paw_xz, r0, front, left, z_split):
         if rows and m.sum() >= 3:
             top = y
             break
-        c = np.array([0.5 * (near[:, 0].min() + near[:, 0].max()), 0.5 * (near[:, 2].min() + near[:, 2].max())])
+        c = 0.5 * (near[:, [0, 2]].min(axis=0) + near[:, [0, 2]].max(axis=0))
         rad = 0.5 * max(np.ptp(near[:, 0]), np.ptp(near[:, 2]))
         if len(rows) >= 3:
             r = min(max(r, 0.5 * rad), 1.5 * np.median([q[3] for q in rows]))
@@ -220,12 +225,6 @@ def _pull_inside(mesh: Mesh, orientation: Orientation, targets: dict, anchors: d
             targets[n] = targets[n] + f * (anchors[n] - targets[n])
 
 
-def _nearest_on(line: np.ndarray, p: np.ndarray) -> np.ndarray:
-    if len(line) == 0:
-        return p
-    return line[int(np.argmin(np.linalg.norm(line - p, axis=1)))]
-
-
 # -- estimation -------------------------------------------------------------------------
 def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) -> AutoTargets:
     """Estimate semantic joint targets from the geometry (see the module docstring).
@@ -250,23 +249,24 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
     H = float(S[:, 1].max())
     L = float(np.ptp(S[:, 2]))
     W = float(np.ptp(S[:, 0]))
+    label = f"mesh {mesh.path or '(arrays)'!r}"
     if not (H > 0 and L > 0 and W > 0):
-        raise ValueError(f"mesh {mesh.path or '(arrays)'!r}: flat along an axis (extents {W:g}, {H:g}, {L:g}); expected a 3D body")
+        raise ValueError(f"{label}: flat along an axis (extents {W:g}, {H:g}, {L:g}); expected a 3D body")
 
     # 1. Legs.
     slab = S[S[:, 1] < 0.05 * H]
     if len(slab) < 8:
-        raise ValueError(f"mesh {mesh.path or '(arrays)'!r}: found no paws on the floor (is the up axis right? try --up)")
+        raise ValueError(f"{label}: found no paws on the floor (is the up axis right? try --up)")
     z_split = _split_gap(slab[:, 2], L)
     legs = {}
     for part, front, left in _LEGS:
         key = f"{part}_{'l' if left else 'r'}"
-        sel = ((slab[:, 0] > 0) if left else (slab[:, 0] < 0)) & ((slab[:, 2] > z_split) if front else (slab[:, 2] <= z_split))
-        pts = slab[sel]
+        end = (slab[:, 2] > z_split) if front else (slab[:, 2] <= z_split)
+        pts = slab[end & ((slab[:, 0] > 0) if left else (slab[:, 0] < 0))]
         if len(pts) < 3:  # one paw missing or on the midline: mirror the other side
-            mirror = slab[((slab[:, 0] < 0) if left else (slab[:, 0] > 0)) & ((slab[:, 2] > z_split) if front else (slab[:, 2] <= z_split))]
+            mirror = slab[end & ((slab[:, 0] < 0) if left else (slab[:, 0] > 0))]
             if len(mirror) < 3:
-                raise ValueError(f"mesh {mesh.path or '(arrays)'!r}: found no {part} paws on the floor")
+                raise ValueError(f"{label}: found no {part} paws on the floor")
             pts = mirror * np.array([-1.0, 1.0, 1.0])
         paw = np.array([np.median(pts[:, 0]), np.median(pts[:, 2])])
         r0 = float(np.sqrt(((pts[:, [0, 2]] - paw) ** 2).sum(axis=1).mean()))
@@ -285,6 +285,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
 
     T_h, T_f = back_top(z_h), back_top(z_f)
     t = {}
+
     def torso(name, front):
         B, T, z = (B_f, T_f, z_f) if front else (B_h, T_h, z_h)
         fy, fz = _TORSO[name]
@@ -312,9 +313,8 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
     in_leg = np.zeros(len(V), dtype=bool)
     for part, front, left in _LEGS:
         _, rows, top = legs[f"{part}_{'l' if left else 'r'}"]
-        xz = np.column_stack([np.interp(V[:, 1], rows[:, 0], rows[:, 1]), np.interp(V[:, 1], rows[:, 0], rows[:, 2])])
-        rad = np.interp(V[:, 1], rows[:, 0], rows[:, 3])
-        in_leg |= (V[:, 1] < top) & (np.hypot(V[:, 0] - xz[:, 0], V[:, 2] - xz[:, 1]) < 1.5 * rad + 0.01 * H)
+        cx, cz, rad = (np.interp(V[:, 1], rows[:, 0], rows[:, k]) for k in (1, 2, 3))
+        in_leg |= (V[:, 1] < top) & (np.hypot(V[:, 0] - cx, V[:, 2] - cz) < 1.5 * rad + 0.01 * H)
     vc = int(np.argmin(np.linalg.norm(V - centre, axis=1)))
     d_c = dijkstra(G, directed=False, indices=vc)
     d_c[~np.isfinite(d_c)] = -1.0
@@ -366,12 +366,10 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
         t["head"] = 0.5 * (t["nose"] + t["withers"])
     t["tail_tip"] = tail_line[0] if len(tail_line) else V[tail_v]
     # Mid-tail: halfway (by arc length) from the tip to where the line passes the base.
-    if len(tail_line) >= 3:
-        kb = int(np.argmin(np.linalg.norm(tail_line - t["tail_base"], axis=1)))
+    kb = int(np.argmin(np.linalg.norm(tail_line - t["tail_base"], axis=1))) if len(tail_line) else 0
+    if kb >= 2:
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tail_line[:kb + 1], axis=0), axis=1))])
-        t["tail_2"] = tail_line[int(np.searchsorted(arc, 0.5 * arc[-1]))] if kb >= 2 else None
-        if t["tail_2"] is None:
-            del t["tail_2"]
+        t["tail_2"] = tail_line[int(np.searchsorted(arc, 0.5 * arc[-1]))]
 
     # Every target inside the mesh: one that is not slides towards an anchor that is
     # (its leg column's centre at the same height, or the torso's midline).
@@ -389,10 +387,10 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
 
     weights = {}
     for n in t:
-        base = n.rsplit("_", 1)[0] if n.endswith(("_l", "_r")) else n
-        weights[n] = _WEIGHTS[base]
+        weights[n] = _WEIGHTS[n[:-2] if n.endswith(("_l", "_r")) else n]
     tops = {k: v[2] for k, v in legs.items()}
-    body = {"belly_hind": B_h, "back_hind": T_h, "z_hind": z_h, "belly_front": B_f, "back_front": T_f, "z_front": z_f}
+    body = {"belly_hind": B_h, "back_hind": T_h, "z_hind": z_h,
+            "belly_front": B_f, "back_front": T_f, "z_front": z_f}
     return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S)
 
 
@@ -427,8 +425,9 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     skeleton = skeleton or reference_skeleton()
     orient = detect_orientation(mesh, up, forward)
     est = estimate_targets(mesh, orient, samples)
-    targets = {n: orient.to_file(p) for n, p in est.targets.items()}
-    weights = dict(est.weights)
+    # Only the joints this skeleton has (a custom one may lack the mid-tail joint).
+    targets = {n: orient.to_file(p) for n, p in est.targets.items() if skeleton.has(n)}
+    weights = {n: est.weights[n] for n in targets}
     kw = dict(orientation=orient, root_free=("x", "z", "yaw"), root_fixed={"y": _PAW_LIFT * est.height},
               regularization=regularization, tol=1e-8)
     fit = fit_landmarks(skeleton, targets, weights, **kw)

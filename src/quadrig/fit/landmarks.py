@@ -419,7 +419,8 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
     root_fixed = dict(root_fixed or {})
     for dof in root_fixed:
         if dof not in ROOT_DOFS or dof in root_free:
-            raise ValueError(f"root_fixed: {dof!r} must be one of {list(ROOT_DOFS)} and not in root_free {list(root_free)}")
+            raise ValueError(f"root_fixed: {dof!r} must be one of {list(ROOT_DOFS)} "
+                             f"and not in root_free {list(root_free)}")
     yaw0 = float(root_fixed.get("yaw", yaw0))
     # Translation that puts the (scaled, yawed) rest centroid on the target centroid.
     tr0 = qc - _yaw_matrix(yaw0) @ (model.world_positions(init)[idx].T @ (w / w.sum()))
