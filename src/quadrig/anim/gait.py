@@ -446,9 +446,10 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
 
     freq = mixed(lambda g, v: par(g, v).frequency)
     duty = mixed(lambda g, v: par(g, v).duty)
-    # Blended (or accelerating) strides keep within reach too: shorter, quicker strides.
-    cap = mixed(lambda g, v: body.stance_cap(g))
-    freq = np.maximum(freq, duty * vg / (0.9 * cap) if len(used) > 1 or not constant else duty * vg / cap)
+    # Blended (or accelerating) strides keep within reach too: shorter, quicker strides,
+    # with some reach spare while the stride changes.
+    cap = mixed(lambda g, v: body.stance_cap(g)) * (0.9 if len(used) > 1 or not constant else 1.0)
+    freq = np.maximum(freq, duty * vg / cap)
     if in_place:
         freq[:] = f_loop
     off = np.zeros((tg.size, 4))
@@ -468,14 +469,12 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     style["vault"] = mixed(lambda g, v: 1.0 if GAITS[g].vaulting else -1.0)
 
     # -- phase, footfall schedule ----------------------------------------------------
-    i0 = int(np.searchsorted(tg, 0.0))
     phase = np.concatenate([[0.0], np.cumsum(0.5 * (freq[1:] + freq[:-1]) * np.diff(tg))])
     phase -= np.interp(0.0, tg, phase)
     dist = np.concatenate([[0.0], np.cumsum(0.5 * (vg[1:] + vg[:-1]) * np.diff(tg))])
     dist -= np.interp(0.0, tg, dist)
     if in_place:
         dist = v0 * tg
-    del i0
     psi = phase[:, None] - off  # leg i touches down when psi_i crosses an integer
     if (np.diff(psi, axis=0) <= 0).any():
         raise ValueError("gait: the phase schedule is not monotonic; raise blend_strides")

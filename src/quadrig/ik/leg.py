@@ -43,8 +43,8 @@ class LegChain:
     key : str, "LH", "LF", "RH" or "RF".
     joints : (4,) int tuple, skeleton indices of root, upper, ankle, paw.
     lengths : (3,) float tuple, bone lengths root→upper, upper→ankle, ankle→paw (skeleton units).
-    phi_rest : float, rest angle (radians) between the floor and ankle → paw... measured
-        as the elevation of the ankle seen from the paw.
+    phi_rest : float, rest angle (radians) between the floor and the ankle → paw segment
+        (the elevation of the ankle seen from the paw): the φ the solver keeps.
     back : (3,) float64, unit horizontal direction from the paw towards the ankle in
         the rest (world) frame; the ankle circle lies in the plane of ``back`` and +Y.
     bend : (3,) float64, rest offset upper − root (world): the bend-direction hint.
