@@ -444,12 +444,20 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
         return sum(weights[:, k] * np.array([getter(names[k], v) for v in vg]) for k in used) if len(used) > 1 \
             else np.array([getter(names[used[0]], v) for v in vg])
 
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (vg[1:] + vg[:-1]) * np.diff(tg))])
+    dist -= np.interp(0.0, tg, dist)
+    if in_place:
+        dist = v0 * tg
+    ps = path.at(dist)
     freq = mixed(lambda g, v: par(g, v).frequency)
     duty = mixed(lambda g, v: par(g, v).duty)
     # Blended (or accelerating) strides keep within reach too: shorter, quicker strides,
-    # with some reach spare while the stride changes.
+    # with some reach spare while the stride changes. On a turn the outer paws travel
+    # further than the root: |v_paw| ≤ v · (1 + |κ| · r_paw), κ the path curvature.
     cap = mixed(lambda g, v: body.stance_cap(g)) * (0.9 if len(used) > 1 or not constant else 1.0)
-    freq = np.maximum(freq, duty * vg / cap)
+    kappa = np.abs(np.gradient(ps.heading, dist)) if np.ptp(dist) > 0 else np.zeros_like(dist)
+    v_paw = vg * (1.0 + kappa * float(np.linalg.norm(body.paw_offset, axis=1).max()))
+    freq = np.maximum(freq, duty * v_paw / cap)
     if in_place:
         freq[:] = f_loop
     off = np.zeros((tg.size, 4))
@@ -471,10 +479,6 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     # -- phase, footfall schedule ----------------------------------------------------
     phase = np.concatenate([[0.0], np.cumsum(0.5 * (freq[1:] + freq[:-1]) * np.diff(tg))])
     phase -= np.interp(0.0, tg, phase)
-    dist = np.concatenate([[0.0], np.cumsum(0.5 * (vg[1:] + vg[:-1]) * np.diff(tg))])
-    dist -= np.interp(0.0, tg, dist)
-    if in_place:
-        dist = v0 * tg
     psi = phase[:, None] - off  # leg i touches down when psi_i crosses an integer
     if (np.diff(psi, axis=0) <= 0).any():
         raise ValueError("gait: the phase schedule is not monotonic; raise blend_strides")
@@ -487,7 +491,6 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
         los.append(lo)
 
     # -- body path and footholds ---------------------------------------------------------
-    ps = path.at(dist)
     root_xz0 = body.P0[body.root, [0, 2]]
     start = path.at([0.0])
     xz = ps.xz - start.xz[0] + root_xz0
