@@ -164,10 +164,11 @@ def _at_height(rows: np.ndarray, y: float) -> np.ndarray:
 
 # -- surface graph ------------------------------------------------------------------------
 def _graph(V: np.ndarray, F: np.ndarray):
-    e = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    e = np.unique(np.sort(e, axis=1), axis=0)
-    w = np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1)
     n = len(V)
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    key = np.unique(e[:, 0] * n + e[:, 1])  # one int64 per undirected edge: fast to dedupe
+    e = np.column_stack([key // n, key % n])
+    w = np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1)
     G = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
     ncomp, lab = connected_components(G, directed=False)
     if ncomp > 1:
