@@ -30,7 +30,8 @@ from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
 from .errors import JointErrors, joint_errors
 from .orient import Orientation
 
-__all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "ROOT_DOFS", "place_skeleton"]
+__all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "ROOT_DOFS", "place_skeleton",
+           "identity_orientation"]
 
 #: Degrees of freedom of the root placement: translation along canonical x, y, z and yaw about +Y.
 ROOT_DOFS: tuple[str, ...] = ("x", "y", "z", "yaw")
@@ -78,6 +79,7 @@ class FitResult:
 
 
 def identity_orientation() -> Orientation:
+    """The orientation of a file that is already canonical (+Y up, +Z forward, no offset)."""
     return Orientation(np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.eye(3), np.zeros(3), 0.0, ())
 
 
