@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from ..io.atomic import atomic_write_text
+from ..io.json_file import read_json
 from .apply import param_model
 from .params import PARAM_NAMES, ControlParams
 
@@ -47,15 +47,7 @@ def params_from_json(doc, skeleton=None) -> ControlParams:
 
 def load_params(path, skeleton=None) -> ControlParams:
     """Read and validate a params file."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ValueError(f"params file {str(path)!r}: cannot read ({e.strerror})") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(f"params file {str(path)!r}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    doc = read_json(path, "params file")
     try:
         return params_from_json(doc, skeleton)
     except ValueError as e:
