@@ -223,3 +223,35 @@ def test_look_at_rejects_bad_input():
         look_at(P, R[:2], aim, [0, 0, 1])
     with pytest.raises(ValueError, match="max_angle"):
         look_at(P, R, aim, [0, 0, 1], max_angle=-0.1)
+
+
+def test_leg_bend_side_is_kept_over_a_full_swing():
+    sk = reference_skeleton()
+    for key, forward in (("LH", True), ("LF", False)):
+        ch = leg_chain(sk, key)
+        P = sk.world_positions()[list(ch.joints)]
+        n = 200
+        # The paw swings from far behind to far in front, lifted on the way.
+        u = np.linspace(0, 1, n)
+        targets = P[3] + np.column_stack([np.zeros(n), 0.15 * np.sin(np.pi * u), np.linspace(-0.25, 0.3, n)])
+        r = solve_leg(ch, np.broadcast_to(P[0], (n, 3)), targets)
+        root, mid, ankle = r.positions[:, 0], r.positions[:, 1], r.positions[:, 2]
+        line = (ankle - root) / np.linalg.norm(ankle - root, axis=1, keepdims=True)
+        off = (mid - root) - np.einsum("ij,ij->i", mid - root, line)[:, None] * line
+        # The upper joint stays on its side of the root → ankle line all the way (no
+        # flip): the knee in front of it for a hind leg, the elbow behind for a front leg.
+        sign = 1.0 if forward else -1.0
+        assert (sign * off[:, 2] >= -1e-9).all()  # (0 where the leg is straight)
+        assert (sign * off[:, 2] > 1e-3).mean() > 0.8
+
+
+def test_straight_rest_leg_is_an_error():
+    sk = reference_skeleton()
+    P = sk.world_positions().copy()
+    hip, hock = sk.index("hip_l"), sk.index("hock_l")
+    P[sk.index("knee_l")] = 0.5 * (P[hip] + P[hock])
+    from quadrig.skeleton import Skeleton
+
+    straight = Skeleton.from_world_positions(sk.names, sk.parents, P)
+    with pytest.raises(ValueError, match="straight at rest"):
+        leg_chain(straight, "LH")

@@ -191,7 +191,7 @@ class LegPoser:
             turn = R_world[:, par] @ self._R0[par].T  # the body's turn since rest
             H = turn if paw_rotation is None else paw_rotation[:, i]
             res = solve_leg(ch, P_world[:, r], paw_targets[:, i], heading=H,
-                            phi=None if phi is None else phi[:, i], pole=P_world[:, r] + turn @ ch.bend)
+                            phi=None if phi is None else phi[:, i], hinge=turn @ ch.hinge)
             pr, pu, pk, pw = (res.positions[:, m] for m in range(4))
             fb_up = turn @ n_up
             nu = _normals(pr, pu, pk, fb_up)

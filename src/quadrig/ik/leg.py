@@ -47,7 +47,11 @@ class LegChain:
         (the elevation of the ankle seen from the paw): the φ the solver keeps.
     back : (3,) float64, unit horizontal direction from the paw towards the ankle in
         the rest (world) frame; the ankle circle lies in the plane of ``back`` and +Y.
-    bend : (3,) float64, rest offset upper − root (world): the bend-direction hint.
+    bend : (3,) float64, rest offset upper − root (world).
+    hinge : (3,) float64, unit normal of the rest leg plane (root, upper, ankle), so
+        oriented that the upper joint bends towards ``(ankle − root) × hinge``: the
+        knee's (elbow's) hinge axis. Bending by the hinge rather than towards a pole
+        point keeps the bend side fixed however far the leg swings.
     phi_range : (lo, hi) radians, the ankle angles the solver may use.
     """
 
@@ -57,6 +61,7 @@ class LegChain:
     phi_rest: float
     back: np.ndarray
     bend: np.ndarray
+    hinge: np.ndarray
     phi_range: tuple[float, float] = (0.0, 1.75)
 
     @property
@@ -81,7 +86,10 @@ def leg_chain(skeleton, key: str, phi_range: tuple[float, float] = (0.0, 1.75)) 
     horiz = math.hypot(v[0], v[2])
     back = np.array([v[0] / horiz, 0.0, v[2] / horiz]) if horiz > 1e-12 else np.array([0.0, 0.0, -1.0])
     phi = math.atan2(v[1], horiz)
-    return LegChain(key, idx, lengths, phi, back, P[1] - P[0], (lo, hi))
+    n = np.cross(P[1] - P[0], P[2] - P[1])
+    if np.linalg.norm(n) < 1e-9 * lengths[0] * lengths[1]:
+        raise ValueError(f"skeleton: leg {key} is straight at rest ({LEGS[key][:3]} in line); cannot tell its bend")
+    return LegChain(key, idx, lengths, phi, back, P[1] - P[0], n / np.linalg.norm(n), (lo, hi))
 
 
 def leg_chains(skeleton) -> tuple[LegChain, ...]:
@@ -98,7 +106,7 @@ def _as_batch(v, n: int, label: str) -> np.ndarray:
     return a
 
 
-def solve_leg(chain: LegChain, root, target, *, heading=None, phi=None, pole=None) -> IKResult:
+def solve_leg(chain: LegChain, root, target, *, heading=None, phi=None, hinge=None, pole=None) -> IKResult:
     """Solve one leg for paw targets, keeping the ankle angle φ where it can.
 
     Parameters
@@ -109,10 +117,13 @@ def solve_leg(chain: LegChain, root, target, *, heading=None, phi=None, pole=Non
     heading : None or (3, 3) or (N, 3, 3), rotation from the rest frame to the
         frame the leg works in (the animal's yaw, or the paw's planted yaw). It
         turns ``chain.back`` (where the ankle sits behind the paw) and the default
-        bend direction. Default identity.
+        hinge. Default identity.
     phi : None, float or (N,) radians, the wanted ankle angle; default ``chain.phi_rest``.
-    pole : None or (N, 3) world points the upper joint bends towards; default
-        ``root + heading @ chain.bend``.
+    hinge : None, (3,) or (N, 3) world hinge axes of the upper joint (see
+        `LegChain.hinge`; for a posed body, the body's turn applied to it); default
+        ``heading @ chain.hinge``.
+    pole : None or (N, 3) world points the upper joint bends towards, instead of
+        the hinge.
 
     Returns
     -------
@@ -139,7 +150,10 @@ def solve_leg(chain: LegChain, root, target, *, heading=None, phi=None, pole=Non
     b[:, 1] = 0.0
     bn = np.linalg.norm(b, axis=1)
     b = np.where(bn[:, None] > 1e-9, b / np.maximum(bn, 1e-12)[:, None], chain.back)
-    p = a + (H @ chain.bend) if pole is None else _as_batch(pole, n, "pole")
+    if pole is not None:
+        p = _as_batch(pole, n, "pole")
+    else:
+        hg = H @ chain.hinge if hinge is None else _as_batch(hinge, n, "hinge")
 
     # |root − ankle(φ)|² = A − 2·l3·R·cos(φ − α), the ankle on its circle about the paw.
     v = a - t
@@ -179,6 +193,8 @@ def solve_leg(chain: LegChain, root, target, *, heading=None, phi=None, pole=Non
         phi_used = np.where(ok, phi_used, np.where(any_good, best, fallback))
     cphi, sphi = np.cos(phi_used), np.sin(phi_used)
     ankle_goal = t + l3 * (cphi[:, None] * b + sphi[:, None] * _UP)
+    if pole is None:  # bend towards (ankle − root) × hinge
+        p = a + np.cross(ankle_goal - a, hg)
     mid, ankle, reached = two_bone_batch(a, ankle_goal, l1, l2, p)
     paw = ankle + (t - ankle_goal)
     residual = np.linalg.norm(paw - t, axis=1)
