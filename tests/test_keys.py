@@ -103,6 +103,7 @@ def test_unreachable_key_is_flagged_not_raised():
     ({"body": [{"time": 0, "offset": [0, 0, 0], "spin": 3}]}, r"keys.body\[0\]: unknown field"),
     ({"look_at": [{"time": 0, "position": [0, 0, "x"]}], "duration": 1}, r"keys.look_at\[0\].position\[2\]"),
     ({"paws": []}, "keys.paws: expected an object"),
+    ({"tail": [{"time": 0}]}, r"keys.tail\[0\]: missing 'position'"),
 ])
 def test_bad_specs_give_clear_errors(doc, match):
     with pytest.raises(ValueError, match=match):
@@ -143,3 +144,28 @@ def test_cli_keys(tmp_path, capsys):
     assert main(["animate", str(rig), "--keys", str(bad), "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert "missing 'position'" in err and err.count("\n") == 1
+
+
+def test_tail_keys_pull_the_tip_with_fabrik():
+    from quadrig import ControlParams, apply_params
+
+    tips = [apply_params(SK, ControlParams.rest(SK).replace(tail_curl=c)).position("tail_tip") for c in (1.0, 0.3, -0.6)]
+    doc = {"fps": 20, "tail": [{"time": 0.5 * k, "position": [float(v) for v in p]} for k, p in enumerate(tips)]}
+    res = bake_keys(SK, keys_from_json(doc))
+    assert res.tail_reached is not None and res.tail_reached[[0, 10, 20]].all()
+    _, P = poses_world(SK, res.clip.sample(SK))
+    tip = SK.index("tail_tip")
+    L = sum(np.linalg.norm(P0[c] - P0[SK.parents[c]]) for c in SK.chain("tail_base", "tail_tip")[1:])
+    for k, p in zip((0, 10, 20), tips):
+        assert np.linalg.norm(P[k, tip] - p) <= 1e-3 * L
+    # Bone lengths stay, and consecutive tail bones bend by at most the limit.
+    par = np.array(SK.parents)
+    np.testing.assert_allclose(np.linalg.norm(P[:, 1:] - P[:, par[1:]], axis=2),
+                               np.broadcast_to(SK.bone_lengths()[1:], (P.shape[0], SK.num_joints - 1)), atol=1e-9)
+    chain = SK.chain("tail_base", "tail_tip")
+    d = np.diff(P[:, chain], axis=1)
+    d /= np.linalg.norm(d, axis=2, keepdims=True)
+    bend = np.arccos(np.clip(np.einsum("tki,tki->tk", d[:, 1:], d[:, :-1]), -1, 1))
+    assert bend.max() <= 0.6 + 1e-6
+    # The legs stay planted: no paw keys, no body keys.
+    np.testing.assert_allclose(P[:, PAWS], np.broadcast_to(P0[PAWS], (P.shape[0], 4, 3)), atol=1e-9)

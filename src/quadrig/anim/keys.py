@@ -11,7 +11,8 @@ keys live in a JSON document::
       "interpolation": "smooth",          # "smooth" (monotone cubic) or "linear"
       "body": [{"time": 0, "offset": [0, 0, 0], "rotation": [0, 0, 0]}, ...],
       "paws": {"LF": [{"time": 0, "position": [x, y, z]}, ...], "hind_paw_r": [...]},
-      "look_at": [{"time": 0, "position": [x, y, z]}, ...]
+      "look_at": [{"time": 0, "position": [x, y, z]}, ...],
+      "tail": [{"time": 0, "position": [x, y, z]}, ...]
     }
 
 Units are the skeleton's; the frame is quadrig's (+Y up, +Z forward). ``body``
@@ -20,7 +21,8 @@ about the pelvis by ``rotation`` = [pitch about +X, yaw about +Y, roll about +Z]
 degrees (applied as R = R_y · R_x · R_z). Paws are keyed by leg (``LH``, ``LF``,
 ``RH``, ``RF``) or by paw joint name, at world positions; a paw without keys stays
 where it stands in the rest pose. ``look_at`` turns the neck and head towards a
-world point. Every list is optional, keys hold their value before the first and
+world point (a rotation-limited look-at); ``tail`` pulls the tail tip towards a
+world point (FABRIK with bend limits between tail bones). Every list is optional, keys hold their value before the first and
 after the last time, and each frame is solved by the leg IK and the look-at.
 """
 
@@ -34,16 +36,19 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial.transform import Rotation
 
-from ..ik.chain import look_at
+from ..ik.chain import fabrik, look_at
 from ..ik.leg import LEGS
 from ..io.json_file import read_json
 from .clip import Clip, bake_clip
-from .pose import LegPoser, Poses, forward_kinematics, local_from_world, matrices_to_quats, rest_local_matrices
+from .pose import LegPoser, Poses, aim_chain, forward_kinematics, local_from_world, matrices_to_quats, rest_local_matrices
 
 __all__ = ["KeySpec", "KeysResult", "bake_keys", "keys_from_json", "load_keys"]
 
 FORMAT_VERSION = 1
-_TOP = ("format_version", "name", "fps", "duration", "interpolation", "body", "paws", "look_at")
+_TOP = ("format_version", "name", "fps", "duration", "interpolation", "body", "paws", "look_at", "tail")
+_TAIL_BEND = 0.6  # radians between consecutive tail bones
+_NECK_TURN = 0.7  # radians each neck joint may turn from its pose for a look-at
+_TAIL_TOL = 1e-3  # tail tip reach tolerance, fraction of the tail length (FABRIK converges slowly when curled)
 _PAW_ALIASES = {v[3]: k for k, v in LEGS.items()}
 
 
@@ -60,6 +65,7 @@ class KeySpec:
     body : None or (times (K,), offsets (K, 3), rotations (K, 3) degrees).
     paws : dict leg key ("LH", …) → (times (K,), positions (K, 3)).
     look_at : None or (times (K,), positions (K, 3)).
+    tail : None or (times (K,), positions (K, 3)), targets of the tail tip.
     """
 
     name: str
@@ -69,6 +75,7 @@ class KeySpec:
     body: tuple | None
     paws: dict
     look_at: tuple | None
+    tail: tuple | None = None
 
 
 def _num(v, where: str, positive: bool = False) -> float:
@@ -149,11 +156,12 @@ def keys_from_json(doc, name: str = "keys") -> KeySpec:
             raise ValueError(f"keys.paws: leg {key} is keyed twice (as {leg!r} and its other name)")
         paws[key] = _track(keys, f"keys.paws.{leg}", {"position": (True, None)})
     look = _track(doc["look_at"], "keys.look_at", {"position": (True, None)}) if "look_at" in doc else None
-    last = max([0.0] + [tr[0][-1] for tr in [body, look, *paws.values()] if tr is not None])
+    tail = _track(doc["tail"], "keys.tail", {"position": (True, None)}) if "tail" in doc else None
+    last = max([0.0] + [tr[0][-1] for tr in [body, look, tail, *paws.values()] if tr is not None])
     duration = _num(doc["duration"], "keys.duration", positive=True) if "duration" in doc else last
     if duration <= 0:
         raise ValueError("keys: no key after time 0 and no 'duration'; give 'duration' in seconds")
-    return KeySpec(nm, fps, duration, interp, body, paws, look)
+    return KeySpec(nm, fps, duration, interp, body, paws, look, tail)
 
 
 def load_keys(path) -> KeySpec:
@@ -187,6 +195,7 @@ class KeysResult:
     paw_targets : (T, 4, 3) world paw targets (LH, LF, RH, RF).
     reached : (T, 4) bool, the leg IK reached its target.
     look_reached : None or (T,) bool, the look-at reached its target.
+    tail_reached : None or (T,) bool, the tail tip reached its target.
     """
 
     clip: Clip
@@ -194,6 +203,7 @@ class KeysResult:
     paw_targets: np.ndarray
     reached: np.ndarray
     look_reached: np.ndarray | None
+    tail_reached: np.ndarray | None = None
 
 
 def bake_keys(skeleton, spec: KeySpec, fps: float | None = None) -> KeysResult:
@@ -236,12 +246,25 @@ def bake_keys(skeleton, spec: KeySpec, fps: float | None = None) -> KeysResult:
         goal = _interp(spec.look_at[0], spec.look_at[1], t, smooth)
         look_ok = np.zeros(n, dtype=bool)
         for k in range(n):
-            res = look_at(P_w[k, chain], R_w[k, chain], aim, goal[k], max_angle=0.7)
+            res = look_at(P_w[k, chain], R_w[k, chain], aim, goal[k], max_angle=_NECK_TURN)
             Rn = Rotation.from_quat(res.rotations).as_matrix()
             par = R_w[k, skeleton.parents[chain[0]]]
             for m, j in enumerate(chain):
                 R_loc[k, j] = (par if m == 0 else Rn[m - 1]).T @ Rn[m]
             look_ok[k] = res.reached
+    tail_ok = None
+    if spec.tail is not None:
+        chain = skeleton.chain("tail_base", "tail_tip")
+        R_w, P_w = forward_kinematics(skeleton, R_loc, t_loc)
+        goal = _interp(spec.tail[0], spec.tail[1], t, smooth)
+        base = skeleton.parents[chain[0]]
+        tail_ok = np.zeros(n, dtype=bool)
+        for k in range(n):
+            pts = P_w[k, chain]
+            res = fabrik(pts, goal[k], max_bend=_TAIL_BEND, base_direction=pts[0] - P_w[k, base],
+                         tol=_TAIL_TOL * float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()))
+            aim_chain(skeleton, R_loc[k], R_w[k, base], chain, res.positions)
+            tail_ok[k] = res.reached
     R_w, P_w = forward_kinematics(skeleton, R_loc, t_loc)
     targets = np.empty((n, 4, 3))
     for i, key in enumerate(LEGS):
@@ -252,4 +275,4 @@ def bake_keys(skeleton, spec: KeySpec, fps: float | None = None) -> KeysResult:
     ik = poser.pose(R_w, P_w, targets, paw_rotation=paw_rot)
     poses = Poses(t_loc, matrices_to_quats(local_from_world(skeleton, R_w)))
     clip = bake_clip(spec.name, skeleton, poses, rate, translated=[skeleton.names[root]])
-    return KeysResult(clip, t, targets, np.stack([r.reached for r in ik], axis=1), look_ok)
+    return KeysResult(clip, t, targets, np.stack([r.reached for r in ik], axis=1), look_ok, tail_ok)

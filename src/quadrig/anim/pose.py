@@ -23,7 +23,7 @@ from ..ik.result import IKResult
 from ..skeleton.skeleton import quat_to_matrix
 
 __all__ = [
-    "Poses", "LegPoser", "forward_kinematics", "local_from_world", "matrices_to_quats", "rest_local_matrices",
+    "Poses", "LegPoser", "aim_chain", "forward_kinematics", "local_from_world", "matrices_to_quats", "rest_local_matrices",
     "poses_world",
 ]
 
@@ -111,6 +111,35 @@ def local_from_world(skeleton, R_world: np.ndarray) -> np.ndarray:
 def poses_world(skeleton, poses: Poses):
     """World transforms (R_world (T, J, 3, 3), P_world (T, J, 3)) of ``poses``."""
     return forward_kinematics(skeleton, quat_to_matrix(poses.rotations), poses.translations)
+
+
+def aim_chain(skeleton, R_local: np.ndarray, R_parent: np.ndarray, chain, positions) -> None:
+    """Turn a joint chain so that its bones point at new joint positions (one frame, in place).
+
+    Each joint of the chain but the last gets the smallest extra turn (in world) that
+    points its bone at the next new position, root first, so the twist about each
+    bone stays what it was. With positions that keep the bone lengths (as `fabrik`
+    gives them) forward kinematics then reproduces them.
+
+    Parameters
+    ----------
+    skeleton : Skeleton (rest translations give the bones).
+    R_local : (J, 3, 3) float64, local rotations of one frame; the chain's are overwritten.
+    R_parent : (3, 3) float64, world rotation of the chain root's parent in that frame.
+    chain : sequence of joint indices, each the parent of the next.
+    positions : (len(chain), 3) float64, new world positions of the chain joints.
+    """
+    R_par = np.asarray(R_parent, dtype=np.float64)
+    for m, j in enumerate(chain[:-1]):
+        R_j = R_par @ R_local[j]
+        cur = R_j @ skeleton.translations[chain[m + 1]]
+        new = positions[m + 1] - positions[m]
+        axis = np.cross(cur, new)
+        s, c = np.linalg.norm(axis), float(cur @ new)
+        if s > 1e-15:
+            R_j = Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix() @ R_j
+        R_local[j] = R_par.T @ R_j
+        R_par = R_j
 
 
 def _frames(d: np.ndarray, n: np.ndarray) -> np.ndarray:

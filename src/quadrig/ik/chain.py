@@ -37,7 +37,7 @@ def _clamp_cone(d: np.ndarray, axis: np.ndarray, limit: float) -> np.ndarray:
     return np.cos(limit) * axis + np.sin(limit) * perp / pn
 
 
-def fabrik(points, target, *, max_bend=None, base_direction=None, tol: float = 1e-6, max_iter: int = 64) -> IKResult:
+def fabrik(points, target, *, max_bend=None, base_direction=None, tol: float = 1e-6, max_iter: int = 200) -> IKResult:
     """FABRIK (Aristidou & Lasenby 2011) with cone limits between consecutive bones.
 
     Parameters
@@ -94,11 +94,16 @@ def fabrik(points, target, *, max_bend=None, base_direction=None, tol: float = 1
     while res > tol and it < max_iter:
         it += 1
         P[-1] = t
+        nxt = None  # direction of bone k + 1, for the limits seen from the tip
         for k in range(n - 1, -1, -1):
-            P[k] = P[k + 1] + d[k] * _unit(P[k] - P[k + 1])
+            u = _unit(P[k + 1] - P[k])
+            if nxt is not None and k + 1 < n and limits[k + 1] < np.pi:
+                u = _clamp_cone(u, nxt, limits[k + 1])
+            P[k] = P[k + 1] - d[k] * u
+            nxt = u
         forward(P)
         new = float(np.linalg.norm(P[-1] - t))
-        if abs(res - new) < tol * 1e-3:  # stalled (out of reach or at a limit)
+        if abs(res - new) < tol * 1e-6:  # stalled (out of reach or at a limit)
             res = new
             break
         res = new
