@@ -244,3 +244,19 @@ def test_gait_rejects_bad_input():
     with pytest.raises(ValueError, match="clip"):
         motion_metrics(generate_gait(SK, "trot", 1.0, 0.03).clip, SK)
     assert froude(1.0, 0.5) == pytest.approx(1 / (9.81 * 0.5))
+
+
+def test_head_looks_at_a_point_while_walking():
+    target = np.array([1.5, 0.9, 3.0])
+    res = generate_gait(SK, "walk", 0.8, 2.0, look_at=target)
+    _, P = poses_world(SK, res.clip.sample(SK))
+    h, n = SK.index("head"), SK.index("nose")
+    aim = P[:, n] - P[:, h]
+    want = target - P[:, h]
+    cos = np.einsum("ti,ti->t", aim, want) / np.linalg.norm(aim, axis=1) / np.linalg.norm(want, axis=1)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5
+    assert _stance_drift(_paws(res.clip), res.contact) < 1e-9
+    with pytest.raises(ValueError, match="look_at"):
+        generate_gait(SK, "walk", 0.8, 1.0, look_at=[1.0, 2.0])
+    with pytest.raises(ValueError, match="look_at"):
+        generate_gait(SK, "walk", 0.8, 1.0, look_at=np.zeros((5, 3)))

@@ -195,6 +195,8 @@ def test_cli_animate_outputs(tmp_path, capsys):
     (["--path", "spiral"], "path: unknown kind"),
     (["--terrain", "/nonexistent.npz"], "terrain file"),
     (["--duration", "0"], "duration"),
+    (["--look-at", "1,2"], "--look-at"),
+    (["--look-at", "a,b,c"], "--look-at"),
 ])
 def test_cli_animate_errors(tmp_path, capsys, argv, match):
     rig = tmp_path / "dog.glb"

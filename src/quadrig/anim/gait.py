@@ -44,7 +44,9 @@ from scipy.spatial.transform import Rotation
 from ..ik.leg import LEGS
 from .clip import Clip, bake_clip
 from .path import Path
-from .pose import LegPoser, Poses, forward_kinematics, local_from_world, matrices_to_quats, rest_local_matrices
+from .pose import (
+    LegPoser, Poses, forward_kinematics, local_from_world, look_at_frames, matrices_to_quats, rest_local_matrices,
+)
 from .terrain import Terrain
 
 __all__ = [
@@ -353,7 +355,8 @@ def _tilt(normals: np.ndarray) -> np.ndarray:
 
 def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0, *, fps: float = 60.0,
                   path: Path | None = None, terrain: Terrain | None = None, in_place: bool = False,
-                  name: str | None = None, blend_strides: float = 1.5, units_per_metre: float = 1.0) -> GaitResult:
+                  name: str | None = None, blend_strides: float = 1.5, units_per_metre: float = 1.0,
+                  look_at=None) -> GaitResult:
     """Generate a gait clip with planted feet, solved by leg IK every frame.
 
     Parameters
@@ -371,6 +374,9 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     name : clip name (default: the gait's).
     blend_strides : strides (≥ 1) over which a gait change is blended.
     units_per_metre : skeleton units per metre, for g in the Froude number.
+    look_at : None, a (3,) world point or a (T, 3) point per frame for the head to
+        look at while it moves (neck and head turned by the rotation-limited look-at,
+        on top of the gait's head bob).
 
     Returns
     -------
@@ -388,6 +394,10 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
         raise TypeError(f"path: expected a quadrig Path, got {type(path).__name__}")
     if terrain is not None and not isinstance(terrain, Terrain):
         raise TypeError(f"terrain: expected a quadrig Terrain, got {type(terrain).__name__}")
+    if look_at is not None:
+        look = np.asarray(look_at, dtype=np.float64)
+        if look.shape[-1:] != (3,) or look.ndim > 2 or not np.isfinite(look).all():
+            raise ValueError(f"look_at: expected a finite (3,) point or (T, 3) points, got shape {look.shape}")
     auto = isinstance(gait, str) and gait.strip().lower() == "auto"
     fixed = None if auto else resolve_gait(gait)
     vfun, constant = _speed_profile(speed, float(duration))
@@ -588,6 +598,13 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
         targets -= shift[:, None, :]
         ground_velocity = -v0 * fwd
 
+    if look_at is not None:
+        goal = np.broadcast_to(look, (T, 3)) if look.ndim == 1 else look
+        if goal.shape != (T, 3):
+            raise ValueError(f"look_at: expected (3,) or ({T}, 3) points (one per frame), got shape {look.shape}")
+        if in_place:
+            goal = goal - shift
+        look_at_frames(skeleton, R_loc, t_loc, goal)
     R_w, P_w = forward_kinematics(skeleton, R_loc, t_loc)
     rot = _yaw(paw_yaw.ravel()).reshape(T, 4, 3, 3)
     if not terrain.is_flat:

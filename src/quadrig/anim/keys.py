@@ -36,11 +36,14 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial.transform import Rotation
 
-from ..ik.chain import fabrik, look_at
+from ..ik.chain import fabrik
 from ..ik.leg import LEGS
 from ..io.json_file import read_json
 from .clip import Clip, bake_clip
-from .pose import LegPoser, Poses, aim_chain, forward_kinematics, local_from_world, matrices_to_quats, rest_local_matrices
+from .pose import (
+    LegPoser, Poses, aim_chain, forward_kinematics, local_from_world, look_at_frames, matrices_to_quats,
+    rest_local_matrices,
+)
 
 __all__ = ["KeySpec", "KeysResult", "bake_keys", "keys_from_json", "load_keys"]
 
@@ -239,19 +242,8 @@ def bake_keys(skeleton, spec: KeySpec, fps: float | None = None) -> KeysResult:
         R_loc[:, pelvis] = R_b @ R_loc[:, pelvis]
     look_ok = None
     if spec.look_at is not None:
-        chain = [skeleton.index(nm) for nm in ("neck_base", "neck_upper", "head")]
-        R_w, P_w = forward_kinematics(skeleton, R_loc, t_loc)
-        h, nose = skeleton.index("head"), skeleton.index("nose")
-        aim = skeleton.world_rotation_matrices()[h].T @ (P0[nose] - P0[h])
         goal = _interp(spec.look_at[0], spec.look_at[1], t, smooth)
-        look_ok = np.zeros(n, dtype=bool)
-        for k in range(n):
-            res = look_at(P_w[k, chain], R_w[k, chain], aim, goal[k], max_angle=_NECK_TURN)
-            Rn = Rotation.from_quat(res.rotations).as_matrix()
-            par = R_w[k, skeleton.parents[chain[0]]]
-            for m, j in enumerate(chain):
-                R_loc[k, j] = (par if m == 0 else Rn[m - 1]).T @ Rn[m]
-            look_ok[k] = res.reached
+        look_ok = look_at_frames(skeleton, R_loc, t_loc, goal, max_angle=_NECK_TURN)
     tail_ok = None
     if spec.tail is not None:
         chain = skeleton.chain("tail_base", "tail_tip")

@@ -18,12 +18,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..ik.chain import look_at
 from ..ik.leg import LegChain, leg_chains, solve_leg
 from ..ik.result import IKResult
 from ..skeleton.skeleton import quat_to_matrix
 
 __all__ = [
-    "Poses", "LegPoser", "aim_chain", "forward_kinematics", "local_from_world", "matrices_to_quats", "rest_local_matrices",
+    "Poses", "LegPoser", "aim_chain", "look_at_frames", "forward_kinematics", "local_from_world", "matrices_to_quats", "rest_local_matrices",
     "poses_world",
 ]
 
@@ -140,6 +141,37 @@ def aim_chain(skeleton, R_local: np.ndarray, R_parent: np.ndarray, chain, positi
             R_j = Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix() @ R_j
         R_local[j] = R_par.T @ R_j
         R_par = R_j
+
+
+def look_at_frames(skeleton, R_local: np.ndarray, t_local: np.ndarray, goal: np.ndarray,
+                   max_angle: float = 0.7) -> np.ndarray:
+    """Turn neck and head towards world points, frame by frame (in place).
+
+    Parameters
+    ----------
+    skeleton : Skeleton with ``neck_base``, ``neck_upper``, ``head`` and ``nose``.
+    R_local : (T, J, 3, 3) local rotations; the three neck/head joints are overwritten.
+    t_local : (T, J, 3) local translations.
+    goal : (T, 3) world points to look at.
+    max_angle : radians each of the three joints may turn from its pose.
+
+    Returns
+    -------
+    (T,) bool, the head's aim (rest head → nose) met the target.
+    """
+    chain = [skeleton.index(nm) for nm in ("neck_base", "neck_upper", "head")]
+    h, nose = chain[-1], skeleton.index("nose")
+    aim = skeleton.world_rotation_matrices()[h].T @ (skeleton.world_positions()[nose] - skeleton.world_positions()[h])
+    R_w, P_w = forward_kinematics(skeleton, R_local, t_local)
+    base = skeleton.parents[chain[0]]
+    ok = np.zeros(goal.shape[0], dtype=bool)
+    for k in range(goal.shape[0]):
+        res = look_at(P_w[k, chain], R_w[k, chain], aim, goal[k], max_angle=max_angle)
+        Rn = Rotation.from_quat(res.rotations).as_matrix()
+        for m, j in enumerate(chain):
+            R_local[k, j] = (R_w[k, base] if m == 0 else Rn[m - 1]).T @ Rn[m]
+        ok[k] = res.reached
+    return ok
 
 
 def _frames(d: np.ndarray, n: np.ndarray) -> np.ndarray:

@@ -1,7 +1,7 @@
 """``quadrig animate``: add a gait (or keyframed IK) clip to a rigged GLB.
 
     quadrig animate RIGGED.glb [--gait G] [--speed V] [--duration S] [--path P]
-                    [--terrain FILE] [--fps N] [--in-place] [--name NAME]
+                    [--terrain FILE] [--fps N] [--in-place] [--name NAME] [--look-at X,Y,Z]
                     -o OUT.glb [--bvh OUT.bvh] [--footfall OUT.png] [--json]
     quadrig animate RIGGED.glb --keys spec.json -o OUT.glb [...]
 
@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import json
 import sys
+
+import numpy as np
 
 from ..anim.frame import clip_to_file, to_canonical
 from ..anim.gait import generate_gait
@@ -49,6 +51,7 @@ def add_parser(sub) -> None:
     p.add_argument("--fps", metavar="N", type=float, default=None, help="frames per second (default 60; keys: spec's)")
     p.add_argument("--in-place", action="store_true", help="a seamless treadmill cycle instead of root motion")
     p.add_argument("--name", metavar="NAME", help="clip name (default: the gait or the spec's name)")
+    p.add_argument("--look-at", metavar="X,Y,Z", help="a point (file frame) the head looks at while it moves")
     p.add_argument("--units-per-metre", metavar="U", type=float, default=1.0,
                    help="file units per metre, for gravity in the Froude number (default 1)")
     p.add_argument("--bvh", metavar="OUT.bvh", help="also write the clip as BVH")
@@ -89,9 +92,18 @@ def run(args) -> int:
         if not (args.duration > 0):
             raise ValueError(f"--duration: expected seconds > 0, got {args.duration}")
         speed = [(0.0, v[0]), (args.duration, v[1])] if isinstance(v, tuple) else v
+        look = None
+        if args.look_at:
+            try:
+                look = np.array([float(c) for c in args.look_at.split(",")])
+            except ValueError:
+                raise ValueError(f"--look-at: expected X,Y,Z numbers, got {args.look_at!r}") from None
+            if look.shape != (3,):
+                raise ValueError(f"--look-at: expected three numbers X,Y,Z, got {args.look_at!r}")
+            look = frame.R_file_canon.T @ (look - frame.origin)  # into the canonical frame
         res = generate_gait(skel, args.gait, speed, args.duration, fps=args.fps or 60.0, path=parse_path(args.path),
                             terrain=terrain, in_place=args.in_place, name=args.name,
-                            units_per_metre=args.units_per_metre)
+                            units_per_metre=args.units_per_metre, look_at=look)
         clip, targets = res.clip, res.paw_targets
         p = res.params
         info = {"source": "gait", "gait": p.gait, "speed": p.speed, "froude": p.froude, "duty_factor": p.duty,
