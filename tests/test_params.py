@@ -42,7 +42,12 @@ def angle_to_floor(P, top, bottom):
     direction (so angles past 90°, with the ankle ahead of the paw, read as > π/2)."""
     v = P[IX(top)] - P[IX(bottom)]
     b = (P_REST[IX(top)] - P_REST[IX(bottom)]) * [1, 0, 1]
-    return math.atan2(v[1], v @ b / np.linalg.norm(b))
+    return math.atan2(v[1], math.copysign(math.hypot(v[0], v[2]), v @ b))
+
+
+def upper_ratio(P, root, mid, end):
+    d1 = np.linalg.norm(P[IX(mid)] - P[IX(root)])
+    return d1 / (d1 + np.linalg.norm(P[IX(end)] - P[IX(mid)]))
 
 
 def test_rest_params_give_rest_skeleton_exactly():
@@ -141,8 +146,9 @@ def test_pelvis_height_interpolates_leg_joints_before_ankle_solve():
     fs = P_REST.copy()
     fs[:, 1] += ts * dh
     phi_f = angle_to_floor(fs, "wrist_l", "front_paw_l")
-    P = apply_params(SK, REST.replace(pelvis_height=REST.pelvis_height + dh, ankle_angle=phi,
-                                      front_ankle_angle=phi_f)).world_positions()
+    P = apply_params(SK, REST.replace(pelvis_height=REST.pelvis_height + dh, ankle_angle=phi, front_ankle_angle=phi_f,
+                                      femur_ratio=upper_ratio(stretched, "hip_l", "knee_l", "hock_l"),
+                                      humerus_ratio=upper_ratio(fs, "shoulder_l", "elbow_l", "wrist_l"))).world_positions()
     for n in ("knee_l", "hock_r"):
         np.testing.assert_allclose(P[IX(n), 1] - P_REST[IX(n), 1], t[IX(n)] * dh, atol=1e-12)
     for n in ("elbow_l", "wrist_r"):
@@ -243,7 +249,7 @@ def test_front_ankle_angle_changes_only_front_legs():
 @pytest.mark.parametrize(
     "change, match",
     [
-        ({"pelvis_height": 5.0}, r"pelvis_height=5\.0 is out of range \[0\.1925, 1\.1\] units"),
+        ({"pelvis_height": 5.0}, r"pelvis_height=5\.0 is out of range \[0\.341, 1\.1\] units"),
         ({"neck_bend": 1.0}, r"neck_bend=1\.0 is out of range \[-0\.7, 0\.7\] rad"),
         ({"ankle_angle": -0.1}, r"ankle_angle=-0\.1 is out of range"),
         ({"scale": 0.0}, r"scale=0\.0 is out of range"),
@@ -277,3 +283,73 @@ def test_missing_joint_is_named():
                                        [remap.get(SK.parents[i], -1) for i in keep], P_REST[keep])
     with pytest.raises(ValueError, match=r"missing joint\(s\) \['tail_base', 'tail_tip'\]"):
         ControlParams.rest(sk)
+
+
+HIND = set(LEGS["hind_l"] + LEGS["hind_r"])
+FRONT = set(LEGS["front_l"] + LEGS["front_r"])
+TAIL = {"tail_base", "tail_1", "tail_2", "tail_3", "tail_tip"}
+NECK_HEAD = {"neck_base", "neck_upper", "head", "jaw", "nose", "ear_l", "ear_r"}
+
+
+def offset(P, a, b, axis):
+    return P[IX(a), axis] - P[IX(b), axis]
+
+
+def splay(P, root, paw):
+    return (P[IX(f"{root}_l"), 0] - P[IX(f"{root}_r"), 0]) - (P[IX(f"{paw}_l"), 0] - P[IX(f"{paw}_r"), 0])
+
+
+@pytest.mark.parametrize(
+    "name, value, measure, allowed, rigid",
+    [
+        ("hip_drop", 0.12, lambda P: offset(P, "pelvis", "hip_l", 1), HIND - {"hind_paw_l", "hind_paw_r", "hind_toe_l", "hind_toe_r"}, False),
+        ("hip_forward", 0.08, lambda P: offset(P, "hip_r", "pelvis", 2), HIND, True),
+        ("hind_splay", 0.06, lambda P: splay(P, "hip", "hind_paw"), HIND - {"hind_paw_l", "hind_paw_r", "hind_toe_l", "hind_toe_r"}, False),
+        ("shoulder_drop", 0.2, lambda P: offset(P, "withers", "shoulder_l", 1), FRONT - {"front_paw_l", "front_paw_r", "front_toe_l", "front_toe_r"}, False),
+        ("shoulder_forward", -0.03, lambda P: offset(P, "shoulder_l", "withers", 2), FRONT, True),
+        ("front_splay", -0.04, lambda P: splay(P, "shoulder", "front_paw"), FRONT - {"front_paw_l", "front_paw_r", "front_toe_l", "front_toe_r"}, False),
+        ("tail_drop", 0.1, lambda P: offset(P, "pelvis", "tail_base", 1), TAIL, True),
+        ("tail_back", 0.15, lambda P: offset(P, "pelvis", "tail_base", 2), TAIL, True),
+        ("neck_base_offset", 0.2, lambda P: np.linalg.norm(P[IX("neck_base")] - P[IX("withers")]), NECK_HEAD, True),
+    ],
+)
+def test_placement_params_change_what_they_name(name, value, measure, allowed, rigid):
+    P = apply_params(SK, REST.replace(**{name: value})).world_positions()
+    assert measure(P) == pytest.approx(value, rel=1e-12, abs=1e-15)
+    moved = changed(P, P_REST, atol=1e-15)
+    assert moved <= allowed and moved, (moved, allowed)
+    if rigid:  # moved as one block: every moved joint by the same displacement
+        d = P[[IX(n) for n in moved]] - P_REST[[IX(n) for n in moved]]
+        np.testing.assert_allclose(d, np.broadcast_to(d[0], d.shape), atol=1e-14)
+    np.testing.assert_array_equal(P[PAWS], P_REST[PAWS]) if name not in ("hip_forward", "shoulder_forward") else None
+
+
+@pytest.mark.parametrize("name, chain", [("femur_ratio", ("hip_l", "knee_l", "hock_l")),
+                                         ("humerus_ratio", ("shoulder_r", "elbow_r", "wrist_r"))])
+def test_upper_bone_ratio_moves_only_the_mid_joint(name, chain):
+    P = apply_params(SK, REST.replace(**{name: 0.62})).world_positions()
+    assert upper_ratio(P, *chain) == pytest.approx(0.62, abs=1e-12)
+    mids = {"knee_l", "knee_r"} if name == "femur_ratio" else {"elbow_l", "elbow_r"}
+    assert changed(P, P_REST, atol=1e-15) == mids
+    total = lambda Q: upper_ratio(Q, *chain) and (np.linalg.norm(Q[IX(chain[1])] - Q[IX(chain[0])])  # noqa: E731
+                                                  + np.linalg.norm(Q[IX(chain[2])] - Q[IX(chain[1])]))
+    assert total(P) == pytest.approx(total(P_REST), rel=1e-12)
+
+
+def test_tail_pitch_turns_the_whole_tail_at_its_base():
+    P = apply_params(SK, REST.replace(tail_pitch=0.9)).world_positions()
+    assert changed(P, P_REST, atol=1e-15) == TAIL - {"tail_base"}
+    v0 = P_REST[IX("tail_tip")] - P_REST[IX("tail_base")]
+    v1 = P[IX("tail_tip")] - P[IX("tail_base")]
+    cos = v0 @ v1 / np.linalg.norm(v0) / np.linalg.norm(v1)
+    assert math.acos(min(cos, 1.0)) == pytest.approx(0.9, abs=1e-12)
+    assert v1[1] > v0[1]
+
+
+@SETTINGS
+@given(valid_params())
+def test_every_valid_params_keeps_the_body_above_the_floor(p):
+    P = apply_params(SK, p).world_positions()
+    for n in ("withers", "shoulder_l", "shoulder_r", "hip_l", "hip_r", "tail_base"):
+        assert P[IX(n), 1] > 0, n
+    assert np.isfinite(P).all()

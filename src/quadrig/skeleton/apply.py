@@ -18,16 +18,16 @@ import math
 import numpy as np
 
 from ..ik.two_bone import two_bone_mid
-from .params import PARAM_NAMES, ControlParams, param_bounds
+from .params import ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, ControlParams, param_bounds
 from .skeleton import Skeleton
 
 __all__ = ["ParamModel", "apply_params", "param_model", "REQUIRED_JOINTS"]
 
-_LEGS = (  # (root, upper, ankle, paw, ankle parameter)
-    ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_ankle_angle"),
-    ("shoulder_r", "elbow_r", "wrist_r", "front_paw_r", "front_ankle_angle"),
-    ("hip_l", "knee_l", "hock_l", "hind_paw_l", "ankle_angle"),
-    ("hip_r", "knee_r", "hock_r", "hind_paw_r", "ankle_angle"),
+_LEGS = (  # (root, upper, ankle, paw, ankle parameter, upper-bone ratio parameter)
+    ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_ankle_angle", "humerus_ratio"),
+    ("shoulder_r", "elbow_r", "wrist_r", "front_paw_r", "front_ankle_angle", "humerus_ratio"),
+    ("hip_l", "knee_l", "hock_l", "hind_paw_l", "ankle_angle", "femur_ratio"),
+    ("hip_r", "knee_r", "hock_r", "hind_paw_r", "ankle_angle", "femur_ratio"),
 )
 _NECK_BEND_JOINTS = ("withers", "neck_base", "neck_upper")
 #: Joints `apply_params` needs by name.
@@ -35,15 +35,23 @@ REQUIRED_JOINTS: tuple[str, ...] = (
     "pelvis", "withers", "neck_base", "neck_upper", "head", "nose", "tail_base", "tail_tip",
 ) + tuple(n for leg in _LEGS for n in leg[:4])
 
-# Order of the linear parameter deltas c in ΔP = M @ c.
+# Order of the linear parameter deltas c in ΔP = M @ c (see `_linear_positions`).
 _LINEAR = ("body_length", "withers_rise", "pelvis_height", "front_stance_width", "hind_stance_width",
-           "neck_length", "head_length", "tail_length")
+           "neck_length", "head_length", "tail_length", "hip_drop", "hip_forward", "hind_splay",
+           "shoulder_drop", "shoulder_forward", "front_splay", "tail_drop", "tail_back", "neck_base_offset")
 
 
 def _ankle_angle(P: np.ndarray, ankle: int, paw: int) -> float:
     """Angle (radians) between the floor and the segment ankle → paw."""
     v = P[ankle] - P[paw]
     return math.atan2(float(v[1]), math.hypot(float(v[0]), float(v[2])))
+
+
+def _upper_ratio(P: np.ndarray, root: int, mid: int, end: int) -> float:
+    """Upper bone's share root → mid of the two-bone length root → mid → end."""
+    a, b, c = P[root].tolist(), P[mid].tolist(), P[end].tolist()
+    d1 = math.dist(a, b)
+    return d1 / (d1 + math.dist(b, c))
 
 
 def _chain_length(P: np.ndarray, chain: list[int]) -> float:
@@ -78,10 +86,10 @@ class ParamModel:
         # Joint groups, from topology.
         legs = []
         in_leg = np.zeros(J, dtype=bool)
-        for root, upper, ankle, paw, pname in _LEGS:
+        for root, upper, ankle, paw, pname, rname in _LEGS:
             sub = sk.descendants(ix(root))
             in_leg[sub] = True
-            legs.append((ix(root), ix(upper), ix(ankle), ix(paw), pname, sub))
+            legs.append((ix(root), ix(upper), ix(ankle), ix(paw), pname, sub, rname))
         self._legs = legs
         spine = sk.chain("pelvis", "withers")[1:-1]
         front = np.zeros(J, dtype=bool)
@@ -99,7 +107,7 @@ class ParamModel:
             f_spine[sub[~front[sub] & ~in_leg[sub]]] = (P0[s, 2] - z_p) / (z_w - z_p)
         # Height fraction t of each leg joint relative to its leg root (eqs. 1–3).
         t_leg = np.zeros(J)
-        for root, _, _, _, _, sub in legs:
+        for root, _, _, _, _, sub, _ in legs:
             t_leg[sub] = P0[sub, 1] / P0[root, 1]
             t_leg[root] = 1.0
 
@@ -130,6 +138,19 @@ class ParamModel:
         M[head_sub, :, 6] = P0[head_sub] - P0[ix("head")]
         tail_sub = sk.descendants(ix("tail_base"))
         M[tail_sub, :, 7] = P0[tail_sub] - P0[ix("tail_base")]
+        # Leg roots: drop (down, interpolated), forward (whole chain), splay (interpolated).
+        for k_drop, k_fwd, k_width, pair in ((8, 9, 10, legs[2:]), (11, 12, 13, legs[:2])):
+            for leg, sign in zip(pair, (0.5, -0.5)):
+                sub = leg[5]
+                M[sub, 1, k_drop] = -t_leg[sub]
+                M[sub, 2, k_fwd] = 1.0
+                M[sub, 0, k_width] = sign * t_leg[sub]
+        # Tail base placement: the whole tail moves down / back.
+        M[tail_sub, 1, 14] = -1.0
+        M[tail_sub, 2, 15] = -1.0
+        # withers → neck_base distance: the neck and head move along that offset.
+        nb_sub = sk.descendants(nb)
+        M[nb_sub, :, 16] = P0[nb] - P0[w_]
         self._M = M.reshape(J * 3, len(_LINEAR))
 
         # Rest measurements at scale 1.
@@ -149,12 +170,29 @@ class ParamModel:
             "tail_length": _chain_length(P0, self._tail_chain),
             "tail_curl": 0.0,
             "front_ankle_angle": _ankle_angle(P0, ix("wrist_l"), ix("front_paw_l")),
+            "hip_drop": float(P0[p_, 1] - P0[ix("hip_l"), 1]),
+            "hip_forward": float(P0[ix("hip_l"), 2] - z_p),
+            "hind_splay": float((P0[ix("hip_l"), 0] - P0[ix("hip_r"), 0])
+                                - (P0[ix("hind_paw_l"), 0] - P0[ix("hind_paw_r"), 0])),
+            "shoulder_drop": float(P0[w_, 1] - P0[ix("shoulder_l"), 1]),
+            "shoulder_forward": float(P0[ix("shoulder_l"), 2] - z_w),
+            "front_splay": float((P0[ix("shoulder_l"), 0] - P0[ix("shoulder_r"), 0])
+                                 - (P0[ix("front_paw_l"), 0] - P0[ix("front_paw_r"), 0])),
+            "femur_ratio": _upper_ratio(P0, ix("hip_l"), ix("knee_l"), ix("hock_l")),
+            "humerus_ratio": _upper_ratio(P0, ix("shoulder_l"), ix("elbow_l"), ix("wrist_l")),
+            "tail_drop": float(P0[p_, 1] - P0[ix("tail_base"), 1]),
+            "tail_back": float(z_p - P0[ix("tail_base"), 2]),
+            "tail_pitch": 0.0,
+            "neck_base_offset": float(np.linalg.norm(P0[nb] - P0[w_])),
         }
-        for name in ("pelvis_height", "body_length", "neck_length", "head_length", "tail_length"):
+        for name in ("pelvis_height", "body_length", "neck_length", "head_length", "tail_length", "neck_base_offset"):
             if not r[name] > 0:
                 raise ValueError(f"skeleton: rest {name} is {r[name]}, expected > 0 (is it standing on y = 0, facing +Z?)")
         self._rest1 = ControlParams(**r)
-        self._bounds_cache: dict[float, dict] = {}
+        b1 = param_bounds(self._rest1, 1.0)
+        self._lo1 = np.array([b1[n][0] for n in PARAM_NAMES])
+        self._hi1 = np.array([b1[n][1] for n in PARAM_NAMES])
+        self._is_length = np.array([n in LENGTH_PARAMS for n in PARAM_NAMES])
 
         # Rotation edits.
         self._bend_idx = np.array([ix(n) for n in _NECK_BEND_JOINTS])
@@ -196,36 +234,40 @@ class ParamModel:
         if scale == 1.0:
             return self._rest1
         r = self._rest1
-        return r.replace(**{n: getattr(r, n) * scale for n in _LINEAR}, scale=float(scale))
+        return r.replace(**{n: getattr(r, n) * scale for n in LENGTH_PARAMS}, scale=float(scale))
 
     def bounds(self, scale: float) -> dict[str, tuple[float, float]]:
-        """Valid range of each parameter at ``scale`` (see `param_bounds`)."""
-        b = self._bounds_cache.get(scale)
-        if b is None:
-            b = param_bounds(self._rest1, scale)
-            if len(self._bounds_cache) < 64:
-                self._bounds_cache[scale] = b
-        return b
+        """Valid range of each parameter at ``scale`` (see `param_bounds`): lengths scale
+        with ``scale``, angles and ratios do not."""
+        lo, hi = self._bounds_arrays(scale)
+        return {n: (float(a), float(b)) for n, a, b in zip(PARAM_NAMES, lo, hi)}
+
+    def _bounds_arrays(self, scale: float) -> tuple[np.ndarray, np.ndarray]:
+        k = np.where(self._is_length, scale, 1.0)
+        return self._lo1 * k, self._hi1 * k
 
     def validate(self, params: ControlParams) -> None:
         """Raise ``ValueError`` naming the first parameter outside its range."""
         if not isinstance(params, ControlParams):
             raise TypeError(f"params: expected ControlParams, got {type(params).__name__}")
         s = params.scale
-        lo, hi = self.bounds(1.0)["scale"]
+        lo, hi = self._lo1[0], self._hi1[0]
         if not lo <= s <= hi:
             raise ValueError(f"scale={s!r} is out of range [{lo:g}, {hi:g}]")
-        for name, (lo, hi) in self.bounds(s).items():
-            v = getattr(params, name)
-            if not lo <= v <= hi:
-                unit = "rad" if name in ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl") else "units"
-                raise ValueError(f"{name}={v!r} is out of range [{lo:.6g}, {hi:.6g}] {unit} (at scale {s:g})")
+        v = np.array(params.to_vector())
+        lo, hi = self._bounds_arrays(s)
+        bad = np.flatnonzero((v < lo) | (v > hi))
+        if len(bad):
+            i = int(bad[0])
+            name = PARAM_NAMES[i]
+            unit = "rad" if name in ANGLE_PARAMS else "units" if name in LENGTH_PARAMS else "(fraction)"
+            raise ValueError(f"{name}={getattr(params, name)!r} is out of range [{lo[i]:.6g}, {hi[i]:.6g}] {unit} (at scale {s:g})")
 
     def ankle_reach(self, params: ControlParams, leg: str) -> tuple[float, float]:
         """Range of ankle angles (radians) the leg rooted at ``leg`` (e.g. ``"hip_l"``) can reach."""
         self.validate(params)
         P = self._linear_positions(params)
-        for root, upper, ankle, paw, _, _ in self._legs:
+        for root, upper, ankle, paw, *_ in self._legs:
             if self.skeleton.names[root] == leg:
                 return self._reach_interval(*(P[i].tolist() for i in (root, upper, ankle, paw)))
         raise ValueError(f"leg: expected one of {[self.skeleton.names[l[0]] for l in self._legs]}, got {leg!r}")
@@ -242,6 +284,15 @@ class ParamModel:
             s * (p.neck_length / (s * r.neck_length) - 1.0),
             s * (p.head_length / (s * r.head_length) - 1.0),
             s * (p.tail_length / (s * r.tail_length) - 1.0),
+            p.hip_drop - s * r.hip_drop,
+            p.hip_forward - s * r.hip_forward,
+            p.hind_splay - s * r.hind_splay,
+            p.shoulder_drop - s * r.shoulder_drop,
+            p.shoulder_forward - s * r.shoulder_forward,
+            p.front_splay - s * r.front_splay,
+            p.tail_drop - s * r.tail_drop,
+            p.tail_back - s * r.tail_back,
+            s * (p.neck_base_offset / (s * r.neck_base_offset) - 1.0),
         ])
         P0 = self._P0 if s == 1.0 else self._P0 * s
         if not c.any():
@@ -275,14 +326,16 @@ class ParamModel:
         """Set each leg's ankle angle in place (eqs. 8–11): paw and root fixed, lengths kept."""
         rows = P[self._leg_rows].tolist()
         idx, vals = [], []
-        for k, (_, upper, ankle, _, pname, _) in enumerate(self._legs):
-            phi = getattr(p, pname)
+        for k, (_, upper, ankle, _, pname, _, rname) in enumerate(self._legs):
+            phi, ratio = getattr(p, pname), getattr(p, rname)
             a, b, c, d = rows[4 * k: 4 * k + 4]
             vx, vy, vz = c[0] - d[0], c[1] - d[1], c[2] - d[2]
             horiz = math.hypot(vx, vz)
-            if math.atan2(vy, horiz) == phi:
-                continue
             l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.sqrt(vx * vx + vy * vy + vz * vz)
+            if math.atan2(vy, horiz) == phi and l1 / (l1 + l2) == ratio:
+                continue
+            # The upper bone's share of the root → ankle length (the sum is kept).
+            l1, l2 = ratio * (l1 + l2), (1.0 - ratio) * (l1 + l2)
             bx, bz = (vx / horiz, vz / horiz) if horiz > 1e-12 else (0.0, -1.0)
             tx, ty, tz = d[0] + l3 * math.cos(phi) * bx, d[1] + l3 * math.sin(phi), d[2] + l3 * math.cos(phi) * bz
             if math.dist(a, (tx, ty, tz)) > (l1 + l2) * (1.0 - 1e-12):
@@ -298,13 +351,16 @@ class ParamModel:
 
     def _rotation_angles(self, p: ControlParams) -> np.ndarray | None:
         """Angle (radians) about the local x axis of each rotation-edit joint, or None if all 0."""
-        if p.neck_bend == 0.0 and p.tail_curl == 0.0:
+        if p.neck_bend == 0.0 and p.tail_curl == 0.0 and p.tail_pitch == 0.0:
             return None
         ang = self._edit_angles_template.copy()
-        ang[: len(self._bend_idx)] = p.neck_bend
-        # A positive rotation about +X lifts a tail that points backwards (-Z).
+        nb = len(self._bend_idx)
+        ang[:nb] = p.neck_bend
+        # A positive rotation about +X lifts a tail that points backwards (-Z); the
+        # pitch turns the whole tail at its base, the curl is spread along it.
         if len(self._curl_idx):
-            ang[len(self._bend_idx):] = p.tail_curl / len(self._curl_idx)
+            ang[nb:] = p.tail_curl / len(self._curl_idx)
+            ang[nb] += p.tail_pitch
         return ang
 
     def _locals(self, P: np.ndarray, s: float) -> np.ndarray:

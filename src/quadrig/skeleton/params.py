@@ -39,6 +39,28 @@ Semantics (DESIGN.md, paper eqs. 1–11), applied in this order by `apply_params
 ``tail_curl``
     total bend of the tail about the lateral axis, spread evenly over the tail
     joints before the tip; positive curls the tail up.
+``tail_pitch``
+    extra rotation of the whole tail at ``tail_base`` (tail carriage); positive lifts it.
+
+Placement of the leg roots and the tail, which differ most between species and rigs:
+
+``hip_drop``, ``shoulder_drop``
+    how far the hips sit below ``pelvis`` (the shoulders below ``withers``); the leg
+    joints are interpolated, paws stay.
+``hip_forward``, ``shoulder_forward``
+    forward (z) offset of the hips from ``pelvis`` (shoulders from ``withers``); the
+    whole leg chains move.
+``hind_splay``, ``front_splay``
+    how much wider apart the hips (shoulders) are than the hind (front) paws; the
+    leg roots move sideways, the joints below are interpolated and the paws stay.
+``femur_ratio``, ``humerus_ratio``
+    upper bone's share of the leg root → ankle length (hip → knee over hip → knee →
+    hock; shoulder → elbow over shoulder → elbow → wrist); the knee (elbow) is
+    re-solved, the ankle angle and the sum of the two lengths are kept.
+``tail_drop``, ``tail_back``
+    how far ``tail_base`` sits below and behind ``pelvis``; the whole tail moves.
+``neck_base_offset``
+    distance ``withers`` → ``neck_base``; the neck and head move along it.
 """
 
 from __future__ import annotations
@@ -47,14 +69,20 @@ import dataclasses
 import math
 from dataclasses import dataclass, fields
 
-__all__ = ["ControlParams", "PARAM_NAMES", "LENGTH_PARAMS", "ANGLE_PARAMS", "PARAMS_PAPER", "param_bounds"]
+__all__ = ["ControlParams", "PARAM_NAMES", "LENGTH_PARAMS", "ANGLE_PARAMS", "RATIO_PARAMS", "PARAMS_PAPER",
+           "param_bounds"]
 
-#: Parameters that are lengths (output units); the others are angles or the scale.
+#: Parameters that are lengths (output units, so they scale with ``scale``).
 LENGTH_PARAMS: tuple[str, ...] = (
     "pelvis_height", "body_length", "withers_rise", "front_stance_width", "hind_stance_width",
     "neck_length", "head_length", "tail_length",
+    "hip_drop", "hip_forward", "hind_splay", "shoulder_drop", "shoulder_forward", "front_splay",
+    "tail_drop", "tail_back", "neck_base_offset",
 )
-ANGLE_PARAMS: tuple[str, ...] = ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl")
+#: Angles, in radians.
+ANGLE_PARAMS: tuple[str, ...] = ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl", "tail_pitch")
+#: Dimensionless fractions (the same at any scale).
+RATIO_PARAMS: tuple[str, ...] = ("femur_ratio", "humerus_ratio")
 #: The paper's three parameters.
 PARAMS_PAPER: tuple[str, ...] = ("pelvis_height", "neck_bend", "ankle_angle")
 
@@ -62,20 +90,37 @@ PARAMS_PAPER: tuple[str, ...] = ("pelvis_height", "neck_bend", "ankle_angle")
 # times the scaled rest pelvis height). They span dachshund to giraffe-necked llama,
 # bob-tailed pug to long-tailed cat; angles span plantigrade (0) to past unguligrade.
 _LENGTH_FACTORS: dict[str, tuple[float, float]] = {
-    "pelvis_height": (0.35, 2.0),
+    "pelvis_height": (0.62, 2.0),
     "body_length": (0.4, 2.6),
     "front_stance_width": (0.2, 3.5),
     "hind_stance_width": (0.2, 3.5),
     "neck_length": (0.2, 3.5),
     "head_length": (0.3, 2.5),
     "tail_length": (0.02, 3.5),
+    "neck_base_offset": (0.1, 5.0),
 }
-_WITHERS_RISE_FACTOR = (-0.45, 0.6)
-_ANGLE_RANGES: dict[str, tuple[float, float]] = {
+# Offsets measured in scaled rest pelvis heights h0. With pelvis_height ≥ 0.62 h0, every
+# combination keeps the withers (≥ 0.42 h0), shoulders (≥ 0.04 h0), hips (≥ 0.22 h0) and
+# tail base (≥ 0.22 h0) above the floor.
+_PELVIS_FACTORS: dict[str, tuple[float, float]] = {
+    "withers_rise": (-0.2, 0.6),
+    "hip_drop": (-0.15, 0.4),
+    "shoulder_drop": (-0.05, 0.38),
+    "hip_forward": (-0.3, 0.3),
+    "shoulder_forward": (-0.3, 0.4),
+    "tail_drop": (-0.3, 0.4),
+    "tail_back": (-0.2, 0.4),
+    "hind_splay": (-0.3, 0.3),
+    "front_splay": (-0.3, 0.3),
+}
+_FIXED_RANGES: dict[str, tuple[float, float]] = {
     "neck_bend": (-0.7, 0.7),
     "ankle_angle": (0.0, 1.75),
     "front_ankle_angle": (0.0, 1.75),
     "tail_curl": (-math.pi, math.pi),
+    "tail_pitch": (-math.pi / 2, math.pi / 2),
+    "femur_ratio": (0.3, 0.7),
+    "humerus_ratio": (0.3, 0.7),
 }
 _SCALE_RANGE = (1e-4, 1e4)
 
@@ -101,6 +146,18 @@ class ControlParams:
     tail_length: float
     tail_curl: float
     front_ankle_angle: float
+    hip_drop: float
+    hip_forward: float
+    hind_splay: float
+    shoulder_drop: float
+    shoulder_forward: float
+    front_splay: float
+    femur_ratio: float
+    humerus_ratio: float
+    tail_drop: float
+    tail_back: float
+    tail_pitch: float
+    neck_base_offset: float
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -168,6 +225,7 @@ def param_bounds(rest: ControlParams, scale: float) -> dict[str, tuple[float, fl
         v = abs(getattr(rest, name)) * scale
         out[name] = (lo * v, hi * v)
     h = rest.pelvis_height * scale
-    out["withers_rise"] = (_WITHERS_RISE_FACTOR[0] * h, _WITHERS_RISE_FACTOR[1] * h)
-    out.update(_ANGLE_RANGES)
+    for name, (lo, hi) in _PELVIS_FACTORS.items():
+        out[name] = (lo * h, hi * h)
+    out.update(_FIXED_RANGES)
     return {n: out[n] for n in PARAM_NAMES}
