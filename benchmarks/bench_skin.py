@@ -79,6 +79,12 @@ def blender_dense(doc: dict, vertices: np.ndarray, names: list[str]) -> tuple[np
     """Blender's per-vertex group weights on our vertices (matched by position), (V, J), a
     (V,) mask of vertices Blender left unweighted, and the largest matching distance."""
     P = np.asarray(doc["positions"])
+    # Blender's importer may place a skinned mesh at another scale than the glTF scene
+    # graph does (the farm pug's armature node is scaled by 0.395, which Blender leaves
+    # off the mesh); heat weights do not depend on scale, so match up to a similarity.
+    lo_b, lo_o = P.min(axis=0), vertices.min(axis=0)
+    scale = np.linalg.norm(np.ptp(vertices, axis=0)) / max(np.linalg.norm(np.ptp(P, axis=0)), 1e-300)
+    P = (P - lo_b) * scale + lo_o
     col = {n: k for k, n in enumerate(names)}
     Wb = np.zeros((len(P), len(names)))
     for i, groups in enumerate(doc["weights"]):

@@ -189,6 +189,27 @@ def _capture_fd(fd: int):
             buf.write(tmp.read().decode("utf-8", "replace"))
 
 
+def _bone_segments(arm) -> dict:
+    """{bone: [head, tail]} rest positions in the world, glTF frame, deforming bones only."""
+    A = np.array(arm.matrix_world)
+    out = {}
+    for b in arm.data.bones:
+        if b.use_deform:
+            ht = np.array([list(b.head_local), list(b.tail_local)]) @ A[:3, :3].T + A[:3, 3]
+            out[b.name] = _to_gltf(ht).tolist()
+    return out
+
+
+def _unskin(ob) -> None:
+    """Throw a mesh's skinning away: no groups, no modifier, no parent (same placement)."""
+    M = ob.matrix_world.copy()
+    ob.parent = None
+    ob.matrix_world = M
+    ob.vertex_groups.clear()
+    for m in list(ob.modifiers):
+        ob.modifiers.remove(m)
+
+
 def cmd_autoweights(args) -> dict:
     bpy, arms, meshes = _reset_and_import(args.file)
     if len(arms) != 1 or not meshes:
@@ -198,14 +219,8 @@ def cmd_autoweights(args) -> dict:
     for b in arm.data.bones:
         if keep is not None:
             b.use_deform = b.name in keep
-    # Throw the artist's skinning away: no groups, no modifier, no parent (keep placement).
     for ob in meshes:
-        M = ob.matrix_world.copy()
-        ob.parent = None
-        ob.matrix_world = M
-        ob.vertex_groups.clear()
-        for m in list(ob.modifiers):
-            ob.modifiers.remove(m)
+        _unskin(ob)
     bpy.ops.object.select_all(action="DESELECT")
     if len(meshes) > 1:
         for ob in meshes:
@@ -225,23 +240,14 @@ def cmd_autoweights(args) -> dict:
         bpy.ops.mesh.remove_doubles(threshold=1e-4)
         bpy.ops.object.mode_set(mode="OBJECT")
         merged = n0 - len(ob.data.vertices)
-    bpy.ops.object.select_all(action="DESELECT")
-    ob.select_set(True)
-    arm.select_set(True)
-    bpy.context.view_layer.objects.active = arm
     times, log = [], ""
     for k in range(max(1, args.repeats)):
         if k:  # start again from an unparented, unweighted mesh
-            M = ob.matrix_world.copy()
-            ob.parent = None
-            ob.matrix_world = M
-            ob.vertex_groups.clear()
-            for m in list(ob.modifiers):
-                ob.modifiers.remove(m)
-            bpy.ops.object.select_all(action="DESELECT")
-            ob.select_set(True)
-            arm.select_set(True)
-            bpy.context.view_layer.objects.active = arm
+            _unskin(ob)
+        bpy.ops.object.select_all(action="DESELECT")
+        ob.select_set(True)
+        arm.select_set(True)
+        bpy.context.view_layer.objects.active = arm
         with _capture_fd(1) as out1, _capture_fd(2) as out2:
             t0 = time.perf_counter()
             result = bpy.ops.object.parent_set(type="ARMATURE_AUTO")
@@ -258,6 +264,7 @@ def cmd_autoweights(args) -> dict:
         "vertices": len(per_vertex),
         "merged_vertices": merged,
         "unweighted": unweighted,
+        "bone_segments": _bone_segments(arm),
         "positions": _mesh_data_world_vertices(ob).tolist() if not args.no_positions else None,
         "weights": per_vertex if not args.no_positions else None,
     }

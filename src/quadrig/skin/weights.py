@@ -36,7 +36,6 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spl
-from scipy.spatial import cKDTree
 
 __all__ = ["BoneHeatSolver", "SkinWeights", "joint_bones", "skin_weights", "MAX_INFLUENCES"]
 
@@ -46,10 +45,14 @@ MAX_INFLUENCES = 4
 # Components with fewer faces than this skip the occlusion test: a few triangles
 # (an eye, a tooth, a fur card) cannot hide a bone from themselves in any useful way.
 _MIN_FACES_FOR_OCCLUSION = 32
-# Bones tried per vertex, nearest first, when looking for a visible one.
-_VISIBILITY_CANDIDATES = 4
-# Heat weights below this are dropped before keeping the top influences.
-_WEIGHT_FLOOR = 1e-4
+# Strength of the heat sources against diffusion, c in H = c·area/d². With
+# robust-laplacian's lumped areas, c = 4 is the balance of Blender's implementation
+# of the method (its L/(4A) + H system), which artists' weights are often made with.
+_HEAT_C = 4.0
+# Bones whose (normal-aware) distance is within this factor of the nearest share it.
+_TIE = 1e-4
+# Small heat weights are faded out as in Blender: w < 0.025 → 0, 0.025..0.05 ramps to 0.05.
+_FADE_END, _FADE_START = 0.025, 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -202,33 +205,45 @@ def joint_bones(positions, parents, joints=None, axes=None) -> Bones:
 
 
 # -- geometry helpers ----------------------------------------------------------------------
-def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray):
-    """Distances (N, B) from points to segments, and the (N, B) segment parameters t."""
+def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray, normals=None):
+    """Distances (N, B) from points to segments and the (N, B) segment parameters t.
+
+    With ``normals`` (N, 3 unit vertex normals), the distance is divided by
+    ½(cos θ + 1.001), θ between the normal and the direction bone → vertex, so a bone
+    behind the surface (one the vertex faces away from) counts as farther.
+    """
     d = tails - heads  # (B, 3)
     dd = np.einsum("bi,bi->b", d, d)
     dd = np.where(dd > 0, dd, 1.0)
     t = np.clip(((X @ d.T) - np.einsum("bi,bi->b", heads, d)) / dd, 0.0, 1.0)  # (N, B)
     dist2 = np.zeros(t.shape)
+    along = np.zeros(t.shape) if normals is not None else None
     for k in range(3):  # per coordinate keeps memory at (N, B)
         diff = X[:, k:k + 1] - (heads[:, k] + t * d[:, k])
         dist2 += diff * diff
-    return np.sqrt(dist2), t
+        if along is not None:
+            along += diff * normals[:, k:k + 1]
+    dist = np.sqrt(dist2)
+    if along is not None:
+        cos = np.where(dist > 0, along / np.where(dist > 0, dist, 1.0), 1.0)
+        dist = dist / (0.5 * (cos + 1.001))
+    return dist, t
 
 
 def _weld(V: np.ndarray, F: np.ndarray, tol: float):
-    """Merge vertices closer than ``tol``; returns (welded V, faces, index per input vertex)."""
-    pairs = cKDTree(V).query_pairs(tol, output_type="ndarray") if tol > 0 else np.zeros((0, 2), int)
-    n = len(V)
-    if len(pairs):
-        G = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-        _, label = csgraph.connected_components(G, directed=False)
-    else:
-        label = np.arange(n)
-    _, first, index = np.unique(label, return_index=True, return_inverse=True)
-    index = index.reshape(-1)
+    """Merge vertices that round to the same point of a grid of step ``tol`` (exact
+    duplicates, as at UV and normal seams, always merge); returns (welded V, faces
+    without collapsed ones, index per input vertex)."""
+    key = np.floor((V - V.min(axis=0)) / tol + 0.5).astype(np.int64)
+    order = np.lexsort(key.T[::-1])
+    k = key[order]
+    new = np.ones(len(V), dtype=bool)
+    new[1:] = (k[1:] != k[:-1]).any(axis=1)
+    index = np.empty(len(V), dtype=np.int64)
+    index[order] = np.cumsum(new) - 1
     WF = index[F]
     ok = (WF[:, 0] != WF[:, 1]) & (WF[:, 1] != WF[:, 2]) & (WF[:, 0] != WF[:, 2])
-    return V[first], WF[ok], index
+    return V[order[new]], WF[ok], index
 
 
 def _check_points(name: str, a, width: int) -> np.ndarray:
@@ -331,13 +346,15 @@ class BoneHeatSolver:
             self.L, self.mass = sp.csc_matrix((0, 0)), np.zeros(0)
             self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
         bar.step("laplacian")
+        self.normals = self._vertex_normals() if n else np.zeros((0, 3))
         self._intersectors = self._build_intersectors()
         bar.step("ray scenes")
         bar.close()
         self.setup_seconds = time.perf_counter() - t0
 
     def _build_intersectors(self) -> dict:
-        """One ray intersector per component big enough to occlude itself."""
+        """One ray intersector (and its unit face normals) per component big enough to
+        occlude itself."""
         import trimesh
 
         out = {}
@@ -346,53 +363,76 @@ class BoneHeatSolver:
         face_comp = self.component[self.F[:, 0]]
         counts = np.bincount(face_comp, minlength=self.num_components)
         for c in np.flatnonzero(counts >= _MIN_FACES_FOR_OCCLUSION):
-            tri = trimesh.Trimesh(self.V, self.F[face_comp == c], process=False, validate=False)
-            out[int(c)] = tri.ray
+            F = self.F[face_comp == c]
+            tri = trimesh.Trimesh(self.V, F, process=False, validate=False)
+            n = np.cross(self.V[F[:, 1]] - self.V[F[:, 0]], self.V[F[:, 2]] - self.V[F[:, 0]])
+            out[int(c)] = (tri.ray, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300))
         return out
+
+    def _vertex_normals(self) -> np.ndarray:
+        """(n, 3) unit vertex normals: the sum of the unit normals of the faces around."""
+        n = np.cross(self.V[self.F[:, 1]] - self.V[self.F[:, 0]], self.V[self.F[:, 2]] - self.V[self.F[:, 0]])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        acc = np.zeros_like(self.V)
+        for k in range(3):
+            np.add.at(acc, self.F[:, k], n)
+        return acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-300)
 
     # -- visibility --------------------------------------------------------------------
     def _visible(self, verts: np.ndarray, targets: np.ndarray, comp: int) -> np.ndarray:
-        """True where the segment vertex → target is not blocked by component ``comp``."""
-        ray = self._intersectors.get(comp)
-        if ray is None or len(verts) == 0:
-            return np.ones(len(verts), dtype=bool)
+        """True where the segment vertex → target enters no surface of component ``comp``.
+
+        Only front faces block (the ray passing into the surface from outside); leaving
+        through a back face, as a ray from a thin part to a bone just outside it does,
+        is allowed. This is Blender's test too.
+        """
+        entry = self._intersectors.get(comp)
+        vis = np.ones(len(verts), dtype=bool)
+        if entry is None or len(verts) == 0:
+            return vis
+        ray, face_normals = entry
         d = targets - self.V[verts]
         dist = np.linalg.norm(d, axis=1)
-        ok = dist > 1e-9 * self.span
-        vis = np.ones(len(verts), dtype=bool)
-        if not ok.any():
+        ok = np.flatnonzero(dist > 1e-9 * self.span)
+        if not len(ok):
             return vis
         eps = 1e-5 * self.span
         dirs = d[ok] / dist[ok, None]
         origins = self.V[verts[ok]] + eps * dirs  # step off the surface the ray starts on
-        tri, ray_i, loc = ray.intersects_id(origins, dirs, multiple_hits=False, return_locations=True)
+        tri, ray_i, loc = ray.intersects_id(origins, dirs, multiple_hits=True, return_locations=True)
         if len(ray_i):
-            hit_dist = np.linalg.norm(loc - origins[ray_i], axis=1)
-            blocked = hit_dist < dist[ok][ray_i] - 2 * eps
-            sub = np.flatnonzero(ok)
-            vis[sub[ray_i[blocked]]] = False
+            hit_dist = np.einsum("ij,ij->i", loc - origins[ray_i], dirs[ray_i])
+            front = np.einsum("ij,ij->i", face_normals[tri], dirs[ray_i]) < -1e-5
+            blocked = front & (hit_dist < dist[ok][ray_i] - 2 * eps)
+            vis[ok[ray_i[blocked]]] = False
         return vis
 
     def _heat_sources(self, dist: np.ndarray, tpar: np.ndarray, heads, tails):
-        """Nearest visible bone per vertex (-1 if none) and its distance."""
+        """Heat sources (Pinocchio): each vertex's nearest bones (ties share), kept when visible.
+
+        Returns
+        -------
+        share : (n, B) float, p_i(j), the source share of bone i at vertex j (rows sum
+            to 1 where the vertex is a source, 0 elsewhere).
+        d_near : (n,) float, the nearest (normal-aware) distance.
+        closest : (n,) int, the nearest bone regardless of visibility.
+        """
         n, B = dist.shape
-        K = min(B, _VISIBILITY_CANDIDATES)
-        order = np.argsort(dist, axis=1)[:, :K]
-        nearest = -np.ones(n, dtype=np.int64)
-        d_near = np.zeros(n)
-        for c in range(self.num_components):
-            verts = np.flatnonzero(self.component == c)
-            pending = verts
-            for k in range(K):
-                if not len(pending):
-                    break
-                b = order[pending, k]
-                target = heads[b] + tpar[pending, b][:, None] * (tails[b] - heads[b])
-                vis = self._visible(pending, target, c)
-                nearest[pending[vis]] = b[vis]
-                d_near[pending[vis]] = dist[pending[vis], b[vis]]
-                pending = pending[~vis]
-        return nearest, d_near, order[:, 0]
+        closest = np.argmin(dist, axis=1)
+        d_near = dist[np.arange(n), closest]
+        tie = dist <= (d_near * (1 + _TIE))[:, None]
+        share = np.zeros((n, B))
+        rows, bones = np.nonzero(tie)
+        comp = self.component[rows]
+        for c in np.unique(comp):
+            m = comp == c
+            r, b = rows[m], bones[m]
+            target = heads[b] + tpar[r, b][:, None] * (tails[b] - heads[b])
+            vis = self._visible(r, target, int(c))
+            share[r[vis], b[vis]] = 1.0
+        k = share.sum(axis=1)
+        share[k > 0] /= k[k > 0, None]
+        return share, d_near, closest
 
     # -- solve -------------------------------------------------------------------------
     def solve(self, bone_heads, bone_tails) -> SkinWeights:
@@ -420,34 +460,29 @@ class BoneHeatSolver:
         Wc = np.zeros((n, B))
         blind = 0
         if n:
-            dist, tpar = _closest_on_segments(self.V, heads, tails)
-            nearest, d_near, closest = self._heat_sources(dist, tpar, heads, tails)
+            dist, tpar = _closest_on_segments(self.V, heads, tails, self.normals)
+            share, d_near, closest = self._heat_sources(dist, tpar, heads, tails)
+            src = share.sum(axis=1) > 0
             # A component where no vertex sees a bone would make the system singular:
             # its vertices take their nearest bone regardless of visibility.
-            seen = np.bincount(self.component[nearest >= 0], minlength=self.num_components) > 0
+            seen = np.bincount(self.component[src], minlength=self.num_components) > 0
             blind = int((~seen).sum())
             if blind:
-                m = ~seen[self.component]
-                nearest[m] = closest[m]
-                d_near[m] = dist[m, closest[m]]
+                m = np.flatnonzero(~seen[self.component])
+                share[m, closest[m]] = 1.0
+                src[m] = True
             bar.step("visibility")
-            src = nearest >= 0
+            k = np.count_nonzero(share, axis=1)  # Pinocchio: H grows with the number of tied bones
             d2 = np.maximum(d_near, 1e-4 * self.span) ** 2
-            h = np.where(src, self.mass / d2, 0.0)
+            h = np.where(src, _HEAT_C * k * self.mass / d2, 0.0)
             # Vertices of zero lumped area would leave rows empty; give them a tiny source.
             h = np.where(src & (h <= 0), 1e-12 * h.max(initial=1.0), h)
             A = (self.L + sp.diags(h)).tocsc()
-            # Bones as near as the nearest one (ties at a shared joint) share the source,
-            # as in Pinocchio; otherwise a mirror-symmetric setup gets lopsided weights.
-            rows = np.flatnonzero(src)
-            tie = dist[rows] <= (d_near[rows] * (1 + 1e-6) + 1e-9 * self.span)[:, None]
-            tie[np.arange(len(rows)), nearest[rows]] = True
-            share = tie / tie.sum(axis=1, keepdims=True)
-            rhs = np.zeros((n, B))
-            rhs[rows] = share * h[rows, None]
-            lu = spl.splu(A, permc_spec="COLAMD")
+            # A is symmetric positive definite: a symmetric ordering and no pivoting
+            # halve the fill of the default (COLAMD on AᵀA).
+            lu = spl.splu(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.0))
             bar.step("factorise")
-            Wc = lu.solve(rhs)
+            Wc = lu.solve(share * h[:, None])
             bar.step("solve")
         out = self._finish(Wc, heads, tails, blind, t0)
         bar.step("finish")
@@ -465,8 +500,8 @@ class BoneHeatSolver:
         fallback = ~has
         if len(Wc):
             Wc = np.where(np.isfinite(Wc), np.clip(Wc, 0.0, None), 0.0)
-            Wc[Wc < _WEIGHT_FLOOR * Wc.max(axis=1, keepdims=True)] = 0.0
-            Wc[Wc < _WEIGHT_FLOOR] = 0.0
+            ramp = (Wc - _FADE_END) / (_FADE_START - _FADE_END) * _FADE_START
+            Wc = np.where(Wc < _FADE_END, 0.0, np.where(Wc < _FADE_START, ramp, Wc))
             top = np.argpartition(-Wc, K - 1, axis=1)[:, :K] if K < B else np.tile(np.arange(B), (len(Wc), 1))
             tw = np.take_along_axis(Wc, top, axis=1)
             order = np.argsort(-tw, axis=1, kind="stable")
