@@ -19,6 +19,7 @@ from quadrig.anim.path import Path, parse_path
 from quadrig.anim.pose import poses_world
 from quadrig.anim.terrain import Terrain, load_terrain
 from quadrig.ik import LEGS
+from quadrig.skeleton import Skeleton
 
 SK = reference_skeleton()
 BUMPY = Terrain(lambda x, z: 0.03 * np.sin(2.1 * x + 0.3) * np.cos(1.7 * z) + 0.02 * np.sin(3.3 * z), "bumpy")
@@ -260,3 +261,24 @@ def test_head_looks_at_a_point_while_walking():
         generate_gait(SK, "walk", 0.8, 1.0, look_at=[1.0, 2.0])
     with pytest.raises(ValueError, match="look_at"):
         generate_gait(SK, "walk", 0.8, 1.0, look_at=np.zeros((5, 3)))
+
+
+def test_skeleton_rooted_at_the_pelvis():
+    """A GLB whose joint tree starts at the pelvis (no floor-level root joint) animates too."""
+    P = SK.world_positions()
+    keep = [j for j in range(SK.num_joints) if SK.names[j] != "root"]
+    parents = [keep.index(SK.parents[j]) if SK.parents[j] in keep else -1 for j in keep]
+    sk = Skeleton.from_world_positions([SK.names[j] for j in keep], parents, P[keep])
+    res = generate_gait(sk, "trot", 1.5, 2.0, path=Path.circle(3.0))
+    m = motion_metrics(res.clip, sk, paw_targets=res.paw_targets)
+    assert m.ik_residual < 1e-9 and m.foot_skating <= 0.0005 * hip_height(sk)
+    assert _stance_drift(_paws(res.clip, sk), res.contact) < 1e-9
+    # On a straight path heading sideways it moves exactly like the skeleton with a root
+    # joint (pitch and roll turn the body about its own axes, inside the heading).
+    path = Path.straight(math.radians(70))
+    a = generate_gait(sk, "bound", 3.0, 1.0, path=path).clip
+    b = generate_gait(SK, "bound", 3.0, 1.0, path=path).clip
+    Pa = poses_world(sk, a.sample(sk))[1]
+    Pb = poses_world(SK, b.sample(SK))[1][:, keep]
+    pel = sk.index("pelvis")  # (the two rigs turn about different pivots: compare about the pelvis)
+    np.testing.assert_allclose(Pa - Pa[:, pel:pel + 1], Pb - Pb[:, pel:pel + 1], atol=1e-9)

@@ -42,6 +42,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..ik.leg import LEGS
+from ..skeleton.skeleton import quat_to_matrix
 from .clip import Clip, bake_clip
 from .path import Path
 from .pose import (
@@ -569,7 +570,10 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     R_loc = rest_local_matrices(skeleton, T)
     R_loc[:, body.root] = _yaw(heading) @ R_loc[:, body.root]
     pr = Rotation.from_rotvec(np.stack([pitch, np.zeros(T), roll], axis=1)).as_matrix()
-    R_loc[:, body.pelvis] = pr @ R_loc[:, body.pelvis]
+    if body.pelvis == body.root:  # no separate root joint: pitch and roll inside the yaw
+        R_loc[:, body.root] = _yaw(heading) @ pr @ quat_to_matrix(skeleton.rotations[body.root])
+    else:
+        R_loc[:, body.pelvis] = pr @ R_loc[:, body.pelvis]
     for j in body.spine:
         R_loc[:, j] = _axis_rot(flex / len(body.spine), [1, 0, 0]) @ R_loc[:, j]
     body_pitch = pitch + flex
