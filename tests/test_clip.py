@@ -219,3 +219,22 @@ def test_metrics_checks(tmp_path):
         footfall_diagram(m, tmp_path / "f.png", width=10)
     d = m.to_dict()
     assert set(d["duty_factor"]) == {"LH", "LF", "RH", "RF"} and d["frames"] == 61
+
+
+def test_terrain_to_canonical():
+    from quadrig.anim.frame import terrain_to_canonical
+    from quadrig.fit.landmarks import place_skeleton
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("y", 60, degrees=True).as_matrix()
+    T[:3, 3] = [1.0, 0.25, -2.0]
+    _, frame = to_canonical(place_skeleton(SK, T))
+    file_terrain = Terrain(lambda x, z: 0.1 * x + 0.25, "ramp")
+    canon = terrain_to_canonical(file_terrain, frame)
+    xc, zc = np.array([0.3, -1.0]), np.array([2.0, 0.5])
+    pf = np.column_stack([xc, np.zeros(2), zc]) @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(canon.height(xc, zc), 0.1 * pf[:, 0] + 0.25 - 0.25, atol=1e-9)
+    T[:3, :3] = Rotation.from_euler("x", 90, degrees=True).as_matrix()
+    _, tilted = to_canonical(place_skeleton(SK, T))
+    with pytest.raises(ValueError, match="not horizontal"):
+        terrain_to_canonical(file_terrain, tilted)

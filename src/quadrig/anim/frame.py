@@ -17,8 +17,9 @@ from scipy.spatial.transform import Rotation
 
 from ..ik.leg import LEGS
 from .clip import Clip, Track
+from .terrain import Terrain
 
-__all__ = ["CanonicalFrame", "canonical_frame", "clip_to_file", "to_canonical"]
+__all__ = ["CanonicalFrame", "canonical_frame", "clip_to_file", "terrain_to_canonical", "to_canonical"]
 
 
 @dataclass(frozen=True)
@@ -99,3 +100,24 @@ def clip_to_file(clip: Clip, frame: CanonicalFrame, root: str) -> Clip:
                        tr.interpolation)
         tracks.append(tr)
     return Clip(clip.name, clip.duration, tuple(tracks), Rc @ clip.ground_velocity, clip.loop)
+
+
+def terrain_to_canonical(terrain: Terrain, frame: CanonicalFrame) -> Terrain:
+    """``terrain`` (heights in the file frame) as heights in the canonical frame.
+
+    Raises ``ValueError`` when the file's up axis is not +Y (a terrain height field
+    needs the same vertical in both frames).
+    """
+    if frame.is_identity:
+        return terrain
+    Rc, o = frame.R_file_canon, frame.origin
+    if abs(Rc[1, 1]) < 1.0 - 1e-6:
+        raise ValueError("terrain: the rig's ground plane is not horizontal in its file (up is not +Y), "
+                         "so a height-field terrain cannot be placed under it")
+
+    def h(x, z):
+        xf = o[0] + Rc[0, 0] * x + Rc[0, 2] * z
+        zf = o[2] + Rc[2, 0] * x + Rc[2, 2] * z
+        return terrain.height(xf, zf) - o[1]
+
+    return Terrain(h, name=f"{terrain.name} (canonical)")

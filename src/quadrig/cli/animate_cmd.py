@@ -19,7 +19,7 @@ import sys
 
 import numpy as np
 
-from ..anim.frame import clip_to_file, to_canonical
+from ..anim.frame import clip_to_file, terrain_to_canonical, to_canonical
 from ..anim.gait import generate_gait
 from ..anim.keys import bake_keys, load_keys
 from ..anim.metrics import footfall_diagram, motion_metrics
@@ -77,7 +77,7 @@ def run(args) -> int:
     glb = read_glb_skeleton(args.rigged)
     skel, frame = to_canonical(glb.skeleton)
     root = skel.names[[j for j, p in enumerate(skel.parents) if p < 0][0]]
-    terrain = load_terrain(args.terrain) if args.terrain else None
+    terrain = terrain_to_canonical(load_terrain(args.terrain), frame) if args.terrain else None
     inputs = [args.rigged] + ([args.keys] if args.keys else []) + ([args.terrain] if args.terrain else [])
     if args.keys:
         spec = load_keys(args.keys)
