@@ -169,3 +169,30 @@ def test_tail_keys_pull_the_tip_with_fabrik():
     assert bend.max() <= 0.6 + 1e-6
     # The legs stay planted: no paw keys, no body keys.
     np.testing.assert_allclose(P[:, PAWS], np.broadcast_to(P0[PAWS], (P.shape[0], 4, 3)), atol=1e-9)
+
+
+def test_keys_in_a_placed_rigs_file_frame():
+    from quadrig.anim.frame import to_canonical
+    from quadrig.anim.keys import keys_to_canonical
+    from quadrig.fit.landmarks import place_skeleton
+
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("y", -35, degrees=True).as_matrix()
+    T[:3, 3] = [0.5, 0.1, 1.0]
+    placed = place_skeleton(SK, T)
+    canon, frame = to_canonical(placed)
+    spec_c = keys_from_json(SPEC)
+    # The same spec written in the file frame.
+    doc = json.loads(json.dumps(SPEC))
+    for keys in doc["paws"].values():
+        for k in keys:
+            k["position"] = (T[:3, :3] @ np.array(k["position"]) + T[:3, 3]).tolist()
+    for k in doc["look_at"]:
+        k["position"] = (T[:3, :3] @ np.array(k["position"]) + T[:3, 3]).tolist()
+    for k in doc["body"]:
+        if "offset" in k:
+            k["offset"] = (T[:3, :3] @ np.array(k["offset"])).tolist()
+    spec_f = keys_to_canonical(keys_from_json(doc), frame)
+    a, b = bake_keys(canon, spec_c), bake_keys(canon, spec_f)
+    np.testing.assert_allclose(a.paw_targets, b.paw_targets, atol=1e-9)
+    np.testing.assert_allclose(a.clip.sample(canon).rotations, b.clip.sample(canon).rotations, atol=1e-6)

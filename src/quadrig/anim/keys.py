@@ -15,7 +15,8 @@ keys live in a JSON document::
       "tail": [{"time": 0, "position": [x, y, z]}, ...]
     }
 
-Units are the skeleton's; the frame is quadrig's (+Y up, +Z forward). ``body``
+Units are the skeleton's; the frame is quadrig's (+Y up, +Z forward); ``quadrig
+animate`` reads the positions in the rig file's frame (`keys_to_canonical`). ``body``
 keys move the root by ``offset`` (from its rest translation) and turn the body
 about the pelvis by ``rotation`` = [pitch about +X, yaw about +Y, roll about +Z] in
 degrees (applied as R = R_y · R_x · R_z). Paws are keyed by leg (``LH``, ``LF``,
@@ -28,6 +29,7 @@ after the last time, and each frame is solved by the leg IK and the look-at.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,7 +47,7 @@ from .pose import (
     rest_local_matrices,
 )
 
-__all__ = ["KeySpec", "KeysResult", "bake_keys", "keys_from_json", "load_keys"]
+__all__ = ["KeySpec", "KeysResult", "bake_keys", "keys_from_json", "load_keys", "keys_to_canonical"]
 
 FORMAT_VERSION = 1
 _TOP = ("format_version", "name", "fps", "duration", "interpolation", "body", "paws", "look_at", "tail")
@@ -175,6 +177,24 @@ def load_keys(path) -> KeySpec:
         return keys_from_json(doc, name=path.stem)
     except ValueError as e:
         raise ValueError(f"{path}: {e}") from None
+
+
+def keys_to_canonical(spec: KeySpec, frame) -> KeySpec:
+    """``spec`` with positions written in a rig's file frame moved into its canonical frame.
+
+    Points (paws, look-at, tail) map as p ↦ Rᵀ(p − origin), body offsets as v ↦ Rᵀv;
+    body rotations are the body's own and stay. ``frame`` is a `CanonicalFrame`.
+    """
+    if frame.is_identity:
+        return spec
+    R, o = frame.R_file_canon, frame.origin
+
+    def pts(tr):
+        return None if tr is None else (tr[0], (tr[1] - o) @ R)
+
+    body = None if spec.body is None else (spec.body[0], spec.body[1] @ R, spec.body[2])
+    return dataclasses.replace(spec, body=body, paws={k: pts(v) for k, v in spec.paws.items()},
+                               look_at=pts(spec.look_at), tail=pts(spec.tail))
 
 
 def _interp(times: np.ndarray, values: np.ndarray, t: np.ndarray, smooth: bool) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..anim.frame import clip_to_file, terrain_to_canonical, to_canonical
 from ..anim.gait import generate_gait
-from ..anim.keys import bake_keys, load_keys
+from ..anim.keys import bake_keys, keys_to_canonical, load_keys
 from ..anim.metrics import footfall_diagram, motion_metrics
 from ..anim.path import parse_path
 from ..anim.terrain import load_terrain
@@ -80,7 +80,7 @@ def run(args) -> int:
     terrain = terrain_to_canonical(load_terrain(args.terrain), frame) if args.terrain else None
     inputs = [args.rigged] + ([args.keys] if args.keys else []) + ([args.terrain] if args.terrain else [])
     if args.keys:
-        spec = load_keys(args.keys)
+        spec = keys_to_canonical(load_keys(args.keys), frame)  # positions are given in the file's frame
         res = bake_keys(skel, spec, fps=args.fps)
         clip, targets, info = res.clip, res.paw_targets, {"source": "keys", "spec": args.keys}
         if args.name:
