@@ -14,7 +14,7 @@ import sys
 __all__ = ["main", "COMMANDS"]
 
 #: Subcommand modules, in pipeline order (``quadrig.cli.<module>``).
-COMMANDS: tuple[str, ...] = ("demo", "skeleton_cmd", "fit_cmd", "rig_cmd", "view_cmd", "animate_cmd")
+COMMANDS: tuple[str, ...] = ("demo", "skeleton_cmd", "fit_cmd", "rig_cmd", "animate_cmd", "view_cmd", "batch_cmd")
 
 
 class UserError(Exception):

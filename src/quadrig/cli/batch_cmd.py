@@ -1,0 +1,64 @@
+"""``quadrig batch``: the whole pipeline on many meshes, distributed with Ray."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+MESH_SUFFIXES = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("batch", help="rig and animate many meshes on a Ray cluster (or locally)")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="mesh files, folders (searched recursively) or @list.txt (one path per line)")
+    p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder (one subfolder per mesh)")
+    p.add_argument("--address", help="Ray cluster address, e.g. 'auto' (default: start a local Ray)")
+    p.add_argument("--workers", type=int, help="local Ray CPUs (default: all cores)")
+    p.add_argument("--no-resume", action="store_true", help="redo meshes that an earlier run finished")
+    p.add_argument("--gaits", default="walk,trot,gallop", help="comma-separated gait clips per mesh")
+    p.add_argument("--fps", type=int, default=30, help="clip sampling rate (default 30)")
+    p.add_argument("--json", action="store_true", help="print the batch summary as JSON")
+    p.set_defaults(run=run)
+
+
+def expand_inputs(specs) -> list[str]:
+    """Mesh paths from files, folders and @list files, in order, without duplicates."""
+    out: list[str] = []
+    for spec in specs:
+        if spec.startswith("@"):
+            lst = Path(spec[1:])
+            if not lst.is_file():
+                raise ValueError(f"input list {spec[1:]!r} does not exist")
+            out += [ln.strip() for ln in lst.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+        elif Path(spec).is_dir():
+            out += sorted(str(p) for p in Path(spec).rglob("*") if p.suffix.lower() in MESH_SUFFIXES)
+        else:
+            out.append(spec)
+    seen: set[str] = set()
+    return [p for p in out if not (p in seen or seen.add(p))]
+
+
+def run(args) -> int:
+    from ..batch import run_batch
+
+    inputs = expand_inputs(args.inputs)
+    if not inputs:
+        raise ValueError("no mesh files found in the inputs")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers: expected ≥ 1, got {args.workers}")
+    gaits = tuple(g.strip() for g in args.gaits.split(",") if g.strip())
+
+    def progress(item):
+        tail = f" ({item.error})" if item.error else ""
+        print(f"{item.status:>7}  {item.seconds:7.2f} s  {item.input}{tail}", file=sys.stderr)
+
+    result = run_batch(inputs, args.out, options={"gaits": gaits, "fps": args.fps}, address=args.address,
+                       num_cpus=args.workers, resume=not args.no_resume, progress=progress)
+    if args.json:
+        json.dump(result.summary(), sys.stdout, indent=1, default=str)
+        sys.stdout.write("\n")
+    print(f"batch: {result.ok} ok, {result.failed} failed, {result.skipped} skipped in {result.seconds:.1f} s "
+          f"on {result.workers} workers; summary in {Path(args.out) / 'batch.json'}", file=sys.stderr)
+    return 1 if result.failed else 0

@@ -1,0 +1,189 @@
+"""The whole pipeline on one mesh: load → orient → fit → skin → animate → export.
+
+`process_mesh` is what ``quadrig demo`` runs on the bundled husky and what each task of
+``quadrig batch`` runs on a cluster. Every stage is a library call; this module only
+strings them together and names the outputs:
+
+- ``<name>.params.json``: the fitted control parameters;
+- ``<name>.rigged.glb``: mesh, skin and skeleton;
+- ``<name>.animated.glb``: the same with one glTF animation per gait;
+- ``<name>.<gait>.bvh``: the first gait as BVH;
+- ``<name>.fit.txt`` and ``<name>.fit.png``: the fit's table and three orthographic views.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["ClipSummary", "animate_glb", "process_mesh", "DEFAULT_GAITS"]
+
+DEFAULT_GAITS = ("walk", "trot", "gallop")
+# A Froude number in the middle of each gait's natural range (Alexander & Jayes 1983's
+# dynamic similarity; the ranges are the gait specs' own).
+_FROUDE = {"walk": 0.15, "amble": 0.45, "trot": 0.8, "pace": 0.8, "canter": 1.5,
+           "transverse_gallop": 3.0, "rotary_gallop": 3.5, "bound": 2.5, "pronk": 0.9}
+
+
+@dataclass(frozen=True)
+class ClipSummary:
+    """One baked gait clip and how well its feet behave.
+
+    Attributes
+    ----------
+    name : str, the clip (and glTF animation) name.
+    gait : str, the canonical gait name.
+    speed : float, body speed in mesh units per second.
+    froude : float, v² / (g · hip height), with ``hip_height_m`` setting the units.
+    duration : float, seconds.
+    foot_skating_per_hip_height : float, mean weighted horizontal paw slide per frame
+        divided by the hip height (issue 5's metric).
+    duty_factor : float, mean achieved duty factor over the four legs.
+    """
+
+    name: str
+    gait: str
+    speed: float
+    froude: float
+    duration: float
+    foot_skating_per_hip_height: float
+    duty_factor: float
+
+
+def animate_glb(rigged, out, gaits=DEFAULT_GAITS, duration: float = 3.0, fps: float = 30.0,
+                hip_height_m: float = 0.5, bvh=None, inputs=()) -> list[ClipSummary]:
+    """Add one in-place gait clip per name in ``gaits`` to a rigged GLB.
+
+    Parameters
+    ----------
+    rigged : path of a GLB whose joint nodes carry quadrig's joint names.
+    out : path of the animated GLB to write (atomically).
+    gaits : gait names (see `quadrig.anim.gait.GAITS`; "gallop" is the rotary gallop).
+    duration : seconds per clip (rounded to whole strides so cycles loop).
+    fps : frames per second of the baked clips.
+    hip_height_m : the animal's real hip height in metres; meshes carry no units, so
+        this sets g in mesh units for the Froude-number speed of each gait.
+    bvh : optional path: the first clip is also written as BVH.
+
+    Returns
+    -------
+    list of ClipSummary, one per gait.
+    """
+    from .anim.frame import clip_to_file, to_canonical
+    from .anim.gait import G, generate_gait, hip_height, resolve_gait
+    from .anim.metrics import motion_metrics
+    from .io.bvh import write_bvh
+    from .io.gltf_anim import add_clips_to_glb, read_glb_skeleton
+
+    gaits = tuple(gaits)
+    if not gaits:
+        raise ValueError("gaits: expected at least one gait name, got none")
+    if not (hip_height_m > 0 and np.isfinite(hip_height_m)):
+        raise ValueError(f"hip_height_m: expected metres > 0, got {hip_height_m!r}")
+    glb = read_glb_skeleton(rigged)
+    canon, frame = to_canonical(glb.skeleton)
+    h = hip_height(canon)
+    upm = h / hip_height_m
+    root = canon.names[[j for j, p in enumerate(canon.parents) if p < 0][0]]
+    clips, summaries = [], []
+    for name in gaits:
+        gait = resolve_gait(name)
+        fr = _FROUDE[gait]
+        speed = float(np.sqrt(fr * G * upm * h))
+        res = generate_gait(canon, gait, speed, duration, fps=fps, in_place=True, name=name, units_per_metre=upm)
+        m = motion_metrics(res.clip, canon, paw_targets=res.paw_targets)
+        summaries.append(ClipSummary(name, gait, speed, fr, float(res.clip.duration), float(m.foot_skating_hip),
+                                     float(np.nanmean(m.duty))))
+        clips.append(clip_to_file(res.clip, frame, root))
+    add_clips_to_glb(rigged, clips, out)
+    if bvh is not None:
+        write_bvh(bvh, clips[0], glb.skeleton, inputs=inputs)
+    return summaries
+
+
+def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0, duration: float = 3.0,
+                 hip_height_m: float = 0.5, up=None, forward=None, landmarks=None, name: str | None = None,
+                 report: bool = True) -> dict:
+    """Fit, skin and animate one mesh, writing every output into ``out_dir``.
+
+    Parameters
+    ----------
+    input_path : mesh file (.glb, .gltf, .obj, .ply, .stl, .off); never modified.
+    out_dir : existing or new folder for the outputs.
+    gaits, fps, duration, hip_height_m : see `animate_glb`; ``gaits=()`` skips animation.
+    up, forward : axis overrides for orientation detection ("+y", "-x", ...).
+    landmarks : optional landmarks JSON path (file frame) to fit to instead of the
+        automatic fit.
+    name : output file stem (default: the input's stem).
+    report : also write the three-view PNG of the fit.
+
+    Returns
+    -------
+    dict with "outputs" (kind → path), "seconds" (stage → s), "params", "fit"
+    (mean/max target error in mesh units) and "clips" (per-gait summaries), ready
+    for JSON.
+    """
+    from .fit.auto import fit_auto
+    from .fit.landmarks import fit_landmarks, load_landmarks
+    from .fit.orient import detect_orientation
+    from .io.gltf import write_rigged_glb
+    from .io.mesh import load_mesh
+    from .skeleton import reference_skeleton
+    from .skeleton.params_io import save_params
+    from .skin import BoneHeatSolver
+
+    src = Path(input_path)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = name or src.stem
+    seconds: dict[str, float] = {}
+    t = time.perf_counter()
+    mesh = load_mesh(src, up=up, forward=forward)
+    seconds["load"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    if landmarks is not None:
+        fit = fit_landmarks(reference_skeleton(), load_landmarks(landmarks),
+                            orientation=detect_orientation(mesh, up, forward))
+    else:
+        fit = fit_auto(mesh, up=up, forward=forward)
+    seconds["fit"] = time.perf_counter() - t
+    outputs = {"params": str(out / f"{stem}.params.json")}
+    save_params(outputs["params"], fit.params)
+    if report:
+        from .fit.report import write_report
+
+        written = write_report(out, mesh, fit, name=stem)
+        outputs["fit_table"], outputs["fit_views"] = str(written["table"]), str(written["image"])
+
+    t = time.perf_counter()
+    skel = fit.skeleton
+    joint_index, heads, tails = skel.bone_segments()
+    weights = BoneHeatSolver(mesh.vertices, mesh.faces).solve(heads, tails).to_joints(joint_index, skel.num_joints)
+    seconds["skin"] = time.perf_counter() - t
+    t = time.perf_counter()
+    outputs["rigged"] = str(out / f"{stem}.rigged.glb")
+    write_rigged_glb(outputs["rigged"], mesh, skel, weights, inputs=[src])
+    seconds["export"] = time.perf_counter() - t
+
+    clips: list[ClipSummary] = []
+    if gaits:
+        t = time.perf_counter()
+        outputs["animated"] = str(out / f"{stem}.animated.glb")
+        outputs["bvh"] = str(out / f"{stem}.{tuple(gaits)[0]}.bvh")
+        clips = animate_glb(outputs["rigged"], outputs["animated"], gaits, duration=duration, fps=fps,
+                            hip_height_m=hip_height_m, bvh=outputs["bvh"], inputs=[src])
+        seconds["animate"] = time.perf_counter() - t
+    return {
+        "input": str(src),
+        "vertices": int(mesh.vertices.shape[0]),
+        "outputs": outputs,
+        "params": fit.params.to_dict(),
+        "fit": {"target_error_mean": float(np.mean(fit.errors.per_joint)),
+                "target_error_max": float(np.max(fit.errors.per_joint))},
+        "clips": [c.__dict__ for c in clips],
+        "seconds": {k: round(v, 4) for k, v in seconds.items()},
+    }
