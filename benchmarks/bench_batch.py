@@ -1,0 +1,69 @@
+"""Batch throughput: the whole pipeline over the real models, on Ray vs a plain loop.
+
+For every model in ../shared/models (all 17 files) it runs fit → skin → walk/trot/gallop
+clips → GLB, three ways in the same run:
+- baseline: a plain sequential loop in this process (no Ray);
+- Ray with 1 worker (measures Ray's overhead);
+- Ray with all cores (measures the speed-up).
+It prints models per minute and the speed-up over the baseline. Machines here have
+2 cores, so the ideal speed-up is 2×; a cluster scales with its workers.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MODELS = ROOT.parent / "shared" / "models"
+SUFFIXES = (".glb", ".gltf", ".obj")
+
+
+def model_files() -> list[Path]:
+    files = []
+    for d in sorted(MODELS.iterdir()):
+        cands = sorted(p for p in d.iterdir() if p.suffix.lower() in SUFFIXES and "koala.obj" != p.name)
+        if cands:
+            files.append(cands[0])
+    return files
+
+
+def main() -> int:
+    if not MODELS.is_dir():
+        print(f"bench_batch: {MODELS} not found", file=sys.stderr)
+        return 1
+    from quadrig.batch import output_names, run_batch
+    from quadrig.pipeline import process_mesh
+
+    files = model_files()
+    opts = {"gaits": ("walk", "trot", "gallop"), "duration": 2.0, "report": False}
+    tmp = Path(tempfile.mkdtemp(prefix="bench_batch_"))
+    rows = []
+    try:
+        t = time.perf_counter()
+        failed = 0
+        for f, name in zip(files, output_names(files)):
+            try:
+                process_mesh(f, tmp / "loop" / name, **opts)
+            except ValueError:
+                failed += 1
+        rows.append(("plain loop (baseline)", 1, time.perf_counter() - t, len(files) - failed))
+        for workers in (1, os.cpu_count() or 1):
+            r = run_batch(files, tmp / f"ray{workers}", options=opts, num_cpus=workers, resume=False)
+            rows.append((f"Ray, {workers} worker(s)", workers, r.seconds, r.ok))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    base = rows[0][2]
+    print(f"bench_batch: {len(files)} models from ../shared/models, 3 gait clips each, {os.cpu_count()} cores")
+    print(f"{'run':<24} {'ok':>4} {'seconds':>9} {'models/min':>11} {'vs loop':>8}")
+    for name, _, sec, ok in rows:
+        print(f"{name:<24} {ok:>4} {sec:>9.1f} {60 * ok / sec:>11.1f} {base / sec:>7.2f}×")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
