@@ -37,7 +37,8 @@ class MotionMetrics:
     hip_height : float, rest hip height of the skeleton (units).
     leg_length : (4,) float64, rest leg lengths (units).
     foot_skating : float, mean weighted horizontal paw displacement per frame (units),
-        over every frame and leg.
+        over every frame step and leg; a step's weight uses the paw's mean height over
+        its two frames, and in-place clips measure against the moving ground.
     foot_skating_per_leg : (4,) float64.
     foot_skating_hip : float, ``foot_skating / hip_height``.
     penetration : float, deepest paw below the terrain (units, ≥ 0).
