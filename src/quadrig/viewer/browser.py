@@ -11,6 +11,7 @@ them, not in Python.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
@@ -28,33 +29,72 @@ CHROMIUM_ARGS: tuple[str, ...] = (
     "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
 )
 
-# Installed with `add_init_script`: wraps `Worker` so that every "message_batch" the
-# viser websocket worker posts to the page is timestamped on arrival, with the
-# names of the scene nodes it updates and the time of the next animation frame.
+# Installed with `add_init_script`. Times are epoch milliseconds (performance.timeOrigin
+# + performance.now()), comparable between the page and its workers.
+# - key presses (capture phase, before the page reacts);
+# - the viser websocket worker is re-created from its own source with a prelude that
+#   timestamps every websocket message as it arrives in the worker and tags the
+#   decoded batch it posts to the page (`__wsRecv`);
+# - every "message_batch" the page receives: arrival time, the scene nodes it
+#   updates, and the end of the next animation frame.
+_WORKER_PRELUDE = r"""
+(() => {
+  const recv = [];
+  const NativeWS = self.WebSocket;
+  class ProbedWebSocket extends NativeWS {
+    set onmessage(h) { super.onmessage = (ev) => { recv.push(performance.timeOrigin + performance.now()); return h(ev); }; }
+    get onmessage() { return super.onmessage; }
+  }
+  self.WebSocket = ProbedWebSocket;
+  const post = self.postMessage.bind(self);
+  self.postMessage = (data, transfer) => {
+    if (data && data.type === "message_batch") data.__wsRecv = recv.shift();
+    return post(data, transfer);
+  };
+})();
+"""
+
 _PROBE_JS = r"""
 (() => {
+  const now = () => performance.timeOrigin + performance.now();
   const rec = { keys: [], batches: [] };
   window.__quadrigProbe = rec;
-  window.addEventListener("keydown", () => rec.keys.push(performance.now()), true);
+  window.addEventListener("keydown", () => rec.keys.push(now()), true);
+  const PRELUDE = __PRELUDE__;
   const NativeWorker = window.Worker;
+  function source(url) {
+    try {
+      const x = new XMLHttpRequest();
+      x.open("GET", url, false);
+      x.send();
+      return x.status === 200 || x.status === 0 ? x.responseText : null;
+    } catch (e) { return null; }
+  }
   function ProbedWorker(url, opts) {
-    const w = new NativeWorker(url, opts);
+    let w = null;
+    const text = typeof url === "string" && url.startsWith("blob:") ? source(url) : null;
+    if (text !== null && text.includes("WebSocket")) {
+      const patched = URL.createObjectURL(new Blob([PRELUDE, text], { type: "text/javascript" }));
+      w = new NativeWorker(patched, opts);
+    } else {
+      w = new NativeWorker(url, opts);
+    }
     w.addEventListener("message", (e) => {
       const d = e.data;
       if (!d || d.type !== "message_batch") return;
       const names = [];
       for (const m of d.messages) if (m.name) names.push(m.name);
-      const entry = { t: performance.now(), names: names, frame: null };
+      const entry = { t: now(), ws: d.__wsRecv ?? null, names: names, frame: null };
       rec.batches.push(entry);
       if (rec.batches.length > 20000) rec.batches.shift();
-      requestAnimationFrame(() => { entry.frame = performance.now(); });
+      requestAnimationFrame(() => { entry.frame = now(); });
     });
     return w;
   }
   ProbedWorker.prototype = NativeWorker.prototype;
   window.Worker = ProbedWorker;
 })();
-"""
+""".replace("__PRELUDE__", json.dumps(_WORKER_PRELUDE))
 
 
 def chromium_path() -> Path | None:
@@ -72,10 +112,13 @@ class UpdateTiming:
 
     Attributes
     ----------
-    to_batch_ms : key press → the batch with the new bone transforms reaches the page.
+    to_socket_ms : key press → the new bone transforms arrive in the page's websocket
+        worker (NaN when the worker could not be probed).
+    to_batch_ms : key press → the decoded batch reaches the page's main thread.
     to_frame_ms : key press → the end of the next animation frame after that batch.
     """
 
+    to_socket_ms: float
     to_batch_ms: float
     to_frame_ms: float
 
@@ -138,7 +181,9 @@ class PageDriver:
             if not hits:
                 raise RuntimeError(f"no update of {node!r} reached the page within 10 s of pressing {key}")
             t0 = rec["keys"][n_keys]
-            out.append(UpdateTiming(hits[0]["t"] - t0, hits[0]["frame"] - t0))
+            ws = hits[0]["ws"]
+            out.append(UpdateTiming(float("nan") if ws is None else ws - t0, hits[0]["t"] - t0,
+                                    hits[0]["frame"] - t0))
         return out
 
     def canvas_rgb(self) -> np.ndarray:

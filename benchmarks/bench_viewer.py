@@ -1,0 +1,146 @@
+"""Viewer latency and streaming rate, measured in the page (headless Chromium).
+
+1. Slider → bone transforms: the viewer runs as ``quadrig view`` in its own process
+   on the bundled husky. The page's h slider gets key presses; a probe in the page
+   timestamps each key press, the arrival of the websocket message carrying the new
+   joint positions (``/skeleton/joints``) in the page's websocket worker, its
+   delivery to the page's main thread, and the end of the next animation frame.
+   Target: median ≤ 16 ms (one 60 Hz frame). With software WebGL the main thread
+   spends most of its time drawing, so the last two figures depend on the viewport
+   size (``--width``/``--height``) far more than on quadrig.
+2. Animation streaming: the koala (49,999 vertices) is skinned from the page, a
+   walk is played, and the page counts the batches of bone transforms
+   (``/skinned``) it receives per second. Target: ≥ 60 updates/s.
+
+Koala model: "Koala" by Yahoo! JAPAN (https://www.thingiverse.com/thing:182245),
+CC BY 3.0, from ../shared/models/koala-yahoojapan-thingiverse.
+
+Run: ``.venv/bin/python benchmarks/bench_viewer.py [--steps 40] [--width 960 --height 640]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+KOALA = ROOT.parent / "shared" / "models" / "koala-yahoojapan-thingiverse" / "koala.obj"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def viewer_process(mesh: Path | None):
+    """``quadrig view [mesh] --port P`` in a child process; yields its URL."""
+    port = _free_port()
+    cmd = [sys.executable, "-m", "quadrig", "view", "--port", str(port)] + ([str(mesh)] if mesh else [])
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        for line in proc.stdout:  # viser's banner comes first, then our "open http://..." line
+            if "open http" in line:
+                break
+        else:
+            raise RuntimeError(f"viewer did not start (exit status {proc.wait()})")
+        yield f"http://127.0.0.1:{port}/"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)
+
+
+def bench_slider(steps: int, width: int, height: int) -> dict:
+    from quadrig.viewer.browser import open_page
+
+    with viewer_process(None) as url, open_page(url, width, height) as page:
+        page.time_slider_steps("pelvis height", 3)  # warm up
+        timings = []
+        for k in range(steps):
+            timings += page.time_slider_steps("pelvis height", 1, key="ArrowRight" if k % 2 == 0 else "ArrowLeft")
+    out = {"n": len(timings)}
+    for key in ("socket", "batch", "frame"):
+        a = np.array([getattr(t, f"to_{key}_ms") for t in timings])
+        out[f"{key}_median"], out[f"{key}_p90"] = float(np.nanmedian(a)), float(np.nanpercentile(a, 90))
+    return out
+
+
+def bench_stream(seconds: float, width: int, height: int) -> dict:
+    from quadrig.viewer.browser import open_page
+
+    with viewer_process(KOALA) as url, open_page(url, width, height) as page:
+        pg = page.page
+        pg.get_by_role("tab", name="Skin").click()
+        pg.get_by_role("button", name="Compute weights").click()
+        pg.wait_for_selector("text=now follows", timeout=300000)
+        pg.get_by_role("tab", name="Animate").click()
+        pg.get_by_role("button", name="Play").click()
+        pg.wait_for_timeout(1500)  # settle
+        rec0 = page.probe()
+        n0 = len(rec0["batches"])
+        t0 = pg.evaluate("performance.timeOrigin + performance.now()")
+        frames0 = pg.evaluate("""() => new Promise(r => { let n = 0; const t = performance.now();
+            (function f() { n++; if (performance.now() - t < %d) requestAnimationFrame(f); else r(n); })(); })"""
+                              % int(seconds * 1000))
+        t1 = pg.evaluate("performance.timeOrigin + performance.now()")
+        pg.get_by_role("button", name="Pause").click()
+        pg.wait_for_timeout(3000)  # let the page's main thread drain what its worker received
+        batches = [b for b in page.probe()["batches"][n0:] if "/skinned" in b["names"]]
+    hits = [b for b in batches if t0 <= b["t"] <= t1]
+    ws = [b for b in batches if b["ws"] is not None and t0 <= b["ws"] <= t1]
+    span = (t1 - t0) / 1e3
+    times = np.array([b["t"] for b in hits])
+    gaps = np.diff(times) if len(times) > 1 else np.array([np.nan])
+    return {"updates": len(hits), "seconds": span, "updates_per_s": len(hits) / span,
+            "socket_updates_per_s": len(ws) / span,
+            "frames_per_s": frames0 / span, "gap_median_ms": float(np.median(gaps)),
+            "gap_p90_ms": float(np.percentile(gaps, 90))}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=40, help="slider changes to time")
+    ap.add_argument("--seconds", type=float, default=5.0, help="streaming window")
+    ap.add_argument("--width", type=int, default=960)
+    ap.add_argument("--height", type=int, default=640)
+    args = ap.parse_args(argv)
+    from quadrig.viewer.browser import chromium_path
+
+    if chromium_path() is None:
+        print("bench_viewer: no Chromium at /usr/bin/chromium; nothing measured", file=sys.stderr)
+        return 1
+    print(f"viewport {args.width}x{args.height}, headless Chromium (software WebGL)")
+    t = time.perf_counter()
+    s = bench_slider(args.steps, args.width, args.height)
+    print(f"slider → bone transforms in the page (husky, {s['n']} changes, medians / p90):")
+    print(f"  key press → arrived in the page's websocket worker: {s['socket_median']:.1f} / {s['socket_p90']:.1f} ms "
+          f"[target ≤ 16 ms: {'PASS' if s['socket_median'] <= 16 else 'FAIL'}]")
+    print(f"  key press → delivered to the page's main thread:    {s['batch_median']:.1f} / {s['batch_p90']:.1f} ms "
+          f"[target ≤ 16 ms: {'PASS' if s['batch_median'] <= 16 else 'FAIL'}]")
+    print(f"  key press → next frame drawn:                       {s['frame_median']:.1f} / {s['frame_p90']:.1f} ms")
+    if KOALA.is_file():
+        a = bench_stream(args.seconds, args.width, args.height)
+        ok = lambda v: "PASS" if v >= 60 else "FAIL"  # noqa: E731
+        print(f"animation streaming (koala, 49,999 vertices, skinned, {a['seconds']:.1f} s window):")
+        print(f"  bone updates arriving in the page's websocket worker: {a['socket_updates_per_s']:.1f}/s "
+              f"[target ≥ 60: {ok(a['socket_updates_per_s'])}]")
+        print(f"  bone updates delivered to the page's main thread:     {a['updates_per_s']:.1f}/s "
+              f"[target ≥ 60: {ok(a['updates_per_s'])}] (gap median {a['gap_median_ms']:.1f} ms, "
+              f"p90 {a['gap_p90_ms']:.1f} ms)")
+        print(f"  frames drawn by the page (software WebGL):             {a['frames_per_s']:.1f}/s")
+    else:
+        print(f"animation streaming: skipped, {KOALA} not found")
+    print(f"total {time.perf_counter() - t:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
