@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import time
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -166,10 +167,13 @@ def _similarity_init(P: np.ndarray, Q: np.ndarray, w: np.ndarray):
 
 
 # -- the fit ----------------------------------------------------------------------------
-def _forward_differences(fun, x, f, hi):
-    """(m, n) Jacobian by forward differences, stepping inwards at an upper bound."""
-    J = np.empty((len(f), len(x)))
-    for i in range(len(x)):
+def _forward_differences(fun, x, f, hi, cols=None):
+    """(m, n) Jacobian by forward differences, stepping inwards at an upper bound.
+
+    Only the columns in ``cols`` (default all) are differenced; the others are left 0.
+    """
+    J = np.zeros((len(f), len(x)))
+    for i in range(len(x)) if cols is None else cols:
         h = 1.49e-8 * max(1.0, abs(x[i]))
         if x[i] + h > hi[i]:
             h = -h
@@ -179,25 +183,36 @@ def _forward_differences(fun, x, f, hi):
     return J
 
 
-def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int):
+#: Rejected steps in a row after which `_lm_box` recomputes the Jacobian.
+_REJECTS = 2
+
+
+def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None):
     """Box-constrained Levenberg–Marquardt with Broyden Jacobian updates.
 
-    The Jacobian comes from forward differences once (n evaluations) and is then
-    updated by Broyden's rank-1 rule from every step taken, so an iteration costs one
-    evaluation; after two rejected steps in a row it is recomputed. Variables on a
-    bound whose gradient pushes outwards are held there (active set). This keeps a
-    20-target fit of the full vector within a few dozen evaluations (≈ 10 ms).
+    The Jacobian comes from ``J0`` when given, else from ``jac(x, f) -> (J, nfev)``
+    (default: forward differences, n evaluations), and is then updated by Broyden's
+    rank-1 rule from every step taken, so an iteration costs one evaluation; after
+    two rejected steps in a row it is recomputed. Variables on a bound whose gradient
+    pushes outwards are held there (active set).
 
     Returns
     -------
     (x, nfev)
     """
+    if jac is None:
+        def jac(x, f):
+            return _forward_differences(fun, x, f, hi), len(x)
+
     x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
     f = fun(x)
     nfev = 1
     cost = float(f @ f)
-    J = _forward_differences(fun, x, f, hi)
-    nfev += len(x)
+    if J0 is None:
+        J, k = jac(x, f)
+        nfev += k
+    else:
+        J = np.array(J0, dtype=np.float64)
     lam = 1e-3
     rejects = 0
     while nfev < max_nfev and cost > 0:
@@ -231,11 +246,37 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int):
         else:
             lam = min(lam * 4.0, 1e12)
             rejects += 1
-            if rejects >= 2:
-                J = _forward_differences(fun, x, f, hi)
-                nfev += len(x)
+            if rejects >= _REJECTS:
+                J, k = jac(x, f)
+                nfev += k
                 rejects = 0
     return x, nfev
+
+
+def _trusted_params(v: np.ndarray) -> ControlParams:
+    """ControlParams from a vector in `PARAM_NAMES` order that `decode` built inside the box.
+
+    The values are finite floats by construction, so the per-field checks of
+    ``ControlParams.__post_init__`` (≈ 20 µs, a fifth of an evaluation) are skipped.
+    """
+    p = object.__new__(ControlParams)
+    p.__dict__.update(zip(PARAM_NAMES, v.tolist()))
+    return p
+
+
+def _positions(model, params: ControlParams) -> np.ndarray:
+    """``model.world_positions(params)`` without the range check (``decode`` keeps every
+    value inside its bounds): the linear edits, the leg IK, then the rotation edits.
+
+    This reaches into `ParamModel`'s evaluation steps (the same ones ``_evaluate``
+    runs); a public ``world_positions(params, validate=False)`` would replace it.
+    """
+    P = model._linear_positions(params)
+    model._solve_legs(P, params)
+    angles = model._rotation_angles(params)
+    if angles is not None:
+        model._rotate_subtrees(P, angles, None)
+    return P
 
 
 class _Problem:
@@ -264,6 +305,7 @@ class _Problem:
         self._free_ix = np.array([PARAM_NAMES.index(n) for n in free], dtype=int)
         self._scale_pos = free.index("scale") if "scale" in free else None
         self.nfev = 0
+        self._last = None
 
     def _to_u(self, name, value, scale):
         lo, hi = self.b1[name]
@@ -301,7 +343,7 @@ class _Problem:
         v[self._is_len] *= scale
         v[self._fixed_ang] = self._init_vec[self._fixed_ang]
         v[self._si] = scale
-        params = ControlParams(**dict(zip(PARAM_NAMES, v.tolist())))
+        params = _trusted_params(v)
         root = dict(zip(self.root_free, x[k:]))
         yaw = root.get("yaw", yaw0)
         tr = np.array([tr0[i] if d not in root else root[d] * self.s0 for i, d in enumerate("xyz")])
@@ -310,13 +352,96 @@ class _Problem:
     def residuals(self, x, yaw0, tr0):
         self.nfev += 1
         params, yaw, tr = self.decode(x, yaw0, tr0)
-        P = self.model.world_positions(params)[self.idx]
+        P = _positions(self.model, params)[self.idx]
+        self._last = (x.copy(), P)
         r = ((P @ _yaw_matrix(yaw).T + tr - self.Q) * self.sw).ravel()
         if self.reg > 0:
             k = len(self.free)
             prior = [x[i] if n == "scale" else x[i] - self.u0[n] for i, n in enumerate(self.free)]
             r = np.concatenate([r, self.reg * self.s0 * np.asarray(prior[:k])])
         return r
+
+
+    def _assemble(self, dP, P, yaw):
+        """Residual Jacobian from dP (n_free, N, 3), the model joints' derivatives with
+        respect to the free parameters' normalised variables, and the joints P (N, 3):
+        the placement columns are analytic (translation, yaw), and so are the
+        regularisation rows."""
+        R = _yaw_matrix(yaw)
+        c, s = math.cos(yaw), math.sin(yaw)
+        dR = np.array([[-s, 0.0, c], [0.0, 0.0, 0.0], [-c, 0.0, -s]])
+        cols = [((d @ R.T) * self.sw).ravel() for d in dP]
+        for dof in self.root_free:
+            if dof == "yaw":
+                cols.append(((P @ dR.T) * self.sw).ravel())
+            else:
+                e = np.zeros((len(P), 3))
+                e[:, "xyz".index(dof)] = self.s0
+                cols.append((e * self.sw).ravel())
+        J = np.column_stack(cols) if cols else np.zeros((3 * len(P), 0))
+        if self.reg > 0:
+            k = len(self.free)
+            Jr = np.zeros((k, J.shape[1]))
+            Jr[np.arange(k), np.arange(k)] = self.reg * self.s0
+            J = np.vstack([J, Jr])
+        return J
+
+    def jacobian(self, x, f, yaw0, tr0, hi):
+        """(m, n) Jacobian at x: forward differences of the model for the parameters
+        (one evaluation each), analytic for the placement; returns (J, evaluations)."""
+        if self._last is None or not np.array_equal(self._last[0], x):
+            self.residuals(x, yaw0, tr0)
+        P = self._last[1]
+        k = len(self.free)
+        yaw = dict(zip(self.root_free, x[k:])).get("yaw", yaw0)
+        dP = np.empty((k, len(P), 3))
+        for i in range(k):
+            h = 1.49e-8 * max(1.0, abs(x[i]))
+            if x[i] + h > hi[i]:
+                h = -h
+            xp = x.copy()
+            xp[i] += h
+            params, _, _ = self.decode(xp, yaw0, tr0)
+            dP[i] = (_positions(self.model, params)[self.idx] - P) / h
+        self.nfev += k
+        return self._assemble(dP, P, yaw), k
+
+    def rest_jacobian(self, x, yaw0):
+        """The Jacobian at the rest parameters (``init`` = rest), from the model's cached
+        derivatives at scale 1: the model is scale-equivariant, so at scale s every
+        derivative is s times the one at scale 1, and that of log-scale is P itself."""
+        dP1 = _rest_derivatives(self.model)[:, self.idx]
+        P = _positions(self.model, self.init)[self.idx]
+        dP = np.array([P if n == "scale" else self.s0 * dP1[PARAM_NAMES.index(n)] for n in self.free])
+        dP = dP.reshape(len(self.free), len(P), 3)
+        k = len(self.free)
+        yaw = dict(zip(self.root_free, x[k:])).get("yaw", yaw0)
+        return self._assemble(dP, P, yaw)
+
+
+_REST_DERIVATIVES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _rest_derivatives(model) -> np.ndarray:
+    """(25, J, 3) derivatives of every joint with respect to each parameter's
+    normalised variable u, at the rest parameters and scale 1 (central differences,
+    computed once per `ParamModel`). The scale's row is unused (0)."""
+    D = _REST_DERIVATIVES.get(model)
+    if D is None:
+        rest = model.rest_params(1.0)
+        b1 = model.bounds(1.0)
+        D = np.zeros((len(PARAM_NAMES), model.skeleton.num_joints, 3))
+        for i, n in enumerate(PARAM_NAMES):
+            if n == "scale":
+                continue
+            lo, hi = b1[n]
+            h = 1e-6 * (hi - lo)
+            v = getattr(rest, n)
+            a = _positions(model, rest.replace(**{n: v + h}))
+            b = _positions(model, rest.replace(**{n: v - h}))
+            D[i] = (a - b) / 2e-6
+        _REST_DERIVATIVES[model] = D
+    return D
 
 
 def _check_names(names, skeleton: Skeleton, label: str):
@@ -411,6 +536,7 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
     Q = orientation.to_canonical(T)
     P1 = model.world_positions(model.rest_params(1.0))[idx]
     s_est, yaw0, qc, pc = _similarity_init(P1, Q, w)
+    at_rest = init is None
     if init is None:
         scale = s_est if s_est and len(names) >= 3 else 1.0
         lo, hi = model.bounds(1.0)["scale"]
@@ -438,7 +564,11 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
             return prob.residuals(x, yaw0, tr0)
 
         if method == "lm":
-            x, _ = _lm_box(fun, x0, lo, hi, tol, max_nfev or 200 * (len(x0) + 1))
+            def jac(x, f):
+                return prob.jacobian(x, f, yaw0, tr0, hi)
+
+            J0 = prob.rest_jacobian(x0, yaw0) if at_rest else None
+            x, _ = _lm_box(fun, x0, lo, hi, tol, max_nfev or 200 * (len(x0) + 1), jac, J0)
         else:
             x = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
                               ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev).x
