@@ -25,7 +25,7 @@ SUFFIXES = (".glb", ".gltf", ".obj")
 
 def model_files() -> list[Path]:
     files = []
-    for d in sorted(MODELS.iterdir()):
+    for d in sorted(p for p in MODELS.iterdir() if p.is_dir()):
         cands = sorted(p for p in d.iterdir() if p.suffix.lower() in SUFFIXES and "koala.obj" != p.name)
         if cands:
             files.append(cands[0])
