@@ -5,6 +5,7 @@
 strings them together and names the outputs:
 
 - ``<name>.params.json``: the fitted control parameters;
+- ``<name>.skeleton.glb``: the fitted skeleton alone, as a glTF node hierarchy;
 - ``<name>.rigged.glb``: mesh, skin and skeleton;
 - ``<name>.animated.glb``: the same with one glTF animation per gait;
 - ``<name>.<gait>.bvh``: the first gait as BVH;
@@ -129,7 +130,7 @@ def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0,
     from .fit.auto import fit_auto
     from .fit.landmarks import fit_landmarks, load_landmarks
     from .fit.orient import detect_orientation
-    from .io.gltf import write_rigged_glb
+    from .io.gltf import write_rigged_glb, write_skeleton_glb
     from .io.mesh import load_mesh
     from .skeleton import reference_skeleton
     from .skeleton.params_io import save_params
@@ -151,8 +152,9 @@ def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0,
     else:
         fit = fit_auto(mesh, up=up, forward=forward)
     seconds["fit"] = time.perf_counter() - t
-    outputs = {"params": str(out / f"{stem}.params.json")}
+    outputs = {"params": str(out / f"{stem}.params.json"), "skeleton": str(out / f"{stem}.skeleton.glb")}
     save_params(outputs["params"], fit.params)
+    write_skeleton_glb(outputs["skeleton"], fit.skeleton, inputs=[src])
     if report:
         from .fit.report import write_report
 
