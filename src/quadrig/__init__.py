@@ -21,6 +21,7 @@ from .skeleton import (
     reference_skeleton,
 )
 from .skeleton.params_io import load_params, save_params
+from .skin import BoneHeatSolver, SkinWeights, deform_dqs, deform_lbs, skin_weights
 
 __version__ = "0.1.0"
 
@@ -28,6 +29,7 @@ __all__ = [
     "PARAM_NAMES", "SEMANTIC_JOINTS", "ControlParams", "FitResult", "JointErrors", "Mesh", "ParamModel", "Skeleton",
     "fit_auto", "fit_landmarks", "load_mesh",
     "Clip", "Track", "generate_gait", "motion_metrics",
+    "BoneHeatSolver", "SkinWeights", "deform_dqs", "deform_lbs", "skin_weights",
     "apply_params", "joint_errors", "load_params", "param_bounds", "param_model", "reference_skeleton",
     "save_params",
 ]

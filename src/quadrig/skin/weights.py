@@ -246,6 +246,32 @@ def _weld(V: np.ndarray, F: np.ndarray, tol: float):
     return V[order[new]], WF[ok], index
 
 
+def _solve_spd(A, rhs: np.ndarray, bar=None) -> np.ndarray:
+    """X with A X = rhs, for a sparse symmetric positive definite (n, n) A and dense (n, k) rhs.
+
+    One factorisation for all k columns: CHOLMOD's supernodal Cholesky (cholespy)
+    when it is installed, else SuperLU with a symmetric ordering and no pivoting.
+    """
+    rhs = np.ascontiguousarray(rhs, dtype=np.float64)
+    try:
+        from cholespy import CholeskySolverD, MatrixType
+    except ImportError:
+        CholeskySolverD = None
+    if CholeskySolverD is not None:
+        C = A.tocoo()
+        solver = CholeskySolverD(A.shape[0], C.row.astype(np.int32), C.col.astype(np.int32),
+                                 C.data.astype(np.float64), MatrixType.COO)
+        if bar is not None:
+            bar.step("factorise")
+        out = np.zeros_like(rhs)
+        solver.solve(rhs, out)
+        return out
+    lu = spl.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.0))
+    if bar is not None:
+        bar.step("factorise")
+    return lu.solve(rhs)
+
+
 def _check_points(name: str, a, width: int) -> np.ndarray:
     try:
         x = np.asarray(a, dtype=np.float64)
@@ -399,12 +425,26 @@ class BoneHeatSolver:
         eps = 1e-5 * self.span
         dirs = d[ok] / dist[ok, None]
         origins = self.V[verts[ok]] + eps * dirs  # step off the surface the ray starts on
-        tri, ray_i, loc = ray.intersects_id(origins, dirs, multiple_hits=True, return_locations=True)
-        if len(ray_i):
-            hit_dist = np.einsum("ij,ij->i", loc - origins[ray_i], dirs[ray_i])
-            front = np.einsum("ij,ij->i", face_normals[tri], dirs[ray_i]) < -1e-5
-            blocked = front & (hit_dist < dist[ok][ray_i] - 2 * eps)
-            vis[ok[ray_i[blocked]]] = False
+        left = dist[ok] - 2 * eps  # distance still to travel
+        live = np.arange(len(ok))
+        # First hits only; a ray whose first hit is a back face goes on from just past
+        # it (rare, so this costs far less than asking embree for every hit).
+        for _ in range(8):
+            if not len(live):
+                break
+            tri, ray_i, loc = ray.intersects_id(origins[live], dirs[live], multiple_hits=False, return_locations=True)
+            if not len(ray_i):
+                break
+            r = live[ray_i]
+            hit = np.einsum("ij,ij->i", loc - origins[r], dirs[r])
+            inside = hit < left[r]
+            front = np.einsum("ij,ij->i", face_normals[tri], dirs[r]) < -1e-5
+            vis[ok[r[inside & front]]] = False
+            again = r[inside & ~front]
+            step = hit[inside & ~front] + eps
+            origins[again] += step[:, None] * dirs[again]
+            left[again] -= step
+            live = again
         return vis
 
     def _heat_sources(self, dist: np.ndarray, tpar: np.ndarray, heads, tails):
@@ -477,12 +517,7 @@ class BoneHeatSolver:
             h = np.where(src, _HEAT_C * k * self.mass / d2, 0.0)
             # Vertices of zero lumped area would leave rows empty; give them a tiny source.
             h = np.where(src & (h <= 0), 1e-12 * h.max(initial=1.0), h)
-            A = (self.L + sp.diags(h)).tocsc()
-            # A is symmetric positive definite: a symmetric ordering and no pivoting
-            # halve the fill of the default (COLAMD on AᵀA).
-            lu = spl.splu(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.0))
-            bar.step("factorise")
-            Wc = lu.solve(share * h[:, None])
+            Wc = _solve_spd(self.L + sp.diags(h), share * h[:, None], bar)
             bar.step("solve")
         out = self._finish(Wc, heads, tails, blind, t0)
         bar.step("finish")
