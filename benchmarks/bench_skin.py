@@ -178,6 +178,12 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
             v, f = trimesh.remesh.subdivide(v, f)
         return mesh_from_arrays(v, f)
 
+    # 40 bones: the 11 longest of the fitted skeleton's 29 split in halves.
+    longest = np.argsort(-np.linalg.norm(tails - heads, axis=1))[:40 - len(heads)]
+    mid = 0.5 * (heads[longest] + tails[longest])
+    heads40 = np.concatenate([heads, mid])
+    tails40 = np.concatenate([tails, tails[longest]])
+    tails40[longest] = mid  # first halves end at the middle, second halves start there
     sizes = [(low, 0), (low, 1), (base, 0), (base, 1)]
     if quick:
         sizes = sizes[:3]
@@ -196,6 +202,10 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
                          "blender_failed": None if doc is None else doc["failed_to_find_solution"],
                          "blender_unweighted": None if doc is None else doc["unweighted"]})
             print(f"  koala {m.num_vertices}: ours {t_ours:.2f} s, Blender {rows[-1]['blender_s']}", file=sys.stderr)
+        t40, w40 = ours(base.vertices, base.faces, heads40, tails40)
+        rows.append({"vertices": base.num_vertices, "bones": len(heads40), "ours_s": t40,
+                     "ours_fallback": w40.fallback_vertices, "blender_s": None, "blender_failed": None,
+                     "blender_unweighted": None, "extra": True})
     return rows
 
 
@@ -245,12 +255,17 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
     print(f"{'vertices':>9} {'bones':>5} {'ours s':>8} {'us/vertex':>9} {'Blender s':>10} {'speed-up':>8} {'B unweighted':>12}")
     for r in scaling:
         sp = None if r["blender_s"] is None else r["blender_s"] / r["ours_s"]
+        if r.get("extra"):
+            print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {1e6 * r['ours_s'] / r['vertices']:>9.1f}"
+                  f" {'(not run)':>10}   (the 50k koala with 40 bones: 11 bones split in halves)")
+            continue
         print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {1e6 * r['ours_s'] / r['vertices']:>9.1f}"
               f" {_f(r['blender_s']) if r['blender_s'] is not None else 'timeout':>10} {_f(sp, '{:.1f}x'):>8}"
               f" {_f(r['blender_unweighted'], '{}'):>12}")
-    if len(scaling) >= 2:
-        n = np.log([r["vertices"] for r in scaling])
-        t = np.log([r["ours_s"] for r in scaling])
+    grow = [r for r in scaling if not r.get("extra")]
+    if len(grow) >= 2:
+        n = np.log([r["vertices"] for r in grow])
+        t = np.log([r["ours_s"] for r in grow])
         print(f"growth exponent of our time (log-log slope, 1 = linear): {np.polyfit(n, t, 1)[0]:.2f}")
 
 

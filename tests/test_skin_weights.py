@@ -112,6 +112,24 @@ def test_single_triangle_single_bone():
     np.testing.assert_array_equal(w.dense(), np.ones((3, 1)))
 
 
+def test_progress_bar_on_request(capsys):
+    V, F, heads, tails = _capsule()
+    skin_weights(V, F, heads, tails, progress=True)
+    assert "skin weights" in capsys.readouterr().err
+    skin_weights(V, F, heads, tails)  # small and not a terminal: silent
+    assert capsys.readouterr().err == ""
+
+
+def test_large_systems_use_cholmod_and_agree_with_superlu(monkeypatch):
+    import quadrig.skin.weights as W
+
+    V, F, heads, tails = _capsule()
+    a = skin_weights(V, F, heads, tails).dense()
+    monkeypatch.setattr(W, "_CHOLMOD_MIN_SIZE", 0)
+    b = skin_weights(V, F, heads, tails).dense()
+    np.testing.assert_allclose(a, b, atol=1e-9)
+
+
 def test_scale_invariance():
     V, F, heads, tails = _capsule()
     a = skin_weights(V, F, heads, tails).dense()

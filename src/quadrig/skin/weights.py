@@ -49,6 +49,8 @@ _MIN_FACES_FOR_OCCLUSION = 32
 # robust-laplacian's lumped areas, c = 4 is the balance of Blender's implementation
 # of the method (its L/(4A) + H system), which artists' weights are often made with.
 _HEAT_C = 4.0
+# Systems at least this large are factorised by CHOLMOD (cholespy) rather than SuperLU.
+_CHOLMOD_MIN_SIZE = 20_000
 # Bones whose (normal-aware) distance is within this factor of the nearest share it.
 _TIE = 1e-4
 # Small heat weights are faded out as in Blender: w < 0.025 → 0, 0.025..0.05 ramps to 0.05.
@@ -249,14 +251,17 @@ def _weld(V: np.ndarray, F: np.ndarray, tol: float):
 def _solve_spd(A, rhs: np.ndarray, bar=None) -> np.ndarray:
     """X with A X = rhs, for a sparse symmetric positive definite (n, n) A and dense (n, k) rhs.
 
-    One factorisation for all k columns: CHOLMOD's supernodal Cholesky (cholespy)
-    when it is installed, else SuperLU with a symmetric ordering and no pivoting.
+    One factorisation for all k columns: CHOLMOD's supernodal Cholesky (cholespy) for
+    large systems, whose fill grows more slowly; SuperLU with a symmetric ordering and
+    no pivoting for small ones (equally fast there) or when cholespy is missing.
     """
     rhs = np.ascontiguousarray(rhs, dtype=np.float64)
-    try:
-        from cholespy import CholeskySolverD, MatrixType
-    except ImportError:
-        CholeskySolverD = None
+    CholeskySolverD = None
+    if A.shape[0] >= _CHOLMOD_MIN_SIZE:
+        try:
+            from cholespy import CholeskySolverD, MatrixType
+        except ImportError:
+            pass
     if CholeskySolverD is not None:
         C = A.tocoo()
         solver = CholeskySolverD(A.shape[0], C.row.astype(np.int32), C.col.astype(np.int32),
