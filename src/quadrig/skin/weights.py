@@ -6,11 +6,16 @@ For every bone i the weights w_i solve the heat equilibrium
 
 on the welded mesh, where L is the (positive semi-definite) Laplacian of
 robust-laplacian's intrinsic tufted cover (it tolerates non-manifold edges,
-degenerate and duplicated faces), M the lumped vertex area, H_jj = 1 / d_j² with
-d_j the distance from vertex j to its nearest *visible* bone, and p_i(j) = 1 when
-that bone is i. Blender's "Bone Heat Weighting" is the same method; it fails
-("failed to find solution") when one island sees no bone, because it solves the
-whole mesh as one system. Here:
+degenerate and duplicated faces), M the lumped vertex area and H_jj = c k_j / d_j².
+d_j is the distance from vertex j to its nearest bone, made normal-aware as in
+Blender (divided by ½(cos θ + 1.001), θ between the vertex normal and the direction
+from the bone), k_j the number of bones tied at that distance, and p_i(j) = 1 / k_j
+for each tied bone that vertex j *sees* (the segment to the bone's closest point
+enters no front face); a vertex that sees none of them is no source (H_jj = 0).
+
+Blender's "Bone Heat Weighting" is the same method; it fails ("failed to find
+solution") when one island sees no bone, because it solves the whole mesh as one
+system, and it clamps distances in absolute units. Here:
 
 - the mesh is welded by position first, so unwelded UV/normal seams do not split it;
 - each connected component gets its own heat sources: visibility is tested against
@@ -21,9 +26,11 @@ whole mesh as one system. Here:
 - a vertex left with no weight (unreferenced, degenerate or non-finite) gets its
   nearest bone, so every vertex ends with 1 to 4 weights that sum to 1.
 
-The equation is scale invariant (H scales as 1/length², M as length²), so tiny or
-huge coordinates behave alike. The components are decoupled, so the block-diagonal
-system is factorised once (sparse LU) and all bones are solved together.
+Weights below 0.025 are dropped and those up to 0.05 faded (as Blender does), then
+the 4 largest are kept and normalised. The equation is scale invariant (H scales as
+1/length², M as length²), so tiny or huge coordinates behave alike. The components
+are decoupled, so the block-diagonal system is factorised once (sparse Cholesky or
+LU) and all bones are solved together.
 """
 
 from __future__ import annotations
