@@ -22,9 +22,10 @@ SK = reference_skeleton()
 
 # Watertight and not, one part and several (the Quaternius cow has 3 parts and holes).
 INSIDE = ["quaternius-husky/Husky.glb", "fox/Fox.glb", "quaternius-cow/Cow.glb",
-          "koala-yahoojapan-thingiverse/koala_low_resolution.obj", "quaternius-farm-cow/Cow.glb"]
-EVERY = INSIDE + ["quaternius-farm-horse/Horse.glb", "quaternius-deer/Deer.glb", "quaternius-farm-pug/Pug.glb",
-                  "shiba-zixisun02/scene.gltf", "spot-keenan-crane/spot_triangulated.obj",
+          "koala-yahoojapan-thingiverse/koala_low_resolution.obj", "quaternius-farm-cow/Cow.glb",
+          "quaternius-farm-horse/Horse.glb", "quaternius-deer/Deer.glb", "quaternius-horse/Horse.glb",
+          "quaternius-farm-pig/Pig.glb", "shiba-zixisun02/scene.gltf"]
+EVERY = INSIDE + ["quaternius-farm-pug/Pug.glb", "spot-keenan-crane/spot_triangulated.obj",
                   "cat-billyd-thingiverse/cat-low-resolution.obj"]
 
 

@@ -9,7 +9,9 @@ reached through `detect_orientation`, and results are mapped back to the file fr
    followed upwards (each centred on the previous one) until the slab meets the
    midline: that is the belly, the top of the free leg. The column's centres give
    the paw, wrist/hock and elbow/knee at fixed fractions of the leg height, so the
-   joints sit centred in the limb.
+   joints sit centred in the limb. The paw joint lies on the leg's axis just above
+   the sole (the column's centre at 8 % of the mesh height), not at the middle of
+   the contact patch, which the toes or hoof tip pull forward.
 2. **Torso.** Over each leg pair the back's top and the belly bound the body; the
    pelvis, withers, hips and shoulders are placed at fractions of that depth.
 3. **Head, neck and tail**, from geodesic distances on the surface graph (parts
@@ -21,8 +23,11 @@ reached through `detect_orientation`, and results are mapped back to the file fr
    Any target that falls outside the mesh slides towards its limb's axis.
 4. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor,
    restarting from both tail-curl directions. A semantic joint that still ends
-   outside the mesh is pulled towards the centroid of the surface around it (near
-   the limb's axis) with more weight, and the fit is repeated (at most 3 times).
+   outside the mesh gets a new target centred in its limb: the middle of the chord
+   from the joint through the limb's axis (leg column, head or tail centreline,
+   torso midline), its mirror joint the mirrored target, both with more weight. The
+   fit is repeated (at most 3 rounds) and the one with the fewest joints outside
+   is kept.
 
 The fractions and offsets below were measured (medians) on the artist rigs of
 ``../shared/models``; `benchmarks/bench_fit.py` reports how well they carry over.
@@ -60,12 +65,14 @@ _HEAD_ARC, _NECK_ARC = 0.21, 0.55
 _LEG = {"knee": (0.76, 0.10), "hock": (0.46, -0.02), "elbow": (0.5, 0.0), "wrist": (0.18, 0.0),
         "front_paw": (0.0, 0.0), "hind_paw": (0.0, 0.0)}
 #: Height of the paw joints above the floor, fraction of the mesh height: inside the
-#: paw rather than on its sole.
-_PAW_LIFT = 0.03
+#: paw rather than on its sole (median over the same rigs).
+_PAW_LIFT = 0.045
+#: Height (fraction of the mesh height) at which the leg column's centre gives the
+#: paw joint's forward position.
+_PAW_AXIS = 0.08
 #: Refits that pull joints found outside the mesh back in: at most this many, each
-#: targeting the centroid of the surface within this fraction of the body length,
-#: with this weight factor.
-_INSIDE_ROUNDS, _CENTRE_RADIUS, _INSIDE_WEIGHT = 3, 0.06, 3.0
+#: targeting a point centred in the limb (`_centred_inside`) with this weight factor.
+_INSIDE_ROUNDS, _INSIDE_WEIGHT = 3, 3.0
 #: Extra starting tail curls (radians) tried by `fit_auto`.
 _CURL_STARTS = (-1.5, 1.5)
 _WEIGHTS = {
@@ -94,6 +101,9 @@ class AutoTargets:
     samples : (n, 3) float64 surface samples, canonical frame.
     body : dict of the torso measurements: "belly_hind", "back_hind", "z_hind",
         "belly_front", "back_front", "z_front" (canonical heights and z, mesh units).
+    samples : (n, 3) float64 surface samples, canonical frame.
+    leg_columns : dict leg ("front_l", …) → (K, 4) float64 rows (height, x, z, radius)
+        of the leg's traced cross-sections, from the paw up to the belly.
     """
 
     targets: dict
@@ -105,6 +115,7 @@ class AutoTargets:
     tail_line: np.ndarray
     body: dict
     samples: np.ndarray
+    leg_columns: dict
 
 
 # -- legs -------------------------------------------------------------------------------
@@ -306,7 +317,8 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
             f, fz = _LEG[name]
             xz = _at_height(rows, f * root_y)
             t[f"{name}_{s}"] = np.array([xz[0], f * root_y, xz[1] + fz * L])
-        t[f"{names[3]}_{s}"] = np.array([paw[0], _PAW_LIFT * H, paw[1] + _LEG[names[3]][1] * L])
+        pz = _at_height(rows, _PAW_AXIS * H)[1]
+        t[f"{names[3]}_{s}"] = np.array([paw[0], _PAW_LIFT * H, pz + _LEG[names[3]][1] * L])
 
     # 3. Head, neck and tail along geodesic centrelines.
     G = _graph(V, F)
@@ -392,7 +404,46 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
     tops = {k: v[2] for k, v in legs.items()}
     body = {"belly_hind": B_h, "back_hind": T_h, "z_hind": z_h,
             "belly_front": B_f, "back_front": T_f, "z_front": z_f}
-    return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S)
+    columns = {k: v[1] for k, v in legs.items()}
+    return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S, columns)
+
+
+def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.ndarray, bool]:
+    """A point on the axis of the limb that joint ``name`` belongs to, near ``p`` (canonical).
+
+    Leg joints: the leg column's centre at p's height. Head, neck and tail joints: the
+    nearest point of their centreline. Leg roots and the torso: the midline (x = 0)
+    at p's height and z. The flag says whether the axis runs through the limb's
+    middle (a chord through it is centred there) or is the torso's midline.
+    """
+    base, side = (name[:-2], name[-1]) if name.endswith(("_l", "_r")) else (name, "")
+    front = base in ("elbow", "wrist", "front_paw")
+    if base in ("elbow", "wrist", "front_paw", "knee", "hock", "hind_paw"):
+        rows = est.leg_columns[f"{'front' if front else 'hind'}_{side}"]
+        xz = _at_height(rows, p[1])
+        return np.array([xz[0], p[1], xz[1]]), True
+    line = {"nose": est.head_line, "head": est.head_line, "neck_upper": est.head_line,
+            "tail_2": est.tail_line, "tail_tip": est.tail_line}.get(base)
+    if line is not None and len(line):
+        return line[int(np.argmin(np.linalg.norm(line - p, axis=1)))], True
+    return np.array([0.0, p[1], p[2]]), False
+
+
+def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, name: str, p: np.ndarray):
+    """A target for a joint found outside the mesh at ``p`` (canonical): the middle of
+    the inside stretch of the line from p through its limb's axis (a chord across the
+    limb, so the point is centred in it), or None when the line never enters the mesh."""
+    axis, through = _limb_axis_point(est, name, p)
+    f = np.linspace(0.0, 2.0 if through else 1.0, 41)
+    line = p + f[:, None] * (axis - p)
+    ok = mesh.contains(orientation.to_file(line))
+    hit = np.flatnonzero(ok)
+    if not len(hit):
+        return None
+    k0 = k1 = hit[0]
+    while k1 + 1 < len(ok) and ok[k1 + 1]:
+        k1 += 1
+    return line[(k0 + k1) // 2] if through else line[min(k1, k0 + max(1, (k1 - k0) // 2))]
 
 
 def _weighted_cost(fit: FitResult, weights: dict) -> float:
@@ -438,28 +489,37 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
         other = fit_landmarks(skeleton, targets, weights, init=fit.params.replace(tail_curl=curl), **kw)
         if _weighted_cost(other, weights) < _weighted_cost(fit, weights):
             fit = other
+    # Joints that end outside the mesh get a target centred in their limb (and their
+    # mirror image the mirrored target, so the fit stays symmetric) with more weight;
+    # each round adds the joints still outside; the fit with the fewest outside is kept.
     names = [n for n in SEMANTIC_JOINTS if skeleton.has(n)]
-    tree = cKDTree(est.samples)
+
+    def outside(f):
+        P = np.array([f.skeleton.position(n) for n in names])
+        return [n for n, ok in zip(names, mesh.contains(P)) if not ok]
+
+    out = outside(fit)
+    trial = fit
     for _ in range(_INSIDE_ROUNDS):
-        P = np.array([fit.skeleton.position(n) for n in names])
-        inside = mesh.contains(P)
-        if inside.all():
+        if not out:
             break
-        P_c = orient.to_canonical(P[~inside])
-        moved = False
-        for n, p_c in zip(np.array(names)[~inside], P_c):
-            # A nearby point centred in the limb: the centroid of the surface around
-            # the joint (for a tube, close to its axis). Pull the joint there.
-            near = tree.query_ball_point(p_c, _CENTRE_RADIUS * est.body_length)
-            if len(near) < 8:
+        t2, w2 = dict(targets), dict(weights)
+        for n in outside(trial):
+            q = _centred_inside(mesh, orient, est, n, orient.to_canonical(trial.skeleton.position(n)[None])[0])
+            if q is None:
                 continue
-            q = est.samples[near].mean(axis=0)
-            if not mesh.contains(orient.to_file(q)[None])[0]:
-                continue
-            targets[n] = orient.to_file(q)
-            weights[n] = max(weights.get(n, 0.0), 1.0) * _INSIDE_WEIGHT
-            moved = True
-        if not moved:
+            pairs = [(n, q)]
+            if n.endswith(("_l", "_r")):
+                pairs.append((n[:-1] + ("r" if n[-1] == "l" else "l"), q * [-1.0, 1.0, 1.0]))
+            for m, qm in pairs:
+                if skeleton.has(m):
+                    t2[m] = orient.to_file(qm)
+                    w2[m] = max(est.weights.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
+        if t2.keys() == targets.keys() and all(np.array_equal(t2[k], targets[k]) for k in targets):
             break
-        fit = fit_landmarks(skeleton, targets, weights, init=fit.params, **kw)
+        targets, weights = t2, w2
+        trial = fit_landmarks(skeleton, targets, weights, init=trial.params, **kw)
+        out2 = outside(trial)
+        if len(out2) < len(out):
+            fit, out = trial, out2
     return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
