@@ -371,6 +371,28 @@ def test_skin_and_play_stream_bone_updates_to_the_page(viewer_page):
     pg.get_by_role("tab", name="Fit").click()
 
 
+def test_landmark_handle_drag_runs_the_landmark_fit(viewer_page):
+    # The drag events are built here (a real pointer drag needs the handle's screen
+    # position); the handler is the one the page's drags call.
+    from types import SimpleNamespace
+
+    app, page = viewer_page
+    app.gui_landmark_mode.value = True
+    app._on_landmark_mode(None)
+    assert set(app.handles) == set(app.session.landmark_targets())
+    p0 = np.array(app.handles["withers"].position)
+    up = np.array([0.0, 0.15, 0.0])
+    grab = p0 + [0.01, 0.0, 0.0]
+    for phase, end in (("start", grab), ("update", grab + up / 2), ("end", grab + up)):
+        app._on_handle_drag("withers", SimpleNamespace(phase=phase, end_position=tuple(end)))
+    assert np.allclose(app.handles["withers"].position, p0 + up)
+    w = app.session.skeleton.index("withers")
+    assert app.session.joint_positions()[w, 1] > p0[1] + 0.05
+    app.gui_landmark_mode.value = False
+    app._on_landmark_mode(None)
+    app._on_auto_fit(None)
+
+
 def test_controls_exist_for_every_parameter(viewer_page):
     app, page = viewer_page
     from quadrig import PARAM_NAMES

@@ -149,6 +149,12 @@ class PageDriver:
         sid = label.get_attribute("for")
         return self.page.locator(f'[id="{sid}"] [role=slider]')
 
+    def slider_input(self, text: str):
+        """The number box beside the slider whose label contains ``text``."""
+        label = self.page.locator("label", has_text=text).first
+        sid = label.get_attribute("for")
+        return self.page.locator(f'[id="{sid}"]').locator("xpath=..").locator("input:not([type=hidden])").first
+
     def probe(self) -> dict:
         return self.page.evaluate("window.__quadrigProbe")
 
