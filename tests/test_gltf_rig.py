@@ -232,3 +232,43 @@ def test_rig_cli_refuses_to_overwrite_input(tmp_path, models_dir):
     r = _cli("rig", src, "-o", src)
     assert r.returncode == 2 and "also an input" in r.stderr
     assert src.read_bytes() == before
+
+
+def test_clip_sampling_step_linear_cubic(tmp_path):
+    """A two-joint rig whose child is animated with each glTF interpolation."""
+    import pygltflib
+
+    from quadrig.io.mesh import mesh_from_arrays
+    from quadrig.skeleton import Skeleton
+    from quadrig.skin import SkinWeights
+
+    sk = Skeleton(("root", "tip"), (-1, 0), [[0, 0, 0], [0, 1, 0]], [[0, 0, 0, 1], [0, 0, 0, 1]])
+    mesh = mesh_from_arrays([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    w = SkinWeights(np.array([[0, 0, 0, 0], [0, 0, 0, 0], [1, 1, 1, 1]]),
+                    np.array([[1.0, 0, 0, 0], [1.0, 0, 0, 0], [1.0, 0, 0, 0]]), 2)
+    b = GlbBuilder()
+    nodes = b.add_skeleton(sk)
+    b.add_skinned_mesh(mesh, w, nodes, np.linalg.inv(sk.world_matrices()))
+    times = b.add_accessor(np.array([0.0, 1.0], np.float32), with_bounds=True)
+    step = b.add_accessor(np.array([[0, 1, 0], [0, 3, 0]], np.float32))
+    q1 = Rotation.from_euler("z", 90, degrees=True).as_quat()
+    lin = b.add_accessor(np.array([[0, 0, 0, 1], q1], np.float32))
+    # Cubic spline scale: (in-tangent, value, out-tangent) per key; zero tangents give smoothstep.
+    cub = b.add_accessor(np.array([[0, 0, 0], [1, 1, 1], [0, 0, 0], [0, 0, 0], [3, 3, 3], [0, 0, 0]], np.float32))
+    samplers = [pygltflib.AnimationSampler(input=times, output=o, interpolation=i)
+                for o, i in ((step, "STEP"), (lin, "LINEAR"), (cub, "CUBICSPLINE"))]
+    channels = [pygltflib.AnimationChannel(sampler=k, target=pygltflib.AnimationChannelTarget(node=nodes[1], path=p))
+                for k, p in enumerate(("translation", "rotation", "scale"))]
+    b.gltf.animations.append(pygltflib.Animation(name="test", samplers=samplers, channels=channels))
+    out = tmp_path / "anim.glb"
+    b.write(out)
+    rig = read_rig(out, load_mesh(out), fps=4)
+    (clip,) = rig.clips
+    np.testing.assert_allclose(clip.times, [0, 0.25, 0.5, 0.75, 1.0])
+    T = clip.T_world_joint[:, 1]
+    np.testing.assert_allclose(T[:, 1, 3], [1, 1, 1, 1, 3], atol=1e-6)  # STEP holds until the next key
+    angles = Rotation.from_matrix(T[:, :3, :3] / np.linalg.norm(T[:, :3, 0], axis=1)[:, None, None]).as_euler("xyz")
+    np.testing.assert_allclose(np.rad2deg(angles[:, 2]), [0, 22.5, 45, 67.5, 90], atol=1e-4)  # slerp
+    s = np.linalg.norm(T[:, :3, 0], axis=1)
+    u = clip.times
+    np.testing.assert_allclose(s, 1 + 2 * (3 * u**2 - 2 * u**3), atol=1e-6)  # Hermite, zero tangents

@@ -224,18 +224,26 @@ def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray, no
     d = tails - heads  # (B, 3)
     dd = np.einsum("bi,bi->b", d, d)
     dd = np.where(dd > 0, dd, 1.0)
-    t = np.clip(((X @ d.T) - np.einsum("bi,bi->b", heads, d)) / dd, 0.0, 1.0)  # (N, B)
-    dist2 = np.zeros(t.shape)
-    along = np.zeros(t.shape) if normals is not None else None
-    for k in range(3):  # per coordinate keeps memory at (N, B)
-        diff = X[:, k:k + 1] - (heads[:, k] + t * d[:, k])
-        dist2 += diff * diff
+    hd = np.einsum("bi,bi->b", heads, d)
+    dist = np.empty((len(X), len(heads)))
+    t = np.empty_like(dist)
+    step = 8192  # rows per block: the temporaries stay in cache on big meshes
+    for a in range(0, len(X), step):
+        x = X[a:a + step]
+        tb = np.clip((x @ d.T - hd) / dd, 0.0, 1.0)  # (n, B)
+        dist2 = np.zeros(tb.shape)
+        along = np.zeros(tb.shape) if normals is not None else None
+        for k in range(3):
+            diff = x[:, k:k + 1] - (heads[:, k] + tb * d[:, k])
+            dist2 += diff * diff
+            if along is not None:
+                along += diff * normals[a:a + step, k:k + 1]
+        db = np.sqrt(dist2)
         if along is not None:
-            along += diff * normals[:, k:k + 1]
-    dist = np.sqrt(dist2)
-    if along is not None:
-        cos = np.where(dist > 0, along / np.where(dist > 0, dist, 1.0), 1.0)
-        dist = dist / (0.5 * (cos + 1.001))
+            cos = np.where(db > 0, along / np.where(db > 0, db, 1.0), 1.0)
+            db /= 0.5 * (cos + 1.001)
+        dist[a:a + step] = db
+        t[a:a + step] = tb
     return dist, t
 
 
