@@ -245,12 +245,16 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
     m_b = np.mean([r["blender_fixed_err_mean"] for r in fixed]) if fixed else float("nan")
     m_raw = np.mean([r["blender_err_mean"] for r in models if r.get("blender_err_mean") is not None] or [np.nan])
     print("-" * len(hdr))
-    print(f"totals: ours {t_o:.3f} s on {len(models)} models, 0 = {sum(r['ours_unweighted'] for r in models)} "
+    print(f"totals: ours {t_o:.3f} s on {len(models)} models, {sum(r['ours_unweighted'] for r in models)} "
           f"unweighted vertices; Blender fixed {t_b:.3f} s (speed-up {t_b / max(t_o_same, 1e-12):.1f}x on the same models)")
     print(f"Blender 'failed to find solution': {n_fail}/{len(models)} files as they come, "
           f"{n_fail_fixed}/{len(models)} after workarounds")
     print(f"mean deformation error (average over models): ours {m_o:.5f}, Blender fixed {m_b:.5f} "
           f"(ratio {m_o / m_b:.2f}), Blender as-is {m_raw:.5f}")
+    ratios = [r["ours_err_mean"] / r["blender_fixed_err_mean"] for r in fixed if r["blender_fixed_err_mean"] > 0]
+    if ratios:
+        print(f"per-model ratio ours / Blender fixed: median {np.median(ratios):.2f}, geometric mean "
+              f"{np.exp(np.mean(np.log(ratios))):.2f}, ours better on {sum(x < 1 for x in ratios)}/{len(ratios)} models")
     print(f"\nscaling on the subdivided koala (quadrig's fitted skeleton; Blender capped at {timeout:.0f} s):\n")
     print(f"{'vertices':>9} {'bones':>5} {'ours s':>8} {'us/vertex':>9} {'Blender s':>10} {'speed-up':>8} {'B unweighted':>12}")
     for r in scaling:
