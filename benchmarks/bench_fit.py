@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     model = param_model(sk)
     rng = np.random.default_rng(0)
     twenty = SEMANTIC_JOINTS[:20]
-    times = []
+    times, cpu = [], []
     reps = 10 if args.quick else 40
     for i in range(reps):
         s = float(rng.uniform(0.5, 5.0))
@@ -140,19 +140,21 @@ def main(argv=None) -> int:
                                                                                        "front_ankle_angle")})
         P = model.world_positions(p)
         targets = {n: P[sk.index(n)] + rng.normal(0, 0.01 * s, 3) for n in twenty}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fit_landmarks(sk, targets, tol=1e-8)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    # CPU time beside wall time: on a shared machine the wall time includes waiting.
     print(f"landmark fit, all {len(model.rest_params().to_dict())} params + placement, 20 targets: "
           f"median {1e3 * statistics.median(times):.2f} ms, p90 {1e3 * np.percentile(times, 90):.2f} ms "
-          f"over {reps} fits (goal ≤ 10 ms)")
+          f"(CPU median {1e3 * statistics.median(cpu):.2f} ms) over {reps} fits (goal ≤ 10 ms)")
     koala = MODELS / "koala-yahoojapan-thingiverse" / "koala.obj"
     if koala.exists():
         mesh = load_mesh(koala)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fit_auto(mesh, sk)
         print(f"automatic fit on koala.obj ({len(mesh.vertices)} vertices): {time.perf_counter() - t0:.3f} s "
-              "(goal ≤ 1 s, loading excluded)")
+              f"(CPU {time.process_time() - c0:.3f} s; goal ≤ 1 s, loading excluded)")
 
     print("\n5. per joint, mean over the models that map it (error / body length, %)")
     print(f"{'joint':<14} {'models':>6} {'target':>7} {'auto':>6} {'floor':>6}   where the error comes from")

@@ -304,6 +304,13 @@ class _Problem:
         self._init_vec = np.array(init.to_vector())
         self._free_ix = np.array([PARAM_NAMES.index(n) for n in free], dtype=int)
         self._scale_pos = free.index("scale") if "scale" in free else None
+        self._k = len(free)
+        self._len_ix = np.flatnonzero(self._is_len)
+        self._fixed_ang_ix = np.flatnonzero(self._fixed_ang)
+        self._fixed_ang_val = self._init_vec[self._fixed_ang_ix]
+        self._yaw_pos = self._k + root_free.index("yaw") if "yaw" in root_free else None
+        self._tr_ix = np.array([i for i, d in enumerate("xyz") if d in root_free], dtype=int)
+        self._tr_pos = np.array([self._k + root_free.index(d) for d in "xyz" if d in root_free], dtype=int)
         self.nfev = 0
         self._last = None
 
@@ -334,19 +341,20 @@ class _Problem:
 
     def decode(self, x, yaw0, tr0):
         """Normalised variables → (ControlParams, yaw, canonical translation)."""
-        k = len(self.free)
+        k = self._k
         u = self._u.copy()
         u[self._free_ix] = x[:k]
-        scale = self.s0 * math.exp(x[self._scale_pos]) if self._scale_pos is not None else self.s0
         # u is kept a hair inside [0, 1] so rounding never leaves the validated range.
-        v = self._lo + np.clip(u, 1e-13, 1.0 - 1e-13) * self._span
-        v[self._is_len] *= scale
-        v[self._fixed_ang] = self._init_vec[self._fixed_ang]
+        np.clip(u, 1e-13, 1.0 - 1e-13, out=u)
+        scale = self.s0 * math.exp(x[self._scale_pos]) if self._scale_pos is not None else self.s0
+        v = self._lo + u * self._span
+        v[self._len_ix] *= scale
+        v[self._fixed_ang_ix] = self._fixed_ang_val
         v[self._si] = scale
         params = _trusted_params(v)
-        root = dict(zip(self.root_free, x[k:]))
-        yaw = root.get("yaw", yaw0)
-        tr = np.array([tr0[i] if d not in root else root[d] * self.s0 for i, d in enumerate("xyz")])
+        yaw = x[self._yaw_pos] if self._yaw_pos is not None else yaw0
+        tr = np.array(tr0, dtype=np.float64)
+        tr[self._tr_ix] = x[self._tr_pos] * self.s0
         return params, yaw, tr
 
     def residuals(self, x, yaw0, tr0):
