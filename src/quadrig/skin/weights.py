@@ -6,7 +6,8 @@ For every bone i the weights w_i solve the heat equilibrium
 
 on the welded mesh, where L is the (positive semi-definite) Laplacian of
 robust-laplacian's intrinsic tufted cover (it tolerates non-manifold edges,
-degenerate and duplicated faces), M the lumped vertex area and H_jj = c k_j / d_j².
+degenerate and duplicated faces), M the mixed Voronoi vertex area of the mesh's
+triangles and H_jj = c k_j / d_j².
 d_j is the distance from vertex j to its nearest bone, made normal-aware as in
 Blender (divided by ½(cos θ + 1.001), θ between the vertex normal and the direction
 from the bone), k_j the number of bones tied at that distance, and p_i(j) = 1 / k_j
@@ -52,9 +53,9 @@ MAX_INFLUENCES = 4
 # Components with fewer faces than this skip the occlusion test: a few triangles
 # (an eye, a tooth, a fur card) cannot hide a bone from themselves in any useful way.
 _MIN_FACES_FOR_OCCLUSION = 32
-# Strength of the heat sources against diffusion, c in H = c·area/d². With
-# robust-laplacian's lumped areas, c = 4 is the balance of Blender's implementation
-# of the method (its L/(4A) + H system), which artists' weights are often made with.
+# Strength of the heat sources against diffusion, c in H = c·area/d². With mixed
+# Voronoi areas A, c = 4 is the balance of Blender's implementation of the method
+# (its L/(4A) + H system), which artists' weights are often made with.
 _HEAT_C = 4.0
 # Systems at least this large are factorised by CHOLMOD (cholespy) rather than SuperLU.
 _CHOLMOD_MIN_SIZE = 20_000
@@ -263,6 +264,28 @@ def _weld(V: np.ndarray, F: np.ndarray, tol: float):
     return V[order[new]], WF[ok], index
 
 
+def _mixed_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Mixed Voronoi area of each vertex (Meyer et al. 2002, "Discrete
+    differential-geometry operators"), (n,) float64, mesh units squared.
+
+    A non-obtuse triangle gives each corner its Voronoi region, ⅛ Σ |e|² cot; an
+    obtuse one gives half its area to the obtuse corner and a quarter to the others.
+    """
+    P = [V[F[:, k]] for k in range(3)]
+    area = 0.5 * np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0]), axis=1)
+    cot = []
+    for k in range(3):
+        a, b = P[(k + 1) % 3] - P[k], P[(k + 2) % 3] - P[k]
+        cot.append(np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(np.cross(a, b), axis=1), 1e-300))
+    obtuse = (cot[0] < 0) | (cot[1] < 0) | (cot[2] < 0)
+    out = np.zeros(len(V))
+    for k in range(3):
+        i, j = (k + 1) % 3, (k + 2) % 3
+        voronoi = (np.sum((P[i] - P[k]) ** 2, axis=1) * cot[j] + np.sum((P[j] - P[k]) ** 2, axis=1) * cot[i]) / 8
+        np.add.at(out, F[:, k], np.where(obtuse, np.where(cot[k] < 0, area / 2, area / 4), voronoi))
+    return out
+
+
 def _solve_spd(A, rhs: np.ndarray, bar=None) -> np.ndarray:
     """X with A X = rhs, for a sparse symmetric positive definite (n, n) A and dense (n, k) rhs.
 
@@ -384,7 +407,10 @@ class BoneHeatSolver:
         if n:
             L, M = robust_laplacian.mesh_laplacian(np.ascontiguousarray(self.V), np.ascontiguousarray(self.F))
             self.L = L.tocsc()
-            self.mass = np.asarray(M.diagonal(), dtype=np.float64)
+            # Heat sources are weighted by the mixed Voronoi areas of the mesh's own
+            # triangles (Meyer et al. 2002); robust-laplacian's lumped masses belong to
+            # its intrinsic triangulation and spread sliver triangles' area differently.
+            self.mass = _mixed_areas(self.V, self.F)
             adj = sp.coo_matrix((np.ones(3 * len(self.F)),
                                  (self.F.ravel(), np.roll(self.F, 1, axis=1).ravel())), shape=(n, n))
             self.num_components, self.component = csgraph.connected_components(adj, directed=False)
