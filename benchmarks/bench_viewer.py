@@ -1,8 +1,8 @@
 """Viewer latency and streaming rate, measured in the page (headless Chromium).
 
 1. Slider → bone transforms: the viewer runs as ``quadrig view`` in its own process
-   on the bundled husky. The page's h slider gets key presses; a probe in the page
-   timestamps each key press, the arrival of the websocket message carrying the new
+   on the bundled husky. The page's h slider track is clicked (alternately either
+   side of the middle); a probe in the page timestamps each pointer press, the arrival of the websocket message carrying the new
    joint positions (``/skeleton/joints``) in the page's websocket worker, its
    delivery to the page's main thread, and the end of the next animation frame.
    Target: median ≤ 16 ms (one 60 Hz frame). With software WebGL the main thread
@@ -58,16 +58,16 @@ def viewer_process(mesh: Path | None):
         proc.wait(timeout=20)
 
 
-def bench_slider(steps: int, width: int, height: int) -> dict:
+def bench_slider(steps: int, width: int, height: int, idle_ms: float) -> dict:
     from quadrig.viewer.browser import open_page
 
     with viewer_process(None) as url, open_page(url, width, height) as page:
-        page.time_slider_steps("pelvis height", 3)  # warm up
-        timings = []
-        for k in range(steps):
-            timings += page.time_slider_steps("pelvis height", 1, key="ArrowRight" if k % 2 == 0 else "ArrowLeft")
+        page.time_slider_clicks("pelvis height", [0.4, 0.6])  # warm up
+        # Click the h slider's track alternately left and right of the middle, as a mouse does.
+        timings = page.time_slider_clicks("pelvis height", [0.4 if k % 2 == 0 else 0.6 for k in range(steps)],
+                                          idle_ms=idle_ms)
     out = {"n": len(timings)}
-    for key in ("socket", "batch", "frame"):
+    for key in ("send", "socket", "batch", "frame"):
         a = np.array([getattr(t, f"to_{key}_ms") for t in timings])
         out[f"{key}_median"], out[f"{key}_p90"] = float(np.nanmedian(a)), float(np.nanpercentile(a, 90))
     return out
@@ -109,6 +109,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--steps", type=int, default=40, help="slider changes to time")
     ap.add_argument("--seconds", type=float, default=5.0, help="streaming window")
+    ap.add_argument("--idle-ms", type=float, default=None,
+                    help="wait this long after each drawn update before the next click "
+                         "(default: two runs, 0 and 600 ms, i.e. back to back and on a page at rest)")
+    ap.add_argument("--no-stream", action="store_true", help="skip the koala streaming part")
     ap.add_argument("--width", type=int, default=960)
     ap.add_argument("--height", type=int, default=640)
     args = ap.parse_args(argv)
@@ -119,14 +123,18 @@ def main(argv=None) -> int:
         return 1
     print(f"viewport {args.width}x{args.height}, headless Chromium (software WebGL)")
     t = time.perf_counter()
-    s = bench_slider(args.steps, args.width, args.height)
-    print(f"slider → bone transforms in the page (husky, {s['n']} changes, medians / p90):")
-    print(f"  key press → arrived in the page's websocket worker: {s['socket_median']:.1f} / {s['socket_p90']:.1f} ms "
-          f"[target ≤ 16 ms: {'PASS' if s['socket_median'] <= 16 else 'FAIL'}]")
-    print(f"  key press → delivered to the page's main thread:    {s['batch_median']:.1f} / {s['batch_p90']:.1f} ms "
-          f"[target ≤ 16 ms: {'PASS' if s['batch_median'] <= 16 else 'FAIL'}]")
-    print(f"  key press → next frame drawn:                       {s['frame_median']:.1f} / {s['frame_p90']:.1f} ms")
-    if KOALA.is_file():
+    for idle in ([args.idle_ms] if args.idle_ms is not None else [0.0, 600.0]):
+        s = bench_slider(args.steps, args.width, args.height, idle)
+        what = "back to back" if idle == 0 else f"{idle:.0f} ms after the page came to rest"
+        print(f"slider → bone transforms in the page (husky, {s['n']} clicks on the h slider, {what}; median / p90):")
+        for key, text in (("send", "press → the page hands the change to its worker"),
+                          ("socket", "press → arrived in the page's websocket worker"),
+                          ("batch", "press → delivered to the page's main thread"),
+                          ("frame", "press → next frame drawn")):
+            m, p90 = s[f"{key}_median"], s[f"{key}_p90"]
+            verdict = f" [target ≤ 16 ms: {'PASS' if m <= 16 else 'FAIL'}]" if key in ("socket", "batch") else ""
+            print(f"  {text:<50} {m:6.1f} / {p90:6.1f} ms{verdict}")
+    if KOALA.is_file() and not args.no_stream:
         a = bench_stream(args.seconds, args.width, args.height)
         ok = lambda v: "PASS" if v >= 60 else "FAIL"  # noqa: E731
         print(f"animation streaming (koala, 49,999 vertices, skinned, {a['seconds']:.1f} s window):")
@@ -136,7 +144,7 @@ def main(argv=None) -> int:
               f"[target ≥ 60: {ok(a['updates_per_s'])}] (gap median {a['gap_median_ms']:.1f} ms, "
               f"p90 {a['gap_p90_ms']:.1f} ms)")
         print(f"  frames drawn by the page (software WebGL):             {a['frames_per_s']:.1f}/s")
-    else:
+    elif not args.no_stream:
         print(f"animation streaming: skipped, {KOALA} not found")
     print(f"total {time.perf_counter() - t:.0f} s")
     return 0

@@ -31,7 +31,8 @@ CHROMIUM_ARGS: tuple[str, ...] = (
 
 # Installed with `add_init_script`. Times are epoch milliseconds (performance.timeOrigin
 # + performance.now()), comparable between the page and its workers.
-# - key presses (capture phase, before the page reacts);
+# - key presses and pointer presses (capture phase, before the page reacts);
+# - every message the page hands its websocket worker to send (`sends`);
 # - the viser websocket worker is re-created from its own source with a prelude that
 #   timestamps every websocket message as it arrives in the worker and tags the
 #   decoded batch it posts to the page (`__wsRecv`);
@@ -57,9 +58,10 @@ _WORKER_PRELUDE = r"""
 _PROBE_JS = r"""
 (() => {
   const now = () => performance.timeOrigin + performance.now();
-  const rec = { keys: [], batches: [] };
+  const rec = { keys: [], batches: [], sends: [] };
   window.__quadrigProbe = rec;
   window.addEventListener("keydown", () => rec.keys.push(now()), true);
+  window.addEventListener("pointerdown", () => rec.keys.push(now()), true);
   const PRELUDE = __PRELUDE__;
   const NativeWorker = window.Worker;
   function source(url) {
@@ -79,6 +81,11 @@ _PROBE_JS = r"""
     } else {
       w = new NativeWorker(url, opts);
     }
+    const post = w.postMessage.bind(w);
+    w.postMessage = (data, transfer) => {
+      if (data && data.type === "send") { rec.sends.push(now()); if (rec.sends.length > 20000) rec.sends.shift(); }
+      return post(data, transfer);
+    };
     w.addEventListener("message", (e) => {
       const d = e.data;
       if (!d || d.type !== "message_batch") return;
@@ -112,12 +119,14 @@ class UpdateTiming:
 
     Attributes
     ----------
-    to_socket_ms : key press → the new bone transforms arrive in the page's websocket
+    to_send_ms : input → the page hands its first message to the websocket worker.
+    to_socket_ms : input → the new bone transforms arrive in the page's websocket
         worker (NaN when the worker could not be probed).
     to_batch_ms : key press → the decoded batch reaches the page's main thread.
     to_frame_ms : key press → the end of the next animation frame after that batch.
     """
 
+    to_send_ms: float
     to_socket_ms: float
     to_batch_ms: float
     to_frame_ms: float
@@ -163,34 +172,51 @@ class PageDriver:
         return [b for b in self.probe()["batches"][n:] if node in b["names"]]
 
     def time_slider_steps(self, text: str, steps: int, key: str = "ArrowRight", node: str = "/skeleton/joints",
-                          pause_ms: float = 120.0) -> list[UpdateTiming]:
+                          pause_ms: float = 50.0, idle_ms: float = 0.0) -> list[UpdateTiming]:
         """Press ``key`` on a slider ``steps`` times and time each update in the page.
 
-        The pause between presses is longer than viser's 50 ms GUI throttle, so every
-        press is sent at once; each press is matched with the first batch updating
-        ``node`` after it.
+        Arrow keys also orbit viser's camera (which makes the page redraw); use
+        `time_slider_clicks` to time changes the way a mouse makes them.
         """
         thumb = self.slider_thumb(text)
         thumb.focus()
-        out = []
-        for _ in range(steps):
-            n_keys = len(self.probe()["keys"])
-            n_batches = len(self.probe()["batches"])
-            thumb.press(key)
-            deadline = time.monotonic() + 10.0
-            while True:
-                self.page.wait_for_timeout(pause_ms)
-                rec = self.probe()
-                hits = [b for b in rec["batches"][n_batches:] if node in b["names"] and b["frame"] is not None]
-                if hits or time.monotonic() > deadline:
-                    break
-            if not hits:
-                raise RuntimeError(f"no update of {node!r} reached the page within 10 s of pressing {key}")
-            t0 = rec["keys"][n_keys]
-            ws = hits[0]["ws"]
-            out.append(UpdateTiming(float("nan") if ws is None else ws - t0, hits[0]["t"] - t0,
-                                    hits[0]["frame"] - t0))
-        return out
+        return [self._timed(lambda: thumb.press(key), node, pause_ms, idle_ms) for _ in range(steps)]
+
+    def time_slider_clicks(self, text: str, fractions, node: str = "/skeleton/joints", pause_ms: float = 50.0,
+                           idle_ms: float = 0.0) -> list[UpdateTiming]:
+        """Click a slider's track at each fraction of its width (0 = left) and time each update."""
+        label = self.page.locator("label", has_text=text).first
+        track = self.page.locator(f'[id="{label.get_attribute("for")}"] .mantine-Slider-track')
+        box = track.bounding_box()
+        y = box["y"] + 0.5 * box["height"]
+        return [self._timed(lambda f=f: self.page.mouse.click(box["x"] + f * box["width"], y), node, pause_ms, idle_ms)
+                for f in fractions]
+
+    def _timed(self, act, node: str, pause_ms: float, idle_ms: float) -> UpdateTiming:
+        """Do ``act`` (one input event) and time the first batch updating ``node`` after it.
+
+        Waits ``idle_ms`` first (viser keeps drawing for 250 ms after an update; a
+        longer wait times a change made on a page at rest); ``pause_ms`` is the
+        polling interval.
+        """
+        self.page.wait_for_timeout(idle_ms)
+        rec = self.probe()
+        n_keys, n_batches = len(rec["keys"]), len(rec["batches"])
+        act()
+        deadline = time.monotonic() + 10.0
+        while True:
+            self.page.wait_for_timeout(pause_ms)
+            rec = self.probe()
+            hits = [b for b in rec["batches"][n_batches:] if node in b["names"] and b["frame"] is not None]
+            if hits or time.monotonic() > deadline:
+                break
+        if not hits:
+            raise RuntimeError(f"no update of {node!r} reached the page within 10 s of the input")
+        t0 = rec["keys"][n_keys]
+        ws = hits[0]["ws"]
+        sends = [t for t in rec["sends"] if t >= t0]
+        return UpdateTiming(sends[0] - t0 if sends else float("nan"), float("nan") if ws is None else ws - t0,
+                            hits[0]["t"] - t0, hits[0]["frame"] - t0)
 
     def canvas_rgb(self) -> np.ndarray:
         """A screenshot of the 3D canvas as an (H, W, 3) uint8 array."""
