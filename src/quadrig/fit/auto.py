@@ -26,7 +26,7 @@ reached through `detect_orientation`, and results are mapped back to the file fr
    outside the mesh gets a new target centred in its limb: the middle of the chord
    from the joint through the limb's axis (leg column, head or tail centreline,
    torso midline), its mirror joint the mirrored target, both with more weight. The
-   fit is repeated (at most 3 rounds) and the one with the fewest joints outside
+   fit is repeated (at most 5 rounds) and the one with the fewest joints outside
    is kept.
 
 The fractions and offsets below were measured (medians) on the artist rigs of
@@ -72,7 +72,7 @@ _PAW_LIFT = 0.045
 _PAW_AXIS = 0.08
 #: Refits that pull joints found outside the mesh back in: at most this many, each
 #: targeting a point centred in the limb (`_centred_inside`) with this weight factor.
-_INSIDE_ROUNDS, _INSIDE_WEIGHT = 3, 3.0
+_INSIDE_ROUNDS, _INSIDE_WEIGHT = 5, 3.0
 #: Extra starting tail curls (radians) tried by `fit_auto`.
 _CURL_STARTS = (-1.5, 1.5)
 _WEIGHTS = {
