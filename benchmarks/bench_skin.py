@@ -191,7 +191,7 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         for m0, k in sizes:
             m = sub(m0, k) if k else m0
-            t_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=1 if m.num_vertices > 100_000 else 3)
+            t_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=2 if m.num_vertices > 100_000 else 3)
             glb = Path(tmp) / f"koala_{m.num_vertices}.glb"
             write_rigged_glb(glb, m, skel, w.to_joints(ji, skel.num_joints))
             doc = blender(["autoweights", glb, "--no-positions", "--repeats", 1 if m.num_vertices > 100_000 else 3],
