@@ -175,3 +175,18 @@ def test_fast_solver_agrees_with_scipy_trf():
     assert fast.total_rss == pytest.approx(ref.total_rss, rel=1e-3)
     with pytest.raises(ValueError, match="method: expected 'lm' or 'trf'"):
         fit_landmarks(SK, targets, method="bfgs")
+
+
+def test_cached_rest_jacobian_matches_finite_differences():
+    """A cold start (the cached rest Jacobian) and a start from the same rest params passed
+    as ``init`` (finite differences) solve to the same parameters."""
+    rng = np.random.default_rng(9)
+    truth = random_params(rng, scale=1.7)
+    targets = placed_targets(truth, SK.names, -0.7, np.array([0.5, 0.0, 2.0]))
+    cold = fit_landmarks(SK, targets)
+    warm = fit_landmarks(SK, targets, init=MODEL.rest_params(cold.params.scale))
+    for n in PARAM_NAMES:
+        assert getattr(cold.params, n) == pytest.approx(getattr(warm.params, n), rel=1e-5, abs=1e-6), n
+    # Only the free parameters are differenced; the rest keep their rest values.
+    sub = fit_landmarks(SK, targets, free=("scale", "pelvis_height", "body_length"))
+    assert sub.params.neck_bend == MODEL.rest_params(sub.params.scale).neck_bend

@@ -567,6 +567,9 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
     prob = _Problem(model, init, free, root_free, idx, Q, np.sqrt(w)[:, None], float(regularization))
     lo, hi = prob.bounds_box()
     x0 = np.clip(prob.x0(yaw0, tr0), lo, hi)
+    # The cached rest Jacobian holds only where the start is the rest pose itself (a
+    # custom skeleton's rest value may lie outside a range, and the start is clipped).
+    at_rest = at_rest and all(0.0 <= u <= 1.0 for u in prob.u0.values())
     if len(x0):
         def fun(x):
             return prob.residuals(x, yaw0, tr0)
