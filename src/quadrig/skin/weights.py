@@ -86,7 +86,7 @@ class SkinWeights:
     blind_components : int
         Components in which no vertex could see a bone; they used nearest bones.
     seconds : float
-        Wall time of the computation.
+        Wall time of the solver's setup plus this solve.
     """
 
     indices: np.ndarray
@@ -571,7 +571,8 @@ class BoneHeatSolver:
         return out
 
     def _finish(self, Wc: np.ndarray, heads, tails, blind: int, t0: float) -> SkinWeights:
-        """Top-4 per input vertex, normalised, with nearest-bone fallback."""
+        """Fade small weights, keep the top 4 per input vertex, normalise; nearest bone
+        for vertices left with nothing."""
         B = len(heads)
         N = self.num_input_vertices
         K = min(MAX_INFLUENCES, B)
