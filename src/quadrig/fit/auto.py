@@ -101,7 +101,6 @@ class AutoTargets:
     samples : (n, 3) float64 surface samples, canonical frame.
     body : dict of the torso measurements: "belly_hind", "back_hind", "z_hind",
         "belly_front", "back_front", "z_front" (canonical heights and z, mesh units).
-    samples : (n, 3) float64 surface samples, canonical frame.
     leg_columns : dict leg ("front_l", …) → (K, 4) float64 rows (height, x, z, radius)
         of the leg's traced cross-sections, from the paw up to the belly.
     """
@@ -431,8 +430,10 @@ def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.nda
 
 def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, name: str, p: np.ndarray):
     """A target for a joint found outside the mesh at ``p`` (canonical): the middle of
-    the inside stretch of the line from p through its limb's axis (a chord across the
-    limb, so the point is centred in it), or None when the line never enters the mesh."""
+    the first inside stretch of the line from p through its limb's axis and as far
+    again beyond (a chord across the limb, so the point is centred in it); for the
+    torso, of the line from p to the midline (halfway between skin and midline).
+    None when the line never enters the mesh."""
     axis, through = _limb_axis_point(est, name, p)
     f = np.linspace(0.0, 2.0 if through else 1.0, 41)
     line = p + f[:, None] * (axis - p)
@@ -443,7 +444,7 @@ def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, name
     k0 = k1 = hit[0]
     while k1 + 1 < len(ok) and ok[k1 + 1]:
         k1 += 1
-    return line[(k0 + k1) // 2] if through else line[min(k1, k0 + max(1, (k1 - k0) // 2))]
+    return line[(k0 + k1) // 2]
 
 
 def _weighted_cost(fit: FitResult, weights: dict) -> float:
