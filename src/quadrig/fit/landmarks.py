@@ -6,11 +6,18 @@ of them, or those named in ``free``) within their bounds, and over a root placem
 facing +Z. Targets and results are in the *file's* frame; an `Orientation` says how
 that frame relates to quadrig's canonical one (+Y up, +Z forward), identity by default.
 
-The optimiser (scipy ``least_squares``, trust-region reflective) works in normalised
+The optimisers (a box Levenberg–Marquardt with Broyden updates by default, scipy
+``least_squares`` trust-region reflective as the reference) work in normalised
 variables whose bounds are a box: each length is ``scale · (lo₁ + u · (hi₁ − lo₁))``
 with ``u ∈ [0, 1]`` and the range ``[lo₁, hi₁]`` of `ParamModel.bounds` at scale 1, each
 angle is ``lo + u · (hi − lo)``, and the scale is ``scale₀ · exp(v)``. A length that is
 not free keeps its ``u``, so it follows the scale.
+
+Speed (the 10 ms goal for a live drag): the placement columns of the Jacobian are
+analytic, the parameter columns are forward differences of the model; a cold start
+(the rest pose) takes its Jacobian from derivatives cached once per `ParamModel`,
+which the model's scale equivariance makes valid at any scale; and evaluations inside
+the box skip the parameter range check.
 """
 
 from __future__ import annotations
