@@ -147,6 +147,7 @@ def test_weights_follow_the_skeleton_and_export_rigged_animated_glb(husky_sessio
     assert V[top, 1] < s.vertices[top, 1] - 0.1
     pb = s.make_clip("trot", 1.5, "straight", 1.0, in_place=True)
     assert pb.wxyz.shape == (pb.num_frames, s.skeleton.num_joints, 4) and pb.clip.loop
+    assert s.clip_is_current()
     glb = tmp_path / "husky.glb"
     glb.write_bytes(s.rigged_glb())
     report = gltf_validator(glb)
@@ -156,6 +157,7 @@ def test_weights_follow_the_skeleton_and_export_rigged_animated_glb(husky_sessio
     g = pygltflib.GLTF2.load(str(glb))
     assert len(g.skins) == 1 and len(g.animations) == 1 and len(g.skins[0].joints) == s.skeleton.num_joints
     s.reset()
+    assert not s.clip_is_current()
 
 
 def test_bad_inputs_raise(husky_session):
@@ -258,6 +260,7 @@ def _wait(cond, timeout=15.0, what="condition"):
 
 def test_page_shows_mesh_and_skeleton_and_h_slider_moves_them(viewer_page):
     app, page = viewer_page
+    page.page.get_by_role("tab", name="Fit").click()
     s = app.session
     rgb0 = page.canvas_rgb()
     bone0, mesh0 = _bone_mask(rgb0), _mesh_mask(rgb0)
@@ -329,6 +332,7 @@ def test_export_downloads_a_valid_glb_and_params(viewer_page, gltf_validator, tm
 
 def test_errors_show_in_the_page_and_the_server_keeps_serving(viewer_page, tmp_path):
     app, page = viewer_page
+    page.page.get_by_role("tab", name="Fit").click()
     bad = tmp_path / "bad.landmarks.json"
     bad.write_text(json.dumps({"landmarks": {"pelvis": [1, 2]}}))
     with page.page.expect_file_chooser() as fc:
@@ -344,6 +348,7 @@ def test_errors_show_in_the_page_and_the_server_keeps_serving(viewer_page, tmp_p
 
 def test_ground_truth_table_in_the_page(viewer_page, models_dir):
     app, page = viewer_page
+    page.page.get_by_role("tab", name="Fit").click()
     with page.page.expect_file_chooser() as fc:
         page.page.get_by_role("button", name="Load landmarks (.json)").click()
     fc.value.set_files(str(models_dir / "quaternius-husky" / "Husky.landmarks.json"))
@@ -395,6 +400,7 @@ def test_landmark_handle_drag_runs_the_landmark_fit(viewer_page):
 
 def test_controls_exist_for_every_parameter(viewer_page):
     app, page = viewer_page
+    page.page.get_by_role("tab", name="Fit").click()
     from quadrig import PARAM_NAMES
 
     for name in PARAM_NAMES:

@@ -258,7 +258,7 @@ class ViewerApp:
 
     def _on_see_through(self, event) -> None:
         opacity = _SEE_THROUGH_OPACITY if self.gui_see_through.value else None
-        for h in (self.mesh, self.skinned, self.heat):
+        for h in (self.mesh, self.skinned):  # the heat map (a GLB node) is always opaque
             if h is not None:
                 h.opacity = opacity
 
@@ -493,7 +493,7 @@ class ViewerApp:
         if self.gui_playback.value == "Pause":
             self._playing = False
             return
-        if self.session.playback is None:
+        if not self.session.clip_is_current():  # none yet, or made before the skeleton changed
             self._on_generate(event)
         self.play()
 

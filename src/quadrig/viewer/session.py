@@ -380,7 +380,15 @@ class ViewerSession:
         P = P @ self.T_mesh_skel[:3, :3].T + self.T_mesh_skel[:3, 3]
         wxyz = _wxyz(R.reshape(-1, 3, 3)).reshape(len(times), -1, 4)
         self.playback = Playback(clip, fps, wxyz.astype(np.float32), P.astype(np.float32))
+        self._clip_state = (self.params, self.T_mesh_skel.copy())
         return self.playback
+
+    def clip_is_current(self) -> bool:
+        """Whether the clip was made for the current parameters and placement."""
+        if self.playback is None:
+            return False
+        params, T = self._clip_state
+        return params == self.params and np.array_equal(T, self.T_mesh_skel)
 
     def placed_clip(self, skeleton: Skeleton) -> Clip:
         """The current clip re-baked for ``skeleton`` (file frame): root motion moved by ``T_mesh_skel``."""
