@@ -19,6 +19,8 @@ horizontal extent of the bind-pose mesh). Blender's weights are used in full (al
 influences, normalised, as its Armature modifier does); unweighted vertices stay at
 rest, as they do in Blender.
 
+Timing is single-threaded on both sides (see the top of the file), best of 3 runs.
+
 Then scaling: the koala (Yahoo Japan, CC BY 3.0) at 3.5k, 14k, 50k and 200k vertices
 (midpoint subdivision), weighted on quadrig's automatically fitted skeleton, with
 Blender's time beside ours where it finishes within the timeout.
@@ -29,16 +31,24 @@ Models: Quaternius (CC0), Fox (mesh CC0 PixelMannen, rig CC BY 4.0 @tomkranis), 
 
 from __future__ import annotations
 
-import argparse
-import json
-import subprocess
-import sys
-import tempfile
-import time
-from pathlib import Path
+import os
 
-import numpy as np
-from scipy.spatial import cKDTree
+# Both sides single-threaded: Blender's bone heat runs on one thread, and on a small
+# busy machine BLAS/OpenMP threads only fight each other. QUADRIG_BENCH_THREADS=N
+# changes it (set before numpy is imported).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, os.environ.get("QUADRIG_BENCH_THREADS", "1"))
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.spatial import cKDTree  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"

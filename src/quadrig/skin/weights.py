@@ -231,7 +231,10 @@ def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray, no
     step = 8192  # rows per block: the temporaries stay in cache on big meshes
     for a in range(0, len(X), step):
         x = X[a:a + step]
-        tb = np.clip((x @ d.T - hd) / dd, 0.0, 1.0)  # (n, B)
+        # Written out rather than x @ d.T: a (n, 3) @ (3, B) product is too small for
+        # BLAS threads, which only cost time on a busy machine.
+        proj = x[:, 0:1] * d[:, 0] + x[:, 1:2] * d[:, 1] + x[:, 2:3] * d[:, 2]
+        tb = np.clip((proj - hd) / dd, 0.0, 1.0)  # (n, B)
         dist2 = np.zeros(tb.shape)
         along = np.zeros(tb.shape) if normals is not None else None
         for k in range(3):
