@@ -24,9 +24,9 @@ SK = reference_skeleton()
 INSIDE = ["quaternius-husky/Husky.glb", "fox/Fox.glb", "quaternius-cow/Cow.glb",
           "koala-yahoojapan-thingiverse/koala_low_resolution.obj", "quaternius-farm-cow/Cow.glb",
           "quaternius-farm-horse/Horse.glb", "quaternius-deer/Deer.glb", "quaternius-horse/Horse.glb",
-          "quaternius-farm-pig/Pig.glb", "shiba-zixisun02/scene.gltf"]
-EVERY = INSIDE + ["quaternius-farm-pug/Pug.glb", "spot-keenan-crane/spot_triangulated.obj",
-                  "cat-billyd-thingiverse/cat-low-resolution.obj"]
+          "quaternius-farm-pig/Pig.glb", "shiba-zixisun02/scene.gltf", "quaternius-farm-llama/Llama.glb",
+          "spot-keenan-crane/spot_triangulated.obj"]
+EVERY = INSIDE + ["quaternius-farm-pug/Pug.glb", "cat-billyd-thingiverse/cat-low-resolution.obj"]
 
 
 @pytest.fixture(scope="module")

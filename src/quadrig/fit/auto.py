@@ -23,11 +23,13 @@ reached through `detect_orientation`, and results are mapped back to the file fr
    Any target that falls outside the mesh slides towards its limb's axis.
 4. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor,
    restarting from both tail-curl directions. A semantic joint that still ends
-   outside the mesh gets a new target centred in its limb: the middle of the chord
-   from the joint through the limb's axis (leg column, head or tail centreline,
-   torso midline), its mirror joint the mirrored target, both with more weight. The
-   fit is repeated (at most 5 rounds) and the one with the fewest joints outside
-   is kept.
+   outside the mesh gets a new target inside, with a weight that triples every
+   round (at most 5 rounds per rule). The first rule centres it in its limb: the
+   middle of the chord from the joint through the limb's axis (leg column, head or
+   tail centreline, torso midline), its mirror joint the mirrored target. If joints
+   remain outside, the second rule, from the fit before the first, targets the
+   centroid of the surface around the joint. Of all these fits the one with the
+   fewest joints outside is kept.
 
 The fractions and offsets below were measured (medians) on the artist rigs of
 ``../shared/models``; `benchmarks/bench_fit.py` reports how well they carry over.
@@ -70,9 +72,10 @@ _PAW_LIFT = 0.045
 #: Height (fraction of the mesh height) at which the leg column's centre gives the
 #: paw joint's forward position.
 _PAW_AXIS = 0.08
-#: Refits that pull joints found outside the mesh back in: at most this many, each
-#: targeting a point centred in the limb (`_centred_inside`) with this weight factor.
-_INSIDE_ROUNDS, _INSIDE_WEIGHT = 5, 3.0
+#: Refits that pull joints found outside the mesh back in: at most this many rounds
+#: per rule, the new targets with this weight factor; the second rule targets the
+#: centroid of the surface within this fraction of the body length.
+_INSIDE_ROUNDS, _INSIDE_WEIGHT, _CENTRE_RADIUS = 5, 3.0, 0.06
 #: Extra starting tail curls (radians) tried by `fit_auto`.
 _CURL_STARTS = (-1.5, 1.5)
 _WEIGHTS = {
@@ -447,6 +450,42 @@ def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, name
     return line[(k0 + k1) // 2]
 
 
+def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, est, orient, kw):
+    """Refit so that fewer joints end outside the mesh; returns (fit, joints outside).
+
+    Each round gives every joint still outside the target ``propose(name, p)`` (p its
+    canonical position; None leaves it) and multiplies its weight by `_INSIDE_WEIGHT`;
+    with ``mirror`` its mirror joint gets the mirrored target, so the fit stays
+    symmetric. Targets accumulate over at most `_INSIDE_ROUNDS` rounds; the fit with
+    the fewest joints outside wins.
+    """
+    best, best_out = fit, outside(fit)
+    trial, out = fit, best_out
+    for _ in range(_INSIDE_ROUNDS):
+        if not out:
+            break
+        t2, w2 = dict(targets), dict(weights)
+        for n in out:
+            q = propose(n, orient.to_canonical(trial.skeleton.position(n)[None])[0])
+            if q is None:
+                continue
+            pairs = [(n, q)]
+            if mirror and n.endswith(("_l", "_r")):
+                pairs.append((n[:-1] + ("r" if n[-1] == "l" else "l"), q * [-1.0, 1.0, 1.0]))
+            for m, qm in pairs:
+                if skeleton.has(m):
+                    t2[m] = orient.to_file(qm)
+                    w2[m] = max(w2.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
+        if all(np.array_equal(t2[k], targets.get(k)) for k in t2) and t2.keys() == targets.keys():
+            break
+        targets, weights = t2, w2
+        trial = fit_landmarks(skeleton, targets, weights, init=trial.params, **kw)
+        out = outside(trial)
+        if len(out) < len(best_out):
+            best, best_out = trial, out
+    return best, best_out
+
+
 def _weighted_cost(fit: FitResult, weights: dict) -> float:
     e = fit.errors
     return float(sum(weights[n] * v * v for n, v in zip(e.names, e.per_joint)))
@@ -490,37 +529,27 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
         other = fit_landmarks(skeleton, targets, weights, init=fit.params.replace(tail_curl=curl), **kw)
         if _weighted_cost(other, weights) < _weighted_cost(fit, weights):
             fit = other
-    # Joints that end outside the mesh get a target centred in their limb (and their
-    # mirror image the mirrored target, so the fit stays symmetric) with more weight;
-    # each round adds the joints still outside; the fit with the fewest outside is kept.
+    # Joints that end outside the mesh get new targets inside (see `_inside_rounds`),
+    # by two rules; the fit with the fewest joints outside is kept (ties: the first).
     names = [n for n in SEMANTIC_JOINTS if skeleton.has(n)]
 
     def outside(f):
         P = np.array([f.skeleton.position(n) for n in names])
         return [n for n, ok in zip(names, mesh.contains(P)) if not ok]
 
-    out = outside(fit)
-    trial = fit
-    for _ in range(_INSIDE_ROUNDS):
-        if not out:
+    best, best_out = fit, outside(fit)
+    tree = cKDTree(est.samples)
+
+    def centroid(n, p):
+        near = tree.query_ball_point(p, _CENTRE_RADIUS * est.body_length)
+        q = est.samples[near].mean(axis=0) if len(near) >= 8 else None
+        return q if q is not None and mesh.contains(orient.to_file(q)[None])[0] else None
+
+    for propose, mirror in ((lambda n, p: _centred_inside(mesh, orient, est, n, p), True), (centroid, False)):
+        if not best_out:
             break
-        t2, w2 = dict(targets), dict(weights)
-        for n in outside(trial):
-            q = _centred_inside(mesh, orient, est, n, orient.to_canonical(trial.skeleton.position(n)[None])[0])
-            if q is None:
-                continue
-            pairs = [(n, q)]
-            if n.endswith(("_l", "_r")):
-                pairs.append((n[:-1] + ("r" if n[-1] == "l" else "l"), q * [-1.0, 1.0, 1.0]))
-            for m, qm in pairs:
-                if skeleton.has(m):
-                    t2[m] = orient.to_file(qm)
-                    w2[m] = max(est.weights.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
-        if t2.keys() == targets.keys() and all(np.array_equal(t2[k], targets[k]) for k in targets):
-            break
-        targets, weights = t2, w2
-        trial = fit_landmarks(skeleton, targets, weights, init=trial.params, **kw)
-        out2 = outside(trial)
-        if len(out2) < len(out):
-            fit, out = trial, out2
+        f, out = _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, est, orient, kw)
+        if len(out) < len(best_out):
+            best, best_out = f, out
+    fit = best
     return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
