@@ -76,6 +76,8 @@ _PAW_AXIS = 0.08
 #: per rule, the new targets with this weight factor; the second rule targets the
 #: centroid of the surface within this fraction of the body length.
 _INSIDE_ROUNDS, _INSIDE_WEIGHT, _CENTRE_RADIUS = 5, 3.0, 0.06
+#: Points tested along each chord of the first rule.
+_CHORD_SAMPLES = 21
 #: Extra starting tail curls (radians) tried by `fit_auto`.
 _CURL_STARTS = (-1.5, 1.5)
 _WEIGHTS = {
@@ -431,30 +433,41 @@ def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.nda
     return np.array([0.0, p[1], p[2]]), False
 
 
-def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, name: str, p: np.ndarray):
-    """A target for a joint found outside the mesh at ``p`` (canonical): the middle of
-    the first inside stretch of the line from p through its limb's axis and as far
-    again beyond (a chord across the limb, so the point is centred in it); for the
-    torso, of the line from p to the midline (halfway between skin and midline).
-    None when the line never enters the mesh."""
-    axis, through = _limb_axis_point(est, name, p)
-    f = np.linspace(0.0, 2.0 if through else 1.0, 41)
-    line = p + f[:, None] * (axis - p)
-    ok = mesh.contains(orientation.to_file(line))
-    hit = np.flatnonzero(ok)
-    if not len(hit):
-        return None
-    k0 = k1 = hit[0]
-    while k1 + 1 < len(ok) and ok[k1 + 1]:
-        k1 += 1
-    return line[(k0 + k1) // 2]
+def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, joints: dict) -> dict:
+    """Targets for joints found outside the mesh, ``joints`` name → canonical position p.
+
+    For each: the middle of the first inside stretch of the line from p through its
+    limb's axis and as far again beyond (a chord across the limb, so the point is
+    centred in it); for the torso, of the line from p to the midline (halfway
+    between skin and midline). Joints whose line never enters the mesh are left out.
+    One containment query for all of them (the winding number costs points × faces).
+    """
+    names, lines = list(joints), []
+    f = np.linspace(0.0, 1.0, _CHORD_SAMPLES)
+    for n in names:
+        axis, through = _limb_axis_point(est, n, joints[n])
+        p = joints[n]
+        lines.append(p + (2.0 if through else 1.0) * f[:, None] * (axis - p))
+    if not names:
+        return {}
+    ok = mesh.contains(orientation.to_file(np.concatenate(lines))).reshape(len(names), -1)
+    out = {}
+    for n, line, row in zip(names, lines, ok):
+        hit = np.flatnonzero(row)
+        if len(hit):
+            k0 = k1 = hit[0]
+            while k1 + 1 < len(row) and row[k1 + 1]:
+                k1 += 1
+            out[n] = line[(k0 + k1) // 2]
+    return out
 
 
 def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, est, orient, kw):
     """Refit so that fewer joints end outside the mesh; returns (fit, joints outside).
 
-    Each round gives every joint still outside the target ``propose(name, p)`` (p its
-    canonical position; None leaves it) and multiplies its weight by `_INSIDE_WEIGHT`;
+    Each round gives every joint still outside the target ``propose({name: p})[name]``
+    (p its canonical position; a missing name leaves it) and multiplies its weight by
+    `_INSIDE_WEIGHT`;
     with ``mirror`` its mirror joint gets the mirrored target, so the fit stays
     symmetric. Targets accumulate over at most `_INSIDE_ROUNDS` rounds; the fit with
     the fewest joints outside wins.
@@ -465,10 +478,8 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
         if not out:
             break
         t2, w2 = dict(targets), dict(weights)
-        for n in out:
-            q = propose(n, orient.to_canonical(trial.skeleton.position(n)[None])[0])
-            if q is None:
-                continue
+        P = orient.to_canonical(np.array([trial.skeleton.position(n) for n in out]))
+        for n, q in propose(dict(zip(out, P))).items():
             pairs = [(n, q)]
             if mirror and n.endswith(("_l", "_r")):
                 pairs.append((n[:-1] + ("r" if n[-1] == "l" else "l"), q * [-1.0, 1.0, 1.0]))
@@ -540,12 +551,17 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     best, best_out = fit, outside(fit)
     tree = cKDTree(est.samples)
 
-    def centroid(n, p):
-        near = tree.query_ball_point(p, _CENTRE_RADIUS * est.body_length)
-        q = est.samples[near].mean(axis=0) if len(near) >= 8 else None
-        return q if q is not None and mesh.contains(orient.to_file(q)[None])[0] else None
+    def centroid(joints):
+        # The centroid of the surface around each joint, when it is inside.
+        q = {}
+        for n, p in joints.items():
+            near = tree.query_ball_point(p, _CENTRE_RADIUS * est.body_length)
+            if len(near) >= 8:
+                q[n] = est.samples[near].mean(axis=0)
+        ok = mesh.contains(orient.to_file(np.array(list(q.values())))) if q else []
+        return {n: v for (n, v), inside in zip(q.items(), ok) if inside}
 
-    for propose, mirror in ((lambda n, p: _centred_inside(mesh, orient, est, n, p), True), (centroid, False)):
+    for propose, mirror in ((lambda joints: _centred_inside(mesh, orient, est, joints), True), (centroid, False)):
         if not best_out:
             break
         f, out = _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, est, orient, kw)
