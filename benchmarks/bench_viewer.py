@@ -91,17 +91,23 @@ def bench_stream(seconds: float, width: int, height: int) -> dict:
             (function f() { n++; if (performance.now() - t < %d) requestAnimationFrame(f); else r(n); })(); })"""
                               % int(seconds * 1000))
         t1 = pg.evaluate("performance.timeOrigin + performance.now()")
+        readout = pg.locator("p", has_text="updates/s").first.inner_text()
         pg.get_by_role("button", name="Pause").click()
         pg.wait_for_timeout(3000)  # let the page's main thread drain what its worker received
-        batches = [b for b in page.probe()["batches"][n0:] if "/skinned" in b["names"]]
-    hits = [b for b in batches if t0 <= b["t"] <= t1]
-    ws = [b for b in batches if b["ws"] is not None and t0 <= b["ws"] <= t1]
+        batches = page.probe()["batches"][n0:]
+    # One pose update is one "/skeleton/joints" message plus the skinned mesh's bone
+    # messages; viser may split an update over two websocket messages, or drop an
+    # older pose when a newer one is queued, so count the joints messages.
+    def count(sel):
+        return sum(b["names"].count("/skeleton/joints") for b in sel if "/skinned" in b["names"])
+
+    main_sel = [b for b in batches if t0 <= b["t"] <= t1]
+    ws_sel = [b for b in batches if b["ws"] is not None and t0 <= b["ws"] <= t1]
     span = (t1 - t0) / 1e3
-    times = np.array([b["t"] for b in hits])
+    times = np.array([b["ws"] for b in ws_sel if "/skeleton/joints" in b["names"]])
     gaps = np.diff(times) if len(times) > 1 else np.array([np.nan])
-    return {"updates": len(hits), "seconds": span, "updates_per_s": len(hits) / span,
-            "socket_updates_per_s": len(ws) / span,
-            "frames_per_s": frames0 / span, "gap_median_ms": float(np.median(gaps)),
+    return {"seconds": span, "updates_per_s": count(main_sel) / span, "socket_updates_per_s": count(ws_sel) / span,
+            "readout": readout, "frames_per_s": frames0 / span, "gap_median_ms": float(np.median(gaps)),
             "gap_p90_ms": float(np.percentile(gaps, 90))}
 
 
@@ -138,12 +144,13 @@ def main(argv=None) -> int:
         a = bench_stream(args.seconds, args.width, args.height)
         ok = lambda v: "PASS" if v >= 60 else "FAIL"  # noqa: E731
         print(f"animation streaming (koala, 49,999 vertices, skinned, {a['seconds']:.1f} s window):")
-        print(f"  bone updates arriving in the page's websocket worker: {a['socket_updates_per_s']:.1f}/s "
-              f"[target ≥ 60: {ok(a['socket_updates_per_s'])}]")
-        print(f"  bone updates delivered to the page's main thread:     {a['updates_per_s']:.1f}/s "
-              f"[target ≥ 60: {ok(a['updates_per_s'])}] (gap median {a['gap_median_ms']:.1f} ms, "
+        print(f"  pose updates arriving in the page's websocket worker: {a['socket_updates_per_s']:.1f}/s "
+              f"[target ≥ 60: {ok(a['socket_updates_per_s'])}] (arrival gaps: median {a['gap_median_ms']:.1f} ms, "
               f"p90 {a['gap_p90_ms']:.1f} ms)")
+        print(f"  pose updates delivered to the page's main thread:     {a['updates_per_s']:.1f}/s "
+              f"[target ≥ 60: {ok(a['updates_per_s'])}]")
         print(f"  frames drawn by the page (software WebGL):             {a['frames_per_s']:.1f}/s")
+        print(f"  the viewer's own readout while streaming:              {a['readout']}")
     elif not args.no_stream:
         print(f"animation streaming: skipped, {KOALA} not found")
     print(f"total {time.perf_counter() - t:.0f} s")

@@ -234,7 +234,10 @@ def _mesh_mask(rgb: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def viewer_page(tmp_path_factory):
-    pytest.importorskip("playwright.sync_api")
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        _missing("the playwright package (pip install \"quadrig[viewer]\")")
     from quadrig.viewer.browser import chromium_path, open_page
 
     if chromium_path() is None:
