@@ -70,7 +70,7 @@ class ViewerApp:
     mesh_path : str or Path or None; None opens the bundled husky example.
     host : str, interface to listen on (127.0.0.1 by default: this machine only).
     port : int, HTTP and websocket port; 0 picks a free one (see `port`).
-    verbose : bool, let viser print its banner.
+    verbose : bool, viser's connection messages (its start banner prints regardless).
     auto_fit : bool, fit the skeleton automatically at start (`quadrig.fit.fit_auto`);
         when False, or when the fit fails, the skeleton is only sized to the mesh.
     """
