@@ -190,3 +190,23 @@ def test_cached_rest_jacobian_matches_finite_differences():
     # Only the free parameters are differenced; the rest keep their rest values.
     sub = fit_landmarks(SK, targets, free=("scale", "pelvis_height", "body_length"))
     assert sub.params.neck_bend == MODEL.rest_params(sub.params.scale).neck_bend
+
+
+def test_staged_jacobian_equals_plain_differences():
+    """The Jacobian that skips model stages is the plain forward-difference one."""
+    from quadrig.fit import landmarks as lm
+
+    rng = np.random.default_rng(3)
+    init = random_params(rng, scale=1.3)
+    idx = np.array([SK.index(n) for n in SK.names])
+    Q = MODEL.world_positions(random_params(rng, scale=1.3))
+    prob = lm._Problem(MODEL, init, tuple(PARAM_NAMES), lm.ROOT_DOFS, idx, Q, np.ones((len(idx), 1)), 0.01)
+    lo, hi = prob.bounds_box()
+    x = prob.x0(0.3, np.array([0.1, 0.0, -0.2]))
+
+    def fun(v):
+        return prob.residuals(v, 0.3, np.zeros(3))
+
+    f = fun(x)
+    J, _ = prob.jacobian(x, f, 0.3, np.zeros(3), hi)
+    np.testing.assert_allclose(J, lm._forward_differences(fun, x, f, hi), rtol=1e-6, atol=1e-6)
