@@ -40,7 +40,7 @@ def rigged_models() -> list[Path]:
     """GLB files in ../shared/models that carry an artist rig and landmarks."""
     if not MODELS.is_dir():
         return []
-    return sorted(p.with_suffix(".glb") for p in MODELS.glob("*/*.landmarks.json"))
+    return sorted(p.with_name(p.name.replace(".landmarks.json", ".glb")) for p in MODELS.glob("*/*.landmarks.json"))
 
 
 @pytest.fixture(scope="session")
