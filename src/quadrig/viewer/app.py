@@ -138,6 +138,26 @@ class ViewerApp:
 
         return wrapper
 
+    def _guard_async(self, fn):
+        """`_guard` for quick callbacks, run on viser's event loop instead of its thread pool.
+
+        Skipping the thread hop takes milliseconds off a slider update. The
+        callback must be short; it gives up (with a message) rather than wait
+        for a long computation holding the lock, so the event loop never stalls.
+        """
+        guarded = self._guard(fn)
+
+        async def wrapper(event):
+            if not self._lock.acquire(timeout=0.05):
+                self._report_error("busy: another computation is running; try again when it is done")
+                return None
+            try:
+                return guarded(event)
+            finally:
+                self._lock.release()
+
+        return wrapper
+
     def _report_error(self, text: str) -> None:
         self.errors.append(text)
         self.gui_error.content = f"**Error:** {text}"
@@ -294,7 +314,7 @@ class ViewerApp:
                 unit = {"°": "degrees", "u": "mesh units"}.get(spec.unit, "times the reference size")
                 h = gui.add_slider(spec.label, min=spec.lo, max=spec.hi, step=spec.step, initial_value=spec.value,
                                    hint=f"{name}, in {unit}")
-                h.on_update(self._guard(functools.partial(self._on_slider, name)))
+                h.on_update(self._guard_async(functools.partial(self._on_slider, name)))
                 self.sliders[name] = h
             self.gui_reset = gui.add_button("Reset parameters")
             self.gui_reset.on_click(self._guard(self._on_reset))
