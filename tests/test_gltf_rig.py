@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from quadrig.cli.rig_cmd import rig_mesh
+from quadrig.pipeline import rig_mesh
 from quadrig.io.gltf import GlbBuilder, write_rigged_glb, write_skeleton_glb
 from quadrig.io.gltf_read import read_rig
 from quadrig.io.mesh import load_mesh

@@ -20,13 +20,113 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ClipSummary", "animate_glb", "process_mesh", "DEFAULT_GAITS"]
+from .skeleton import ControlParams, Skeleton, apply_params, reference_skeleton
+from .skin import BoneHeatSolver, SkinWeights
+
+__all__ = ["ClipSummary", "RigResult", "animate_glb", "place_params", "process_mesh", "rig_mesh", "DEFAULT_GAITS"]
 
 DEFAULT_GAITS = ("walk", "trot", "gallop")
 # A Froude number in the middle of each gait's natural range (Alexander & Jayes 1983's
 # dynamic similarity; the ranges are the gait specs' own).
 _FROUDE = {"walk": 0.15, "amble": 0.45, "trot": 0.8, "pace": 0.8, "canter": 1.5,
            "transverse_gallop": 3.0, "rotary_gallop": 3.5, "bound": 2.5, "pronk": 0.9}
+
+
+@dataclass(frozen=True)
+class RigResult:
+    """What `rig_mesh` made.
+
+    Attributes
+    ----------
+    skeleton : Skeleton in the file frame (bind pose), the joints written to the GLB.
+    weights : SkinWeights indexed by the skeleton's joints.
+    mode : str, "auto", "landmarks", "params" or "keep-skeleton".
+    fit : FitResult of the automatic or landmark fit (None for "params" and "keep-skeleton").
+    params : ControlParams of our skeleton (None for "keep-skeleton").
+    fit_seconds, weight_seconds : float, wall times of the two stages.
+    """
+
+    skeleton: Skeleton
+    weights: SkinWeights
+    mode: str
+    fit_seconds: float
+    weight_seconds: float
+    fit: object = None
+    params: ControlParams | None = None
+
+
+def place_params(mesh, params_path, up, forward) -> tuple[Skeleton, ControlParams]:
+    """Our skeleton reshaped by a params file and placed on ``mesh`` (centred, on its floor)."""
+    from .fit.landmarks import place_skeleton
+    from .fit.orient import detect_orientation
+    from .skeleton.params_io import load_params
+
+    rest = reference_skeleton()
+    params = load_params(params_path, rest)
+    sk = apply_params(rest, params)  # canonical: stands on y = 0, faces +Z
+    orient = detect_orientation(mesh, up, forward)
+    P = sk.world_positions()
+    centre = 0.5 * (P.min(axis=0) + P.max(axis=0))
+    # Canonical mesh frame: bounding box centred on x = z = 0, floor y = 0.
+    T_canon = np.eye(4)
+    T_canon[:3, 3] = [-centre[0], 0.0, -centre[2]]
+    T_file_canon = np.eye(4)
+    T_file_canon[:3, :3] = orient.R_file_canon
+    T_file_canon[:3, 3] = orient.t_file_canon
+    return place_skeleton(sk, T_file_canon @ T_canon), params
+
+
+def rig_mesh(mesh, mode: str = "auto", landmarks=None, params=None, up=None, forward=None, progress=None) -> RigResult:
+    """Fit (or read) a skeleton for ``mesh`` and compute its skin weights.
+
+    Parameters
+    ----------
+    mesh : `quadrig.io.mesh.Mesh` (``load_mesh``).
+    mode : "auto", "landmarks" (needs ``landmarks``, a JSON path), "params" (needs
+        ``params``, a params JSON path) or "keep-skeleton" (the mesh's own glTF skin).
+    up, forward : optional axis overrides for orientation detection.
+    progress : passed to `BoneHeatSolver`.
+    """
+    t0 = time.perf_counter()
+    if mode == "keep-skeleton":
+        from .io.gltf_read import read_rig, skeleton_from_rig
+
+        if not mesh.path:
+            raise ValueError("mesh: --keep-skeleton needs a mesh loaded from a skinned glTF file")
+        rig = read_rig(mesh.path, mesh, clips=False)
+        fit = params = None
+        skeleton, order = skeleton_from_rig(rig)
+        where = np.empty_like(order)
+        where[order] = np.arange(len(order))
+        bones = rig.bones()  # the deforming joints, along the artist's bone axes
+        joint_index, heads, tails = where[bones.joint_index], bones.heads, bones.tails
+    else:
+        if mode == "landmarks":
+            from .fit.landmarks import fit_landmarks, load_landmarks
+            from .fit.orient import detect_orientation
+
+            if landmarks is None:
+                raise ValueError("landmarks: mode 'landmarks' needs a landmarks JSON path, got None")
+            targets = load_landmarks(landmarks)
+            fit = fit_landmarks(reference_skeleton(), targets, orientation=detect_orientation(mesh, up, forward))
+            skeleton, params = fit.skeleton, fit.params
+        elif mode == "params":
+            if params is None:
+                raise ValueError("params: mode 'params' needs a params JSON path, got None")
+            fit = None
+            skeleton, params = place_params(mesh, params, up, forward)
+        elif mode == "auto":
+            from .fit.auto import fit_auto
+
+            fit = fit_auto(mesh, up=up, forward=forward)
+            skeleton, params = fit.skeleton, fit.params
+        else:
+            raise ValueError(f"mode: expected 'auto', 'landmarks', 'params' or 'keep-skeleton', got {mode!r}")
+        joint_index, heads, tails = skeleton.bone_segments()
+    t1 = time.perf_counter()
+    w = BoneHeatSolver(mesh.vertices, mesh.faces, progress=progress).solve(heads, tails)
+    w = w.to_joints(joint_index, skeleton.num_joints)
+    return RigResult(skeleton, w, mode, t1 - t0, time.perf_counter() - t1, fit, params)
 
 
 @dataclass(frozen=True)
@@ -127,14 +227,9 @@ def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0,
     (mean/max target error in mesh units) and "clips" (per-gait summaries), ready
     for JSON.
     """
-    from .fit.auto import fit_auto
-    from .fit.landmarks import fit_landmarks, load_landmarks
-    from .fit.orient import detect_orientation
     from .io.gltf import write_rigged_glb, write_skeleton_glb
     from .io.mesh import load_mesh
-    from .skeleton import reference_skeleton
     from .skeleton.params_io import save_params
-    from .skin import BoneHeatSolver
 
     src = Path(input_path)
     out = Path(out_dir)
@@ -145,30 +240,20 @@ def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0,
     mesh = load_mesh(src, up=up, forward=forward)
     seconds["load"] = time.perf_counter() - t
 
+    rig = rig_mesh(mesh, "auto" if landmarks is None else "landmarks", landmarks=landmarks, up=up, forward=forward)
+    fit = rig.fit
+    seconds["fit"], seconds["skin"] = rig.fit_seconds, rig.weight_seconds
     t = time.perf_counter()
-    if landmarks is not None:
-        fit = fit_landmarks(reference_skeleton(), load_landmarks(landmarks),
-                            orientation=detect_orientation(mesh, up, forward))
-    else:
-        fit = fit_auto(mesh, up=up, forward=forward)
-    seconds["fit"] = time.perf_counter() - t
-    outputs = {"params": str(out / f"{stem}.params.json"), "skeleton": str(out / f"{stem}.skeleton.glb")}
+    outputs = {"params": str(out / f"{stem}.params.json"), "skeleton": str(out / f"{stem}.skeleton.glb"),
+               "rigged": str(out / f"{stem}.rigged.glb")}
     save_params(outputs["params"], fit.params)
     write_skeleton_glb(outputs["skeleton"], fit.skeleton, inputs=[src])
+    write_rigged_glb(outputs["rigged"], mesh, rig.skeleton, rig.weights, inputs=[src])
     if report:
         from .fit.report import write_report
 
         written = write_report(out, mesh, fit, name=stem)
         outputs["fit_table"], outputs["fit_views"] = str(written["table"]), str(written["image"])
-
-    t = time.perf_counter()
-    skel = fit.skeleton
-    joint_index, heads, tails = skel.bone_segments()
-    weights = BoneHeatSolver(mesh.vertices, mesh.faces).solve(heads, tails).to_joints(joint_index, skel.num_joints)
-    seconds["skin"] = time.perf_counter() - t
-    t = time.perf_counter()
-    outputs["rigged"] = str(out / f"{stem}.rigged.glb")
-    write_rigged_glb(outputs["rigged"], mesh, skel, weights, inputs=[src])
     seconds["export"] = time.perf_counter() - t
 
     clips: list[ClipSummary] = []

@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from ..skin.weights import MAX_INFLUENCES, SkinWeights
 
-__all__ = ["ArtistRig", "RigClip", "read_rig"]
+__all__ = ["ArtistRig", "RigClip", "read_rig", "skeleton_from_rig"]
 
 _NP_COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -395,3 +395,38 @@ def _mesh_weights(doc: _Doc, mesh_nodes, world, J: int, targets: np.ndarray):
     W = W / s[:, None]
     I = np.where(W > 0, I, I[:, :1])
     return SkinWeights(I, W, J), unmatched
+
+
+def skeleton_from_rig(rig) -> tuple["Skeleton", np.ndarray]:
+    """A `Skeleton` (parents first) with the bind pose of an `ArtistRig`.
+
+    Scale in the bind transforms is dropped (joint positions and orientations are
+    kept). Returns the skeleton and ``order``: skeleton joint k is rig joint ``order[k]``.
+    """
+    from ..skeleton import Skeleton
+
+    J = rig.num_joints
+    depth = np.zeros(J, dtype=np.int64)
+    for j in range(J):
+        a = rig.parents[j]
+        while a >= 0:
+            depth[j] += 1
+            a = rig.parents[a]
+    order = np.argsort(depth, kind="stable")
+    where = np.empty(J, dtype=np.int64)
+    where[order] = np.arange(J)
+    U, _, Vt = np.linalg.svd(rig.T_bind[:, :3, :3])
+    R = U @ Vt
+    R[np.linalg.det(R) < 0] *= -1  # mirrored bind matrices: keep a proper rotation
+    P = rig.T_bind[:, :3, 3]
+    parents, t, q = [], np.zeros((J, 3)), np.zeros((J, 4))
+    for k, j in enumerate(order):
+        p = rig.parents[j]
+        if p < 0:
+            parents.append(-1)
+            t[k], Rl = P[j], R[j]
+        else:
+            parents.append(int(where[p]))
+            t[k], Rl = R[p].T @ (P[j] - P[p]), R[p].T @ R[j]
+        q[k] = Rotation.from_matrix(Rl).as_quat()
+    return Skeleton(tuple(rig.names[j] for j in order), tuple(parents), t, q), order
