@@ -397,11 +397,11 @@ def _mesh_weights(doc: _Doc, mesh_nodes, world, J: int, targets: np.ndarray):
     return SkinWeights(I, W, J), unmatched
 
 
-def skeleton_from_rig(rig) -> tuple["Skeleton", np.ndarray]:
+def skeleton_from_rig(rig) -> tuple:
     """A `Skeleton` (parents first) with the bind pose of an `ArtistRig`.
 
     Scale in the bind transforms is dropped (joint positions and orientations are
-    kept). Returns the skeleton and ``order``: skeleton joint k is rig joint ``order[k]``.
+    kept). Returns the `quadrig.Skeleton` and ``order``: skeleton joint k is rig joint ``order[k]``.
     """
     from ..skeleton import Skeleton
 
