@@ -148,6 +148,8 @@ class ViewerApp:
         guarded = self._guard(fn)
 
         async def wrapper(event):
+            if event.client is None:  # our own assignment (`_sync_sliders`): nothing to do
+                return None
             if not self._lock.acquire(timeout=0.05):
                 self._report_error("busy: another computation is running; try again when it is done")
                 return None
