@@ -33,7 +33,7 @@ import numpy as np
 from quadrig.fit.auto import fit_auto
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
-from quadrig.io.mesh import load_mesh
+from quadrig.io.mesh import load_mesh, mesh_from_arrays
 from quadrig.skeleton import PARAMS_PAPER, SEMANTIC_JOINTS, param_model, reference_skeleton
 
 MODELS = Path(__file__).resolve().parents[2] / "shared" / "models"
@@ -155,6 +155,13 @@ def main(argv=None) -> int:
         fit_auto(mesh, sk)
         print(f"automatic fit on koala.obj ({len(mesh.vertices)} vertices): {time.perf_counter() - t0:.3f} s "
               f"(CPU {time.process_time() - c0:.3f} s; goal ≤ 1 s, loading excluded)")
+        # The same mesh with a hole: not watertight, so inside tests use the winding number.
+        w = mesh.welded()
+        holed = mesh_from_arrays(w.vertices, w.faces[10:])
+        t0, c0 = time.perf_counter(), time.process_time()
+        fit_auto(holed, sk)
+        print(f"automatic fit on koala.obj with 10 triangles removed (open mesh): {time.perf_counter() - t0:.3f} s "
+              f"(CPU {time.process_time() - c0:.3f} s; goal ≤ 1 s)")
 
     print("\n5. per joint, mean over the models that map it (error / body length, %)")
     print(f"{'joint':<14} {'models':>6} {'target':>7} {'auto':>6} {'floor':>6}   where the error comes from")

@@ -78,6 +78,26 @@ def test_winding_number_box_with_and_without_a_hole():
     np.testing.assert_array_equal(closed.contains(q), [True, True, False, False])
 
 
+def test_contains_on_a_large_open_mesh_agrees_with_the_exact_winding_number(models_dir, monkeypatch):
+    """The clustered far field that `contains` uses on big open meshes classifies points
+    (random in the box, and near the skin) as the exact winding number does.
+    Koala by Yahoo Japan (CC BY 3.0)."""
+    import quadrig.io.mesh as mesh_module
+
+    m = load_mesh(models_dir / "koala-yahoojapan-thingiverse" / "koala_low_resolution.obj")
+    w = m.welded()
+    holed = mesh_from_arrays(w.vertices, w.faces[5:])
+    assert not holed.trimesh().is_watertight
+    rng = np.random.default_rng(2)
+    lo, hi = holed.bounds
+    near = w.vertices[rng.integers(0, len(w.vertices), 150)] + rng.normal(0.0, 0.01, (150, 3)) * (hi - lo)
+    q = np.vstack([lo + rng.random((150, 3)) * (hi - lo), near])
+    exact = winding_number(w.vertices, w.faces[5:], q)
+    clear = np.abs(exact - 0.5) > 0.05  # points right on the skin may go either way
+    monkeypatch.setattr(mesh_module, "_EXACT_WINDING_WORK", 0)
+    np.testing.assert_array_equal(holed.contains(q)[clear], (exact > 0.5)[clear])
+
+
 def test_parse_axis():
     np.testing.assert_array_equal(parse_axis("-X"), [-1, 0, 0])
     np.testing.assert_array_equal(parse_axis("y"), [0, 1, 0])

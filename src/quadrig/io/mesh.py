@@ -148,9 +148,17 @@ class Mesh:
         generalized winding number (> 0.5), which tolerates holes and several parts.
         """
         t = self.trimesh()
+        Q = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         if t.is_watertight:
-            return np.asarray(t.contains(np.asarray(points, dtype=np.float64).reshape(-1, 3)), dtype=bool)
-        return self.winding_number(points) > 0.5
+            return np.asarray(t.contains(Q), dtype=bool)
+        w = self.welded()
+        if len(Q) * len(w.faces) <= _EXACT_WINDING_WORK:
+            return winding_number(w.vertices, w.faces, Q) > 0.5
+        tree = self._cache.get("winding_clusters")
+        if tree is None:
+            tree = _WindingClusters(w.vertices, w.faces)
+            self._cache["winding_clusters"] = tree
+        return tree.winding_number(Q) > 0.5
 
     def trimesh(self):
         """The welded copy as a ``trimesh.Trimesh`` (cached; do not modify it)."""
@@ -186,6 +194,58 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, points) -> np.ndarra
         den = la * lb * lc + (a * b).sum(axis=-1) * lc + (b * c).sum(axis=-1) * la + (c * a).sum(axis=-1) * lb
         out[s:s + step] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
     return out
+
+
+#: Point × triangle pairs up to which `Mesh.contains` sums every triangle exactly;
+#: beyond, far clusters of triangles are summed through their dipole term.
+_EXACT_WINDING_WORK = 1_000_000
+
+
+class _WindingClusters:
+    """Generalized winding number with a two-level far field (Barnes–Hut style).
+
+    The triangles are grouped by a voxel grid into clusters of about 64. A query
+    point farther than ``3 ×`` a cluster's radius from its centroid takes the
+    cluster's dipole term, ``Σ aₜ · (c − q) / (4π |c − q|³)`` with ``aₜ`` the summed
+    area-weighted normals (relative error about (r/d)² ≤ 1/9 of that cluster's small
+    share); nearer clusters are summed triangle by triangle with the exact formula.
+    Good for the inside test (threshold 0.5); `winding_number` stays exact.
+    """
+
+    _PER_CLUSTER, _FAR = 64, 3.0
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        T = vertices[faces]
+        cen = T.mean(axis=1)
+        lo, hi = cen.min(axis=0), cen.max(axis=0)
+        g = max(1, int(round((len(faces) / self._PER_CLUSTER) ** (1.0 / 3.0))))
+        cell = np.minimum(((cen - lo) / np.maximum(hi - lo, 1e-300) * g).astype(np.int64), g - 1)
+        key = (cell[:, 0] * g + cell[:, 1]) * g + cell[:, 2]
+        order = np.argsort(key, kind="stable")
+        _, start = np.unique(key[order], return_index=True)
+        self.vertices, self.faces = vertices, faces
+        self.groups = np.split(order, start[1:])
+        an = 0.5 * np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])  # area-weighted normals
+        area = np.linalg.norm(an, axis=1)
+        self.dipole = np.array([an[i].sum(axis=0) for i in self.groups])
+        self.centre = np.array([(cen[i] * area[i, None]).sum(axis=0) / max(area[i].sum(), 1e-300)
+                                if area[i].sum() > 0 else cen[i].mean(axis=0) for i in self.groups])
+        self.radius = np.array([np.linalg.norm(T[i].reshape(-1, 3) - c, axis=1).max()
+                                for i, c in zip(self.groups, self.centre)])
+
+    def winding_number(self, Q: np.ndarray) -> np.ndarray:
+        out = np.empty(len(Q))
+        for n, q in enumerate(Q):
+            r = self.centre - q
+            d = np.linalg.norm(r, axis=1)
+            far = d > self._FAR * self.radius
+            w = float((self.dipole[far] * r[far]).sum(axis=1) @ (1.0 / d[far] ** 3)) / (4.0 * np.pi)
+            near = np.flatnonzero(~far)
+            if len(near):
+                idx = np.concatenate([self.groups[k] for k in near])
+                w += float(winding_number(self.vertices, self.faces[idx], q)[0])
+            out[n] = w
+        return out
 
 
 def _check_arrays(vertices: np.ndarray, faces: np.ndarray, label: str) -> None:
