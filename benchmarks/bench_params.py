@@ -43,8 +43,16 @@ def main() -> None:
     for _ in range(n):
         vals = {k: float(rng.uniform(*b[k])) for k in PARAM_NAMES[1:]}
         allrand.append(ControlParams(scale=1.0, **vals))
+    # What an optimiser evaluates: every parameter moved a little around a non-rest pose.
+    base = rest.replace(pelvis_height=0.58, neck_bend=0.25, ankle_angle=1.15, tail_curl=0.6, body_length=0.47)
+    fitlike = []
+    for _ in range(n):
+        vals = {k: min(max(getattr(base, k) + float(rng.normal(0, 0.02)) * (b[k][1] - b[k][0]), b[k][0]), b[k][1])
+                for k in PARAM_NAMES[1:]}
+        fitlike.append(ControlParams(scale=1.0, **vals))
     rows = [
         ("world_positions, slider drag (h)", rate(model.world_positions, drag)),
+        ("world_positions, optimiser-like", rate(model.world_positions, fitlike)),
         ("world_positions, all params random", rate(model.world_positions, allrand)),
         ("apply_params → Skeleton, all random", rate(lambda p: apply_params(sk, p), allrand)),
         ("baseline: apply + naive FK", rate(lambda p: Skeleton(sk.names, sk.parents, *(lambda s: (s.translations, s.rotations))(apply_params(sk, p))).world_positions(), allrand[:1000])),

@@ -212,7 +212,13 @@ class ParamModel:
                 j = sk.parents[j]
             return n
 
-        self._edit_parent = [nearest_edit(sk.parents[int(j)]) for j in edit_idx]
+        edit_parent = [nearest_edit(sk.parents[int(j)]) for j in edit_idx]
+        level = [0] * n
+        for k in range(n):  # parents come first, so their level is known
+            level[k] = 0 if edit_parent[k] == n else level[edit_parent[k]] + 1
+        self._edit_levels = [(np.array([k for k in range(n) if level[k] == L]),
+                              np.array([edit_parent[k] for k in range(n) if level[k] == L]))
+                             for L in range(max(level, default=-1) + 1)]
         pos_group = np.array([nearest_edit(sk.parents[i]) if sk.parents[i] >= 0 else n for i in range(J)])
         rot_group = np.array([nearest_edit(i) for i in range(J)])
         self._pos_joints = np.flatnonzero(pos_group < n)
@@ -390,10 +396,11 @@ class ParamModel:
         A = np.empty((n + 1, 3, 3))
         t = np.empty((n + 1, 3))
         A[n], t[n] = self._I3, 0.0  # slot n: no edited ancestor
-        for k in range(n):
-            q = self._edit_parent[k]
-            A[k] = A[q] @ W[k]
-            t[k] = A[q] @ off[k] + t[q]
+        # Compose level by level (all edits with the same number of edited ancestors at once).
+        for k, q in self._edit_levels:
+            Aq = A[q]
+            A[k] = Aq @ W[k]
+            t[k] = np.einsum("kab,kb->ka", Aq, off[k]) + t[q]
         g = self._pos_group
         P[self._pos_joints] = np.einsum("jab,jb->ja", A[g], P[self._pos_joints]) + t[g]
         if Rw is not None:
