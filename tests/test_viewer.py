@@ -401,6 +401,25 @@ def test_landmark_handle_drag_runs_the_landmark_fit(viewer_page):
     app._on_auto_fit(None)
 
 
+def test_scale_typed_in_the_page_rescales_lengths_and_slider_ranges(viewer_page):
+    app, page = viewer_page
+    page.page.get_by_role("tab", name="Fit").click()
+    s = app.session
+    s0, h0, lo0 = s.params.scale, s.params.pelvis_height, app.sliders["pelvis_height"].min
+    n_err = len(app.errors)
+    box = page.slider_input("scale")
+    box.fill(f"{s0 * 1.25:.6f}")
+    box.press("Enter")
+    _wait(lambda: s.params.scale != s0, what="the scale to change")
+    k = s.params.scale / s0
+    assert k == pytest.approx(1.25, rel=1e-4)
+    assert s.params.pelvis_height == pytest.approx(h0 * k)
+    _wait(lambda: app.sliders["pelvis_height"].min == pytest.approx(lo0 * k), what="the h slider range to follow")
+    assert len(app.errors) == n_err
+    page.page.get_by_role("button", name="Reset parameters").click()
+    _wait(lambda: s.params == s.base, what="reset")
+
+
 def test_controls_exist_for_every_parameter(viewer_page):
     app, page = viewer_page
     page.page.get_by_role("tab", name="Fit").click()
