@@ -188,12 +188,18 @@ def winding_number(vertices: np.ndarray, faces: np.ndarray, points) -> np.ndarra
     step = max(1, 2_000_000 // max(len(T), 1))
     for s in range(0, len(Q), step):
         q = Q[s:s + step, None, None, :]
-        a, b, c = (T[None, :, k, :] - q[:, :, 0, :] for k in range(3))
-        la, lb, lc = (np.sqrt((x * x).sum(axis=-1)) for x in (a, b, c))
-        det = (a * np.cross(b, c)).sum(axis=-1)
-        den = la * lb * lc + (a * b).sum(axis=-1) * lc + (b * c).sum(axis=-1) * la + (c * a).sum(axis=-1) * lb
-        out[s:s + step] = np.arctan2(det, den).sum(axis=1) / (2.0 * np.pi)
+        half = _half_solid_angles(*(T[None, :, k, :] - q[:, :, 0, :] for k in range(3)))
+        out[s:s + step] = half.sum(axis=1) / (2.0 * np.pi)
     return out
+
+
+def _half_solid_angles(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Half the signed solid angle of triangles (a, b, c), corners relative to the query
+    point along the last axis (Van Oosterom & Strackee 1983)."""
+    la, lb, lc = (np.sqrt((x * x).sum(axis=-1)) for x in (a, b, c))
+    det = (a * np.cross(b, c)).sum(axis=-1)
+    den = la * lb * lc + (a * b).sum(axis=-1) * lc + (b * c).sum(axis=-1) * la + (c * a).sum(axis=-1) * lb
+    return np.arctan2(det, den)
 
 
 #: Point × triangle pairs up to which `Mesh.contains` sums every triangle exactly;
@@ -204,7 +210,8 @@ _EXACT_WINDING_WORK = 1_000_000
 class _WindingClusters:
     """Generalized winding number with a two-level far field (Barnes–Hut style).
 
-    The triangles are grouped by a voxel grid into clusters of about 64. A query
+    The triangles are grouped by a voxel grid of ``(F / 8)^(1/3)`` cells a side (a
+    surface fills few of them: clusters of a few dozen triangles). A query
     point farther than ``3 ×`` a cluster's radius from its centroid takes the
     cluster's dipole term, ``Σ aₜ · (c − q) / (4π |c − q|³)`` with ``aₜ`` the summed
     area-weighted normals (relative error about (r/d)² ≤ 1/9 of that cluster's small
@@ -212,7 +219,7 @@ class _WindingClusters:
     Good for the inside test (threshold 0.5); `winding_number` stays exact.
     """
 
-    _PER_CLUSTER, _FAR = 64, 3.0
+    _PER_CLUSTER, _FAR = 8, 3.0
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
         T = vertices[faces]
@@ -222,29 +229,41 @@ class _WindingClusters:
         cell = np.minimum(((cen - lo) / np.maximum(hi - lo, 1e-300) * g).astype(np.int64), g - 1)
         key = (cell[:, 0] * g + cell[:, 1]) * g + cell[:, 2]
         order = np.argsort(key, kind="stable")
-        _, start = np.unique(key[order], return_index=True)
-        self.vertices, self.faces = vertices, faces
-        self.groups = np.split(order, start[1:])
-        an = 0.5 * np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])  # area-weighted normals
+        _, start, count = np.unique(key[order], return_index=True, return_counts=True)
+        self.T = T[order]  # triangles, cluster by cluster
+        self.start, self.count = start, count
+        an = 0.5 * np.cross(self.T[:, 1] - self.T[:, 0], self.T[:, 2] - self.T[:, 0])  # area-weighted normals
         area = np.linalg.norm(an, axis=1)
-        self.dipole = np.array([an[i].sum(axis=0) for i in self.groups])
-        self.centre = np.array([(cen[i] * area[i, None]).sum(axis=0) / max(area[i].sum(), 1e-300)
-                                if area[i].sum() > 0 else cen[i].mean(axis=0) for i in self.groups])
-        self.radius = np.array([np.linalg.norm(T[i].reshape(-1, 3) - c, axis=1).max()
-                                for i, c in zip(self.groups, self.centre)])
+        c = cen[order]
+        self.dipole = np.add.reduceat(an, start, axis=0)
+        wsum = np.add.reduceat(area, start)
+        mean = np.add.reduceat(c, start, axis=0) / count[:, None]
+        self.centre = np.where(wsum[:, None] > 0, np.add.reduceat(c * area[:, None], start, axis=0)
+                               / np.maximum(wsum, 1e-300)[:, None], mean)
+        far = np.linalg.norm(self.T - np.repeat(self.centre, count, axis=0)[:, None, :], axis=2).max(axis=1)
+        self.radius = np.maximum.reduceat(far, start)
 
     def winding_number(self, Q: np.ndarray) -> np.ndarray:
-        out = np.empty(len(Q))
-        for n, q in enumerate(Q):
-            r = self.centre - q
-            d = np.linalg.norm(r, axis=1)
+        out = np.zeros(len(Q))
+        step = max(1, 4_000_000 // (3 * len(self.centre)))
+        for s in range(0, len(Q), step):
+            q = Q[s:s + step]
+            R = self.centre[None] - q[:, None]  # (n, K, 3)
+            d = np.linalg.norm(R, axis=2)
             far = d > self._FAR * self.radius
-            w = float((self.dipole[far] * r[far]).sum(axis=1) @ (1.0 / d[far] ** 3)) / (4.0 * np.pi)
-            near = np.flatnonzero(~far)
-            if len(near):
-                idx = np.concatenate([self.groups[k] for k in near])
-                w += float(winding_number(self.vertices, self.faces[idx], q)[0])
-            out[n] = w
+            term = (R * self.dipole[None]).sum(axis=2) / np.where(far, d, 1.0) ** 3
+            out[s:s + step] = np.where(far, term, 0.0).sum(axis=1) / (4.0 * np.pi)
+            # Near clusters, triangle by triangle: every (point, triangle) pair at once.
+            pn, pk = np.nonzero(~far)
+            reps = self.count[pk]
+            pt = np.repeat(pn, reps)
+            tri = np.repeat(self.start[pk] - np.concatenate([[0], np.cumsum(reps)[:-1]]), reps) + np.arange(reps.sum())
+            chunk = 2_000_000
+            for c0 in range(0, len(pt), chunk):
+                qq = q[pt[c0:c0 + chunk]]
+                TT = self.T[tri[c0:c0 + chunk]]
+                half = _half_solid_angles(*(TT[:, k] - qq for k in range(3)))
+                out[s:s + step] += np.bincount(pt[c0:c0 + chunk], half, minlength=len(q)) / (2 * np.pi)
         return out
 
 
