@@ -130,6 +130,58 @@ def test_large_systems_use_cholmod_and_agree_with_superlu(monkeypatch):
     np.testing.assert_allclose(a, b, atol=1e-9)
 
 
+def test_cotan_laplacian_matches_robust_laplacian_and_stays_psd():
+    import robust_laplacian
+
+    import quadrig.skin.weights as W
+
+    # On a Delaunay mesh (an icosphere) the cotangent Laplacian is the intrinsic one.
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    V, F = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    L, area = W._cotan_laplacian(V, F)
+    R, _ = robust_laplacian.mesh_laplacian(V, F)
+    np.testing.assert_allclose(L.toarray(), R.toarray(), atol=1e-9)
+    np.testing.assert_allclose(area.sum(), sphere.area, rtol=1e-9)
+    # Non-manifold fins, a duplicated face and a zero-area face: finite, symmetric,
+    # rows sum to 0, no negative eigenvalue.
+    V = np.array([[0, 0, 0], [0, 0, 1], [1, 0, 0.5], [-1, 0, 0.5], [0, 1, 0.5], [0.5, 0, 0.25]], float)
+    F = np.array([[0, 1, 2], [0, 1, 3], [0, 1, 4], [0, 1, 4], [0, 5, 2]])
+    L, area = W._cotan_laplacian(V, F)
+    D = L.toarray()
+    assert np.isfinite(D).all() and (area > 0).all()
+    np.testing.assert_allclose(D, D.T)
+    np.testing.assert_allclose(D.sum(axis=1), 0.0, atol=1e-9)
+    assert np.linalg.eigvalsh(D).min() > -1e-9 * np.abs(D).max()
+
+
+def test_intrinsic_laplacian_option_agrees():
+    V, F, heads, tails = _capsule()
+    a = skin_weights(V, F, heads, tails).dense()
+    b = skin_weights(V, F, heads, tails, laplacian="intrinsic").dense()
+    np.testing.assert_allclose(a, b, atol=1e-3)
+    with pytest.raises(ValueError, match="laplacian: expected 'cotan' or 'intrinsic', got 'fem'"):
+        skin_weights(V, F, heads, tails, laplacian="fem")
+
+
+def test_embree_and_trimesh_rays_agree(monkeypatch):
+    import builtins
+
+    V, F, heads, tails = _capsule()
+    SV, SF, _, _ = _capsule(radius=0.36)  # a shell: rays from it cross the body's back faces
+    V2, F2 = np.concatenate([V, SV]), np.concatenate([F, SF + len(V)])
+    a = skin_weights(V2, F2, heads, tails)
+    real_import = builtins.__import__
+
+    def no_embreex(name, *args, **kwargs):
+        if name.startswith("embreex"):
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_embreex)
+    b = skin_weights(V2, F2, heads, tails)
+    np.testing.assert_allclose(a.dense(), b.dense(), atol=1e-9)
+
+
 def test_scale_invariance():
     V, F, heads, tails = _capsule()
     a = skin_weights(V, F, heads, tails).dense()

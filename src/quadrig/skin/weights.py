@@ -4,10 +4,14 @@ For every bone i the weights w_i solve the heat equilibrium
 
     (L + M H) w_i = M H p_i
 
-on the welded mesh, where L is the (positive semi-definite) Laplacian of
-robust-laplacian's intrinsic tufted cover (it tolerates non-manifold edges,
-degenerate and duplicated faces), M the mixed Voronoi vertex area of the mesh's
-triangles and H_jj = c k_j / d_j².
+on the welded mesh, where L is the cotangent Laplacian (positive semi-definite for
+any triangle soup: non-manifold edges, duplicated faces and islands only add
+terms; degenerate triangles are mollified as in robust-laplacian, Sharp & Crane
+2020), M the mixed Voronoi vertex area of the mesh's triangles and
+H_jj = c k_j / d_j². ``laplacian="intrinsic"`` uses robust-laplacian's intrinsic
+Delaunay Laplacian of the tufted cover instead (non-negative edge weights, so a
+discrete maximum principle, at about 20× the setup cost; on artist meshes both
+give the same deformation error within a few per cent).
 d_j is the distance from vertex j to its nearest bone, made normal-aware as in
 Blender (divided by ½(cos θ + 1.001), θ between the vertex normal and the direction
 from the bone), k_j the number of bones tied at that distance, and p_i(j) = 1 / k_j
@@ -221,31 +225,39 @@ def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray, no
     With ``normals`` (N, 3 unit vertex normals), the distance is divided by
     ½(cos θ + 1.001), θ between the normal and the direction bone → vertex, so a bone
     behind the surface (one the vertex faces away from) counts as farther.
+
+    The squared distance is expanded, |x − h − t d|² = |x − h|² − 2t (x − h)·d + t²|d|²,
+    so the only products of points and bones are two (N, 3) × (3, 2B) matrix
+    products; coordinates are centred first, so the expansion loses no accuracy
+    that matters (relative 1e-12 of the mesh size).
     """
+    centre = X.mean(axis=0) if len(X) else np.zeros(3)
+    X = X - centre
+    h = heads - centre
     d = tails - heads  # (B, 3)
+    B = len(h)
     dd = np.einsum("bi,bi->b", d, d)
     dd = np.where(dd > 0, dd, 1.0)
-    hd = np.einsum("bi,bi->b", heads, d)
-    dist = np.empty((len(X), len(heads)))
+    hd = np.einsum("bi,bi->b", h, d)
+    hh = np.einsum("bi,bi->b", h, h)
+    bones = np.concatenate([d, h]).T  # (3, 2B)
+    dist = np.empty((len(X), B))
     t = np.empty_like(dist)
-    step = 8192  # rows per block: the temporaries stay in cache on big meshes
+    step = 512  # rows per block: the (step, B) temporaries stay in cache
     for a in range(0, len(X), step):
         x = X[a:a + step]
-        # Written out rather than x @ d.T: a (n, 3) @ (3, B) product is too small for
-        # BLAS threads, which only cost time on a busy machine.
-        proj = x[:, 0:1] * d[:, 0] + x[:, 1:2] * d[:, 1] + x[:, 2:3] * d[:, 2]
-        tb = np.clip((proj - hd) / dd, 0.0, 1.0)  # (n, B)
-        dist2 = np.zeros(tb.shape)
-        along = np.zeros(tb.shape) if normals is not None else None
-        for k in range(3):
-            diff = x[:, k:k + 1] - (heads[:, k] + tb * d[:, k])
-            dist2 += diff * diff
-            if along is not None:
-                along += diff * normals[a:a + step, k:k + 1]
-        db = np.sqrt(dist2)
-        if along is not None:
+        xb = x @ bones  # (n, 2B): x·d, x·h
+        along_d = xb[:, :B] - hd  # (x − h)·d
+        tb = np.clip(along_d / dd, 0.0, 1.0)
+        dist2 = np.einsum("ij,ij->i", x, x)[:, None] - 2 * xb[:, B:] + hh  # |x − h|²
+        dist2 += tb * (tb * dd - 2 * along_d)
+        db = np.sqrt(np.maximum(dist2, 0.0, out=dist2), out=dist2)
+        if normals is not None:
+            nx = normals[a:a + step]
+            nb = nx @ bones  # n·d, n·h
+            along = np.einsum("ij,ij->i", nx, x)[:, None] - nb[:, B:] - tb * nb[:, :B]  # n·(x − h − t d)
             cos = np.where(db > 0, along / np.where(db > 0, db, 1.0), 1.0)
-            db /= 0.5 * (cos + 1.001)
+            db /= 0.5 * (np.clip(cos, -1.0, 1.0) + 1.001)
         dist[a:a + step] = db
         t[a:a + step] = tb
     return dist, t
@@ -267,26 +279,64 @@ def _weld(V: np.ndarray, F: np.ndarray, tol: float):
     return V[order[new]], WF[ok], index
 
 
-def _mixed_areas(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """Mixed Voronoi area of each vertex (Meyer et al. 2002, "Discrete
-    differential-geometry operators"), (n,) float64, mesh units squared.
+def _cotan_laplacian(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
+    """Cotangent Laplacian and mixed Voronoi vertex areas of a triangle soup.
 
-    A non-obtuse triangle gives each corner its Voronoi region, ⅛ Σ |e|² cot; an
-    obtuse one gives half its area to the obtuse corner and a quarter to the others.
+    The Laplacian is the sum of each triangle's own P1 stiffness matrix, so it is
+    symmetric positive semi-definite for any set of triangles: non-manifold edges
+    (shared by three or more faces), duplicated faces and islands only add terms.
+    Degenerate triangles are handled by intrinsic mollification (Sharp & Crane 2020,
+    as in robust-laplacian): every edge length grows by the one ε that makes each
+    triangle satisfy the triangle inequality with a margin of ``mollify`` times the
+    mean edge length, so no cotangent is infinite.
+
+    The areas are those of Meyer et al. 2002 ("Discrete differential-geometry
+    operators"): a non-obtuse triangle gives each corner its Voronoi region,
+    ⅛ Σ |e|² cot; an obtuse one gives half its area to the obtuse corner and a
+    quarter to the others.
+
+    Parameters
+    ----------
+    V : (n, 3) float64, vertex positions, mesh units.
+    F : (m, 3) int64, triangles into V.
+    mollify : float, the margin of the triangle inequality, in mean edge lengths.
+
+    Returns
+    -------
+    L : (n, n) scipy.sparse CSC float64, L_ij = -½ Σ cot of the angles facing edge
+        ij, L_ii = -Σ_j L_ij (unitless).
+    area : (n,) float64, mixed Voronoi area of each vertex, mesh units squared.
     """
-    P = [V[F[:, k]] for k in range(3)]
-    area = 0.5 * np.linalg.norm(np.cross(P[1] - P[0], P[2] - P[0]), axis=1)
-    cot = []
-    for k in range(3):
-        a, b = P[(k + 1) % 3] - P[k], P[(k + 2) % 3] - P[k]
-        cot.append(np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(np.cross(a, b), axis=1), 1e-300))
-    obtuse = (cot[0] < 0) | (cot[1] < 0) | (cot[2] < 0)
-    out = np.zeros(len(V))
-    for k in range(3):
-        i, j = (k + 1) % 3, (k + 2) % 3
-        voronoi = (np.sum((P[i] - P[k]) ** 2, axis=1) * cot[j] + np.sum((P[j] - P[k]) ** 2, axis=1) * cot[i]) / 8
-        np.add.at(out, F[:, k], np.where(obtuse, np.where(cot[k] < 0, area / 2, area / 4), voronoi))
-    return out
+    n = len(V)
+    # Corner k faces edge k, which joins corners k+1 and k+2.
+    a, b = F[:, [1, 2, 0]], F[:, [2, 0, 1]]
+    e = V[b] - V[a]  # (m, 3, 3)
+    l2 = np.einsum("mkc,mkc->mk", e, e)
+    length = np.sqrt(l2)
+    if len(F):
+        margin = mollify * float(length.mean())
+        slack = length.sum(axis=1, keepdims=True) - 2 * length  # l_j + l_k - l_i
+        grow = max(0.0, float((margin - slack).max()))
+        if grow > 0:
+            length += grow
+            l2 = length * length
+    s = 0.5 * length.sum(axis=1)
+    heron = s * (s - length[:, 0]) * (s - length[:, 1]) * (s - length[:, 2])
+    tri_area = np.sqrt(np.maximum(heron, 0.0))
+    # cot of the angle at corner k = (l_{k+1}² + l_{k+2}² - l_k²) / (4 area)
+    cot = (l2.sum(axis=1, keepdims=True) - 2 * l2) / (4 * np.maximum(tri_area, 1e-300))[:, None]
+    w = 0.5 * cot
+    rows = np.concatenate([a.ravel(), b.ravel(), a.ravel(), b.ravel()])
+    cols = np.concatenate([b.ravel(), a.ravel(), a.ravel(), b.ravel()])
+    data = np.concatenate([-w.ravel(), -w.ravel(), w.ravel(), w.ravel()])
+    L = sp.csc_matrix((data, (rows, cols)), shape=(n, n))
+    L.sum_duplicates()  # canonical: one sorted entry per (row, column)
+    c = l2 * cot
+    voronoi = (c.sum(axis=1, keepdims=True) - c) / 8
+    obtuse = (cot < 0).any(axis=1)
+    corner = np.where(obtuse[:, None], np.where(cot < 0, 0.5, 0.25) * tri_area[:, None], voronoi)
+    area = np.bincount(F.ravel(), weights=corner.ravel(), minlength=n)
+    return L, area
 
 
 def _solve_spd(A, rhs: np.ndarray, bar=None) -> np.ndarray:
@@ -352,6 +402,62 @@ class _Progress:
             self.bar.close()
 
 
+class _Occluder:
+    """First ray hits against a set of triangles: embree (embreex) directly when it is
+    installed, trimesh's ray queries otherwise.
+
+    Parameters
+    ----------
+    V : (n, 3) float64 vertices; F : (m, 3) int64 triangles; normals : (m, 3) unit
+    face normals; span : float, the mesh's diagonal (embree works in float32, so the
+    triangles are moved to the origin and scaled to unit size first).
+    """
+
+    def __init__(self, V: np.ndarray, F: np.ndarray, normals: np.ndarray, span: float) -> None:
+        self.normals = normals
+        self.origin = V.min(axis=0)
+        self.scale = 1.0 / span
+        try:
+            from embreex import mesh_construction, rtcore_scene
+        except ImportError:
+            import trimesh
+
+            self.scene = None
+            self.ray = trimesh.Trimesh(V, F, process=False, validate=False).ray
+            return
+        self.scene = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(self.scene, ((V - self.origin) * self.scale).astype(np.float32),
+                                       F.astype(np.int32))
+
+    def first_hits(self, origins: np.ndarray, dirs: np.ndarray, limit: np.ndarray):
+        """The first triangle each ray meets within ``limit``.
+
+        Parameters
+        ----------
+        origins, dirs : (k, 3) float64, ray starts and unit directions.
+        limit : (k,) float64, how far each ray goes, mesh units.
+
+        Returns
+        -------
+        rays : (h,) int, the rays that hit; front : (h,) bool, whether the hit triangle
+        faces the ray (its normal against the direction); dist : (h,) float64, the
+        distance to the hit, mesh units.
+        """
+        if self.scene is not None:
+            r = self.scene.run(((origins - self.origin) * self.scale).astype(np.float32), dirs.astype(np.float32),
+                               dists=(limit * self.scale).astype(np.float32), output=1)
+            rays = np.flatnonzero(r["primID"] >= 0)
+            tri = r["primID"][rays]
+            dist = r["tfar"][rays].astype(np.float64) / self.scale
+        else:
+            tri, rays, loc = self.ray.intersects_id(origins, dirs, multiple_hits=False, return_locations=True)
+            dist = np.einsum("ij,ij->i", loc - origins[rays], dirs[rays])
+            inside = dist < limit[rays]
+            tri, rays, dist = tri[inside], rays[inside], dist[inside]
+        front = np.einsum("ij,ij->i", self.normals[tri], dirs[rays]) < -1e-5
+        return rays, front, dist
+
+
 class BoneHeatSolver:
     """Precomputes everything that depends on the mesh only; `solve` takes the bones.
 
@@ -362,6 +468,8 @@ class BoneHeatSolver:
         degenerate or unwelded faces are all accepted.
     progress : bool or None, show a tqdm bar on stderr (None: only for ≥ 100k
         vertices on an interactive terminal).
+    laplacian : {"cotan", "intrinsic"}, the mesh's cotangent Laplacian (default) or
+        robust-laplacian's intrinsic Delaunay one (see the module docstring).
 
     Examples
     --------
@@ -369,9 +477,7 @@ class BoneHeatSolver:
     >>> w = solver.solve(heads, tails)     # SkinWeights over the B bones
     """
 
-    def __init__(self, vertices, faces, progress=None) -> None:
-        import robust_laplacian
-
+    def __init__(self, vertices, faces, progress=None, laplacian: str = "cotan") -> None:
         t0 = time.perf_counter()
         V = _check_points("vertices", vertices, 3)
         try:
@@ -388,6 +494,8 @@ class BoneHeatSolver:
             raise ValueError("vertices: expected at least one vertex, got 0")
         if F.size and (F.min() < 0 or F.max() >= len(V)):
             raise ValueError(f"faces: expected indices in [0, {len(V) - 1}], got [{F.min()}, {F.max()}]")
+        if laplacian not in ("cotan", "intrinsic"):
+            raise ValueError(f"laplacian: expected 'cotan' or 'intrinsic', got {laplacian!r}")
         self._progress_opt = progress
         bar = _Progress(progress, len(V), 3)
         self.vertices = V
@@ -408,19 +516,24 @@ class BoneHeatSolver:
 
         n = len(self.V)
         if n:
-            L, M = robust_laplacian.mesh_laplacian(np.ascontiguousarray(self.V), np.ascontiguousarray(self.F))
-            self.L = L.tocsc()
-            # Heat sources are weighted by the mixed Voronoi areas of the mesh's own
-            # triangles (Meyer et al. 2002); robust-laplacian's lumped masses belong to
-            # its intrinsic triangulation and spread sliver triangles' area differently.
-            self.mass = _mixed_areas(self.V, self.F)
-            adj = sp.coo_matrix((np.ones(3 * len(self.F)),
-                                 (self.F.ravel(), np.roll(self.F, 1, axis=1).ravel())), shape=(n, n))
-            self.num_components, self.component = csgraph.connected_components(adj, directed=False)
+            self.L, self.mass = _cotan_laplacian(self.V, self.F)
+            if laplacian == "intrinsic":
+                import robust_laplacian
+
+                L, _ = robust_laplacian.mesh_laplacian(np.ascontiguousarray(self.V), np.ascontiguousarray(self.F))
+                self.L = L.tocsc()
+                self.L.sum_duplicates()
+            # The Laplacian's pattern is the edge graph (a cotangent may be exactly 0).
+            graph = sp.csr_matrix((np.ones(len(self.L.indices)), self.L.indices, self.L.indptr), shape=(n, n))
+            self.num_components, self.component = csgraph.connected_components(graph, directed=False)
         else:
             self.L, self.mass = sp.csc_matrix((0, 0)), np.zeros(0)
             self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
+        # Where the diagonal sits in L.data: the solve adds the heat sources there.
+        self._diag = np.flatnonzero(self.L.indices == np.repeat(np.arange(n), np.diff(self.L.indptr)))
         bar.step("laplacian")
+        fn = np.cross(self.V[self.F[:, 1]] - self.V[self.F[:, 0]], self.V[self.F[:, 2]] - self.V[self.F[:, 0]])
+        self._face_normals = fn / np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
         self.normals = self._vertex_normals() if n else np.zeros((0, 3))
         self._intersectors = self._build_intersectors()
         bar.step("ray scenes")
@@ -428,29 +541,27 @@ class BoneHeatSolver:
         self.setup_seconds = time.perf_counter() - t0
 
     def _build_intersectors(self) -> dict:
-        """One ray intersector (and its unit face normals) per component big enough to
-        occlude itself."""
-        import trimesh
-
+        """One ray occluder per component big enough to occlude itself."""
         out = {}
         if not len(self.F):
             return out
         face_comp = self.component[self.F[:, 0]]
         counts = np.bincount(face_comp, minlength=self.num_components)
-        for c in np.flatnonzero(counts >= _MIN_FACES_FOR_OCCLUSION):
-            F = self.F[face_comp == c]
-            tri = trimesh.Trimesh(self.V, F, process=False, validate=False)
-            n = np.cross(self.V[F[:, 1]] - self.V[F[:, 0]], self.V[F[:, 2]] - self.V[F[:, 0]])
-            out[int(c)] = (tri.ray, n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300))
+        big = np.flatnonzero(counts >= _MIN_FACES_FOR_OCCLUSION)
+        if not len(big):
+            return out
+        n = self._face_normals
+        for c in big:
+            faces = np.flatnonzero(face_comp == c) if len(big) > 1 or counts[c] < len(self.F) else None
+            out[int(c)] = _Occluder(self.V, self.F if faces is None else self.F[faces],
+                                    n if faces is None else n[faces], self.span)
         return out
 
     def _vertex_normals(self) -> np.ndarray:
         """(n, 3) unit vertex normals: the sum of the unit normals of the faces around."""
-        n = np.cross(self.V[self.F[:, 1]] - self.V[self.F[:, 0]], self.V[self.F[:, 2]] - self.V[self.F[:, 0]])
-        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-        acc = np.zeros_like(self.V)
-        for k in range(3):
-            np.add.at(acc, self.F[:, k], n)
+        corners = self.F.ravel()
+        acc = np.stack([np.bincount(corners, weights=np.repeat(self._face_normals[:, c], 3), minlength=len(self.V))
+                        for c in range(3)], axis=1)
         return acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-300)
 
     # -- visibility --------------------------------------------------------------------
@@ -465,7 +576,6 @@ class BoneHeatSolver:
         vis = np.ones(len(verts), dtype=bool)
         if entry is None or len(verts) == 0:
             return vis
-        ray, face_normals = entry
         d = targets - self.V[verts]
         dist = np.linalg.norm(d, axis=1)
         ok = np.flatnonzero(dist > 1e-9 * self.span)
@@ -475,25 +585,20 @@ class BoneHeatSolver:
         dirs = d[ok] / dist[ok, None]
         origins = self.V[verts[ok]] + eps * dirs  # step off the surface the ray starts on
         left = dist[ok] - 2 * eps  # distance still to travel
-        live = np.arange(len(ok))
+        live = np.flatnonzero(left > 0)
         # First hits only; a ray whose first hit is a back face goes on from just past
-        # it (rare, so this costs far less than asking embree for every hit).
+        # it (rare, so this costs far less than asking for every hit).
         for _ in range(8):
             if not len(live):
                 break
-            tri, ray_i, loc = ray.intersects_id(origins[live], dirs[live], multiple_hits=False, return_locations=True)
-            if not len(ray_i):
-                break
+            ray_i, front, hit = entry.first_hits(origins[live], dirs[live], left[live])
             r = live[ray_i]
-            hit = np.einsum("ij,ij->i", loc - origins[r], dirs[r])
-            inside = hit < left[r]
-            front = np.einsum("ij,ij->i", face_normals[tri], dirs[r]) < -1e-5
-            vis[ok[r[inside & front]]] = False
-            again = r[inside & ~front]
-            step = hit[inside & ~front] + eps
+            vis[ok[r[front]]] = False
+            again = r[~front]
+            step = hit[~front] + eps
             origins[again] += step[:, None] * dirs[again]
             left[again] -= step
-            live = again
+            live = again[left[again] > 0]
         return vis
 
     def _heat_sources(self, dist: np.ndarray, tpar: np.ndarray, heads, tails):
@@ -566,7 +671,9 @@ class BoneHeatSolver:
             h = np.where(src, _HEAT_C * k * self.mass / d2, 0.0)
             # Vertices of zero lumped area would leave rows empty; give them a tiny source.
             h = np.where(src & (h <= 0), 1e-12 * h.max(initial=1.0), h)
-            Wc = _solve_spd(self.L + sp.diags(h), share * h[:, None], bar)
+            A = self.L.copy()
+            A.data[self._diag] += h
+            Wc = _solve_spd(A, share * h[:, None], bar)
             bar.step("solve")
         out = self._finish(Wc, heads, tails, blind, t0)
         bar.step("finish")
@@ -584,11 +691,13 @@ class BoneHeatSolver:
         has = self.index >= 0
         fallback = ~has
         if len(Wc):
-            Wc = np.where(np.isfinite(Wc), np.clip(Wc, 0.0, None), 0.0)
-            ramp = (Wc - _FADE_END) / (_FADE_START - _FADE_END) * _FADE_START
-            Wc = np.where(Wc < _FADE_END, 0.0, np.where(Wc < _FADE_START, ramp, Wc))
+            # Clipping and fading are monotonic, so they commute with taking the K
+            # largest: only the (n, K) kept weights go through them (a NaN sorts last).
             top = np.argpartition(-Wc, K - 1, axis=1)[:, :K] if K < B else np.tile(np.arange(B), (len(Wc), 1))
             tw = np.take_along_axis(Wc, top, axis=1)
+            tw = np.where(np.isfinite(tw), np.clip(tw, 0.0, None), 0.0)
+            ramp = (tw - _FADE_END) / (_FADE_START - _FADE_END) * _FADE_START
+            tw = np.where(tw < _FADE_END, 0.0, np.where(tw < _FADE_START, ramp, tw))
             order = np.argsort(-tw, axis=1, kind="stable")
             top = np.take_along_axis(top, order, axis=1)
             tw = np.take_along_axis(tw, order, axis=1)
@@ -611,7 +720,7 @@ class BoneHeatSolver:
                            float(time.perf_counter() - t0 + self.setup_seconds))
 
 
-def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None) -> SkinWeights:
+def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None, laplacian: str = "cotan") -> SkinWeights:
     """Automatic bone-heat skin weights for any bones on any triangle mesh.
 
     One-shot wrapper of `BoneHeatSolver` (use the class to weight one mesh for
@@ -623,10 +732,11 @@ def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None) -> Skin
     faces : (F, 3) int array. Non-manifold meshes, islands and unwelded seams are fine.
     bone_heads, bone_tails : (B, 3) float arrays, bone segments in the same frame.
     progress : bool or None, tqdm bar on stderr (None: only for long interactive runs).
+    laplacian : {"cotan", "intrinsic"}, see `BoneHeatSolver`.
 
     Returns
     -------
     SkinWeights with (V, 4) ``indices`` into the B bones and (V, 4) ``weights``
     (rows sum to 1, largest first); ``.dense()`` gives the (V, B) matrix.
     """
-    return BoneHeatSolver(vertices, faces, progress=progress).solve(bone_heads, bone_tails)
+    return BoneHeatSolver(vertices, faces, progress=progress, laplacian=laplacian).solve(bone_heads, bone_tails)
