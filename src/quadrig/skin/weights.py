@@ -40,6 +40,7 @@ LU) and all bones are solved together.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from dataclasses import dataclass
@@ -402,6 +403,14 @@ class _Progress:
             self.bar.close()
 
 
+@functools.lru_cache(maxsize=1)
+def _embree_device():
+    """One embree device for every scene (making one costs as much as a small scene)."""
+    from embreex import rtcore
+
+    return rtcore.EmbreeDevice()
+
+
 class _Occluder:
     """First ray hits against a set of triangles: embree (embreex) directly when it is
     installed, trimesh's ray queries otherwise.
@@ -425,7 +434,7 @@ class _Occluder:
             self.scene = None
             self.ray = trimesh.Trimesh(V, F, process=False, validate=False).ray
             return
-        self.scene = rtcore_scene.EmbreeScene()
+        self.scene = rtcore_scene.EmbreeScene(_embree_device())
         mesh_construction.TriangleMesh(self.scene, ((V - self.origin) * self.scale).astype(np.float32),
                                        F.astype(np.int32))
 
