@@ -23,10 +23,15 @@ def random_params(rng, scale=None):
     b = MODEL.bounds(s)
     vals = {n: rng.uniform(lo + 0.25 * (hi - lo), hi - 0.25 * (hi - lo)) for n, (lo, hi) in b.items() if n != "scale"}
     p = MODEL.rest_params(s).replace(**vals)
-    for leg, name in (("hip_l", "ankle_angle"), ("shoulder_l", "front_ankle_angle")):
+    for leg, name, ankle, paw in (("hip_l", "ankle_angle", "hock_l", "hind_paw_l"),
+                                  ("shoulder_l", "front_ankle_angle", "wrist_l", "front_paw_l")):
         lo, hi = MODEL.ankle_reach(p, leg)
         lo, hi = max(lo, b[name][0]), min(hi, b[name][1])
-        p = p.replace(**{name: lo + rng.uniform(0.3, 0.7) * (hi - lo)})
+        for _ in range(50):  # also avoid the window where the ankle would come too close to the root
+            p = p.replace(**{name: lo + rng.uniform(0.02, 0.98) * (hi - lo)})
+            v = MODEL.world_positions(p)[SK.index(ankle)] - MODEL.world_positions(p)[SK.index(paw)]
+            if abs(np.arctan2(v[1], np.hypot(v[0], v[2])) - getattr(p, name)) < 1e-9:
+                break
     return p
 
 

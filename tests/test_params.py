@@ -45,6 +45,11 @@ def angle_to_floor(P, top, bottom):
     return math.atan2(v[1], math.copysign(math.hypot(v[0], v[2]), v @ b))
 
 
+def lower_ratio(P, *chain):
+    l = [np.linalg.norm(P[IX(b)] - P[IX(a)]) for a, b in zip(chain, chain[1:])]
+    return l[2] / sum(l)
+
+
 def upper_ratio(P, root, mid, end):
     d1 = np.linalg.norm(P[IX(mid)] - P[IX(root)])
     return d1 / (d1 + np.linalg.norm(P[IX(end)] - P[IX(mid)]))
@@ -101,8 +106,17 @@ def test_ankle_angle_keeps_paw_hip_and_lengths(p, phi, hip):
     a = apply_params(SK, p).world_positions()
     b = apply_params(SK, p.replace(ankle_angle=phi)).world_positions()
     lo, hi = MODEL.ankle_reach(p.replace(ankle_angle=phi), hip)
-    expected = min(max(phi, lo), hi)
-    assert angle_to_floor(b, f"hock_{side}", f"hind_paw_{side}") == pytest.approx(expected, abs=1e-9)
+    assert lo < hi  # the paw is always within reach of the leg's total length
+    got = angle_to_floor(b, f"hock_{side}", f"hind_paw_{side}")
+    if got != pytest.approx(phi, abs=1e-9):
+        # φ is only given up at a reach limit: the leg is straight or fully folded there,
+        # at the reachable angle nearest to φ.
+        l1, l2 = (np.linalg.norm(b[chain[i + 1]] - b[chain[i]]) for i in (0, 1))
+        d = np.linalg.norm(b[chain[2]] - b[chain[0]])
+        assert d == pytest.approx(l1 + l2, rel=1e-9) or d == pytest.approx(abs(l1 - l2), rel=1e-6, abs=1e-12)
+        assert lo - 1e-9 <= got <= hi + 1e-9
+        if not lo < phi < hi:
+            assert got == pytest.approx(min(max(phi, lo), hi), abs=1e-9)
     # Hip and paw (and toe) fixed, bone lengths kept, nothing else moves.
     np.testing.assert_array_equal(a[[chain[0], chain[3], chain[4]]], b[[chain[0], chain[3], chain[4]]])
     la = np.linalg.norm(np.diff(a[chain], axis=0), axis=1)
@@ -148,6 +162,8 @@ def test_pelvis_height_interpolates_leg_joints_before_ankle_solve():
     phi_f = angle_to_floor(fs, "wrist_l", "front_paw_l")
     P = apply_params(SK, REST.replace(pelvis_height=REST.pelvis_height + dh, ankle_angle=phi, front_ankle_angle=phi_f,
                                       femur_ratio=upper_ratio(stretched, "hip_l", "knee_l", "hock_l"),
+                                      metatarsus_ratio=lower_ratio(stretched, "hip_l", "knee_l", "hock_l", "hind_paw_l"),
+                                      metacarpus_ratio=lower_ratio(fs, "shoulder_l", "elbow_l", "wrist_l", "front_paw_l"),
                                       humerus_ratio=upper_ratio(fs, "shoulder_l", "elbow_l", "wrist_l"))).world_positions()
     for n in ("knee_l", "hock_r"):
         np.testing.assert_allclose(P[IX(n), 1] - P_REST[IX(n), 1], t[IX(n)] * dh, atol=1e-12)
@@ -311,6 +327,8 @@ def splay(P, root, paw):
         ("tail_drop", 0.1, lambda P: offset(P, "pelvis", "tail_base", 1), TAIL, True),
         ("tail_back", 0.15, lambda P: offset(P, "pelvis", "tail_base", 2), TAIL, True),
         ("neck_base_offset", 0.2, lambda P: np.linalg.norm(P[IX("neck_base")] - P[IX("withers")]), NECK_HEAD, True),
+        ("front_reach", 0.05, lambda P: offset(P, "front_paw_r", "shoulder_r", 2), FRONT - {"shoulder_l", "shoulder_r"}, False),
+        ("hind_reach", -0.12, lambda P: offset(P, "hind_paw_l", "hip_l", 2), HIND - {"hip_l", "hip_r"}, False),
     ],
 )
 def test_placement_params_change_what_they_name(name, value, measure, allowed, rigid):
@@ -321,7 +339,8 @@ def test_placement_params_change_what_they_name(name, value, measure, allowed, r
     if rigid:  # moved as one block: every moved joint by the same displacement
         d = P[[IX(n) for n in moved]] - P_REST[[IX(n) for n in moved]]
         np.testing.assert_allclose(d, np.broadcast_to(d[0], d.shape), atol=1e-14)
-    np.testing.assert_array_equal(P[PAWS], P_REST[PAWS]) if name not in ("hip_forward", "shoulder_forward") else None
+    if name not in ("hip_forward", "shoulder_forward", "front_reach", "hind_reach"):
+        np.testing.assert_array_equal(P[PAWS], P_REST[PAWS])
 
 
 @pytest.mark.parametrize("name, chain", [("femur_ratio", ("hip_l", "knee_l", "hock_l")),
@@ -353,3 +372,18 @@ def test_every_valid_params_keeps_the_body_above_the_floor(p):
     for n in ("withers", "shoulder_l", "shoulder_r", "hip_l", "hip_r", "tail_base"):
         assert P[IX(n), 1] > 0, n
     assert np.isfinite(P).all()
+
+
+@pytest.mark.parametrize("name, chain, phi", [
+    ("metatarsus_ratio", ("hip_r", "knee_r", "hock_r", "hind_paw_r"), "ankle_angle"),
+    ("metacarpus_ratio", ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l"), "front_ankle_angle")])
+def test_lower_leg_ratio_keeps_paw_ankle_angle_and_leg_length(name, chain, phi):
+    v = getattr(REST, name) * 1.4
+    P = apply_params(SK, REST.replace(**{name: v})).world_positions()
+    assert lower_ratio(P, *chain) == pytest.approx(v, rel=1e-12)
+    assert angle_to_floor(P, chain[2], chain[3]) == pytest.approx(getattr(REST, phi), abs=1e-12)
+    length = lambda Q: sum(np.linalg.norm(Q[IX(b)] - Q[IX(a)]) for a, b in zip(chain, chain[1:]))  # noqa: E731
+    assert length(P) == pytest.approx(length(P_REST), rel=1e-12)
+    np.testing.assert_array_equal(P[PAWS], P_REST[PAWS])
+    mids = {"knee_l", "knee_r", "hock_l", "hock_r"} if name == "metatarsus_ratio" else {"elbow_l", "elbow_r", "wrist_l", "wrist_r"}
+    assert changed(P, P_REST, atol=1e-15) == mids

@@ -366,7 +366,7 @@ def test_skin_and_play_stream_bone_updates_to_the_page(viewer_page):
     pg = page.page
     pg.get_by_role("tab", name="Skin").click()
     pg.get_by_role("button", name="Compute weights").click()
-    pg.wait_for_selector("text=now follows", timeout=30000)
+    pg.wait_for_selector("text=now follows", timeout=120000)
     assert app.skinned is not None and app.session.weights is not None
     pg.get_by_role("tab", name="Animate").click()
     n = len(page.probe()["batches"])

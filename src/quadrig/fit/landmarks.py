@@ -477,10 +477,10 @@ def _stage_classes(model):
         J = model.skeleton.num_joints
         leg = np.zeros(J, dtype=bool)
         ik = []
-        for root, upper, ankle, paw, pname, sub, rname in model._legs:
+        for root, upper, ankle, paw, pname, sub, rname, lname in model._legs:
             leg[sub] = True
             ik += [upper, ankle]
-        ik_names = {l[4] for l in model._legs} | {l[6] for l in model._legs}
+        ik_names = {l[4] for l in model._legs} | {l[6] for l in model._legs} | {l[7] for l in model._legs}
         rest = model.rest_params(1.0)
         b1 = model.bounds(1.0)
         # A probe point with every angle off zero, so the rotation edits are active.
@@ -664,7 +664,16 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                 return prob.jacobian(x, f, yaw0, tr0, hi)
 
             J0 = prob.rest_jacobian(x0, yaw0) if at_rest else None
-            x, _ = _lm_box(fun, x0, lo, hi, tol, max_nfev or 200 * (len(x0) + 1), jac, J0)
+            x, nfev = _lm_box(fun, x0, lo, hi, tol, max_nfev or 200 * (len(x0) + 1), jac, J0)
+            if max_nfev is None and nfev > 8 * (len(x0) + 1):
+                # Broyden updates can stall in a narrow valley: when they are slow, also run
+                # scipy's trust region from the same start and keep whichever fits better.
+                f_lm = fun(x)
+                x_trf = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
+                                      ftol=tol, xtol=tol, gtol=tol).x
+                f_trf = fun(x_trf)
+                if f_trf @ f_trf < f_lm @ f_lm:
+                    x = x_trf
         else:
             x = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
                               ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev).x

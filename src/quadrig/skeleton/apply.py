@@ -23,11 +23,11 @@ from .skeleton import Skeleton
 
 __all__ = ["ParamModel", "apply_params", "param_model", "REQUIRED_JOINTS"]
 
-_LEGS = (  # (root, upper, ankle, paw, ankle parameter, upper-bone ratio parameter)
-    ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_ankle_angle", "humerus_ratio"),
-    ("shoulder_r", "elbow_r", "wrist_r", "front_paw_r", "front_ankle_angle", "humerus_ratio"),
-    ("hip_l", "knee_l", "hock_l", "hind_paw_l", "ankle_angle", "femur_ratio"),
-    ("hip_r", "knee_r", "hock_r", "hind_paw_r", "ankle_angle", "femur_ratio"),
+_LEGS = (  # (root, upper, ankle, paw, ankle-angle, upper-bone ratio and lower-leg ratio parameters)
+    ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_ankle_angle", "humerus_ratio", "metacarpus_ratio"),
+    ("shoulder_r", "elbow_r", "wrist_r", "front_paw_r", "front_ankle_angle", "humerus_ratio", "metacarpus_ratio"),
+    ("hip_l", "knee_l", "hock_l", "hind_paw_l", "ankle_angle", "femur_ratio", "metatarsus_ratio"),
+    ("hip_r", "knee_r", "hock_r", "hind_paw_r", "ankle_angle", "femur_ratio", "metatarsus_ratio"),
 )
 _NECK_BEND_JOINTS = ("withers", "neck_base", "neck_upper")
 #: Joints `apply_params` needs by name.
@@ -38,7 +38,8 @@ REQUIRED_JOINTS: tuple[str, ...] = (
 # Order of the linear parameter deltas c in ΔP = M @ c (see `_linear_positions`).
 _LINEAR = ("body_length", "withers_rise", "pelvis_height", "front_stance_width", "hind_stance_width",
            "neck_length", "head_length", "tail_length", "hip_drop", "hip_forward", "hind_splay",
-           "shoulder_drop", "shoulder_forward", "front_splay", "tail_drop", "tail_back", "neck_base_offset")
+           "shoulder_drop", "shoulder_forward", "front_splay", "tail_drop", "tail_back", "neck_base_offset",
+           "front_reach", "hind_reach")
 
 
 def _ankle_angle(P: np.ndarray, ankle: int, paw: int) -> float:
@@ -52,6 +53,13 @@ def _upper_ratio(P: np.ndarray, root: int, mid: int, end: int) -> float:
     a, b, c = P[root].tolist(), P[mid].tolist(), P[end].tolist()
     d1 = math.dist(a, b)
     return d1 / (d1 + math.dist(b, c))
+
+
+def _lower_ratio(P: np.ndarray, root: int, mid: int, ankle: int, paw: int) -> float:
+    """Lower leg's share ankle → paw of the leg's bone length root → mid → ankle → paw."""
+    a, b, c, d = (P[i].tolist() for i in (root, mid, ankle, paw))
+    l3 = math.dist(c, d)
+    return l3 / (math.dist(a, b) + math.dist(b, c) + l3)
 
 
 def _chain_length(P: np.ndarray, chain: list[int]) -> float:
@@ -86,10 +94,10 @@ class ParamModel:
         # Joint groups, from topology.
         legs = []
         in_leg = np.zeros(J, dtype=bool)
-        for root, upper, ankle, paw, pname, rname in _LEGS:
+        for root, upper, ankle, paw, pname, rname, lname in _LEGS:
             sub = sk.descendants(ix(root))
             in_leg[sub] = True
-            legs.append((ix(root), ix(upper), ix(ankle), ix(paw), pname, sub, rname))
+            legs.append((ix(root), ix(upper), ix(ankle), ix(paw), pname, sub, rname, lname))
         self._legs = legs
         spine = sk.chain("pelvis", "withers")[1:-1]
         front = np.zeros(J, dtype=bool)
@@ -107,7 +115,7 @@ class ParamModel:
             f_spine[sub[~front[sub] & ~in_leg[sub]]] = (P0[s, 2] - z_p) / (z_w - z_p)
         # Height fraction t of each leg joint relative to its leg root (eqs. 1–3).
         t_leg = np.zeros(J)
-        for root, _, _, _, _, sub, _ in legs:
+        for root, _, _, _, _, sub, *_ in legs:
             t_leg[sub] = P0[sub, 1] / P0[root, 1]
             t_leg[root] = 1.0
 
@@ -151,6 +159,10 @@ class ParamModel:
         # withers → neck_base distance: the neck and head move along that offset.
         nb_sub = sk.descendants(nb)
         M[nb_sub, :, 16] = P0[nb] - P0[w_]
+        # Leg slant: the paws move forward, leg joints interpolated, the roots stay.
+        for k, pair in ((17, legs[:2]), (18, legs[2:])):
+            for leg in pair:
+                M[leg[5], 2, k] = 1.0 - t_leg[leg[5]]
         self._M = M.reshape(J * 3, len(_LINEAR))
 
         # Rest measurements at scale 1.
@@ -184,6 +196,10 @@ class ParamModel:
             "tail_back": float(z_p - P0[ix("tail_base"), 2]),
             "tail_pitch": 0.0,
             "neck_base_offset": float(np.linalg.norm(P0[nb] - P0[w_])),
+            "front_reach": float(P0[ix("front_paw_l"), 2] - P0[ix("shoulder_l"), 2]),
+            "hind_reach": float(P0[ix("hind_paw_l"), 2] - P0[ix("hip_l"), 2]),
+            "metacarpus_ratio": _lower_ratio(P0, *(ix(n) for n in ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l"))),
+            "metatarsus_ratio": _lower_ratio(P0, *(ix(n) for n in ("hip_l", "knee_l", "hock_l", "hind_paw_l"))),
         }
         for name in ("pelvis_height", "body_length", "neck_length", "head_length", "tail_length", "neck_base_offset"):
             if not r[name] > 0:
@@ -233,6 +249,12 @@ class ParamModel:
         self._Kx = Kx - Kx.transpose(0, 2, 1)
         self._KKx = np.einsum("ka,kb->kab", k, k)
         self._leg_rows = [i for leg in legs for i in leg[:4]]
+        # Each leg's rest horizontal direction paw → ankle: ankle angles are measured from it.
+        self._ankle_back = []
+        for leg in legs:
+            v = P0[leg[2]] - P0[leg[3]]
+            n = math.hypot(v[0], v[2])
+            self._ankle_back.append((float(v[0] / n), float(v[2] / n)) if n > 1e-12 else (0.0, -1.0))
 
     # -- parameters ---------------------------------------------------------------------
     def rest_params(self, scale: float = 1.0) -> ControlParams:
@@ -270,12 +292,18 @@ class ParamModel:
             raise ValueError(f"{name}={getattr(params, name)!r} is out of range [{lo[i]:.6g}, {hi[i]:.6g}] {unit} (at scale {s:g})")
 
     def ankle_reach(self, params: ControlParams, leg: str) -> tuple[float, float]:
-        """Range of ankle angles (radians) the leg rooted at ``leg`` (e.g. ``"hip_l"``) can reach."""
+        """Range (lo, hi) of ankle angles (radians) the leg rooted at ``leg`` (e.g. ``"hip_l"``) can
+        reach with these params. When the two upper bones differ a lot in length, a window
+        of angles where the ankle would come too close to the root is also out of reach."""
         self.validate(params)
         P = self._linear_positions(params)
-        for root, upper, ankle, paw, *_ in self._legs:
+        for k, (root, upper, ankle, paw, _, _, _, lname) in enumerate(self._legs):
             if self.skeleton.names[root] == leg:
-                return self._reach_interval(*(P[i].tolist() for i in (root, upper, ankle, paw)))
+                a, b, c, d = (P[i].tolist() for i in (root, upper, ankle, paw))
+                bx, bz, _ = self._ankle_direction(k, c, d)
+                total = math.dist(a, b) + math.dist(b, c) + math.dist(c, d)
+                l3 = getattr(params, lname) * total
+                return self._reach_interval(a, d, bx, bz, total - l3, l3)[:2]
         raise ValueError(f"leg: expected one of {[self.skeleton.names[l[0]] for l in self._legs]}, got {leg!r}")
 
     # -- evaluation ---------------------------------------------------------------------
@@ -299,55 +327,86 @@ class ParamModel:
             p.tail_drop - s * r.tail_drop,
             p.tail_back - s * r.tail_back,
             s * (p.neck_base_offset / (s * r.neck_base_offset) - 1.0),
+            p.front_reach - s * r.front_reach,
+            p.hind_reach - s * r.hind_reach,
         ])
         P0 = self._P0 if s == 1.0 else self._P0 * s
         if not c.any():
             return P0.copy()
         return P0 + (self._M @ c).reshape(-1, 3)
 
+    def _ankle_direction(self, k: int, c, d) -> tuple[float, float, float]:
+        """Horizontal unit direction (x, z) from paw ``d`` towards ankle ``c`` of leg ``k``,
+        oriented like the rest pose's, and the ankle angle measured from it (past π/2
+        once the ankle is over or ahead of the paw)."""
+        vx, vy, vz = c[0] - d[0], c[1] - d[1], c[2] - d[2]
+        horiz = math.hypot(vx, vz)
+        bx0, bz0 = self._ankle_back[k]
+        if horiz <= 1e-12:
+            return bx0, bz0, math.copysign(math.pi / 2, vy)
+        bx, bz = vx / horiz, vz / horiz
+        if bx * bx0 + bz * bz0 < 0.0:
+            bx, bz, horiz = -bx, -bz, -horiz
+        return bx, bz, math.atan2(vy, horiz)
+
     @staticmethod
-    def _reach_interval(a, b, c, d) -> tuple[float, float]:
-        """Ankle angles (radians) at which root ``a`` reaches the ankle, for a leg
-        a → b → c → d (root, knee, ankle, paw) as 3-lists, with d and lengths fixed."""
-        l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.dist(c, d)
-        bx, bz = c[0] - d[0], c[2] - d[2]
-        bn = math.hypot(bx, bz)
-        bx, bz = (bx / bn, bz / bn) if bn > 1e-12 else (0.0, -1.0)
+    def _reach_interval(a, d, bx: float, bz: float, l12: float, l3: float, ldiff: float = 0.0):
+        """Ankle angles (radians) at which root ``a`` reaches the ankle: the ankle sits on
+        the circle of radius ``l3`` about paw ``d`` in the vertical plane of (bx, 0, bz),
+        and the two upper bones reach from ``ldiff`` (their length difference) to ``l12``.
+
+        Returns ``(lo, hi, gap_lo, gap_hi)``: the reachable angles are [lo, hi] minus the
+        open window (gap_lo, gap_hi), where the ankle would come too close to the root
+        (an empty window when gap_lo == gap_hi).
+        """
         vx, vy, vz = a[0] - d[0], a[1] - d[1], a[2] - d[2]
         # |root - ankle(φ)|² = A - 2·l3·R·cos(φ - α), with the ankle on a circle about the paw.
         vb, vu = vx * bx + vz * bz, vy
         R = math.hypot(vb, vu)
         alpha = math.atan2(vu, vb)
         A = vx * vx + vy * vy + vz * vz + l3 * l3
-        reach = (l1 + l2) * (1.0 - 1e-12)
-        cmin = (A - reach * reach) / (2.0 * l3 * R) if R > 0 else -2.0
-        if cmin <= -1.0:
-            return (-math.pi, math.pi)
+        if not R > 0:
+            return (-math.pi, math.pi, alpha, alpha)
+        reach, near = l12 * (1.0 - 1e-12), ldiff * (1.0 + 1e-12)
+        cmin = (A - reach * reach) / (2.0 * l3 * R)
+        cmax = (A - near * near) / (2.0 * l3 * R)
         if cmin >= 1.0:
-            return (alpha, alpha)
-        beta = math.acos(cmin)
-        return (alpha - beta, alpha + beta)
+            return (alpha, alpha, alpha, alpha)
+        beta = math.pi if cmin <= -1.0 else math.acos(cmin)
+        gap = 0.0 if cmax >= 1.0 else math.pi if cmax <= -1.0 else math.acos(cmax)
+        return (alpha - beta, alpha + beta, alpha - gap, alpha + gap)
+
+    @classmethod
+    def _clamp_ankle(cls, phi: float, a, d, bx, bz, l12, l3, ldiff) -> float:
+        """The reachable ankle angle nearest to ``phi`` (see `_reach_interval`)."""
+        lo, hi, g0, g1 = cls._reach_interval(a, d, bx, bz, l12, l3, ldiff)
+        phi = min(max(phi, lo), hi)
+        if g0 < phi < g1:
+            phi = g0 if phi - g0 <= g1 - phi else g1
+        return phi
 
     def _solve_legs(self, P: np.ndarray, p: ControlParams) -> None:
-        """Set each leg's ankle angle in place (eqs. 8–11): paw and root fixed, lengths kept."""
+        """Set each leg's ankle angle, upper-bone ratio and lower-leg length in place
+        (eqs. 8–11): paw and root fixed, the upper two bones' summed length kept."""
         rows = P[self._leg_rows].tolist()
         idx, vals = [], []
-        for k, (_, upper, ankle, _, pname, _, rname) in enumerate(self._legs):
-            phi, ratio = getattr(p, pname), getattr(p, rname)
+        for k, (_, upper, ankle, _, pname, _, rname, lname) in enumerate(self._legs):
+            phi, ratio, lower = getattr(p, pname), getattr(p, rname), getattr(p, lname)
             a, b, c, d = rows[4 * k: 4 * k + 4]
-            vx, vy, vz = c[0] - d[0], c[1] - d[1], c[2] - d[2]
-            horiz = math.hypot(vx, vz)
-            l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.sqrt(vx * vx + vy * vy + vz * vz)
-            if math.atan2(vy, horiz) == phi and l1 / (l1 + l2) == ratio:
+            l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.dist(c, d)
+            bx, bz, phi_now = self._ankle_direction(k, c, d)
+            if phi_now == phi and l1 / (l1 + l2) == ratio and l3 / (l1 + l2 + l3) == lower:
                 continue
-            # The upper bone's share of the root → ankle length (the sum is kept).
-            l1, l2 = ratio * (l1 + l2), (1.0 - ratio) * (l1 + l2)
-            bx, bz = (vx / horiz, vz / horiz) if horiz > 1e-12 else (0.0, -1.0)
+            # Split the leg's total length: lower leg, then the upper bone's share of the rest.
+            total = l1 + l2 + l3
+            l3 = lower * total
+            l12 = total - l3
+            l1, l2 = ratio * l12, (1.0 - ratio) * l12
             tx, ty, tz = d[0] + l3 * math.cos(phi) * bx, d[1] + l3 * math.sin(phi), d[2] + l3 * math.cos(phi) * bz
-            if math.dist(a, (tx, ty, tz)) > (l1 + l2) * (1.0 - 1e-12):
-                # Out of reach: the leg straightens at the nearest reachable angle.
-                lo, hi = self._reach_interval(a, b, c, d)
-                phi = min(max(phi, lo), hi)
+            reach = math.dist(a, (tx, ty, tz))
+            if reach > l12 * (1.0 - 1e-12) or reach < abs(l1 - l2) * (1.0 + 1e-12):
+                # Out of reach: the leg straightens (or folds) at the nearest reachable angle.
+                phi = self._clamp_ankle(phi, a, d, bx, bz, l12, l3, abs(l1 - l2))
                 tx, ty, tz = d[0] + l3 * math.cos(phi) * bx, d[1] + l3 * math.sin(phi), d[2] + l3 * math.cos(phi) * bz
             mid, end, _ = two_bone_mid(a, (tx, ty, tz), l1, l2, b)
             idx += (upper, ankle)

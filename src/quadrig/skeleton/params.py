@@ -57,6 +57,13 @@ Placement of the leg roots and the tail, which differ most between species and r
     upper bone's share of the leg root → ankle length (hip → knee over hip → knee →
     hock; shoulder → elbow over shoulder → elbow → wrist); the knee (elbow) is
     re-solved, the ankle angle and the sum of the two lengths are kept.
+``front_reach``, ``hind_reach``
+    forward (z) offset of the front (hind) paws from their leg roots (leg slant); the
+    paws move, leg joints are interpolated, the roots stay.
+``metacarpus_ratio``, ``metatarsus_ratio``
+    the lower leg's share (wrist → front paw, hock → hind paw) of the whole leg's bone
+    length root → upper → ankle → paw; the paw stays, the ankle moves along the ankle
+    angle and the knee (elbow) is re-solved, the leg's total length is kept.
 ``tail_drop``, ``tail_back``
     how far ``tail_base`` sits below and behind ``pelvis``; the whole tail moves.
 ``neck_base_offset``
@@ -77,12 +84,12 @@ LENGTH_PARAMS: tuple[str, ...] = (
     "pelvis_height", "body_length", "withers_rise", "front_stance_width", "hind_stance_width",
     "neck_length", "head_length", "tail_length",
     "hip_drop", "hip_forward", "hind_splay", "shoulder_drop", "shoulder_forward", "front_splay",
-    "tail_drop", "tail_back", "neck_base_offset",
+    "tail_drop", "tail_back", "neck_base_offset", "front_reach", "hind_reach",
 )
 #: Angles, in radians.
 ANGLE_PARAMS: tuple[str, ...] = ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl", "tail_pitch")
 #: Dimensionless fractions (the same at any scale).
-RATIO_PARAMS: tuple[str, ...] = ("femur_ratio", "humerus_ratio")
+RATIO_PARAMS: tuple[str, ...] = ("femur_ratio", "humerus_ratio", "metacarpus_ratio", "metatarsus_ratio")
 #: The paper's three parameters.
 PARAMS_PAPER: tuple[str, ...] = ("pelvis_height", "neck_bend", "ankle_angle")
 
@@ -112,6 +119,8 @@ _PELVIS_FACTORS: dict[str, tuple[float, float]] = {
     "tail_back": (-0.2, 0.4),
     "hind_splay": (-0.3, 0.3),
     "front_splay": (-0.3, 0.3),
+    "front_reach": (-0.6, 0.6),
+    "hind_reach": (-0.6, 0.6),
 }
 _FIXED_RANGES: dict[str, tuple[float, float]] = {
     "neck_bend": (-0.7, 0.7),
@@ -121,6 +130,8 @@ _FIXED_RANGES: dict[str, tuple[float, float]] = {
     "tail_pitch": (-math.pi / 2, math.pi / 2),
     "femur_ratio": (0.3, 0.7),
     "humerus_ratio": (0.3, 0.7),
+    "metacarpus_ratio": (0.08, 0.45),
+    "metatarsus_ratio": (0.08, 0.45),
 }
 _SCALE_RANGE = (1e-4, 1e4)
 
@@ -158,6 +169,10 @@ class ControlParams:
     tail_back: float
     tail_pitch: float
     neck_base_offset: float
+    front_reach: float
+    hind_reach: float
+    metacarpus_ratio: float
+    metatarsus_ratio: float
 
     def __post_init__(self) -> None:
         for f in fields(self):
