@@ -209,6 +209,7 @@ class ParamModel:
         self._lo1 = np.array([b1[n][0] for n in PARAM_NAMES])
         self._hi1 = np.array([b1[n][1] for n in PARAM_NAMES])
         self._is_length = np.array([n in LENGTH_PARAMS for n in PARAM_NAMES])
+        self._last_bounds = (None, None, None)
 
         # Rotation edits.
         self._bend_idx = np.array([ix(n) for n in _NECK_BEND_JOINTS])
@@ -271,8 +272,13 @@ class ParamModel:
         return {n: (float(a), float(b)) for n, a, b in zip(PARAM_NAMES, lo, hi)}
 
     def _bounds_arrays(self, scale: float) -> tuple[np.ndarray, np.ndarray]:
+        last = self._last_bounds
+        if last[0] == scale:  # a slider drag or a fit at fixed scale asks again and again
+            return last[1], last[2]
         k = np.where(self._is_length, scale, 1.0)
-        return self._lo1 * k, self._hi1 * k
+        lo, hi = self._lo1 * k, self._hi1 * k
+        self._last_bounds = (scale, lo, hi)
+        return lo, hi
 
     def validate(self, params: ControlParams) -> None:
         """Raise ``ValueError`` naming the first parameter outside its range."""
@@ -282,7 +288,7 @@ class ParamModel:
         lo, hi = self._lo1[0], self._hi1[0]
         if not lo <= s <= hi:
             raise ValueError(f"scale={s!r} is out of range [{lo:g}, {hi:g}]")
-        v = np.array(params.to_vector())
+        v = np.fromiter(vars(params).values(), dtype=np.float64, count=len(PARAM_NAMES))
         lo, hi = self._bounds_arrays(s)
         bad = np.flatnonzero((v < lo) | (v > hi))
         if len(bad):
