@@ -10,8 +10,9 @@ terms; degenerate triangles are mollified as in robust-laplacian, Sharp & Crane
 2020), M the mixed Voronoi vertex area of the mesh's triangles and
 H_jj = c k_j / d_j². ``laplacian="intrinsic"`` uses robust-laplacian's intrinsic
 Delaunay Laplacian of the tufted cover instead (non-negative edge weights, so a
-discrete maximum principle, at about 20× the setup cost; on artist meshes both
-give the same deformation error within a few per cent).
+discrete maximum principle, at 6–7× the Laplacian's cost). On the 12 artist models
+of ../shared/models the cotangent one deforms as well (fox: 2 % more error) or
+better (up to 28 % less).
 d_j is the distance from vertex j to its nearest bone, made normal-aware as in
 Blender (divided by ½(cos θ + 1.001), θ between the vertex normal and the direction
 from the bone), k_j the number of bones tied at that distance, and p_i(j) = 1 / k_j
@@ -550,20 +551,26 @@ class BoneHeatSolver:
         self.setup_seconds = time.perf_counter() - t0
 
     def _build_intersectors(self) -> dict:
-        """One ray occluder per component big enough to occlude itself."""
+        """One ray occluder per component big enough to occlude itself, each holding
+        only its own vertices and faces."""
         out = {}
         if not len(self.F):
             return out
         face_comp = self.component[self.F[:, 0]]
         counts = np.bincount(face_comp, minlength=self.num_components)
         big = np.flatnonzero(counts >= _MIN_FACES_FOR_OCCLUSION)
-        if not len(big):
-            return out
-        n = self._face_normals
+        if self.num_components == 1 and len(big):
+            return {0: _Occluder(self.V, self.F, self._face_normals, self.span)}
+        # Vertices grouped by component; `local` numbers them within their component.
+        sizes = np.bincount(self.component, minlength=self.num_components)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        order = np.argsort(self.component, kind="stable")
+        local = np.empty(len(self.V), dtype=np.int64)
+        local[order] = np.arange(len(self.V)) - np.repeat(starts, sizes)
         for c in big:
-            faces = np.flatnonzero(face_comp == c) if len(big) > 1 or counts[c] < len(self.F) else None
-            out[int(c)] = _Occluder(self.V, self.F if faces is None else self.F[faces],
-                                    n if faces is None else n[faces], self.span)
+            faces = np.flatnonzero(face_comp == c)
+            verts = order[starts[c]:starts[c] + sizes[c]]
+            out[int(c)] = _Occluder(self.V[verts], local[self.F[faces]], self._face_normals[faces], self.span)
         return out
 
     def _vertex_normals(self) -> np.ndarray:
