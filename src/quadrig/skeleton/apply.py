@@ -249,6 +249,22 @@ class ParamModel:
         Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
         self._Kx = Kx - Kx.transpose(0, 2, 1)
         self._KKx = np.einsum("ka,kb->kab", k, k)
+        # Planar fast path when every edit axis is the same world axis u: basis e1, e2 of
+        # the plane ⊥ u with e2 = u × e1, chain membership C[k, j] (edit j on k's chain,
+        # k itself included; row n all zero) and each edit's parent slot.
+        self._planar = None
+        if n and np.allclose(k, k[0], atol=1e-12):
+            u = k[0] / np.linalg.norm(k[0])
+            e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+            e1 /= np.linalg.norm(e1)
+            e2 = np.cross(u, e1)
+            C = np.zeros((n + 1, n))
+            for j in range(n):
+                q = j
+                while q != n:
+                    C[j, q] = 1.0
+                    q = edit_parent[q]
+            self._planar = (e1, e2, C, np.array(edit_parent))
         self._leg_rows = [i for leg in legs for i in leg[:4]]
         # Each leg's rest horizontal direction paw → ankle: ankle angles are measured from it.
         self._ankle_back = []
@@ -453,6 +469,8 @@ class ParamModel:
         unrotated position; this equals forward kinematics with the edits composed
         into the local rotations (paper eqs. 4–7), at a fraction of the cost.
         """
+        if Rw is None and self._planar is not None:
+            return self._rotate_subtrees_planar(P, angles)
         c, s = np.cos(angles), np.sin(angles)
         W = c[:, None, None] * self._I3 + s[:, None, None] * self._Kx + (1.0 - c)[:, None, None] * self._KKx
         piv = P[self._edit_idx]
@@ -470,6 +488,31 @@ class ParamModel:
         P[self._pos_joints] = np.einsum("jab,jb->ja", A[g], P[self._pos_joints]) + t[g]
         if Rw is not None:
             Rw[self._rot_joints] = A[self._rot_group] @ Rw[self._rot_joints]
+
+    def _rotate_subtrees_planar(self, P: np.ndarray, angles: np.ndarray) -> None:
+        """`_rotate_subtrees` for positions when every edit turns about one world axis u
+        (the reference dog: all about +X). Turns about one axis add up, so the edits of a
+        chain compose in closed form: with ψ_k the summed angle down to edit k,
+
+            x ↦ R(ψ_k) x + Σ_j (R(ψ_parent(j)) − R(ψ_j)) p_j      (j along k's chain),
+
+        all in the plane ⊥ u, in a handful of array operations.
+        """
+        e1, e2, C, parent = self._planar
+        psi = np.append(C[:-1] @ angles, 0.0)  # slot n: no edited ancestor
+        psi_par, psi_k = psi[parent], psi[:-1]
+        piv = P[self._edit_idx]
+        py, pz = piv @ e1, piv @ e2
+        cp, sp, ck, sk = np.cos(psi_par), np.sin(psi_par), np.cos(psi_k), np.sin(psi_k)
+        ty = C @ ((cp - ck) * py - (sp - sk) * pz)
+        tz = C @ ((sp - sk) * py + (cp - ck) * pz)
+        g, J = self._pos_group, self._pos_joints
+        Q = P[J]
+        qy, qz = Q @ e1, Q @ e2
+        c, s = np.cos(psi[g]), np.sin(psi[g])
+        dy = c * qy - s * qz + ty[g] - qy
+        dz = s * qy + c * qz + tz[g] - qz
+        P[J] = Q + dy[:, None] * e1 + dz[:, None] * e2
 
     def _evaluate(self, params: ControlParams, with_rotations: bool):
         self.validate(params)
