@@ -18,6 +18,10 @@ import tempfile
 import time
 from pathlib import Path
 
+# The baseline loop runs single-threaded too, like each Ray worker.
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"
 SUFFIXES = (".glb", ".gltf", ".obj")
@@ -36,7 +40,7 @@ def main() -> int:
     if not MODELS.is_dir():
         print(f"bench_batch: {MODELS} not found", file=sys.stderr)
         return 1
-    from quadrig.batch import output_names, run_batch
+    from quadrig.batch import WORKER_ENV, output_names, run_batch
     from quadrig.pipeline import process_mesh
 
     files = model_files()
@@ -57,7 +61,8 @@ def main() -> int:
         for workers in (1, os.cpu_count() or 1):
             # Start Ray and warm each worker (imports) first, so the row measures the batch.
             t = time.perf_counter()
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False,
+                     runtime_env=WORKER_ENV)
             warm = ray.remote(num_cpus=1)(lambda: __import__("quadrig.pipeline") and None)
             ray.get([warm.remote() for _ in range(workers)])
             startup = time.perf_counter() - t

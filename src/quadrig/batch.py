@@ -26,6 +26,9 @@ from .io.atomic import atomic_write_text
 __all__ = ["BatchItem", "BatchResult", "run_batch", "output_names", "DEFAULT_JOB"]
 
 DEFAULT_JOB = "quadrig.pipeline:process_mesh"
+# One task per core: keep each worker's numeric libraries single-threaded, or the
+# workers' thread pools fight over the same cores.
+WORKER_ENV = {"env_vars": {v: "1" for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}}
 _DONE = "done.json"
 
 
@@ -179,7 +182,8 @@ def run_batch(inputs, out_dir, options: dict | None = None, job: str = DEFAULT_J
         ray = _ray()
         started = False
         if not ray.is_initialized():
-            kw = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
+            kw = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False,
+                  "runtime_env": WORKER_ENV}
             if address:
                 ray.init(address=address, **kw)
             else:
