@@ -22,7 +22,6 @@ the box skip the parameter range check.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 import weakref
@@ -34,6 +33,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..skeleton import PARAM_NAMES, ControlParams, Skeleton, param_model
+from ..io.json_file import read_json
 from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
 from .errors import JointErrors, joint_errors
 from .orient import Orientation
@@ -118,16 +118,7 @@ def landmarks_from_json(doc, label: str = "landmarks") -> dict[str, np.ndarray]:
 
 def load_landmarks(path) -> dict[str, np.ndarray]:
     """Read a landmark JSON file (like ``../shared/models/*/*.landmarks.json``), file frame."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ValueError(f"landmarks file {str(p)!r}: cannot read ({e.strerror})") from None
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ValueError(f"landmarks file {str(p)!r}: not valid JSON ({e.msg} at line {e.lineno})") from None
-    return landmarks_from_json(doc, f"landmarks file {str(p)!r}")
+    return landmarks_from_json(read_json(path, "landmarks file"), f"landmarks file {str(Path(path))!r}")
 
 
 # -- placement --------------------------------------------------------------------------
