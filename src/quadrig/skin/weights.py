@@ -37,6 +37,12 @@ the 4 largest are kept and normalised. The equation is scale invariant (H scales
 1/length², M as length²), so tiny or huge coordinates behave alike. The components
 are decoupled, so the block-diagonal system is factorised once (sparse Cholesky or
 LU) and all bones are solved together.
+
+Speed (benchmarks/bench_skin.py, one thread): 3–13 ms on 1–5k-vertex artist models,
+0.7 s for 50k vertices and 40 bones, 3.5–3.7 s for 200k; the sparse factorisation
+is the one part that grows faster than the vertex count. On small meshes most of the
+time is fixed per-call cost (numpy/scipy calls, and embreex copies vertices and
+triangles into embree one Python-level element at a time, about 0.45 µs each).
 """
 
 from __future__ import annotations
@@ -406,7 +412,7 @@ class _Progress:
 
 @functools.lru_cache(maxsize=1)
 def _embree_device():
-    """One embree device for every scene (making one costs as much as a small scene)."""
+    """One embree device for every scene (making one costs about 60 µs)."""
     from embreex import rtcore
 
     return rtcore.EmbreeDevice()
