@@ -35,7 +35,9 @@ REQUIRED_JOINTS: tuple[str, ...] = (
     "pelvis", "withers", "neck_base", "neck_upper", "head", "nose", "tail_base", "tail_tip",
 ) + tuple(n for leg in _LEGS for n in leg[:4])
 
-# Order of the linear parameter deltas c in ΔP = M @ c (see `_linear_positions`).
+# Order of the linear parameter deltas c in ΔP = M @ c (see `_linear_positions`), and those
+# that scale offsets about an anchor joint rather than shift joints.
+_SCALED_ABOUT = ("neck_length", "head_length", "tail_length", "neck_base_offset")
 _LINEAR = ("body_length", "withers_rise", "pelvis_height", "front_stance_width", "hind_stance_width",
            "neck_length", "head_length", "tail_length", "hip_drop", "hip_forward", "hind_splay",
            "shoulder_drop", "shoulder_forward", "front_splay", "tail_drop", "tail_back", "neck_base_offset",
@@ -205,6 +207,10 @@ class ParamModel:
             if not r[name] > 0:
                 raise ValueError(f"skeleton: rest {name} is {r[name]}, expected > 0 (is it standing on y = 0, facing +Z?)")
         self._rest1 = ControlParams(**r)
+        self._lin_idx = np.array([PARAM_NAMES.index(n) for n in _LINEAR])
+        self._lin_rest = np.array([r[n] for n in _LINEAR])
+        self._lin_about = np.array([n in _SCALED_ABOUT for n in _LINEAR])
+        self._lin_div = np.where(self._lin_about, self._lin_rest, 1.0)  # the others' rest may be 0
         b1 = param_bounds(self._rest1, 1.0)
         self._lo1 = np.array([b1[n][0] for n in PARAM_NAMES])
         self._hi1 = np.array([b1[n][1] for n in PARAM_NAMES])
@@ -330,28 +336,11 @@ class ParamModel:
 
     # -- evaluation ---------------------------------------------------------------------
     def _linear_positions(self, p: ControlParams) -> np.ndarray:
-        r, s = self._rest1, p.scale
-        c = np.array([
-            p.body_length - s * r.body_length,
-            p.withers_rise - s * r.withers_rise,
-            p.pelvis_height - s * r.pelvis_height,
-            p.front_stance_width - s * r.front_stance_width,
-            p.hind_stance_width - s * r.hind_stance_width,
-            s * (p.neck_length / (s * r.neck_length) - 1.0),
-            s * (p.head_length / (s * r.head_length) - 1.0),
-            s * (p.tail_length / (s * r.tail_length) - 1.0),
-            p.hip_drop - s * r.hip_drop,
-            p.hip_forward - s * r.hip_forward,
-            p.hind_splay - s * r.hind_splay,
-            p.shoulder_drop - s * r.shoulder_drop,
-            p.shoulder_forward - s * r.shoulder_forward,
-            p.front_splay - s * r.front_splay,
-            p.tail_drop - s * r.tail_drop,
-            p.tail_back - s * r.tail_back,
-            s * (p.neck_base_offset / (s * r.neck_base_offset) - 1.0),
-            p.front_reach - s * r.front_reach,
-            p.hind_reach - s * r.hind_reach,
-        ])
+        # Offsets move by (value − scaled rest value); lengths scaled about an anchor move
+        # their offsets by (k − 1)·s with k = value / (s · rest), that is value / rest − s.
+        s = p.scale
+        v = np.fromiter(vars(p).values(), dtype=np.float64, count=len(PARAM_NAMES))[self._lin_idx]
+        c = np.where(self._lin_about, v / self._lin_div - s, v - s * self._lin_rest)
         P0 = self._P0 if s == 1.0 else self._P0 * s
         if not c.any():
             return P0.copy()
