@@ -366,7 +366,10 @@ def test_skin_and_play_stream_bone_updates_to_the_page(viewer_page):
     pg = page.page
     pg.get_by_role("tab", name="Skin").click()
     pg.get_by_role("button", name="Compute weights").click()
-    pg.wait_for_selector("text=now follows", timeout=120000)
+    try:
+        pg.wait_for_selector("text=now follows", timeout=120000)
+    except Exception as e:  # say what the server reported, not only that the text never came
+        raise AssertionError(f"weights never finished; server errors: {app.errors[-3:]}") from e
     assert app.skinned is not None and app.session.weights is not None
     pg.get_by_role("tab", name="Animate").click()
     n = len(page.probe()["batches"])
