@@ -34,8 +34,10 @@ test-deps: install $(BLENDER_VENV)/.installed node_modules/.installed
 test: test-deps
 	$(PY) -m pytest -q
 
+# Every benchmark runs even if one fails; the target fails at the end if any did.
 bench: test-deps
-	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
+	@failed=""; for b in benchmarks/bench_*.py; do echo "== $$b"; $(PY) $$b || failed="$$failed $$b"; done; \
+	if [ -n "$$failed" ]; then echo "benchmarks that failed:$$failed"; exit 1; fi
 
 clean:
 	rm -rf $(VENV) $(BLENDER_VENV) node_modules quadrig-demo
