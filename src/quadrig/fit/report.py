@@ -82,7 +82,7 @@ def render_views(mesh, fit: FitResult, size: int = 420, targets: dict | None = N
             draw.polygon([tuple(p) for p in P2[i]], fill=(g, g, g))
         Jp = px(J)
         for j, p in enumerate(parents):
-            if p >= 0:
+            if p >= 0 and parents[p] >= 0:  # the root is a placement joint on the floor, not a bone
                 draw.line([tuple(Jp[p]), tuple(Jp[j])], fill=(220, 30, 30), width=2)
         for q in Jp:
             draw.ellipse([q[0] - 3, q[1] - 3, q[0] + 3, q[1] + 3], fill=(30, 60, 220))

@@ -294,13 +294,18 @@ class ViewerSession:
         return self.to_mesh_frame((skeleton or self.skeleton).world_positions())
 
     def segments(self, P: np.ndarray) -> np.ndarray:
-        """(J - roots, 2, 3) float32 parent → child segments of joint positions ``P`` (J, 3)."""
+        """(S, 2, 3) float32 parent → child segments of joint positions ``P`` (J, 3).
+
+        Segments from a root joint are left out: quadrig's ``root`` is a placement joint
+        on the floor, not a bone of the animal.
+        """
         par = np.array(self.skeleton.parents)
         m = par >= 0
+        m[m] = par[par[m]] >= 0
         return np.stack([P[par[m]], P[m]], axis=1).astype(np.float32)
 
     def bone_segments(self, skeleton: Skeleton | None = None) -> np.ndarray:
-        """(J - roots, 2, 3) float32 parent → child segments, mesh frame, for drawing."""
+        """(S, 2, 3) float32 parent → child segments (see `segments`), mesh frame, for drawing."""
         return self.segments(self.joint_positions(skeleton))
 
     def bone_poses_wxyz(self, skeleton: Skeleton | None = None) -> tuple[np.ndarray, np.ndarray]:
