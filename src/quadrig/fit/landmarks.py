@@ -264,17 +264,8 @@ def _trusted_params(v: np.ndarray) -> ControlParams:
 
 def _positions(model, params: ControlParams) -> np.ndarray:
     """``model.world_positions(params)`` without the range check (``decode`` keeps every
-    value inside its bounds): the linear edits, the leg IK, then the rotation edits.
-
-    This reaches into `ParamModel`'s evaluation steps (the same ones ``_evaluate``
-    runs); a public ``world_positions(params, validate=False)`` would replace it.
-    """
-    P = model._linear_positions(params)
-    model._solve_legs(P, params)
-    angles = model._rotation_angles(params)
-    if angles is not None:
-        model._rotate_subtrees(P, angles, None)
-    return P
+    value inside its bounds)."""
+    return model.world_positions(params, validate=False)
 
 
 class _Problem:

@@ -44,12 +44,6 @@ _LINEAR = ("body_length", "withers_rise", "pelvis_height", "front_stance_width",
            "front_reach", "hind_reach")
 
 
-def _ankle_angle(P: np.ndarray, ankle: int, paw: int) -> float:
-    """Angle (radians) between the floor and the segment ankle → paw."""
-    v = P[ankle] - P[paw]
-    return math.atan2(float(v[1]), math.hypot(float(v[0]), float(v[2])))
-
-
 def _upper_ratio(P: np.ndarray, root: int, mid: int, end: int) -> float:
     """Upper bone's share root → mid of the two-bone length root → mid → end."""
     a, b, c = P[root].tolist(), P[mid].tolist(), P[end].tolist()
@@ -101,6 +95,12 @@ class ParamModel:
             in_leg[sub] = True
             legs.append((ix(root), ix(upper), ix(ankle), ix(paw), pname, sub, rname, lname))
         self._legs = legs
+        # Each leg's rest horizontal direction paw → ankle: ankle angles are measured from it.
+        self._ankle_back = []
+        for leg in legs:
+            v = P0[leg[2]] - P0[leg[3]]
+            n = math.hypot(v[0], v[2])
+            self._ankle_back.append((float(v[0] / n), float(v[2] / n)) if n > 1e-12 else (0.0, -1.0))
         spine = sk.chain("pelvis", "withers")[1:-1]
         front = np.zeros(J, dtype=bool)
         front[sk.descendants(ix("withers"))] = True
@@ -174,7 +174,7 @@ class ParamModel:
             "scale": 1.0,
             "pelvis_height": float(P0[p_, 1]),
             "neck_bend": 0.0,
-            "ankle_angle": _ankle_angle(P0, ix("hock_l"), ix("hind_paw_l")),
+            "ankle_angle": self._rest_ankle_angle(P0, 2),  # hip_l's leg
             "body_length": float(z_w - z_p),
             "withers_rise": float(P0[w_, 1] - P0[p_, 1]),
             "front_stance_width": float(P0[ix("front_paw_l"), 0] - P0[ix("front_paw_r"), 0]),
@@ -183,7 +183,7 @@ class ParamModel:
             "head_length": float(np.linalg.norm(P0[ix("nose")] - P0[ix("head")])),
             "tail_length": _chain_length(P0, self._tail_chain),
             "tail_curl": 0.0,
-            "front_ankle_angle": _ankle_angle(P0, ix("wrist_l"), ix("front_paw_l")),
+            "front_ankle_angle": self._rest_ankle_angle(P0, 0),  # shoulder_l's leg
             "hip_drop": float(P0[p_, 1] - P0[ix("hip_l"), 1]),
             "hip_forward": float(P0[ix("hip_l"), 2] - z_p),
             "hind_splay": float((P0[ix("hip_l"), 0] - P0[ix("hip_r"), 0])
@@ -272,12 +272,6 @@ class ParamModel:
                     q = edit_parent[q]
             self._planar = (e1, e2, C, np.array(edit_parent))
         self._leg_rows = [i for leg in legs for i in leg[:4]]
-        # Each leg's rest horizontal direction paw → ankle: ankle angles are measured from it.
-        self._ankle_back = []
-        for leg in legs:
-            v = P0[leg[2]] - P0[leg[3]]
-            n = math.hypot(v[0], v[2])
-            self._ankle_back.append((float(v[0] / n), float(v[2] / n)) if n > 1e-12 else (0.0, -1.0))
 
     # -- parameters ---------------------------------------------------------------------
     def rest_params(self, scale: float = 1.0) -> ControlParams:
@@ -345,6 +339,11 @@ class ParamModel:
         if not c.any():
             return P0.copy()
         return P0 + (self._M @ c).reshape(-1, 3)
+
+    def _rest_ankle_angle(self, P: np.ndarray, k: int) -> float:
+        """Ankle angle of leg ``k`` in positions ``P``, measured as `_solve_legs` does."""
+        leg = self._legs[k]
+        return self._ankle_direction(k, P[leg[2]].tolist(), P[leg[3]].tolist())[2]
 
     def _ankle_direction(self, k: int, c, d) -> tuple[float, float, float]:
         """Horizontal unit direction (x, z) from paw ``d`` towards ankle ``c`` of leg ``k``,
@@ -503,8 +502,9 @@ class ParamModel:
         dz = s * qy + c * qz + tz[g] - qz
         P[J] = Q + dy[:, None] * e1 + dz[:, None] * e2
 
-    def _evaluate(self, params: ControlParams, with_rotations: bool):
-        self.validate(params)
+    def _evaluate(self, params: ControlParams, with_rotations: bool, validate: bool = True):
+        if validate:
+            self.validate(params)
         P = self._linear_positions(params)
         self._solve_legs(P, params)
         angles = self._rotation_angles(params)
@@ -538,9 +538,13 @@ class ParamModel:
         out.__dict__["_fk"] = (Rw, P)
         return out
 
-    def world_positions(self, params: ControlParams) -> np.ndarray:
-        """World joint positions (J, 3) for ``params``; the same as ``apply(params).world_positions()``."""
-        return self._evaluate(params, with_rotations=False)[0]
+    def world_positions(self, params: ControlParams, validate: bool = True) -> np.ndarray:
+        """World joint positions (J, 3) for ``params``; the same as ``apply(params).world_positions()``.
+
+        ``validate=False`` skips the range check, for callers (an optimiser working in
+        the parameters' box) that guarantee every value is in range.
+        """
+        return self._evaluate(params, with_rotations=False, validate=validate)[0]
 
 
 def param_model(skeleton: Skeleton) -> ParamModel:
