@@ -21,10 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..anim.clip import Clip, bake_clip
+from ..anim.clip import Clip
+from ..anim.frame import CanonicalFrame, clip_to_file
 from ..anim.gait import generate_gait
 from ..anim.path import parse_path
-from ..anim.pose import Poses, poses_world
+from ..anim.pose import poses_world
 from ..fit.errors import JointErrors, joint_errors
 from ..fit.landmarks import FitResult, fit_landmarks, identity_orientation, landmarks_from_json, place_skeleton
 from ..io.gltf import GlbBuilder
@@ -395,19 +396,11 @@ class ViewerSession:
         params, T = self._clip_state
         return params == self.params and np.array_equal(T, self.T_mesh_skel)
 
-    def placed_clip(self, skeleton: Skeleton) -> Clip:
-        """The current clip re-baked for ``skeleton`` (file frame): root motion moved by ``T_mesh_skel``."""
-        pb = self.playback
-        times = np.arange(pb.num_frames) / pb.fps
-        poses = pb.clip.sample(self.skeleton, times)
-        t, q = poses.translations.copy(), poses.rotations.copy()
-        R = self.T_mesh_skel[:3, :3]
-        for j, p in enumerate(self.skeleton.parents):
-            if p < 0:
-                t[:, j] = t[:, j] @ R.T + self.T_mesh_skel[:3, 3]
-                q[:, j] = (Rotation.from_matrix(R) * Rotation.from_quat(q[:, j])).as_quat()
-        return bake_clip(pb.clip.name, skeleton, Poses(t, q), pb.fps,
-                         ground_velocity=R @ pb.clip.ground_velocity, loop=pb.clip.loop)
+    def placed_clip(self) -> Clip:
+        """The current clip with its root tracks moved into the mesh frame by ``T_mesh_skel``."""
+        T = self.T_mesh_skel
+        root = self.skeleton.names[[j for j, p in enumerate(self.skeleton.parents) if p < 0][0]]
+        return clip_to_file(self.playback.clip, CanonicalFrame(T[:3, :3], T[:3, 3]), root)
 
     # -- outputs ----------------------------------------------------------------------------
     def error_table(self, landmarks: dict) -> ErrorTable:
@@ -449,7 +442,7 @@ class ViewerSession:
         b = GlbBuilder()
         nodes = b.add_skeleton(skel)
         b.add_skinned_mesh(mesh, self.weights, nodes, np.linalg.inv(skel.world_matrices()), name="mesh")
-        add_clips(b, [self.placed_clip(skel)], dict(zip(skel.names, nodes)))
+        add_clips(b, [self.placed_clip()], dict(zip(skel.names, nodes)))
         return b.to_bytes()
 
 
