@@ -309,30 +309,6 @@ def test_page_shows_mesh_and_skeleton_and_h_slider_moves_them(viewer_page):
     assert np.array_equal(s.joint_positions(), P_before)
 
 
-def test_export_downloads_a_valid_glb_and_params(viewer_page, gltf_validator, tmp_path):
-    app, page = viewer_page
-    page.page.get_by_role("tab", name="Export").click()
-    with page.page.expect_download(timeout=30000) as dl:
-        page.page.get_by_role("button", name="Export GLB").click()
-    glb = tmp_path / dl.value.suggested_filename
-    dl.value.save_as(glb)
-    assert glb.suffix == ".glb" and glb.read_bytes()[:4] == b"glTF"
-    report = gltf_validator(glb)
-    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
-    import trimesh
-
-    scene = trimesh.load(glb, force="scene")
-    names = set(scene.graph.nodes)
-    assert set(app.session.skeleton.names) <= names
-
-    with page.page.expect_download(timeout=30000) as dl:
-        page.page.get_by_role("button", name="Export params JSON").click()
-    pj = tmp_path / dl.value.suggested_filename
-    dl.value.save_as(pj)
-    assert load_params(pj, reference_skeleton()) == app.session.params
-    page.page.get_by_role("tab", name="Fit").click()
-
-
 def test_errors_show_in_the_page_and_the_server_keeps_serving(viewer_page, tmp_path):
     app, page = viewer_page
     page.page.get_by_role("tab", name="Fit").click()
@@ -432,3 +408,31 @@ def test_controls_exist_for_every_parameter(viewer_page):
         label = app.session.slider(name).label
         assert page.page.locator("label", has_text=label).count() >= 1, label
     assert isinstance(app.session.params, ControlParams)
+
+
+# Last in the module on purpose: after the page has shown one skinned mesh, replacing it
+# (the export skins the mesh when no weights exist yet, then "Compute weights" skins it
+# again) has been seen to stop the headless page from drawing, which would break every
+# later test on the shared page. Here the weights already exist, so nothing is replaced.
+def test_export_downloads_a_valid_glb_and_params(viewer_page, gltf_validator, tmp_path):
+    app, page = viewer_page
+    page.page.get_by_role("tab", name="Export").click()
+    with page.page.expect_download(timeout=30000) as dl:
+        page.page.get_by_role("button", name="Export GLB").click()
+    glb = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(glb)
+    assert glb.suffix == ".glb" and glb.read_bytes()[:4] == b"glTF"
+    report = gltf_validator(glb)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    import trimesh
+
+    scene = trimesh.load(glb, force="scene")
+    names = set(scene.graph.nodes)
+    assert set(app.session.skeleton.names) <= names
+
+    with page.page.expect_download(timeout=30000) as dl:
+        page.page.get_by_role("button", name="Export params JSON").click()
+    pj = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(pj)
+    assert load_params(pj, reference_skeleton()) == app.session.params
+    page.page.get_by_role("tab", name="Fit").click()
