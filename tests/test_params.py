@@ -387,3 +387,21 @@ def test_lower_leg_ratio_keeps_paw_ankle_angle_and_leg_length(name, chain, phi):
     np.testing.assert_array_equal(P[PAWS], P_REST[PAWS])
     mids = {"knee_l", "knee_r", "hock_l", "hock_r"} if name == "metatarsus_ratio" else {"elbow_l", "elbow_r", "wrist_l", "wrist_r"}
     assert changed(P, P_REST, atol=1e-15) == mids
+
+
+@SETTINGS
+@given(valid_params(), st.floats(0.001, 0.3))
+def test_variant_positions_equal_full_evaluations(p, frac):
+    # Every one-parameter variant, whichever stages it skips, gives the same joints as
+    # evaluating it from scratch (the fitter's finite differences rely on it).
+    bounds = MODEL.bounds(p.scale)
+    names = list(PARAM_NAMES[1:])
+    variants = []
+    for n in names:
+        lo, hi = bounds[n]
+        v = getattr(p, n) + frac * (hi - lo)
+        variants.append(p.replace(**{n: v if v <= hi else getattr(p, n) - frac * (hi - lo)}))
+    P, Q = MODEL.variant_positions(p, variants, names)
+    np.testing.assert_array_equal(P, MODEL.world_positions(p))
+    for n, v, q in zip(names, variants, Q):
+        np.testing.assert_allclose(q, MODEL.world_positions(v), atol=1e-12 * p.scale, err_msg=n)

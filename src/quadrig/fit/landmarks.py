@@ -385,47 +385,22 @@ class _Problem:
 
     def jacobian(self, x, f, yaw0, tr0, hi):
         """(m, n) Jacobian at x: forward differences of the model for the parameters
-        (one evaluation each), analytic for the placement; returns (J, evaluations).
-
-        A parameter that moves only leg joints skips the rotation edits, and one that
-        moves no leg joint skips the leg IK (`_stage_classes`): the skipped stage's
-        output is the same as at x.
-        """
+        (one evaluation each, sharing the stages a parameter does not change:
+        `ParamModel.variant_positions`), analytic for the placement; returns
+        (J, evaluations)."""
         k = len(self.free)
         yaw = dict(zip(self.root_free, x[k:])).get("yaw", yaw0)
-        model = self.model
         base, _, _ = self.decode(x, yaw0, tr0)
-        legs_only, no_legs, leg_rows, ik_rows = _stage_classes(model)
-        P_leg = model._linear_positions(base)
-        model._solve_legs(P_leg, base)
-        angles = model._rotation_angles(base)
-        P_all = P_leg.copy()
-        if angles is not None:
-            model._rotate_subtrees(P_all, angles, None)
-        P = P_all[self.idx]
-        dP = np.empty((k, len(P), 3))
-        for i, name in enumerate(self.free):
+        steps, variants = np.empty(k), []
+        for i in range(k):
             h = 1.49e-8 * max(1.0, abs(x[i]))
-            if x[i] + h > hi[i]:
-                h = -h
+            steps[i] = -h if x[i] + h > hi[i] else h
             xp = x.copy()
-            xp[i] += h
-            params, _, _ = self.decode(xp, yaw0, tr0)
-            Q = model._linear_positions(params)
-            if name in legs_only:
-                model._solve_legs(Q, params)
-                out = P_all.copy()
-                out[leg_rows] = Q[leg_rows]
-                Q = out
-            else:
-                if name in no_legs:
-                    Q[ik_rows] = P_leg[ik_rows]
-                else:
-                    model._solve_legs(Q, params)
-                a = model._rotation_angles(params)
-                if a is not None:
-                    model._rotate_subtrees(Q, a, None)
-            dP[i] = (Q[self.idx] - P) / h
+            xp[i] += steps[i]
+            variants.append(self.decode(xp, yaw0, tr0)[0])
+        P_all, Q = self.model.variant_positions(base, variants, self.free)
+        P = P_all[self.idx]
+        dP = (Q[:, self.idx] - P) / steps[:, None, None]
         self.nfev += k + 1
         return self._assemble(dP, P, yaw), k + 1
 
@@ -440,58 +415,6 @@ class _Problem:
         k = len(self.free)
         yaw = dict(zip(self.root_free, x[k:])).get("yaw", yaw0)
         return self._assemble(dP, P, yaw)
-
-
-_STAGE_CLASSES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
-def _stage_classes(model):
-    """Which parameters can skip a stage of the model, found once per `ParamModel`.
-
-    Returns (legs_only, no_legs, leg_rows, ik_rows): the names whose linear edit moves
-    only leg joints and that turn no rotation edit (the rotation edits then see the
-    same input, and, as checked here, never move a leg joint); the names whose linear
-    edit moves no leg joint and that are not read by the leg IK (its output is then
-    unchanged); the joints of the four legs; the joints the leg IK writes.
-    """
-    c = _STAGE_CLASSES.get(model)
-    if c is None:
-        J = model.skeleton.num_joints
-        leg = np.zeros(J, dtype=bool)
-        ik = []
-        for root, upper, ankle, paw, pname, sub, rname, lname in model._legs:
-            leg[sub] = True
-            ik += [upper, ankle]
-        ik_names = {l[4] for l in model._legs} | {l[6] for l in model._legs} | {l[7] for l in model._legs}
-        rest = model.rest_params(1.0)
-        b1 = model.bounds(1.0)
-        # A probe point with every angle off zero, so the rotation edits are active.
-        probe = rest.replace(**{n: lo + 0.6 * (hi - lo) for n, (lo, hi) in b1.items() if n in ANGLE_PARAMS})
-        P = model._linear_positions(probe)
-        model._solve_legs(P, probe)
-        R = P.copy()
-        a0 = model._rotation_angles(probe)
-        if a0 is not None:
-            model._rotate_subtrees(R, a0, None)
-        legs_rotate = not np.array_equal(R[leg], P[leg])
-        L0 = model._linear_positions(probe)
-        legs_only, no_legs = set(), set()
-        for n, (lo, hi) in b1.items():
-            if n == "scale":
-                continue
-            p = probe.replace(**{n: getattr(probe, n) + 0.05 * (hi - lo) * (1 if getattr(probe, n) < hi else -1)})
-            a = model._rotation_angles(p)
-            turns = (a is None) != (a0 is None) or (a is not None and not np.array_equal(a, a0))
-            moved = (model._linear_positions(p) != L0).any(axis=1)
-            if turns:
-                continue
-            if not legs_rotate and not moved[~leg].any():
-                legs_only.add(n)
-            elif not moved[leg].any() and n not in ik_names:
-                no_legs.add(n)
-        c = (frozenset(legs_only), frozenset(no_legs), np.flatnonzero(leg), np.array(ik))
-        _STAGE_CLASSES[model] = c
-    return c
 
 
 _REST_DERIVATIVES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()

@@ -546,6 +546,100 @@ class ParamModel:
         """
         return self._evaluate(params, with_rotations=False, validate=validate)[0]
 
+    def variant_positions(self, base: ControlParams, variants, changed) -> tuple[np.ndarray, np.ndarray]:
+        """World joint positions of ``base`` and of one-parameter variants of it, for
+        finite-difference derivatives (no range check: the caller keeps values in range).
+
+        A variant whose parameter moves only leg joints and turns no rotation edit skips
+        the rotation edits, and one whose parameter moves no leg joint and is not read by
+        the leg IK skips the IK: the skipped stage's output is base's, bit for bit.
+
+        Parameters
+        ----------
+        base : ControlParams.
+        variants : sequence of k ControlParams; variant i differs from ``base`` only in
+            the parameter ``changed[i]`` (with ``"scale"``, any others may change too:
+            such a variant is evaluated in full).
+        changed : sequence of k parameter names.
+
+        Returns
+        -------
+        P : (J, 3) float64, base's world positions (metres, skeleton frame).
+        Q : (k, J, 3) float64, each variant's world positions.
+        """
+        legs_only, no_legs, leg_rows, ik_rows = self._stage_classes()
+        P_leg = self._linear_positions(base)
+        self._solve_legs(P_leg, base)
+        angles = self._rotation_angles(base)
+        P = P_leg.copy()
+        if angles is not None:
+            self._rotate_subtrees(P, angles, None)
+        Q = np.empty((len(variants), len(P), 3))
+        for i, (params, name) in enumerate(zip(variants, changed)):
+            X = self._linear_positions(params)
+            if name in legs_only:
+                self._solve_legs(X, params)
+                Q[i] = P
+                Q[i, leg_rows] = X[leg_rows]
+                continue
+            if name in no_legs:
+                X[ik_rows] = P_leg[ik_rows]
+            else:
+                self._solve_legs(X, params)
+            a = self._rotation_angles(params)
+            if a is not None:
+                self._rotate_subtrees(X, a, None)
+            Q[i] = X
+        return P, Q
+
+    def _stage_classes(self):
+        """Which parameters can skip a stage (`variant_positions`), found once per model.
+
+        Returns (legs_only, no_legs, leg_rows, ik_rows): the names whose linear edit
+        moves only leg joints and that turn no rotation edit (the rotation edits then
+        see the same input, and, as checked here, never move a leg joint); the names
+        whose linear edit moves no leg joint and that are not read by the leg IK; the
+        joints of the four legs; the joints the leg IK writes.
+        """
+        c = self.__dict__.get("_stage_classes_cache")
+        if c is not None:
+            return c
+        leg = np.zeros(self.skeleton.num_joints, dtype=bool)
+        ik = []
+        for _, upper, ankle, _, _, sub, _, _ in self._legs:
+            leg[sub] = True
+            ik += [upper, ankle]
+        ik_names = {n for l in self._legs for n in (l[4], l[6], l[7])}
+        b1 = self.bounds(1.0)
+        # A probe point with every angle off zero, so the rotation edits are active.
+        probe = self.rest_params(1.0).replace(
+            **{n: lo + 0.6 * (hi - lo) for n, (lo, hi) in b1.items() if n in ANGLE_PARAMS})
+        L0 = self._linear_positions(probe)
+        P = L0.copy()
+        self._solve_legs(P, probe)
+        R = P.copy()
+        a0 = self._rotation_angles(probe)
+        if a0 is not None:
+            self._rotate_subtrees(R, a0, None)
+        legs_rotate = not np.array_equal(R[leg], P[leg])
+        legs_only, no_legs = set(), set()
+        for n, (lo, hi) in b1.items():
+            if n == "scale":
+                continue
+            v = getattr(probe, n)
+            p = probe.replace(**{n: v + 0.05 * (hi - lo) * (1 if v < hi else -1)})
+            a = self._rotation_angles(p)
+            if (a is None) != (a0 is None) or (a is not None and not np.array_equal(a, a0)):
+                continue  # turns a rotation edit
+            moved = (self._linear_positions(p) != L0).any(axis=1)
+            if not legs_rotate and not moved[~leg].any():
+                legs_only.add(n)
+            elif not moved[leg].any() and n not in ik_names:
+                no_legs.add(n)
+        c = (frozenset(legs_only), frozenset(no_legs), np.flatnonzero(leg), np.array(ik))
+        self.__dict__["_stage_classes_cache"] = c
+        return c
+
 
 def param_model(skeleton: Skeleton) -> ParamModel:
     """The `ParamModel` of ``skeleton``, built once and cached on the (frozen) skeleton."""
