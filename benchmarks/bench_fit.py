@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadrig.fit.auto import fit_auto
+from quadrig.fit.auto import DEFAULT_CONSTANTS, calibrate_constants, estimate_targets, fit_auto, measure_constants
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     sk = reference_skeleton()
     rigged = sorted(MODELS.glob("*/*.landmarks.json"))
     per_joint = {n: {"target": [], "auto": [], "floor": []} for n in SEMANTIC_JOINTS}
-    rows, six_rows = [], []
+    rows, six_rows, loo_cases = [], [], []
     print("1. automatic fit vs artist landmarks (error / body length, %)")
     print(f"{'model':<24} {'verts':>6} {'sec':>6} {'mean':>6} {'max':>6}  {'worst joint':<16}"
           f"{'floor mean':>11} {'floor max':>10}")
@@ -78,6 +78,11 @@ def main(argv=None) -> int:
             print(f"{name:<24} ERROR {e}")
             continue
         ea = _errors(fit, truth, names, body)
+        # What this rig implies for fit_auto's constants (its geometric measures do not
+        # depend on the constants), for the leave-one-out figure below.
+        est = estimate_targets(mesh, orient)
+        measured = measure_constants(est, {n: orient.to_canonical(p) for n, p in truth.items()})
+        loo_cases.append((name, mesh, truth, names, body, measured, np.mean(list(ea.values())), max(ea.values())))
         floor = fit_landmarks(sk, truth, orientation=orient, regularization=1e-3)
         ef = _errors(floor, truth, names, body)
         for n in names:
@@ -101,6 +106,25 @@ def main(argv=None) -> int:
     print(f"targets: mean ≤ 3 % -> {'met' if R[:, 0].mean() <= 0.03 else 'NOT met'}; "
           f"every model's max ≤ 8 % -> {'met' if R[:, 1].max() <= 0.08 else 'NOT met'}; "
           f"slowest auto fit {R[:, 4].max():.3f} s")
+
+    print("\n1b. leave-one-out: fit_auto's constants calibrated (medians) on the other rigs, error on this one (%)")
+    print(f"{'model':<24} {'mean':>6} {'max':>6}  {'worst joint':<16} {'(with defaults: mean':>21} {'max)':>5}")
+    loo = []
+    for k, (name, mesh, truth, names, body, _, d_mean, d_max) in enumerate(loo_cases):
+        c = calibrate_constants([case[5] for i, case in enumerate(loo_cases) if i != k])
+        e = _errors(fit_auto(mesh, sk, constants=c), truth, names, body)
+        worst = max(e, key=e.get)
+        loo.append((np.mean(list(e.values())), max(e.values())))
+        print(f"{name:<24} {_pct(loo[-1][0]):>6} {_pct(loo[-1][1]):>6}  {worst + ' ' + _pct(e[worst]).strip():<16} "
+              f"{_pct(d_mean):>21} {_pct(d_max):>5}")
+    Lo = np.array(loo)
+    print(f"{'average (leave-one-out)':<24} {_pct(Lo[:, 0].mean()):>6} {_pct(Lo[:, 1].mean()):>6}  "
+          f"{'(worst ' + _pct(Lo[:, 1].max()).strip() + ')':<16}")
+    full = calibrate_constants([case[5] for case in loo_cases])
+    drift = max([abs(a - b) for n in full.torso for a, b in zip(full.torso[n], DEFAULT_CONSTANTS.torso[n])]
+                + [abs(a - b) for n in full.leg for a, b in zip(full.leg[n], DEFAULT_CONSTANTS.leg[n])]
+                + [abs(getattr(full, f) - getattr(DEFAULT_CONSTANTS, f)) for f in ("head_arc", "neck_arc", "paw_lift")])
+    print(f"defaults vs a calibration on all {len(loo_cases)} rigs: largest difference {drift:.3f} (rounding)")
 
     print("\n2. landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints (%)")
     print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  worst")

@@ -51,24 +51,69 @@ from ..skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
 from .landmarks import FitResult, fit_landmarks
 from .orient import Orientation, detect_orientation, surface_samples
 
-__all__ = ["fit_auto", "estimate_targets", "AutoTargets"]
+__all__ = ["fit_auto", "estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANTS",
+           "measure_constants", "calibrate_constants"]
 
-# Where joints sit. Torso joints: (fraction of the body depth between the belly (0)
-# and the back (1), forward offset from the leg pair's top as a fraction of the body
-# length). Leg joints: (fraction of the leg root's height, forward offset from the
-# leg column's centre, fraction of body length). These are the medians measured on
-# the twelve artist rigs of ../shared/models (Quaternius, Fox); the reference dog's
-# own leg ratios are close (knee 0.64, hock 0.26, elbow 0.64, wrist 0.2).
-_TORSO = {"pelvis": (0.56, 0.06), "hip": (0.29, 0.047), "withers": (0.42, -0.03),
-          "shoulder": (0.21, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.74, 0.0)}
-# Head and neck along the head–neck centreline (same rigs): the head joint 0.21 body
-# lengths behind the nose, the neck base 55 % of the way from there to the withers.
-_HEAD_ARC, _NECK_ARC = 0.21, 0.55
-_LEG = {"knee": (0.76, 0.10), "hock": (0.46, -0.02), "elbow": (0.5, 0.0), "wrist": (0.18, 0.0),
-        "front_paw": (0.0, 0.0), "hind_paw": (0.0, 0.0)}
-#: Height of the paw joints above the floor, fraction of the mesh height: inside the
-#: paw rather than on its sole (median over the same rigs).
-_PAW_LIFT = 0.045
+#: Torso joints, in order of the constants: (fraction of the body depth between the
+#: belly (0) and the back (1), forward offset from the leg pair's top, fraction of the
+#: body length). The hip and shoulder are the leg roots.
+TORSO_JOINTS = ("pelvis", "hip", "withers", "shoulder", "neck_base", "tail_base")
+#: Leg joints: (fraction of the leg root's height, forward offset from the leg
+#: column's centre at that height, fraction of the body length).
+LEG_JOINTS = ("knee", "hock", "elbow", "wrist")
+
+
+@dataclass(frozen=True)
+class AutoConstants:
+    """Where `fit_auto` places joints relative to what it measures on the mesh.
+
+    The defaults are the medians (rounded) of the same measures on the twelve artist
+    rigs of ``../shared/models`` (Quaternius CC0, Fox): `measure_constants` measures
+    them on one rig and `calibrate_constants` takes their medians, so
+    `benchmarks/bench_fit.py` reports a leave-one-out figure too (calibrated on 11
+    rigs, tested on the 12th). A constant fewer than `MIN_RIGS` rigs measure keeps
+    its default: the wrist (only the Fox maps one) sits at the reference dog's own
+    ratio, 0.2 of the shoulder's height (its knee 0.64, hock 0.26, elbow 0.64).
+
+    Attributes
+    ----------
+    torso : dict name (`TORSO_JOINTS`) → (depth fraction, forward offset / body length).
+    leg : dict name (`LEG_JOINTS`) → (fraction of the leg root's height, forward offset
+        from the leg column / body length).
+    head_arc : float, the head joint's arc length behind the nose along the head–neck
+        centreline, fraction of the body length.
+    neck_arc : float, the neck base's place on that centreline between the head joint
+        (0) and the point nearest the back's top above the front legs (1).
+    paw_lift : float, height of the paw joints above the floor, fraction of the mesh
+        height (inside the paw rather than on its sole).
+    """
+
+    torso: dict = dataclasses.field(default_factory=lambda: {
+        "pelvis": (0.56, 0.061), "hip": (0.29, 0.047), "withers": (0.42, -0.028),
+        "shoulder": (0.21, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.74, 0.006)})
+    leg: dict = dataclasses.field(default_factory=lambda: {
+        "knee": (0.73, 0.107), "hock": (0.43, -0.027), "elbow": (0.53, 0.018), "wrist": (0.2, 0.0)})
+    head_arc: float = 0.21
+    neck_arc: float = 0.6
+    paw_lift: float = 0.024
+
+    def __post_init__(self):
+        for field, names in (("torso", TORSO_JOINTS), ("leg", LEG_JOINTS)):
+            d = getattr(self, field)
+            if not isinstance(d, dict) or set(d) != set(names):
+                raise ValueError(f"{field}: expected a dict with keys {list(names)}, got {d!r:.120}")
+            for k, v in d.items():
+                if len(v) != 2 or not all(np.isfinite(float(x)) for x in v):
+                    raise ValueError(f"{field}[{k!r}]: expected two finite numbers, got {v!r}")
+        for field in ("head_arc", "neck_arc", "paw_lift"):
+            v = getattr(self, field)
+            if not (isinstance(v, (int, float)) and np.isfinite(v)):
+                raise ValueError(f"{field}: expected a finite number, got {v!r}")
+
+
+DEFAULT_CONSTANTS = AutoConstants()
+#: A constant is calibrated only when at least this many rigs measure it.
+MIN_RIGS = 2
 #: Height (fraction of the mesh height) at which the leg column's centre gives the
 #: paw joint's forward position.
 _PAW_AXIS = 0.08
@@ -80,6 +125,21 @@ _INSIDE_ROUNDS, _INSIDE_WEIGHT, _CENTRE_RADIUS = 5, 3.0, 0.06
 _CHORD_SAMPLES = 21
 #: Extra starting tail curls (radians) tried by `fit_auto`.
 _CURL_STARTS = (-1.5, 1.5)
+#: Parameters that move a joint without moving the joints around it much (the paw
+#: and the leg root stay when an ankle angle or a bone share changes): the first
+#: inside rule frees only these. Spine joints have none (every parameter is free).
+_FRONT_LOWER = ("front_ankle_angle", "metacarpus_ratio", "humerus_ratio")
+_HIND_LOWER = ("ankle_angle", "metatarsus_ratio", "femur_ratio")
+_TAIL = ("tail_length", "tail_curl", "tail_pitch")
+_LOCAL = {
+    "elbow": _FRONT_LOWER, "wrist": _FRONT_LOWER, "knee": _HIND_LOWER, "hock": _HIND_LOWER,
+    "front_paw": _FRONT_LOWER + ("front_reach", "front_stance_width", "front_splay"),
+    "hind_paw": _HIND_LOWER + ("hind_reach", "hind_stance_width", "hind_splay"),
+    "shoulder": ("shoulder_drop", "shoulder_forward", "front_splay"),
+    "hip": ("hip_drop", "hip_forward", "hind_splay"),
+    "nose": ("head_length",), "head": ("neck_length", "head_length"),
+    "tail_base": _TAIL + ("tail_drop", "tail_back"), "tail_2": _TAIL, "tail_tip": _TAIL,
+}
 _WEIGHTS = {
     "pelvis": 1.0, "withers": 1.0, "head": 1.0, "neck_base": 0.5, "nose": 0.5,
     "tail_base": 0.5, "tail_2": 0.3, "tail_tip": 0.3,
@@ -223,6 +283,20 @@ def _centreline(d_samples: np.ndarray, S: np.ndarray, step: float, stop: float):
     return np.array(pts).reshape(-1, 3), np.array(rad)
 
 
+def _arc_lengths(line: np.ndarray) -> np.ndarray:
+    """(K,) arc length from the first point of a (K, 3) polyline to each point."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+
+
+def _arc_at(line: np.ndarray, p: np.ndarray) -> float:
+    """Arc length along a (K, 3) polyline (K ≥ 2) of its point nearest ``p``."""
+    a, d = line[:-1], np.diff(line, axis=0)
+    dd = np.maximum((d * d).sum(axis=1), 1e-300)
+    u = np.clip(((p - a) * d).sum(axis=1) / dd, 0.0, 1.0)
+    k = int(np.argmin(np.linalg.norm(a + u[:, None] * d - p, axis=1)))
+    return float(_arc_lengths(line)[k] + u[k] * np.sqrt(dd[k]))
+
+
 def _pull_inside(mesh: Mesh, orientation: Orientation, targets: dict, anchors: dict) -> None:
     """Move each target that lies outside the mesh towards its anchor until it is inside (in place)."""
     names = list(targets)
@@ -242,13 +316,15 @@ def _pull_inside(mesh: Mesh, orientation: Orientation, targets: dict, anchors: d
 
 
 # -- estimation -------------------------------------------------------------------------
-def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) -> AutoTargets:
+def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
+                     constants: AutoConstants = DEFAULT_CONSTANTS) -> AutoTargets:
     """Estimate semantic joint targets from the geometry (see the module docstring).
 
     Parameters
     ----------
     mesh : Mesh, file frame. orientation : Orientation of that mesh.
     samples : int, surface samples used for slicing.
+    constants : AutoConstants, where joints sit relative to the measured geometry.
 
     Returns
     -------
@@ -304,7 +380,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
 
     def torso(name, front):
         B, T, z = (B_f, T_f, z_f) if front else (B_h, T_h, z_h)
-        fy, fz = _TORSO[name]
+        fy, fz = constants.torso[name]
         return B + fy * (T - B), z + fz * L
 
     for name, front in (("pelvis", False), ("withers", True), ("neck_base", True), ("tail_base", False)):
@@ -318,11 +394,11 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
         xz_top = _at_height(rows, top)
         t[f"{names[0]}_{s}"] = np.array([xz_top[0], root_y, root_z])
         for name in names[1:3]:
-            f, fz = _LEG[name]
+            f, fz = constants.leg[name]
             xz = _at_height(rows, f * root_y)
             t[f"{name}_{s}"] = np.array([xz[0], f * root_y, xz[1] + fz * L])
         pz = _at_height(rows, _PAW_AXIS * H)[1]
-        t[f"{names[3]}_{s}"] = np.array([paw[0], _PAW_LIFT * H, pz + _LEG[names[3]][1] * L])
+        t[f"{names[3]}_{s}"] = np.array([paw[0], constants.paw_lift * H, pz])
 
     # 3. Head, neck and tail along geodesic centrelines.
     G = _graph(V, F)
@@ -365,28 +441,34 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
     tail_line, tail_rad = line_from(tail_v)
 
     # Along the head–neck centreline (arc length from the nose): the skull/atlas joint
-    # at _HEAD_ARC body lengths, the neck base _NECK_ARC of the way on to the withers.
-    # The nose joint sits inside the snout, one ring behind its tip.
+    # `head_arc` body lengths in, the neck base `neck_arc` of the way on to the point
+    # nearest the back's top above the front legs. The nose joint sits inside the
+    # snout, one ring behind its tip.
     t["nose"] = head_line[min(1, len(head_line) - 1)] if len(head_line) else V[nose_v]
     if len(head_line) >= 3:
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(head_line, axis=0), axis=1))])
+        arc = _arc_lengths(head_line)
 
         def at_arc(a):
             return np.array([np.interp(a, arc, head_line[:, i]) for i in range(3)]) * [0.0, 1.0, 1.0]
 
-        a_head = min(_HEAD_ARC * L, arc[-1])
-        a_withers = arc[int(np.argmin(np.linalg.norm(head_line - t["withers"], axis=1)))]
+        a_head = min(constants.head_arc * L, arc[-1])
+        a_back = _arc_at(head_line, np.array([0.0, 0.5 * (B_f + T_f), z_f]))
         t["head"] = at_arc(a_head)
-        if a_withers > a_head:
-            t["neck_base"] = at_arc(a_head + _NECK_ARC * (a_withers - a_head))
+        if a_back > a_head:
+            t["neck_base"] = at_arc(a_head + constants.neck_arc * (a_back - a_head))
     else:
         t["head"] = 0.5 * (t["nose"] + t["withers"])
     t["tail_tip"] = tail_line[0] if len(tail_line) else V[tail_v]
     # Mid-tail: halfway (by arc length) from the tip to where the line passes the base.
     kb = int(np.argmin(np.linalg.norm(tail_line - t["tail_base"], axis=1))) if len(tail_line) else 0
     if kb >= 2:
-        arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(tail_line[:kb + 1], axis=0), axis=1))])
+        arc = _arc_lengths(tail_line[:kb + 1])
         t["tail_2"] = tail_line[int(np.searchsorted(arc, 0.5 * arc[-1]))]
+    # The skeleton's head and tail bend only in the midline plane: targets off it (a
+    # tail tip found on a haunch, a snout turned aside) would shift the whole fit.
+    for n in ("nose", "tail_2", "tail_tip"):
+        if n in t:
+            t[n] = t[n] * [0.0, 1.0, 1.0]
 
     # Every target inside the mesh: one that is not slides towards an anchor that is
     # (its leg column's centre at the same height, or the torso's midline).
@@ -410,6 +492,97 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000) 
             "belly_front": B_f, "back_front": T_f, "z_front": z_f}
     columns = {k: v[1] for k, v in legs.items()}
     return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S, columns)
+
+
+# -- calibration ----------------------------------------------------------------------------
+def measure_constants(est: AutoTargets, truth: dict) -> dict:
+    """The constants one artist rig implies, measured as `estimate_targets` applies them.
+
+    Parameters
+    ----------
+    est : AutoTargets of the rig's mesh (its geometric measures are used, not its targets).
+    truth : dict semantic name → (3,) artist joint position in the canonical frame
+        (``orientation.to_canonical`` of the landmarks), mesh units. Left/right pairs
+        count by their mean; joints the rig does not map are skipped.
+
+    Returns
+    -------
+    dict key → float, keys ``"torso.<name>.0"`` / ``".1"``, ``"leg.<name>.0"`` / ``".1"``,
+    ``"head_arc"``, ``"neck_arc"``, ``"paw_lift"`` (the fields of `AutoConstants`).
+    """
+    L, H, b = est.body_length, est.height, est.body
+    T = {n: np.asarray(v, dtype=np.float64) for n, v in truth.items()}
+    for n in ("hip", "shoulder", "knee", "hock", "elbow", "wrist", "front_paw", "hind_paw"):
+        if f"{n}_l" in T and f"{n}_r" in T:
+            T[n] = 0.5 * (T[f"{n}_l"] + T[f"{n}_r"])
+    out = {}
+    for n in TORSO_JOINTS:
+        if n in T:
+            front = n in ("withers", "shoulder", "neck_base")
+            B, top, z = ((b["belly_front"], b["back_front"], b["z_front"]) if front
+                         else (b["belly_hind"], b["back_hind"], b["z_hind"]))
+            out[f"torso.{n}.0"] = (T[n][1] - B) / (top - B)
+            out[f"torso.{n}.1"] = (T[n][2] - z) / L
+    for n in LEG_JOINTS:
+        front = n in ("elbow", "wrist")
+        root = "shoulder" if front else "hip"
+        if n in T and root in T and T[root][1] > 0:
+            out[f"leg.{n}.0"] = T[n][1] / T[root][1]
+            zs = [_at_height(est.leg_columns[f"{'front' if front else 'hind'}_{s}"], T[n][1])[1] for s in "lr"]
+            out[f"leg.{n}.1"] = (T[n][2] - float(np.mean(zs))) / L
+    paws = [T[n][1] for n in ("front_paw", "hind_paw") if n in T]
+    if paws:
+        out["paw_lift"] = float(np.mean(paws)) / H
+    line = est.head_line
+    if len(line) >= 3:
+        if "head" in T:
+            a_head = _arc_at(line, T["head"])
+            out["head_arc"] = a_head / L
+        if "neck_base" in T and "head" in T:
+            a_back = _arc_at(line, np.array([0.0, 0.5 * (b["belly_front"] + b["back_front"]), b["z_front"]]))
+            if a_back > a_head:
+                out["neck_arc"] = (_arc_at(line, T["neck_base"]) - a_head) / (a_back - a_head)
+    return out
+
+
+def calibrate_constants(measurements, base: AutoConstants = DEFAULT_CONSTANTS) -> AutoConstants:
+    """AutoConstants from the medians of `measure_constants` over several rigs.
+
+    Parameters
+    ----------
+    measurements : iterable of dicts returned by `measure_constants`.
+    base : AutoConstants whose values stay where fewer than `MIN_RIGS` rigs measure a
+        constant.
+
+    Returns
+    -------
+    AutoConstants.
+
+    Raises
+    ------
+    ValueError for an empty ``measurements`` or a key `measure_constants` never makes.
+    """
+    measurements = list(measurements)
+    if not measurements:
+        raise ValueError("measurements: expected at least one dict from measure_constants, got none")
+    values: dict[str, list] = {}
+    for m in measurements:
+        for k, v in m.items():
+            values.setdefault(k, []).append(float(v))
+    med = {k: float(np.median(v)) for k, v in values.items() if len(v) >= MIN_RIGS}
+    known = {f"{g}.{n}.{i}" for g, names in (("torso", TORSO_JOINTS), ("leg", LEG_JOINTS)) for n in names
+             for i in (0, 1)} | {"head_arc", "neck_arc", "paw_lift"}
+    bad = sorted(set(med) - known)
+    if bad:
+        raise ValueError(f"measurements: unknown key(s) {bad}; expected keys made by measure_constants")
+
+    def pairs(group, names):
+        old = getattr(base, group)
+        return {n: tuple(med.get(f"{group}.{n}.{i}", old[n][i]) for i in (0, 1)) for n in names}
+
+    return AutoConstants(pairs("torso", TORSO_JOINTS), pairs("leg", LEG_JOINTS),
+                         med.get("head_arc", base.head_arc), med.get("neck_arc", base.neck_arc),
+                         med.get("paw_lift", base.paw_lift))
 
 
 def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -462,18 +635,38 @@ def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, join
     return out
 
 
-def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, est, orient, kw):
+def _local_refit(kw: dict, fit: FitResult, joints) -> dict:
+    """Solver options that move only the parameters local to ``joints`` (see `_LOCAL`).
+
+    The placement stays where ``fit`` put it and only the union of the joints' local
+    parameters is free, so pulling a wrist or a tail tip back inside does not shift
+    the rest of the skeleton. A joint without a local set (the spine) frees them all.
+    """
+    free = set()
+    for n in joints:
+        local = _LOCAL.get(n[:-2] if n.endswith(("_l", "_r")) else n)
+        if local is None:
+            return kw
+        free.update(local)
+    tr = fit.translation
+    return dict(kw, free=tuple(sorted(free)), root_free=(),
+                root_fixed={"x": float(tr[0]), "y": float(tr[1]), "z": float(tr[2]), "yaw": float(fit.yaw)})
+
+
+def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, est, orient, kw, local=False):
     """Refit so that fewer joints end outside the mesh; returns (fit, joints outside).
 
     Each round gives every joint still outside the target ``propose({name: p})[name]``
     (p its canonical position; a missing name leaves it) and multiplies its weight by
     `_INSIDE_WEIGHT`;
     with ``mirror`` its mirror joint gets the mirrored target, so the fit stays
-    symmetric. Targets accumulate over at most `_INSIDE_ROUNDS` rounds; the fit with
-    the fewest joints outside wins.
+    symmetric. With ``local`` only the parameters local to the joints outside move
+    (`_local_refit`). Targets accumulate over at most `_INSIDE_ROUNDS` rounds; the fit
+    with the fewest joints outside wins.
     """
     best, best_out = fit, outside(fit)
     trial, out = fit, best_out
+    targets_0 = targets
     for _ in range(_INSIDE_ROUNDS):
         if not out:
             break
@@ -490,7 +683,9 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
         if all(np.array_equal(t2[k], targets.get(k)) for k in t2) and t2.keys() == targets.keys():
             break
         targets, weights = t2, w2
-        trial = fit_landmarks(skeleton, targets, weights, init=trial.params, **kw)
+        moved = [n for n in t2 if n not in targets_0 or not np.array_equal(t2[n], targets_0[n])]
+        trial = fit_landmarks(skeleton, targets, weights, init=trial.params,
+                              **(_local_refit(kw, trial, moved) if local else kw))
         out = outside(trial)
         if len(out) < len(best_out):
             best, best_out = trial, out
@@ -503,7 +698,8 @@ def _weighted_cost(fit: FitResult, weights: dict) -> float:
 
 
 def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None, *,
-             samples: int = 8000, regularization: float = 0.02) -> FitResult:
+             samples: int = 8000, regularization: float = 0.02,
+             constants: AutoConstants = DEFAULT_CONSTANTS) -> FitResult:
     """Fit the skeleton to ``mesh`` with no landmarks.
 
     Parameters
@@ -513,6 +709,8 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     up, forward : optional axis overrides (``"+y"``, ``"-x"``, …).
     samples : int, surface samples used by the estimation.
     regularization : float, pull of the parameters towards the rest proportions.
+    constants : AutoConstants, where joints sit relative to the measured geometry
+        (`calibrate_constants` makes others from artist rigs).
 
     Returns
     -------
@@ -525,13 +723,15 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     t_start = time.perf_counter()
     if not isinstance(mesh, Mesh):
         raise TypeError(f"mesh: expected a quadrig Mesh (load_mesh), got {type(mesh).__name__}")
+    if not isinstance(constants, AutoConstants):
+        raise TypeError(f"constants: expected AutoConstants, got {type(constants).__name__}")
     skeleton = skeleton or reference_skeleton()
     orient = detect_orientation(mesh, up, forward)
-    est = estimate_targets(mesh, orient, samples)
+    est = estimate_targets(mesh, orient, samples, constants)
     # Only the joints this skeleton has (a custom one may lack the mid-tail joint).
     targets = {n: orient.to_file(p) for n, p in est.targets.items() if skeleton.has(n)}
     weights = {n: est.weights[n] for n in targets}
-    kw = dict(orientation=orient, root_free=("x", "z", "yaw"), root_fixed={"y": _PAW_LIFT * est.height},
+    kw = dict(orientation=orient, root_free=("x", "z", "yaw"), root_fixed={"y": constants.paw_lift * est.height},
               regularization=regularization, tol=1e-8)
     fit = fit_landmarks(skeleton, targets, weights, **kw)
     # The tail curl has local minima (a raised tail can be reached curling either
@@ -561,10 +761,13 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
         ok = mesh.contains(orient.to_file(np.array(list(q.values())))) if q else []
         return {n: v for (n, v), inside in zip(q.items(), ok) if inside}
 
-    for propose, mirror in ((lambda joints: _centred_inside(mesh, orient, est, joints), True), (centroid, False)):
+    def centred(joints):
+        return _centred_inside(mesh, orient, est, joints)
+
+    for propose, mirror, local in ((centred, True, True), (centred, True, False), (centroid, False, False)):
         if not best_out:
             break
-        f, out = _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, est, orient, kw)
+        f, out = _inside_rounds(best, outside, propose, mirror, skeleton, targets, weights, est, orient, kw, local)
         if len(out) < len(best_out):
             best, best_out = f, out
     fit = best
