@@ -54,10 +54,13 @@ from .orient import Orientation, detect_orientation, surface_samples
 __all__ = ["fit_auto", "estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANTS",
            "measure_constants", "calibrate_constants"]
 
-#: Torso joints, in order of the constants: (fraction of the body depth between the
-#: belly (0) and the back (1), forward offset from the leg pair's top, fraction of the
-#: body length). The hip and shoulder are the leg roots.
+#: Torso joints, in order of the constants: (height, forward offset from the leg
+#: pair's top as a fraction of the body length). The spine joints' height is a
+#: fraction of the body depth between the belly (0) and the back (1); the leg roots'
+#: (hip, shoulder) is their height above the belly, fraction of the body length: a
+#: femur or humerus head sits just above the leg's top however deep the body is.
 TORSO_JOINTS = ("pelvis", "hip", "withers", "shoulder", "neck_base", "tail_base")
+_LEG_ROOTS = ("hip", "shoulder")
 #: Leg joints: (fraction of the leg root's height, forward offset from the leg
 #: column's centre at that height, fraction of the body length).
 LEG_JOINTS = ("knee", "hock", "elbow", "wrist")
@@ -89,8 +92,8 @@ class AutoConstants:
     """
 
     torso: dict = dataclasses.field(default_factory=lambda: {
-        "pelvis": (0.56, 0.061), "hip": (0.29, 0.047), "withers": (0.42, -0.028),
-        "shoulder": (0.21, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.74, 0.006)})
+        "pelvis": (0.56, 0.061), "hip": (0.073, 0.047), "withers": (0.42, -0.028),
+        "shoulder": (0.069, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.74, 0.006)})
     leg: dict = dataclasses.field(default_factory=lambda: {
         "knee": (0.73, 0.107), "hock": (0.43, -0.027), "elbow": (0.53, 0.018), "wrist": (0.2, 0.0)})
     head_arc: float = 0.21
@@ -381,7 +384,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     def torso(name, front):
         B, T, z = (B_f, T_f, z_f) if front else (B_h, T_h, z_h)
         fy, fz = constants.torso[name]
-        return B + fy * (T - B), z + fz * L
+        return B + fy * (L if name in _LEG_ROOTS else T - B), z + fz * L
 
     for name, front in (("pelvis", False), ("withers", True), ("neck_base", True), ("tail_base", False)):
         y, z = torso(name, front)
@@ -521,7 +524,7 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
             front = n in ("withers", "shoulder", "neck_base")
             B, top, z = ((b["belly_front"], b["back_front"], b["z_front"]) if front
                          else (b["belly_hind"], b["back_hind"], b["z_hind"]))
-            out[f"torso.{n}.0"] = (T[n][1] - B) / (top - B)
+            out[f"torso.{n}.0"] = (T[n][1] - B) / (L if n in _LEG_ROOTS else top - B)
             out[f"torso.{n}.1"] = (T[n][2] - z) / L
     for n in LEG_JOINTS:
         front = n in ("elbow", "wrist")
