@@ -13,20 +13,26 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from quadrig.fit.auto import estimate_targets, fit_auto
+from quadrig.fit.auto import (
+    DEFAULT_CONSTANTS, AutoConstants, _arc_at, calibrate_constants, estimate_targets, fit_auto, measure_constants,
+)
+from quadrig.fit.landmarks import load_landmarks
 from quadrig.fit.orient import detect_orientation
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
 from quadrig.skeleton import SEMANTIC_JOINTS, param_model, reference_skeleton
 
 SK = reference_skeleton()
 
-# Watertight and not, one part and several (the Quaternius cow has 3 parts and holes).
-INSIDE = ["quaternius-husky/Husky.glb", "fox/Fox.glb", "quaternius-cow/Cow.glb",
-          "koala-yahoojapan-thingiverse/koala_low_resolution.obj", "quaternius-farm-cow/Cow.glb",
-          "quaternius-farm-horse/Horse.glb", "quaternius-deer/Deer.glb", "quaternius-horse/Horse.glb",
-          "quaternius-farm-pig/Pig.glb", "shiba-zixisun02/scene.gltf", "quaternius-farm-llama/Llama.glb",
-          "spot-keenan-crane/spot_triangulated.obj"]
-EVERY = INSIDE + ["quaternius-farm-pug/Pug.glb", "cat-billyd-thingiverse/cat-low-resolution.obj"]
+# Watertight and not, one part and several (the Quaternius cow has 3 parts and holes):
+# every model of ../shared/models.
+EVERY = ["quaternius-husky/Husky.glb", "fox/Fox.glb", "quaternius-cow/Cow.glb",
+         "koala-yahoojapan-thingiverse/koala_low_resolution.obj", "quaternius-farm-cow/Cow.glb",
+         "quaternius-farm-horse/Horse.glb", "quaternius-deer/Deer.glb", "quaternius-horse/Horse.glb",
+         "quaternius-farm-pig/Pig.glb", "shiba-zixisun02/scene.gltf", "quaternius-farm-llama/Llama.glb",
+         "spot-keenan-crane/spot_triangulated.obj", "quaternius-farm-pug/Pug.glb",
+         "quaternius-farm-sheep/Sheep.glb", "quaternius-farm-zebra/Zebra.glb",
+         "cat-billyd-thingiverse/cat-low-resolution.obj"]
+INSIDE = EVERY
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +98,63 @@ def test_same_fit_whichever_way_the_file_is_turned(models_dir):
     for n in SEMANTIC_JOINTS:
         np.testing.assert_allclose(b.skeleton.position(n), R @ a.skeleton.position(n) + [5.0, 1.0, -2.0],
                                    atol=1e-3 * body, err_msg=n)
+
+
+def test_head_and_tail_targets_lie_on_the_midline(models_dir, fits):
+    """The pug's stub tail: its tip is found on a haunch; the target (and so the fit) stays on the midline."""
+    mesh, fit = fits["quaternius-farm-pug/Pug.glb"]
+    o = fit.orientation
+    est = estimate_targets(mesh, o)
+    for n in ("nose", "tail_tip", "tail_2"):
+        assert est.targets[n][0] == 0.0 and o.to_canonical(fit.targets[n])[0] == pytest.approx(0.0, abs=1e-9), n
+    body = np.ptp(o.to_canonical(mesh.vertices)[:, 2])
+    assert abs(o.to_canonical(fit.skeleton.position("pelvis"))[0]) < 0.005 * body
+
+
+def test_calibrating_on_one_rig_reproduces_its_joints(models_dir):
+    """measure_constants inverts estimate_targets: constants from one rig put its torso joints on its own."""
+    mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    o = detect_orientation(mesh)
+    est = estimate_targets(mesh, o)
+    truth = {n: o.to_canonical(p) for n, p in load_landmarks(models_dir / "quaternius-husky" /
+                                                             "Husky.landmarks.json").items()}
+    m = measure_constants(est, truth)
+    assert calibrate_constants([m]) == DEFAULT_CONSTANTS  # one rig measures nothing (MIN_RIGS = 2)
+    c = calibrate_constants([m, m])
+    assert c.leg["wrist"] == DEFAULT_CONSTANTS.leg["wrist"]  # the husky maps no wrist
+    own = estimate_targets(mesh, o, constants=c)
+    L = est.body_length
+    for n in ("pelvis", "withers", "tail_base"):
+        np.testing.assert_allclose(own.targets[n][1:], truth[n][1:], atol=1e-9 * L, err_msg=n)
+    hips = 0.5 * (own.targets["hip_l"] + own.targets["hip_r"])
+    np.testing.assert_allclose(hips[1:], 0.5 * (truth["hip_l"] + truth["hip_r"])[1:], atol=1e-9 * L)
+    # Head and neck base: at the truth's own place along the head–neck centreline
+    # (on the midline).
+    line = own.head_line
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+    for n in ("head", "neck_base"):
+        a = _arc_at(line, truth[n])
+        np.testing.assert_allclose(own.targets[n], [0.0, np.interp(a, arc, line[:, 1]), np.interp(a, arc, line[:, 2])],
+                                   atol=1e-9 * L, err_msg=n)
+    assert own.targets["front_paw_l"][1] == pytest.approx(0.5 * (truth["front_paw_l"][1] + truth["hind_paw_l"][1]),
+                                                         abs=0.01 * L)
+
+
+def test_constants_errors(models_dir):
+    with pytest.raises(ValueError, match=r"torso: expected a dict with keys \['pelvis'"):
+        AutoConstants(torso={"pelvis": (0.5, 0.1)})
+    bad_leg = dict(DEFAULT_CONSTANTS.leg, knee=(float("nan"), 0.0))
+    with pytest.raises(ValueError, match=r"leg\['knee'\]: expected two finite numbers"):
+        AutoConstants(leg=bad_leg)
+    with pytest.raises(ValueError, match="head_arc: expected a finite number, got 'x'"):
+        AutoConstants(head_arc="x")
+    with pytest.raises(ValueError, match="measurements: expected at least one dict"):
+        calibrate_constants([])
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['bogus'\]"):
+        calibrate_constants([{"bogus": 1.0}, {"bogus": 2.0}])
+    mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    with pytest.raises(TypeError, match="constants: expected AutoConstants, got dict"):
+        fit_auto(mesh, SK, constants={})
 
 
 def test_overrides_are_used(models_dir):

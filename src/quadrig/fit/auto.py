@@ -13,26 +13,41 @@ reached through `detect_orientation`, and results are mapped back to the file fr
    the sole (the column's centre at 8 % of the mesh height), not at the middle of
    the contact patch, which the toes or hoof tip pull forward.
 2. **Torso.** Over each leg pair the back's top and the belly bound the body; the
-   pelvis, withers, hips and shoulders are placed at fractions of that depth.
+   pelvis, withers, neck base and tail base are placed at fractions of that depth,
+   the hips and shoulders at a fraction of the body length above the belly.
 3. **Head, neck and tail**, from geodesic distances on the surface graph (parts
    are linked at their closest vertices). The nose is the most forward point above
    the front legs, the tail tip the rear vertex farthest from the torso; rings of
    equal geodesic distance from each tip have centroids that trace the head–neck
    and tail centrelines (a curve skeleton, which follows a raised neck or a curled
    tail where slicing would not). Head and neck base sit at arc lengths along it.
-   Any target that falls outside the mesh slides towards its limb's axis.
+   Nose and tail targets are projected onto the midline plane, the only plane the
+   skeleton's head and tail bend in. Any target that falls outside the mesh slides
+   towards its limb's axis.
 4. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor,
    restarting from both tail-curl directions. A semantic joint that still ends
    outside the mesh gets a new target inside, with a weight that triples every
    round (at most 5 rounds per rule). The first rule centres it in its limb: the
    middle of the chord from the joint through the limb's axis (leg column, head or
-   tail centreline, torso midline), its mirror joint the mirrored target. If joints
-   remain outside, the second rule, from the fit before the first, targets the
-   centroid of the surface around the joint. Of all these fits the one with the
-   fewest joints outside is kept.
+   tail centreline, torso midline), its mirror joint the mirrored target, and frees
+   only the parameters local to that joint (ankle angle and bone shares for a
+   wrist, the tail's for a tail tip) with the placement kept, so the rest of the
+   skeleton stays where it was. The second rule is the same with every parameter
+   free; the third targets the centroid of the surface around the joint. Each rule
+   starts from the best fit so far, and the fit with the fewest joints outside is
+   kept.
 
-The fractions and offsets below were measured (medians) on the artist rigs of
-``../shared/models``; `benchmarks/bench_fit.py` reports how well they carry over.
+Where joints sit relative to these measures is an `AutoConstants`: the medians of
+the same measures on the artist rigs of ``../shared/models`` (`measure_constants`,
+`calibrate_constants`). `benchmarks/bench_fit.py` reports the fit with them and
+leave-one-out (constants from 11 rigs, error on the 12th). Of what the rigs
+disagree on, see the per-joint table there: most of the remaining error is rig
+convention (where a withers or neck-base joint sits differs by more than 10 % of
+the body length between rig families), and two limits of the parameter set: the
+forelimb's bones are longer than a straight leg (the rest dog's zigzag), so the
+metacarpus lies flat and the front paw ends ahead of the leg; and the withers →
+neck base direction turns only with ``neck_bend``, so an upright neck's base sits
+low.
 """
 
 from __future__ import annotations
@@ -140,7 +155,7 @@ _LOCAL = {
     "hind_paw": _HIND_LOWER + ("hind_reach", "hind_stance_width", "hind_splay"),
     "shoulder": ("shoulder_drop", "shoulder_forward", "front_splay"),
     "hip": ("hip_drop", "hip_forward", "hind_splay"),
-    "nose": ("head_length",), "head": ("neck_length", "head_length"),
+    "nose": ("head_length", "neck_bend"), "head": ("neck_length", "head_length", "neck_bend"),
     "tail_base": _TAIL + ("tail_drop", "tail_back"), "tail_2": _TAIL, "tail_tip": _TAIL,
 }
 _WEIGHTS = {
@@ -609,6 +624,42 @@ def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.nda
     return np.array([0.0, p[1], p[2]]), False
 
 
+def _nearest_axis_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, joints: dict) -> dict:
+    """For each joint (name → canonical p), the nearest point of its limb's axis that is inside.
+
+    The axis: the leg column's centres (leg joints), the head–neck or tail centreline
+    (on the midline), or for the spine the midline points at the torso's mid-depth.
+    Used when a chord through p never enters the mesh (a nose fitted above a lowered
+    head). Joints whose axis has no point inside are left out.
+    """
+    names, cands = list(joints), []
+    b = est.body
+    mid_y = 0.25 * (b["belly_hind"] + b["back_hind"] + b["belly_front"] + b["back_front"])
+    spine = np.column_stack([np.zeros(9), np.full(9, mid_y), np.linspace(b["z_hind"], b["z_front"], 9)])
+    for n in names:
+        base, side = (n[:-2], n[-1]) if n.endswith(("_l", "_r")) else (n, "")
+        if base in ("elbow", "wrist", "front_paw", "knee", "hock", "hind_paw"):
+            rows = est.leg_columns[f"{'front' if base in ('elbow', 'wrist', 'front_paw') else 'hind'}_{side}"]
+            c = rows[:, [1, 0, 2]]
+        elif base in ("nose", "head", "neck_base"):
+            c = est.head_line * [0.0, 1.0, 1.0]
+        elif base in ("tail_base", "tail_2", "tail_tip"):
+            c = est.tail_line * [0.0, 1.0, 1.0]
+        else:
+            c = spine
+        cands.append(c if len(c) else spine)
+    if not names:
+        return {}
+    ok = mesh.contains(orientation.to_file(np.concatenate(cands)))
+    out, k = {}, 0
+    for n, c in zip(names, cands):
+        inside = c[ok[k:k + len(c)]]
+        k += len(c)
+        if len(inside):
+            out[n] = inside[int(np.argmin(np.linalg.norm(inside - joints[n], axis=1)))]
+    return out
+
+
 def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, joints: dict) -> dict:
     """Targets for joints found outside the mesh, ``joints`` name → canonical position p.
 
@@ -664,8 +715,9 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
     `_INSIDE_WEIGHT`;
     with ``mirror`` its mirror joint gets the mirrored target, so the fit stays
     symmetric. With ``local`` only the parameters local to the joints outside move
-    (`_local_refit`). Targets accumulate over at most `_INSIDE_ROUNDS` rounds; the fit
-    with the fewest joints outside wins.
+    (`_local_refit`). Targets and weights accumulate over at most `_INSIDE_ROUNDS`
+    rounds (a target proposed again gets a heavier weight); the fit with the fewest
+    joints outside wins.
     """
     best, best_out = fit, outside(fit)
     trial, out = fit, best_out
@@ -675,7 +727,12 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
             break
         t2, w2 = dict(targets), dict(weights)
         P = orient.to_canonical(np.array([trial.skeleton.position(n) for n in out]))
-        for n, q in propose(dict(zip(out, P))).items():
+        proposed = propose(dict(zip(out, P)))
+        if not proposed:
+            break
+        for n, q in proposed.items():
+            if not n.endswith(("_l", "_r")):  # the spine, head and tail bend in the midline plane only
+                q = q * [0.0, 1.0, 1.0]
             pairs = [(n, q)]
             if mirror and n.endswith(("_l", "_r")):
                 pairs.append((n[:-1] + ("r" if n[-1] == "l" else "l"), q * [-1.0, 1.0, 1.0]))
@@ -683,8 +740,6 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
                 if skeleton.has(m):
                     t2[m] = orient.to_file(qm)
                     w2[m] = max(w2.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
-        if all(np.array_equal(t2[k], targets.get(k)) for k in t2) and t2.keys() == targets.keys():
-            break
         targets, weights = t2, w2
         moved = [n for n in t2 if n not in targets_0 or not np.array_equal(t2[n], targets_0[n])]
         trial = fit_landmarks(skeleton, targets, weights, init=trial.params,
@@ -767,7 +822,11 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     def centred(joints):
         return _centred_inside(mesh, orient, est, joints)
 
-    for propose, mirror, local in ((centred, True, True), (centred, True, False), (centroid, False, False)):
+    def on_axis(joints):
+        return _nearest_axis_inside(mesh, orient, est, joints)
+
+    rules = ((centred, True, True), (centred, True, False), (centroid, False, False), (on_axis, True, False))
+    for propose, mirror, local in rules:
         if not best_out:
             break
         f, out = _inside_rounds(best, outside, propose, mirror, skeleton, targets, weights, est, orient, kw, local)
