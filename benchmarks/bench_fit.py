@@ -8,14 +8,17 @@ detected forward axis) and given in percent. Sections:
 1. Automatic fit per rigged model: time, mean and max error over the landmark joints,
    the worst joint; beside it the *floor*: a landmark fit to all of that model's
    landmarks, the best the control parameters can do on that rig.
+1b. Leave-one-out: `fit_auto`'s constants (`AutoConstants`) are medians measured on
+   these same rigs; here each model is fitted with constants calibrated on the others.
 2. Landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints.
 3. The paper's failure case (a horse too long and narrow for the skeleton): fit to all
    landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
 4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), and of the
    automatic fit on the 50k-vertex koala (goal ≤ 1 s).
 5. Per joint, averaged over the models that map it: error of the estimated target,
-   of the automatic fit, and of the floor; so one sees whether error comes from the
-   estimate (geometry) or from what the parameters can express (rig convention).
+   of the automatic fit (also leave-one-out), and of the floor; so one sees whether
+   error comes from the estimate (geometry against rig convention), from the solve
+   (the fit cannot meet its targets together) or from what the parameters can express.
 
 Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0 PixelMannen/tomkranis/Khronos),
 koala by Yahoo Japan (CC BY 3.0).
@@ -58,7 +61,7 @@ def main(argv=None) -> int:
         return 1
     sk = reference_skeleton()
     rigged = sorted(MODELS.glob("*/*.landmarks.json"))
-    per_joint = {n: {"target": [], "auto": [], "floor": []} for n in SEMANTIC_JOINTS}
+    per_joint = {n: {"target": [], "auto": [], "loo": [], "floor": []} for n in SEMANTIC_JOINTS}
     rows, six_rows, loo_cases = [], [], []
     print("1. automatic fit vs artist landmarks (error / body length, %)")
     print(f"{'model':<24} {'verts':>6} {'sec':>6} {'mean':>6} {'max':>6}  {'worst joint':<16}"
@@ -113,6 +116,8 @@ def main(argv=None) -> int:
     for k, (name, mesh, truth, names, body, _, d_mean, d_max) in enumerate(loo_cases):
         c = calibrate_constants([case[5] for i, case in enumerate(loo_cases) if i != k])
         e = _errors(fit_auto(mesh, sk, constants=c), truth, names, body)
+        for n in names:
+            per_joint[n]["loo"].append(e[n])
         worst = max(e, key=e.get)
         loo.append((np.mean(list(e.values())), max(e.values())))
         print(f"{name:<24} {_pct(loo[-1][0]):>6} {_pct(loo[-1][1]):>6}  {worst + ' ' + _pct(e[worst]).strip():<16} "
@@ -188,14 +193,17 @@ def main(argv=None) -> int:
               f"(CPU {time.process_time() - c0:.3f} s; goal ≤ 1 s)")
 
     print("\n5. per joint, mean over the models that map it (error / body length, %)")
-    print(f"{'joint':<14} {'models':>6} {'target':>7} {'auto':>6} {'floor':>6}   where the error comes from")
+    print("   target: the estimated target itself; auto: the automatic fit; loo: the same, leave-one-out;")
+    print("   floor: a fit to all the rig's landmarks (what the parameters can do)")
+    print(f"{'joint':<14} {'models':>6} {'target':>7} {'auto':>6} {'loo':>6} {'floor':>6}   where the error comes from")
     for n, d in per_joint.items():
         if not d["auto"]:
             continue
-        t, a, f = (float(np.nanmean(d[k])) for k in ("target", "auto", "floor"))
-        why = ("the rig convention / parameters (floor is high)" if f > 0.6 * a else
-               "the geometric estimate (target is off)" if t > 0.6 * a else "the compromise between joints")
-        print(f"{n:<14} {len(d['auto']):>6} {_pct(t):>7} {_pct(a):>6} {_pct(f):>6}   {why}")
+        t, a, lo, f = (float(np.nanmean(d[k])) for k in ("target", "auto", "loo", "floor"))
+        why = ("the parameters (the floor is high)" if f > 0.5 * a else
+               "the solve's compromise (the fit is worse than its target)" if a - t > 0.25 * a else
+               "the target estimate (rig convention vs geometry)")
+        print(f"{n:<14} {len(d['auto']):>6} {_pct(t):>7} {_pct(a):>6} {_pct(lo):>6} {_pct(f):>6}   {why}")
     return 0
 
 
