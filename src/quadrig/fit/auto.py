@@ -790,7 +790,7 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     targets = {n: orient.to_file(p) for n, p in est.targets.items() if skeleton.has(n)}
     weights = {n: est.weights[n] for n in targets}
     kw = dict(orientation=orient, root_free=("x", "z", "yaw"), root_fixed={"y": constants.paw_lift * est.height},
-              regularization=regularization, tol=1e-10)
+              regularization=regularization, tol=1e-9)
     fit = fit_landmarks(skeleton, targets, weights, **kw)
     # The tail curl has local minima (a raised tail can be reached curling either
     # way): restart from both sides and keep the best weighted fit.
