@@ -146,6 +146,8 @@ def test_constants_errors(models_dir):
     bad_leg = dict(DEFAULT_CONSTANTS.leg, knee=(float("nan"), 0.0))
     with pytest.raises(ValueError, match=r"leg\['knee'\]: expected two finite numbers"):
         AutoConstants(leg=bad_leg)
+    with pytest.raises(ValueError, match=r"leg\['hock'\]: expected two finite numbers, got 0.4"):
+        AutoConstants(leg=dict(DEFAULT_CONSTANTS.leg, hock=0.4))
     with pytest.raises(ValueError, match="head_arc: expected a finite number, got 'x'"):
         AutoConstants(head_arc="x")
     with pytest.raises(ValueError, match="measurements: expected at least one dict"):

@@ -95,13 +95,15 @@ class AutoConstants:
 
     Attributes
     ----------
-    torso : dict name (`TORSO_JOINTS`) → (depth fraction, forward offset / body length).
+    torso : dict name (`TORSO_JOINTS`) → (height, forward offset / body length); the
+        height is a fraction of the body depth, for the leg roots (hip, shoulder) a
+        fraction of the body length above the belly.
     leg : dict name (`LEG_JOINTS`) → (fraction of the leg root's height, forward offset
         from the leg column / body length).
     head_arc : float, the head joint's arc length behind the nose along the head–neck
         centreline, fraction of the body length.
     neck_arc : float, the neck base's place on that centreline between the head joint
-        (0) and the point nearest the back's top above the front legs (1).
+        (0) and the point nearest the body's mid-depth above the front legs (1).
     paw_lift : float, height of the paw joints above the floor, fraction of the mesh
         height (inside the paw rather than on its sole).
     """
@@ -121,7 +123,11 @@ class AutoConstants:
             if not isinstance(d, dict) or set(d) != set(names):
                 raise ValueError(f"{field}: expected a dict with keys {list(names)}, got {d!r:.120}")
             for k, v in d.items():
-                if len(v) != 2 or not all(np.isfinite(float(x)) for x in v):
+                try:
+                    ok = len(v) == 2 and all(np.isfinite(float(x)) for x in v)
+                except (TypeError, ValueError):
+                    ok = False
+                if not ok:
                     raise ValueError(f"{field}[{k!r}]: expected two finite numbers, got {v!r}")
         for field in ("head_arc", "neck_arc", "paw_lift"):
             v = getattr(self, field)
@@ -460,8 +466,8 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
 
     # Along the head–neck centreline (arc length from the nose): the skull/atlas joint
     # `head_arc` body lengths in, the neck base `neck_arc` of the way on to the point
-    # nearest the back's top above the front legs. The nose joint sits inside the
-    # snout, one ring behind its tip.
+    # nearest the body's mid-depth above the front legs. The nose joint sits inside
+    # the snout, one ring behind its tip.
     t["nose"] = head_line[min(1, len(head_line) - 1)] if len(head_line) else V[nose_v]
     if len(head_line) >= 3:
         arc = _arc_lengths(head_line)
