@@ -188,6 +188,18 @@ def test_cli_animate_outputs(tmp_path, capsys):
     assert doc["gaits_used"] == ["rotary_gallop", "trot", "walk"]
 
 
+def test_cli_animate_names_a_file_without_quadrig_joints(tmp_path, capsys):
+    other = tmp_path / "artist.glb"
+    from quadrig.skeleton import Skeleton
+
+    write_skeleton_glb(other, Skeleton(("a", "b"), (-1, 0), np.array([[0, 0, 0], [0, 1, 0.0]]),
+                                       np.tile([0, 0, 0, 1.0], (2, 1))))
+    assert main(["animate", str(other), "-o", str(tmp_path / "o.glb")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "artist.glb" in err and "quadrig rig" in err and "(18 of the 18" in err
+    assert not (tmp_path / "o.glb").exists()
+
+
 @pytest.mark.parametrize("argv, match", [
     (["--gait", "moonwalk"], "gait: expected one of"),
     (["--speed", "fast"], "--speed"),

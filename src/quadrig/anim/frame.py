@@ -54,7 +54,9 @@ def canonical_frame(skeleton) -> CanonicalFrame:
     need = [n for leg in LEGS.values() for n in leg] + ["pelvis", "withers"]
     missing = [n for n in need if not skeleton.has(n)]
     if missing:
-        raise ValueError(f"skeleton: missing joint(s) {missing}; animation needs quadrig's semantic joint names")
+        shown = ", ".join(missing[:4]) + (", …" if len(missing) > 4 else "")
+        raise ValueError(f"skeleton: missing joint(s) {shown} ({len(missing)} of the {len(need)} that animation "
+                         "needs); rig the mesh with `quadrig rig` first to get quadrig's semantic joint names")
     P = skeleton.world_positions()
     paws = P[[skeleton.index(v[3]) for v in LEGS.values()]]
     roots = P[[skeleton.index(v[0]) for v in LEGS.values()]]

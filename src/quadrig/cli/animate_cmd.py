@@ -75,7 +75,10 @@ def parse_speed(text: str):
 
 def run(args) -> int:
     glb = read_glb_skeleton(args.rigged)
-    skel, frame = to_canonical(glb.skeleton)
+    try:
+        skel, frame = to_canonical(glb.skeleton)
+    except ValueError as e:
+        raise ValueError(f"RIGGED.glb {args.rigged!r}: {e}") from None
     root = skel.names[[j for j, p in enumerate(skel.parents) if p < 0][0]]
     terrain = terrain_to_canonical(load_terrain(args.terrain), frame) if args.terrain else None
     inputs = [args.rigged] + ([args.keys] if args.keys else []) + ([args.terrain] if args.terrain else [])
