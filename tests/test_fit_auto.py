@@ -31,7 +31,7 @@ EVERY = ["quaternius-husky/Husky.glb", "fox/Fox.glb", "quaternius-cow/Cow.glb",
          "quaternius-farm-pig/Pig.glb", "shiba-zixisun02/scene.gltf", "quaternius-farm-llama/Llama.glb",
          "spot-keenan-crane/spot_triangulated.obj", "quaternius-farm-pug/Pug.glb",
          "quaternius-farm-sheep/Sheep.glb", "quaternius-farm-zebra/Zebra.glb",
-         "cat-billyd-thingiverse/cat-low-resolution.obj"]
+         "cat-billyd-thingiverse/cat-low-resolution.obj", "koala-yahoojapan-thingiverse/koala.obj"]
 INSIDE = EVERY
 
 
@@ -157,6 +157,20 @@ def test_constants_errors(models_dir):
     mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
     with pytest.raises(TypeError, match="constants: expected AutoConstants, got dict"):
         fit_auto(mesh, SK, constants={})
+
+
+def test_open_mesh_turned_on_its_side_keeps_every_joint_inside(models_dir):
+    """Holes (not watertight: inside is the winding number) and a body running along -X, up +Z."""
+    mesh = load_mesh(models_dir / "quaternius-horse" / "Horse.glb")
+    w = mesh.welded()
+    R = np.round(Rotation.from_euler("xyz", (90, 0, 90), degrees=True).as_matrix())
+    holed = mesh_from_arrays(w.vertices @ R.T, w.faces[25:])
+    assert not holed.trimesh().is_watertight
+    fit = fit_auto(holed, SK)
+    np.testing.assert_allclose(fit.orientation.up, R @ [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(fit.orientation.forward, R @ [0, 0, 1], atol=1e-12)
+    P = np.array([fit.skeleton.position(n) for n in SEMANTIC_JOINTS])
+    assert [n for n, ok in zip(SEMANTIC_JOINTS, holed.contains(P)) if not ok] == []
 
 
 def test_overrides_are_used(models_dir):
