@@ -93,7 +93,8 @@ def test_neck_bend_pitches_head_by_3theta_and_leaves_legs(p, theta):
     np.testing.assert_allclose(rv, [3 * theta, 0, 0], atol=1e-9)
     np.testing.assert_array_equal(a.world_positions()[LEG_JOINTS], b.world_positions()[LEG_JOINTS])
     for n in ("withers", "neck_base", "neck_upper"):
-        np.testing.assert_allclose(b.rotations[IX(n)], [math.sin(theta / 2), 0, 0, math.cos(theta / 2)], atol=1e-15)
+        a_n = theta - p.neck_pitch if n == "withers" else theta  # the neck's pitch turns at the withers
+        np.testing.assert_allclose(b.rotations[IX(n)], [math.sin(a_n / 2), 0, 0, math.cos(a_n / 2)], atol=1e-15)
     if theta > 0.05:  # positive bends the neck down
         assert b.position("nose")[1] < a.position("nose")[1]
 
@@ -387,6 +388,21 @@ def test_lower_leg_ratio_keeps_paw_ankle_angle_and_leg_length(name, chain, phi):
     np.testing.assert_array_equal(P[PAWS], P_REST[PAWS])
     mids = {"knee_l", "knee_r", "hock_l", "hock_r"} if name == "metatarsus_ratio" else {"elbow_l", "elbow_r", "wrist_l", "wrist_r"}
     assert changed(P, P_REST, atol=1e-15) == mids
+
+
+@pytest.mark.parametrize("pitch", [0.6, -0.45])
+def test_neck_pitch_turns_neck_and_head_rigidly_at_the_withers(pitch):
+    P = apply_params(SK, REST.replace(neck_pitch=pitch)).world_positions()
+    assert changed(P, P_REST, atol=1e-15) == NECK_HEAD
+    w = IX("withers")
+    R = Rotation.from_rotvec([-pitch, 0.0, 0.0]).as_matrix()  # a lift turns about -X
+    for n in NECK_HEAD:
+        np.testing.assert_allclose(P[IX(n)] - P[w], R @ (P_REST[IX(n)] - P_REST[w]), atol=1e-14)
+    assert (P[IX("nose")][1] > P_REST[IX("nose")][1]) == (pitch > 0)
+    # With the bend, the pitch adds at the withers: the head turns by 3θ − pitch about +X.
+    b = apply_params(SK, REST.replace(neck_pitch=pitch, neck_bend=0.2))
+    R_rel = b.world_rotation_matrices()[IX("head")] @ SK.world_rotation_matrices()[IX("head")].T
+    np.testing.assert_allclose(Rotation.from_matrix(R_rel).as_rotvec(), [0.6 - pitch, 0, 0], atol=1e-12)
 
 
 @SETTINGS

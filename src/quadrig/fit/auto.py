@@ -161,7 +161,7 @@ _LOCAL = {
     "hind_paw": _HIND_LOWER + ("hind_reach", "hind_stance_width", "hind_splay"),
     "shoulder": ("shoulder_drop", "shoulder_forward", "front_splay"),
     "hip": ("hip_drop", "hip_forward", "hind_splay"),
-    "nose": ("head_length", "neck_bend"), "head": ("neck_length", "head_length", "neck_bend"),
+    "nose": ("head_length", "neck_bend", "neck_pitch"), "head": ("neck_length", "head_length", "neck_bend", "neck_pitch"),
     "tail_base": _TAIL + ("tail_drop", "tail_back"), "tail_2": _TAIL, "tail_tip": _TAIL,
 }
 _WEIGHTS = {

@@ -197,6 +197,7 @@ class ParamModel:
             "tail_drop": float(P0[p_, 1] - P0[ix("tail_base"), 1]),
             "tail_back": float(z_p - P0[ix("tail_base"), 2]),
             "tail_pitch": 0.0,
+            "neck_pitch": 0.0,
             "neck_base_offset": float(np.linalg.norm(P0[nb] - P0[w_])),
             "front_reach": float(P0[ix("front_paw_l"), 2] - P0[ix("shoulder_l"), 2]),
             "hind_reach": float(P0[ix("hind_paw_l"), 2] - P0[ix("hip_l"), 2]),
@@ -426,11 +427,14 @@ class ParamModel:
 
     def _rotation_angles(self, p: ControlParams) -> np.ndarray | None:
         """Angle (radians) about the local x axis of each rotation-edit joint, or None if all 0."""
-        if p.neck_bend == 0.0 and p.tail_curl == 0.0 and p.tail_pitch == 0.0:
+        if p.neck_bend == 0.0 and p.tail_curl == 0.0 and p.tail_pitch == 0.0 and p.neck_pitch == 0.0:
             return None
         ang = self._edit_angles_template.copy()
         nb = len(self._bend_idx)
         ang[:nb] = p.neck_bend
+        # A positive turn about +X bends a forward-pointing neck down: the pitch lifts
+        # the whole neck at the withers (the first bend joint) by turning it the other way.
+        ang[0] -= p.neck_pitch
         # A positive rotation about +X lifts a tail that points backwards (-Z); the
         # pitch turns the whole tail at its base, the curl is spread along it.
         if len(self._curl_idx):

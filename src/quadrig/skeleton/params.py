@@ -41,6 +41,9 @@ Semantics (DESIGN.md, paper eqs. 1–11), applied in this order by `apply_params
     joints before the tip; positive curls the tail up.
 ``tail_pitch``
     extra rotation of the whole tail at ``tail_base`` (tail carriage); positive lifts it.
+``neck_pitch``
+    extra rotation of the whole neck and head at ``withers`` (neck carriage, upright
+    in horses and llamas); positive lifts them. Legs and tail do not move.
 
 Placement of the leg roots and the tail, which differ most between species and rigs:
 
@@ -87,7 +90,8 @@ LENGTH_PARAMS: tuple[str, ...] = (
     "tail_drop", "tail_back", "neck_base_offset", "front_reach", "hind_reach",
 )
 #: Angles, in radians.
-ANGLE_PARAMS: tuple[str, ...] = ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl", "tail_pitch")
+ANGLE_PARAMS: tuple[str, ...] = ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl", "tail_pitch",
+                                 "neck_pitch")
 #: Dimensionless fractions (the same at any scale).
 RATIO_PARAMS: tuple[str, ...] = ("femur_ratio", "humerus_ratio", "metacarpus_ratio", "metatarsus_ratio")
 #: The paper's three parameters.
@@ -128,6 +132,7 @@ _FIXED_RANGES: dict[str, tuple[float, float]] = {
     "front_ankle_angle": (0.0, 1.75),
     "tail_curl": (-math.pi, math.pi),
     "tail_pitch": (-math.pi / 2, math.pi / 2),
+    "neck_pitch": (-0.8, 0.8),
     "femur_ratio": (0.3, 0.7),
     "humerus_ratio": (0.3, 0.7),
     "metacarpus_ratio": (0.08, 0.45),
@@ -173,6 +178,7 @@ class ControlParams:
     hind_reach: float
     metacarpus_ratio: float
     metatarsus_ratio: float
+    neck_pitch: float
 
     def __post_init__(self) -> None:
         for f in fields(self):
