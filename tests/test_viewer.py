@@ -309,6 +309,75 @@ def test_page_shows_mesh_and_skeleton_and_h_slider_moves_them(viewer_page):
     assert np.array_equal(s.joint_positions(), P_before)
 
 
+def test_export_downloads_a_valid_glb_and_params(viewer_page, gltf_validator, tmp_path):
+    app, page = viewer_page
+    page.page.get_by_role("tab", name="Export").click()
+    with page.page.expect_download(timeout=30000) as dl:
+        page.page.get_by_role("button", name="Export GLB").click()
+    glb = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(glb)
+    assert glb.suffix == ".glb" and glb.read_bytes()[:4] == b"glTF"
+    report = gltf_validator(glb)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    import trimesh
+
+    scene = trimesh.load(glb, force="scene")
+    names = set(scene.graph.nodes)
+    assert set(app.session.skeleton.names) <= names
+
+    with page.page.expect_download(timeout=30000) as dl:
+        page.page.get_by_role("button", name="Export params JSON").click()
+    pj = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(pj)
+    assert load_params(pj, reference_skeleton()) == app.session.params
+    assert app.skinned is not None  # the export skinned the mesh when it had no weights
+    page.page.get_by_role("tab", name="Fit").click()
+
+
+def _page_errors(page) -> list[str]:
+    return [p for p in page.problems if p.startswith(("pageerror", "crash"))]
+
+
+def _recompute_weights(app, page) -> None:
+    """Press "Compute weights" in the Skin tab and wait until the server has shown the new weights."""
+    w0 = app.session.weights
+    page.page.get_by_role("tab", name="Skin").click()
+    page.page.get_by_role("button", name="Compute weights").click()
+    _wait(lambda: app.session.weights is not w0 and not app.gui_skin_progress.visible, timeout=120.0,
+          what="the new weights to be shown")
+
+
+def test_compute_weights_after_export_reskins_and_the_page_keeps_updating(viewer_page):
+    # Export skins the mesh when there are no weights yet; "Compute weights" then
+    # skins it again. Removing the first skinned mesh used to take the page down
+    # (viser's client threw in the mesh's unmount cleanup); the page must keep
+    # drawing and taking slider updates.
+    app, page = viewer_page
+    pg = page.page
+    pg.get_by_role("tab", name="Export").click()
+    with pg.expect_download(timeout=30000):
+        pg.get_by_role("button", name="Export GLB").click()
+    first = app.skinned
+    assert first is not None
+    n = len(page.probe()["batches"])
+    _recompute_weights(app, page)
+    assert app.skinned is first  # new weights and bind pose, same scene node
+    _wait(lambda: page.batches_since(n, "/skinned"), what="the new weights in the page")
+    pg.get_by_role("tab", name="Fit").click()
+    s = app.session
+    h = s.params.pelvis_height
+    n = len(page.probe()["batches"])
+    timings = page.time_slider_steps("pelvis height", 3, key="ArrowLeft")
+    assert len(timings) == 3 and s.params.pelvis_height < h
+    # The new skinned mesh's bones reached the page with the skeleton.
+    _wait(lambda: page.batches_since(n, "/skinned"), what="bone updates of the new skinned mesh in the page")
+    assert page.batches_since(n, "/skeleton/joints")
+    assert not _page_errors(page), _page_errors(page)
+    page.page.wait_for_timeout(1000)
+    assert _bone_mask(page.canvas_rgb()).sum() > 300  # still drawing the skeleton
+    pg.get_by_role("button", name="Reset parameters").click()
+    _wait(lambda: s.params == s.base, what="reset")
+
 def test_errors_show_in_the_page_and_the_server_keeps_serving(viewer_page, tmp_path):
     app, page = viewer_page
     page.page.get_by_role("tab", name="Fit").click()
@@ -345,16 +414,26 @@ def test_skin_and_play_stream_bone_updates_to_the_page(viewer_page):
     try:
         pg.wait_for_selector("text=now follows", timeout=120000)
     except Exception as e:  # say what the server reported, not only that the text never came
-        raise AssertionError(f"weights never finished; server errors: {app.errors[-3:]}") from e
+        raise AssertionError(f"weights never finished; server errors: {app.errors[-3:]}; "
+                             f"page: {_page_errors(page)}") from e
     assert app.skinned is not None and app.session.weights is not None
     pg.get_by_role("tab", name="Animate").click()
     n = len(page.probe()["batches"])
     pg.get_by_role("button", name="Play").click()
     pg.wait_for_timeout(2000)
-    pg.get_by_role("button", name="Pause").click()
     hits = page.batches_since(n, "/skinned")
     assert len(hits) > 20, f"only {len(hits)} bone updates reached the page in 2 s"
-    assert not app.errors[-1:] or "animation" not in app.errors[-1]
+    # Skin again while it plays: the stream moves on to the new mesh's bones.
+    n_err = len(app.errors)
+    _recompute_weights(app, page)
+    n = len(page.probe()["batches"])
+    pg.wait_for_timeout(1500)
+    hits = page.batches_since(n, "/skinned")
+    pg.get_by_role("tab", name="Animate").click()
+    pg.get_by_role("button", name="Pause").click()
+    assert app.errors[n_err:] == []
+    assert len(hits) > 15, f"only {len(hits)} bone updates reached the page in 1.5 s after re-skinning"
+    assert not _page_errors(page), _page_errors(page)
     pg.get_by_role("tab", name="Fit").click()
 
 
@@ -408,31 +487,3 @@ def test_controls_exist_for_every_parameter(viewer_page):
         label = app.session.slider(name).label
         assert page.page.locator("label", has_text=label).count() >= 1, label
     assert isinstance(app.session.params, ControlParams)
-
-
-# Last in the module on purpose: after the page has shown one skinned mesh, replacing it
-# (the export skins the mesh when no weights exist yet, then "Compute weights" skins it
-# again) has been seen to stop the headless page from drawing, which would break every
-# later test on the shared page. Here the weights already exist, so nothing is replaced.
-def test_export_downloads_a_valid_glb_and_params(viewer_page, gltf_validator, tmp_path):
-    app, page = viewer_page
-    page.page.get_by_role("tab", name="Export").click()
-    with page.page.expect_download(timeout=30000) as dl:
-        page.page.get_by_role("button", name="Export GLB").click()
-    glb = tmp_path / dl.value.suggested_filename
-    dl.value.save_as(glb)
-    assert glb.suffix == ".glb" and glb.read_bytes()[:4] == b"glTF"
-    report = gltf_validator(glb)
-    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
-    import trimesh
-
-    scene = trimesh.load(glb, force="scene")
-    names = set(scene.graph.nodes)
-    assert set(app.session.skeleton.names) <= names
-
-    with page.page.expect_download(timeout=30000) as dl:
-        page.page.get_by_role("button", name="Export params JSON").click()
-    pj = tmp_path / dl.value.suggested_filename
-    dl.value.save_as(pj)
-    assert load_params(pj, reference_skeleton()) == app.session.params
-    page.page.get_by_role("tab", name="Fit").click()

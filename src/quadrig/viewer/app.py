@@ -37,6 +37,10 @@ _HANDLE_COLOR = (40, 200, 90)
 _SEE_THROUGH_OPACITY = 0.4
 #: Animation streaming rate (updates per second sent to the page).
 STREAM_HZ = 60.0
+#: Shortest interval between two refreshes of the readout and the error table (seconds):
+#: each refresh is a GUI message the page re-renders as markdown, which at 60 Hz would
+#: compete with drawing the scene.
+READOUT_INTERVAL = 0.25
 
 
 def _sphere(subdivisions: int = 1):
@@ -54,12 +58,57 @@ class _Rate:
         self.times: deque[float] = deque()
 
     def tick(self, now: float) -> float:
+        """Count an update at ``now`` (seconds, perf_counter); returns `current`."""
         self.times.append(now)
+        return self.current(now)
+
+    def current(self, now: float) -> float:
+        """Updates per second over the window ending at ``now``; 0 when fewer than two."""
         while self.times and now - self.times[0] > self.window:
             self.times.popleft()
         if len(self.times) < 2:
             return 0.0
         return (len(self.times) - 1) / max(self.times[-1] - self.times[0], 1e-9)
+
+
+class _Trailing:
+    """Call ``fn`` at most once per ``interval`` seconds, always ending with a call.
+
+    A request inside the interval schedules one call at its end (a timer thread),
+    so the last state is always shown. ``fn`` reads the state when it runs.
+    """
+
+    def __init__(self, fn, interval: float) -> None:
+        self.fn = fn
+        self.interval = interval
+        self._lock = threading.Lock()
+        self._last = -math.inf
+        self._timer: threading.Timer | None = None
+
+    def __call__(self) -> None:
+        with self._lock:
+            if self._timer is not None:  # a trailing call is already due
+                return
+            wait = self._last + self.interval - time.monotonic()
+            if wait > 0:
+                self._timer = threading.Timer(wait, self._fire)
+                self._timer.daemon = True
+                self._timer.start()
+                return
+            self._last = time.monotonic()
+        self.fn()
+
+    def _fire(self) -> None:
+        with self._lock:
+            self._timer = None
+            self._last = time.monotonic()
+        self.fn()
+
+    def cancel(self) -> None:
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+                self._timer = None
 
 
 class ViewerApp:
@@ -92,7 +141,12 @@ class ViewerApp:
             except ValueError as e:  # no recognisable legs: keep the bounding-box placement
                 startup_error = f"automatic fit: {e}; the skeleton is only sized to the mesh"
         self._lock = threading.RLock()
+        # Held while the skinned mesh is replaced and while poses are written to it, so
+        # the streaming thread never writes a bone of a removed mesh. Taken after `_lock`.
+        self._scene_lock = threading.RLock()
         self._rate = _Rate()
+        self._readout = _Trailing(self._show_readout, READOUT_INTERVAL)
+        self._table = _Trailing(self._refresh_table, READOUT_INTERVAL)
         self.last_latency_ms = float("nan")
         self._playing = False
         self._play_t = 0.0
@@ -119,6 +173,8 @@ class ViewerApp:
         self._playing = False
         if self._stream_thread is not None:
             self._stream_thread.join(timeout=2.0)
+        self._readout.cancel()
+        self._table.cancel()
         self.server.stop()
 
     # -- errors -----------------------------------------------------------------------------
@@ -193,6 +249,7 @@ class ViewerApp:
             opacity=_SEE_THROUGH_OPACITY, side="double", cast_shadow=False, receive_shadow=False,
         )
         self.skinned = None
+        self._bones_sent: tuple[np.ndarray, np.ndarray] | None = None  # (wxyz, positions) the bones hold
         self.heat = None
         names = s.skeleton.names
         semantic = np.array([n in SEMANTIC_JOINTS for n in names])
@@ -240,17 +297,31 @@ class ViewerApp:
 
     def _show_pose(self, P: np.ndarray, wxyz: np.ndarray | None = None) -> None:
         """Send joint positions P (J, 3) (and bone orientations, for the skinned mesh) in one batch."""
-        with self.server.atomic():
+        with self._scene_lock, self.server.atomic():
             self.joints.batched_positions = P.astype(np.float32)
             self.bones.points = self.session.segments(P)
             if self.skinned is not None and wxyz is not None:
-                for b, q, p in zip(self.skinned.bones, wxyz, P):
-                    b.wxyz = q
-                    b.position = p
+                self._pose_bones(wxyz, P)
             for j, label in enumerate(self.labels.values()):
                 if label.visible:
                     label.position = tuple(P[j])
         self.server.flush()
+
+    def _pose_bones(self, wxyz: np.ndarray, P: np.ndarray) -> None:
+        """Give the skinned mesh's bones the world poses wxyz (J, 4) and P (J, 3), mesh frame.
+
+        viser sends one message per bone orientation and per bone position, and
+        each assignment costs tens of microseconds; only the values that differ
+        from the last ones given are assigned (a slider usually moves part of the
+        skeleton).
+        """
+        last_q, last_p = self._bones_sent
+        bones = self.skinned.bones
+        for j in np.flatnonzero(np.any(wxyz != last_q, axis=1)):
+            bones[j].wxyz = wxyz[j]
+        for j in np.flatnonzero(np.any(P != last_p, axis=1)):
+            bones[j].position = P[j]
+        self._bones_sent = (np.array(wxyz, dtype=np.float64), np.array(P, dtype=np.float64))
 
     def _push_skeleton(self) -> None:
         """Send the current skeleton to the page in one atomic batch, then flush."""
@@ -294,11 +365,20 @@ class ViewerApp:
     def _after_update(self, t0: float) -> None:
         now = time.perf_counter()
         self.last_latency_ms = (now - t0) * 1e3
-        rate = self._rate.tick(now)
+        self._rate.tick(now)
         self._clear_error()
-        self.gui_readout.content = f"update latency: {self.last_latency_ms:.2f} ms · updates/s: {rate:.0f}"
+        self._readout()
         if self._landmarks is not None:
-            self._show_table()
+            self._table()
+
+    def _show_readout(self) -> None:
+        rate = self._rate.current(time.perf_counter())
+        self.gui_readout.content = f"update latency: {self.last_latency_ms:.2f} ms · updates/s: {rate:.0f}"
+
+    def _refresh_table(self) -> None:
+        with self._lock:
+            if self._landmarks is not None:
+                self._show_table()
 
     # Fit tab.
     def _build_fit_tab(self) -> None:
@@ -442,23 +522,44 @@ class ViewerApp:
             w = self.session.compute_weights(progress)
             self._show_skinned()
         bar.visible = False
-        self.gui_skin_status.content = (f"Weights in {time.perf_counter() - t0:.2f} s for {w.num_vertices} vertices "
-                                        f"({w.components} component(s), {w.fallback_vertices} fallback). "
-                                        "The mesh now follows the skeleton.")
+        self._weights_status(w, f"Weights in {time.perf_counter() - t0:.2f} s")
+
+    def _weights_status(self, w, what: str) -> None:
+        self.gui_skin_status.content = (f"{what} for {w.num_vertices} vertices ({w.components} component(s), "
+                                        f"{w.fallback_vertices} fallback). The mesh now follows the skeleton.")
 
     def _show_skinned(self) -> None:
-        """Replace the static mesh with the skinned one (bind pose = the current skeleton)."""
+        """Show the mesh skinned to the session's weights (bind pose = the current skeleton).
+
+        The first call adds the skinned mesh; later ones (new weights) update it
+        in place. Removing a skinned mesh from viser's page (1.1.1) can take the
+        whole page down: its unmount cleanup detaches the bones from the scene
+        node that React has already reset to null ("Cannot read properties of
+        null (reading 'remove')"), the React tree is torn down and the page
+        stops responding. Replacing the weights and the bind pose as props
+        keeps the node mounted, so that cleanup always finds it.
+        """
         s = self.session
-        if self.skinned is not None:
-            self.skinned.remove()
+        w = s.weights
         wxyz, P = s.bind_poses_wxyz()
-        self.skinned = self.server.scene.add_mesh_skinned(
-            "/skinned", s.vertices.astype(np.float32), s.faces.astype(np.uint32), bone_wxyzs=wxyz,
-            bone_positions=P, skin_weights=s.weights.dense().astype(np.float32), color=_MESH_COLOR,
-            opacity=_SEE_THROUGH_OPACITY if self.gui_see_through.value else None, side="double",
-            cast_shadow=False, receive_shadow=False,
-        )
-        self.mesh.visible = False
+        with self._scene_lock:  # the streaming thread may be posing the bones
+            if self.skinned is None:
+                self.skinned = self.server.scene.add_mesh_skinned(
+                    "/skinned", s.vertices.astype(np.float32), s.faces.astype(np.uint32), bone_wxyzs=wxyz,
+                    bone_positions=P, skin_weights=w.dense().astype(np.float32), color=_MESH_COLOR,
+                    opacity=_SEE_THROUGH_OPACITY if self.gui_see_through.value else None, side="double",
+                    cast_shadow=False, receive_shadow=False,
+                )
+            else:
+                h = self.skinned
+                with self.server.atomic():
+                    h.bone_wxyzs, h.bone_positions = wxyz, P
+                    h.skin_indices, h.skin_weights = w.indices.astype(np.uint16), w.weights.astype(np.float32)
+                    for b, q, p in zip(h.bones, wxyz, P):  # the bones start at the new bind pose
+                        b.wxyz, b.position = q, p
+                self.server.flush()
+            self._bones_sent = (wxyz, P)
+            self.mesh.visible = False
         self._on_heat(None)
 
     def _on_heat(self, event) -> None:
@@ -509,7 +610,7 @@ class ViewerApp:
         self._play_t = 0.0
         self.gui_anim_status.content = (f"Clip **{pb.clip.name}**: {pb.clip.duration:.2f} s, {pb.num_frames} frames "
                                         f"at {pb.fps:.0f} fps, {len(pb.clip.tracks)} tracks.")
-        self._show_frame(0)
+        self._show_frame(pb, 0)
 
     def _on_play_pause(self, event) -> None:
         if self.gui_playback.value == "Pause":
@@ -538,16 +639,13 @@ class ViewerApp:
         while not self._stop.is_set() and self._playing:
             t0 = time.perf_counter()
             try:
-                pb = self.session.playback
+                pb = self.session.playback  # one clip for the whole step, even if a new one is made meanwhile
                 self._play_t = (self._play_t + period) % max(pb.clip.duration, period)
-                self._show_frame(pb.frame(self._play_t))
-                if t0 - last_gui > 0.25:  # the scrub slider and readout at 4 Hz, not 60
+                self._show_frame(pb, pb.frame(self._play_t))
+                if t0 - last_gui > READOUT_INTERVAL:  # the scrub slider at 4 Hz, not 60
                     self.gui_time.value = round(self._play_t, 4)
                     last_gui = t0
-                    self._after_update(t0)
-                else:
-                    self.last_latency_ms = (time.perf_counter() - t0) * 1e3
-                    self._rate.tick(time.perf_counter())
+                self._after_update(t0)
             except Exception as e:  # the streaming thread must not die silently
                 self._playing = False
                 self._report_error(f"animation: {e}")
@@ -558,8 +656,8 @@ class ViewerApp:
             if time.perf_counter() - next_t > 0.25:  # fell far behind: do not burst to catch up
                 next_t = time.perf_counter()
 
-    def _show_frame(self, k: int) -> None:
-        pb = self.session.playback
+    def _show_frame(self, pb, k: int) -> None:
+        """Show frame ``k`` of the playback ``pb``."""
         self._show_pose(pb.positions[k], pb.wxyz[k])
 
     def _on_scrub(self, event) -> None:
@@ -567,7 +665,8 @@ class ViewerApp:
             return
         self._playing = False
         self._play_t = float(self.gui_time.value)
-        self._show_frame(self.session.playback.frame(self._play_t))
+        pb = self.session.playback
+        self._show_frame(pb, pb.frame(self._play_t))
 
     # Export tab.
     def _build_export_tab(self) -> None:
@@ -588,6 +687,7 @@ class ViewerApp:
             data = self.session.rigged_glb()
             if not had_weights:
                 self._show_skinned()
+                self._weights_status(self.session.weights, "Weights made for the export")
         event.client.send_file_download(f"{self._stem()}.rigged.glb", data, save_immediately=True)
 
     def _on_export_params(self, event) -> None:

@@ -137,6 +137,20 @@ class PageDriver:
 
     def __init__(self, page) -> None:
         self.page = page
+        #: Uncaught exceptions in the page and its console's errors and warnings,
+        #: as "pageerror: ...", "console.error: ...", "console.warning: ...", "crash".
+        self.problems: list[str] = []
+        page.on("pageerror", self._on_page_error)
+        page.on("console", self._on_console)
+        page.on("crash", lambda *_: self.problems.append("crash"))
+
+    def _on_page_error(self, error) -> None:
+        stack = getattr(error, "stack", None) or ""
+        self.problems.append(f"pageerror: {error}" + (f"\n{stack}" if stack else ""))
+
+    def _on_console(self, msg) -> None:
+        if msg.type in ("error", "warning"):
+            self.problems.append(f"console.{msg.type}: {msg.text}")
 
     def wait_ready(self, timeout_ms: float = 60000) -> None:
         """Wait until the page is connected and the first scene is drawn."""
@@ -250,8 +264,8 @@ def open_page(url: str, width: int = 960, height: int = 640, downloads: Path | N
         try:
             page = ctx.new_page()
             page.add_init_script(_PROBE_JS)
+            driver = PageDriver(page)  # listening before the page loads
             page.goto(url)
-            driver = PageDriver(page)
             driver.wait_ready()
             yield driver
         finally:

@@ -68,7 +68,8 @@ def take_screenshots(out_dir, landmarks=None, width: int = 1280, height: int = 8
             pg.get_by_role("button", name="Generate clip").click()
             pg.wait_for_selector("text=Clip trot", timeout=15000)
             app._play_t = 0.3
-            app._show_frame(app.session.playback.frame(0.3))
+            pb = app.session.playback
+            app._show_frame(pb, pb.frame(0.3))
             shot("viewer-animate.png")
             pg.get_by_role("tab", name="Fit").click()
             # Lower h by a fifth (typed into the number box: arrow keys would also orbit the camera).
