@@ -8,6 +8,9 @@ grid, with tabs to fit, skin, animate and export. Every callback goes through
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
+import contextlib
 import functools
 import logging
 import math
@@ -41,6 +44,8 @@ STREAM_HZ = 60.0
 #: each refresh is a GUI message the page re-renders as markdown, which at 60 Hz would
 #: compete with drawing the scene.
 READOUT_INTERVAL = 0.25
+#: Shortest pause between two streamed poses (seconds), even when behind schedule.
+_MIN_STREAM_SLEEP = 0.002
 
 
 def _sphere(subdivisions: int = 1):
@@ -141,8 +146,8 @@ class ViewerApp:
             except ValueError as e:  # no recognisable legs: keep the bounding-box placement
                 startup_error = f"automatic fit: {e}; the skeleton is only sized to the mesh"
         self._lock = threading.RLock()
-        # Held while the skinned mesh is replaced and while poses are written to it, so
-        # the streaming thread never writes a bone of a removed mesh. Taken after `_lock`.
+        # Held while the skinned mesh gets new weights and while poses are written to it,
+        # so a streamed pose never lands between the two halves of a re-skin. Taken after `_lock`.
         self._scene_lock = threading.RLock()
         self._rate = _Rate()
         self._readout = _Trailing(self._show_readout, READOUT_INTERVAL)
@@ -150,7 +155,7 @@ class ViewerApp:
         self.last_latency_ms = float("nan")
         self._playing = False
         self._play_t = 0.0
-        self._stream_thread: threading.Thread | None = None
+        self._stream_task: concurrent.futures.Future | None = None
         self._stop = threading.Event()
         self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
@@ -171,8 +176,9 @@ class ViewerApp:
     def stop(self) -> None:
         self._stop.set()
         self._playing = False
-        if self._stream_thread is not None:
-            self._stream_thread.join(timeout=2.0)
+        if self._stream_task is not None:
+            with contextlib.suppress(Exception):  # it ends within a frame; its errors were reported
+                self._stream_task.result(timeout=2.0)
         self._readout.cancel()
         self._table.cancel()
         self.server.stop()
@@ -250,6 +256,7 @@ class ViewerApp:
         )
         self.skinned = None
         self._bones_sent: tuple[np.ndarray, np.ndarray] | None = None  # (wxyz, positions) the bones hold
+        self._bones_used: np.ndarray | None = None  # (J,) bool, joints some vertex is weighted to
         self.heat = None
         names = s.skeleton.names
         semantic = np.array([n in SEMANTIC_JOINTS for n in names])
@@ -311,17 +318,18 @@ class ViewerApp:
         """Give the skinned mesh's bones the world poses wxyz (J, 4) and P (J, 3), mesh frame.
 
         viser sends one message per bone orientation and per bone position, and
-        each assignment costs tens of microseconds; only the values that differ
-        from the last ones given are assigned (a slider usually moves part of the
-        skeleton).
+        each assignment costs tens of microseconds. Only the values that changed
+        since the last ones given are assigned (a slider usually moves part of
+        the skeleton), and only for joints that some vertex is weighted to (the
+        end joints and, on some meshes, more move no vertex: 11 of 38 on the koala).
         """
         last_q, last_p = self._bones_sent
+        used = self._bones_used
         bones = self.skinned.bones
-        for j in np.flatnonzero(np.any(wxyz != last_q, axis=1)):
-            bones[j].wxyz = wxyz[j]
-        for j in np.flatnonzero(np.any(P != last_p, axis=1)):
-            bones[j].position = P[j]
-        self._bones_sent = (np.array(wxyz, dtype=np.float64), np.array(P, dtype=np.float64))
+        for j in np.flatnonzero(used & np.any(wxyz != last_q, axis=1)):
+            bones[j].wxyz = last_q[j] = wxyz[j]
+        for j in np.flatnonzero(used & np.any(P != last_p, axis=1)):
+            bones[j].position = last_p[j] = P[j]
 
     def _push_skeleton(self) -> None:
         """Send the current skeleton to the page in one atomic batch, then flush."""
@@ -542,7 +550,7 @@ class ViewerApp:
         s = self.session
         w = s.weights
         wxyz, P = s.bind_poses_wxyz()
-        with self._scene_lock:  # the streaming thread may be posing the bones
+        with self._scene_lock:  # the animation stream may be posing the bones
             if self.skinned is None:
                 self.skinned = self.server.scene.add_mesh_skinned(
                     "/skinned", s.vertices.astype(np.float32), s.faces.astype(np.uint32), bone_wxyzs=wxyz,
@@ -558,7 +566,9 @@ class ViewerApp:
                     for b, q, p in zip(h.bones, wxyz, P):  # the bones start at the new bind pose
                         b.wxyz, b.position = q, p
                 self.server.flush()
-            self._bones_sent = (wxyz, P)
+            self._bones_sent = (np.array(wxyz, dtype=np.float64), np.array(P, dtype=np.float64))
+            self._bones_used = np.zeros(len(wxyz), dtype=bool)
+            self._bones_used[w.indices[w.weights > 0]] = True
             self.mesh.visible = False
         self._on_heat(None)
 
@@ -625,36 +635,49 @@ class ViewerApp:
         if self.session.playback is None:
             raise ValueError("animation: no clip yet; press 'Generate clip' first")
         self._playing = True
-        if self._stream_thread is None or not self._stream_thread.is_alive():
-            self._stream_thread = threading.Thread(target=self._stream, name="quadrig-viewer-stream", daemon=True)
-            self._stream_thread.start()
+        if self._stream_task is None or self._stream_task.done():
+            self._stream_task = asyncio.run_coroutine_threadsafe(self._stream(), self.server.get_event_loop())
 
     def pause(self) -> None:
         self._playing = False
 
-    def _stream(self) -> None:
+    async def _stream(self) -> None:
+        """Send one pose per period from viser's event loop until paused.
+
+        On the event loop, each pose is handed to the websocket sender before the
+        next one is made (the sleep between them yields to it). From a thread,
+        two poses made close together (the thread woke late on a busy machine)
+        could both be queued before the sender ran, and viser would then send
+        only the newer one.
+        """
+        loop = asyncio.get_running_loop()
         period = 1.0 / STREAM_HZ
-        next_t = time.perf_counter()
-        last_gui = 0.0
+        next_t = loop.time()
+        last_gui = -math.inf
         while not self._stop.is_set() and self._playing:
             t0 = time.perf_counter()
-            try:
-                pb = self.session.playback  # one clip for the whole step, even if a new one is made meanwhile
-                self._play_t = (self._play_t + period) % max(pb.clip.duration, period)
-                self._show_frame(pb, pb.frame(self._play_t))
-                if t0 - last_gui > READOUT_INTERVAL:  # the scrub slider at 4 Hz, not 60
-                    self.gui_time.value = round(self._play_t, 4)
-                    last_gui = t0
-                self._after_update(t0)
-            except Exception as e:  # the streaming thread must not die silently
-                self._playing = False
-                self._report_error(f"animation: {e}")
-                log.exception("animation streaming failed")
-                return
+            # A re-skin is replacing the mesh's weights: skip this pose rather than block the loop.
+            if self._scene_lock.acquire(blocking=False):
+                try:
+                    pb = self.session.playback  # one clip for the whole step, even if a new one is made meanwhile
+                    self._play_t = (self._play_t + period) % max(pb.clip.duration, period)
+                    self._show_frame(pb, pb.frame(self._play_t))
+                    if t0 - last_gui > READOUT_INTERVAL:  # the scrub slider at 4 Hz, not 60
+                        self.gui_time.value = round(self._play_t, 4)
+                        last_gui = t0
+                    self._after_update(t0)
+                except Exception as e:  # streaming must not die silently
+                    self._playing = False
+                    self._report_error(f"animation: {e}")
+                    log.exception("animation streaming failed")
+                    return
+                finally:
+                    self._scene_lock.release()
             next_t += period
-            time.sleep(max(0.0, next_t - time.perf_counter()))
-            if time.perf_counter() - next_t > 0.25:  # fell far behind: do not burst to catch up
-                next_t = time.perf_counter()
+            if loop.time() - next_t > 0.25:  # fell far behind: do not burst to catch up
+                next_t = loop.time()
+            # At least a short sleep, so the sender runs between two late poses.
+            await asyncio.sleep(max(next_t - loop.time(), _MIN_STREAM_SLEEP))
 
     def _show_frame(self, pb, k: int) -> None:
         """Show frame ``k`` of the playback ``pb``."""
