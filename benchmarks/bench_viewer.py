@@ -1,27 +1,43 @@
 """Viewer latency and streaming rate, measured in the page (headless Chromium).
 
 1. Slider → bone transforms: the viewer runs as ``quadrig view`` in its own process
-   on the bundled husky. The page's h slider track is clicked (alternately either
-   side of the middle); a probe in the page timestamps each pointer press, the arrival of the websocket message carrying the new
-   joint positions (``/skeleton/joints``) in the page's websocket worker, its
-   delivery to the page's main thread, and the end of the next animation frame.
-   Target: median ≤ 16 ms (one 60 Hz frame). With software WebGL the main thread
-   spends most of its time drawing, so the last two figures depend on the viewport
-   size (``--width``/``--height``) far more than on quadrig.
+   on the bundled husky. The h slider is changed from the page by mouse clicks on
+   its track (alternately either side of the middle) and by the Home / End keys on
+   its thumb. A probe in the page timestamps each input event, the page's next
+   animation frame, the moment the page sends the new value to its websocket
+   worker, the arrival of the message carrying the new joint positions
+   (``/skeleton/joints``) in that worker, its delivery to the page's main thread,
+   and the end of the next animation frame. Target: median ≤ 16 ms (one 60 Hz
+   frame).
+
+   Where the time goes. A click changes the value only in the page's next
+   animation frame (viser's slider is Mantine's, whose ``useMove`` defers the
+   change with ``requestAnimationFrame``); the "input → next animation frame" row
+   is that wait, and the value is sent within 0.5 ms of it. A key press changes
+   the value at once. From the new value to the bones in the worker is the
+   websocket round trip plus the server's work (about 1.3 ms for the slider
+   callback with a skinned mesh). Delivery to the main thread then waits for
+   the frame it is drawing: with software WebGL it spends most of its time
+   drawing, so those rows depend on the viewport size (``--width``/``--height``)
+   far more than on quadrig.
 2. Animation streaming: the koala (49,999 vertices) is skinned from the page, a
    walk is played, and the page counts the batches of bone transforms
-   (``/skinned``) it receives per second. Target: ≥ 60 updates/s.
+   (``/skinned``) it receives per second. Target: ≥ 60 updates/s. Chromium's
+   software renderer draws this mesh at about 2 frames/s and takes every CPU it
+   can, so on a small machine the server's 60 Hz can lose a few poses to CPU
+   starvation (the load average is printed for that reason).
 
 Koala model: "Koala" by Yahoo! JAPAN (https://www.thingiverse.com/thing:182245),
 CC BY 3.0, from ../shared/models/koala-yahoojapan-thingiverse.
 
-Run: ``.venv/bin/python benchmarks/bench_viewer.py [--steps 40] [--width 960 --height 640]``.
+Run: ``.venv/bin/python benchmarks/bench_viewer.py [--steps 40] [--input both] [--width 960 --height 640]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import socket
 import subprocess
 import sys
@@ -58,17 +74,26 @@ def viewer_process(mesh: Path | None):
         proc.wait(timeout=20)
 
 
-def bench_slider(steps: int, width: int, height: int, idle_ms: float) -> dict:
+def bench_slider(steps: int, width: int, height: int, idle_ms: float, how: str) -> dict:
+    """Time ``steps`` changes of the h slider; ``how`` is "mouse" (track clicks) or "keys" (Home / End)."""
     from quadrig.viewer.browser import open_page
 
     with viewer_process(None) as url, open_page(url, width, height) as page:
-        page.time_slider_clicks("pelvis height", [0.4, 0.6])  # warm up
-        # Click the h slider's track alternately left and right of the middle, as a mouse does.
-        timings = page.time_slider_clicks("pelvis height", [0.4 if k % 2 == 0 else 0.6 for k in range(steps)],
-                                          idle_ms=idle_ms)
+        if how == "mouse":
+            page.time_slider_clicks("pelvis height", [0.4, 0.6])  # warm up
+            # Click the h slider's track alternately left and right of the middle, as a mouse does.
+            timings = page.time_slider_clicks("pelvis height", [0.4 if k % 2 == 0 else 0.6 for k in range(steps)],
+                                              idle_ms=idle_ms)
+        else:
+            page.time_slider_steps("pelvis height", 2, key=("Home", "End"))  # warm up
+            timings = page.time_slider_steps("pelvis height", steps, key=("Home", "End"), idle_ms=idle_ms)
+    legs = {key: np.array([getattr(t, f"to_{key}_ms") for t in timings])
+            for key in ("raf", "send", "socket", "batch", "frame")}
+    # From the moment the page has the new value (and sends it), not from the input event.
+    legs["value_socket"] = legs["socket"] - legs["send"]
+    legs["value_batch"] = legs["batch"] - legs["send"]
     out = {"n": len(timings)}
-    for key in ("send", "socket", "batch", "frame"):
-        a = np.array([getattr(t, f"to_{key}_ms") for t in timings])
+    for key, a in legs.items():
         out[f"{key}_median"], out[f"{key}_p90"] = float(np.nanmedian(a)), float(np.nanpercentile(a, 90))
     return out
 
@@ -118,6 +143,8 @@ def main(argv=None) -> int:
     ap.add_argument("--idle-ms", type=float, default=None,
                     help="wait this long after each drawn update before the next click "
                          "(default: two runs, 0 and 600 ms, i.e. back to back and on a page at rest)")
+    ap.add_argument("--input", choices=("mouse", "keys", "both"), default="both",
+                    help="slider changes by mouse clicks on its track, by the Home/End keys, or both")
     ap.add_argument("--no-stream", action="store_true", help="skip the koala streaming part")
     ap.add_argument("--width", type=int, default=960)
     ap.add_argument("--height", type=int, default=640)
@@ -127,19 +154,28 @@ def main(argv=None) -> int:
     if chromium_path() is None:
         print("bench_viewer: no Chromium at /usr/bin/chromium; nothing measured", file=sys.stderr)
         return 1
-    print(f"viewport {args.width}x{args.height}, headless Chromium (software WebGL)")
+    print(f"viewport {args.width}x{args.height}, headless Chromium (software WebGL), "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     t = time.perf_counter()
-    for idle in ([args.idle_ms] if args.idle_ms is not None else [0.0, 600.0]):
-        s = bench_slider(args.steps, args.width, args.height, idle)
-        what = "back to back" if idle == 0 else f"{idle:.0f} ms after the page came to rest"
-        print(f"slider → bone transforms in the page (husky, {s['n']} clicks on the h slider, {what}; median / p90):")
-        for key, text in (("send", "press → the page hands the change to its worker"),
-                          ("socket", "press → arrived in the page's websocket worker"),
-                          ("batch", "press → delivered to the page's main thread"),
-                          ("frame", "press → next frame drawn")):
-            m, p90 = s[f"{key}_median"], s[f"{key}_p90"]
-            verdict = f" [target ≤ 16 ms: {'PASS' if m <= 16 else 'FAIL'}]" if key in ("socket", "batch") else ""
-            print(f"  {text:<50} {m:6.1f} / {p90:6.1f} ms{verdict}")
+    hows = ("mouse", "keys") if args.input == "both" else (args.input,)
+    for how in hows:
+        for idle in ([args.idle_ms] if args.idle_ms is not None else [0.0, 600.0]):
+            s = bench_slider(args.steps, args.width, args.height, idle, how)
+            what = "back to back" if idle == 0 else f"{idle:.0f} ms after the page came to rest"
+            inputs = "clicks on its track" if how == "mouse" else "Home/End presses"
+            print(f"slider → bone transforms in the page (husky, {s['n']} {inputs} on the h slider, {what}; "
+                  "median / p90):")
+            rows = (("raf", "input → the page's next animation frame"),
+                    ("send", "input → the page sends the new value"),
+                    ("socket", "input → bones arrived in the page's websocket worker"),
+                    ("batch", "input → bones delivered to the page's main thread"),
+                    ("frame", "input → next frame drawn"),
+                    ("value_socket", "new value in the page → bones in its worker"),
+                    ("value_batch", "new value in the page → bones on its main thread"))
+            for key, text in rows:
+                m, p90 = s[f"{key}_median"], s[f"{key}_p90"]
+                verdict = f" [target ≤ 16 ms: {'PASS' if m <= 16 else 'FAIL'}]" if key in ("socket", "batch") else ""
+                print(f"  {text:<52} {m:6.1f} / {p90:6.1f} ms{verdict}")
     if KOALA.is_file() and not args.no_stream:
         a = bench_stream(args.seconds, args.width, args.height)
         ok = lambda v: "PASS" if v >= 60 else "FAIL"  # noqa: E731

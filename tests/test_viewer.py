@@ -198,6 +198,52 @@ def test_viewer_app_checks_port():
         ViewerApp(port=-1)
 
 
+def test_trailing_refresh_runs_now_then_once_more_with_the_last_state():
+    from quadrig.viewer.app import _Trailing
+
+    seen, state = [], {"v": 0}
+    t = _Trailing(lambda: seen.append(state["v"]), interval=0.05)
+    for v in (1, 2, 3):  # three requests inside one interval
+        state["v"] = v
+        t()
+    assert seen == [1]  # the first at once, the others folded into one trailing call
+    _wait(lambda: len(seen) == 2, timeout=5.0, what="the trailing call")
+    assert seen == [1, 3]
+    t.cancel()
+
+
+def test_app_reskins_in_place_and_poses_only_weighted_bones():
+    # No browser: the app's scene handles are checked on the server.
+    from quadrig.viewer.app import ViewerApp
+
+    app = ViewerApp(port=0, auto_fit=False)
+    try:
+        s = app.session
+        s.compute_weights()
+        app._show_skinned()
+        first = app.skinned
+        used = app._bones_used
+        assert used.any() and not used.all()  # end joints carry no weight
+        s.set_param("pelvis_height", s.params.pelvis_height * 0.9)
+        app._push_skeleton()
+        wxyz, P = s.bone_poses_wxyz()
+        bones_P = np.array([b.position for b in first.bones])
+        assert np.allclose(bones_P[used], P[used], atol=1e-6)
+        # Unweighted joints keep their bind pose: nothing was sent for them.
+        _, P_bind = s.bind_poses_wxyz()
+        assert np.allclose(bones_P[~used], P_bind[~used], atol=1e-6)
+        # New weights for the lowered skeleton: same scene node, new bind pose, bones at it.
+        s.compute_weights()
+        app._show_skinned()
+        assert app.skinned is first
+        _, P_bind = s.bind_poses_wxyz()
+        assert np.allclose(first.bone_positions, P_bind, atol=1e-6)
+        assert np.allclose([b.position for b in first.bones], P_bind, atol=1e-6)
+        assert np.array_equal(first.skin_indices, s.weights.indices)
+    finally:
+        app.stop()
+
+
 def test_missing_viser_names_the_extra(monkeypatch):
     import sys
 

@@ -31,7 +31,8 @@ CHROMIUM_ARGS: tuple[str, ...] = (
 
 # Installed with `add_init_script`. Times are epoch milliseconds (performance.timeOrigin
 # + performance.now()), comparable between the page and its workers.
-# - key presses and pointer presses (capture phase, before the page reacts);
+# - key presses and pointer presses (capture phase, before the page reacts), and the
+#   first animation frame after each;
 # - every message the page hands its websocket worker to send (`sends`);
 # - the viser websocket worker is re-created from its own source with a prelude that
 #   timestamps every websocket message as it arrives in the worker and tags the
@@ -58,10 +59,12 @@ _WORKER_PRELUDE = r"""
 _PROBE_JS = r"""
 (() => {
   const now = () => performance.timeOrigin + performance.now();
-  const rec = { keys: [], batches: [], sends: [] };
+  const rec = { keys: [], rafs: [], batches: [], sends: [] };
   window.__quadrigProbe = rec;
-  window.addEventListener("keydown", () => rec.keys.push(now()), true);
-  window.addEventListener("pointerdown", () => rec.keys.push(now()), true);
+  // rafs[k]: the first animation frame callback after input k.
+  const input = () => { rec.keys.push(now()); requestAnimationFrame(() => rec.rafs.push(now())); };
+  window.addEventListener("keydown", input, true);
+  window.addEventListener("pointerdown", input, true);
   const PRELUDE = __PRELUDE__;
   const NativeWorker = window.Worker;
   function source(url) {
@@ -119,13 +122,17 @@ class UpdateTiming:
 
     Attributes
     ----------
-    to_send_ms : input → the page hands its first message to the websocket worker.
+    to_raf_ms : input → the page's first animation frame callback after it. A slider
+        moved by the mouse (Mantine's ``useMove``) changes its value in that frame.
+    to_send_ms : input → the page hands its first message to the websocket worker
+        (the new slider value; viser sends it as soon as the value changes).
     to_socket_ms : input → the new bone transforms arrive in the page's websocket
         worker (NaN when the worker could not be probed).
     to_batch_ms : key press → the decoded batch reaches the page's main thread.
     to_frame_ms : key press → the end of the next animation frame after that batch.
     """
 
+    to_raf_ms: float
     to_send_ms: float
     to_socket_ms: float
     to_batch_ms: float
@@ -185,16 +192,20 @@ class PageDriver:
         """Probe batches after the first ``n`` that update scene node ``node``."""
         return [b for b in self.probe()["batches"][n:] if node in b["names"]]
 
-    def time_slider_steps(self, text: str, steps: int, key: str = "ArrowRight", node: str = "/skeleton/joints",
+    def time_slider_steps(self, text: str, steps: int, key="ArrowRight", node: str = "/skeleton/joints",
                           pause_ms: float = 50.0, idle_ms: float = 0.0) -> list[UpdateTiming]:
         """Press ``key`` on a slider ``steps`` times and time each update in the page.
 
-        Arrow keys also orbit viser's camera (which makes the page redraw); use
+        ``key`` is one key name or a sequence of them, pressed in turn (``("Home",
+        "End")`` alternates the slider's ends). Arrow keys also orbit viser's
+        camera (which makes the page redraw); Home and End do not. Use
         `time_slider_clicks` to time changes the way a mouse makes them.
         """
+        keys = (key,) if isinstance(key, str) else tuple(key)
         thumb = self.slider_thumb(text)
         thumb.focus()
-        return [self._timed(lambda: thumb.press(key), node, pause_ms, idle_ms) for _ in range(steps)]
+        return [self._timed(lambda k=k: thumb.press(keys[k % len(keys)]), node, pause_ms, idle_ms)
+                for k in range(steps)]
 
     def time_slider_clicks(self, text: str, fractions, node: str = "/skeleton/joints", pause_ms: float = 50.0,
                            idle_ms: float = 0.0) -> list[UpdateTiming]:
@@ -227,9 +238,10 @@ class PageDriver:
         if not hits:
             raise RuntimeError(f"no update of {node!r} reached the page within 10 s of the input")
         t0 = rec["keys"][n_keys]
+        raf = rec["rafs"][n_keys] - t0 if len(rec["rafs"]) > n_keys else float("nan")
         ws = hits[0]["ws"]
         sends = [t for t in rec["sends"] if t >= t0]
-        return UpdateTiming(sends[0] - t0 if sends else float("nan"), float("nan") if ws is None else ws - t0,
+        return UpdateTiming(raf, sends[0] - t0 if sends else float("nan"), float("nan") if ws is None else ws - t0,
                             hits[0]["t"] - t0, hits[0]["frame"] - t0)
 
     def canvas_rgb(self) -> np.ndarray:
