@@ -111,11 +111,11 @@ _LENGTH_FACTORS: dict[str, tuple[float, float]] = {
     "neck_base_offset": (0.1, 5.0),
 }
 # Offsets measured in scaled rest pelvis heights h0. With pelvis_height ≥ 0.62 h0, every
-# combination keeps the withers (≥ 0.42 h0), shoulders (≥ 0.04 h0), hips (≥ 0.22 h0) and
+# combination keeps the withers (≥ 0.42 h0), shoulders (≥ 0.04 h0), hips (≥ 0.07 h0) and
 # tail base (≥ 0.22 h0) above the floor.
 _PELVIS_FACTORS: dict[str, tuple[float, float]] = {
     "withers_rise": (-0.2, 0.6),
-    "hip_drop": (-0.15, 0.4),
+    "hip_drop": (-0.15, 0.55),
     "shoulder_drop": (-0.05, 0.38),
     "hip_forward": (-0.3, 0.3),
     "shoulder_forward": (-0.3, 0.4),
