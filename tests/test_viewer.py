@@ -389,8 +389,12 @@ def _recompute_weights(app, page) -> None:
     w0 = app.session.weights
     page.page.get_by_role("tab", name="Skin").click()
     page.page.get_by_role("button", name="Compute weights").click()
-    _wait(lambda: app.session.weights is not w0 and not app.gui_skin_progress.visible, timeout=120.0,
-          what="the new weights to be shown")
+    try:
+        _wait(lambda: app.session.weights is not w0 and not app.gui_skin_progress.visible, timeout=120.0,
+              what="the new weights to be shown")
+    except AssertionError as e:  # say what the server and the page reported
+        raise AssertionError(f"{e}; server errors: {app.errors[-3:]}; page: {_page_errors(page)}") from None
+    page.page.wait_for_selector("text=now follows", timeout=15000)
 
 
 def test_compute_weights_after_export_reskins_and_the_page_keeps_updating(viewer_page):
@@ -455,13 +459,7 @@ def test_ground_truth_table_in_the_page(viewer_page, models_dir):
 def test_skin_and_play_stream_bone_updates_to_the_page(viewer_page):
     app, page = viewer_page
     pg = page.page
-    pg.get_by_role("tab", name="Skin").click()
-    pg.get_by_role("button", name="Compute weights").click()
-    try:
-        pg.wait_for_selector("text=now follows", timeout=120000)
-    except Exception as e:  # say what the server reported, not only that the text never came
-        raise AssertionError(f"weights never finished; server errors: {app.errors[-3:]}; "
-                             f"page: {_page_errors(page)}") from e
+    _recompute_weights(app, page)
     assert app.skinned is not None and app.session.weights is not None
     pg.get_by_role("tab", name="Animate").click()
     n = len(page.probe()["batches"])
