@@ -200,9 +200,10 @@ def main(argv=None) -> int:
         if not d["auto"]:
             continue
         t, a, lo, f = (float(np.nanmean(d[k])) for k in ("target", "auto", "loo", "floor"))
-        why = ("the parameters (the floor is high)" if f > 0.5 * a else
-               "the solve's compromise (the fit is worse than its target)" if a - t > 0.25 * a else
-               "the target estimate (rig convention vs geometry)")
+        # The estimate's own error, what the solve adds to it (the targets cannot all be
+        # met at once) and what the parameters cannot express (the floor), largest first.
+        parts = sorted([(100 * t, "estimate"), (100 * (a - t), "solve"), (100 * f, "parameters")], reverse=True)
+        why = ", ".join(f"{name} {v:+.1f}" if name == "solve" else f"{name} {v:.1f}" for v, name in parts)
         print(f"{n:<14} {len(d['auto']):>6} {_pct(t):>7} {_pct(a):>6} {_pct(lo):>6} {_pct(f):>6}   {why}")
     return 0
 
