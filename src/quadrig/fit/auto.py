@@ -43,11 +43,10 @@ the same measures on the artist rigs of ``../shared/models`` (`measure_constants
 leave-one-out (constants from 11 rigs, error on the 12th). Of what the rigs
 disagree on, see the per-joint table there: most of the remaining error is rig
 convention (where a withers or neck-base joint sits differs by more than 10 % of
-the body length between rig families), and two limits of the parameter set: the
+the body length between rig families), and a limit of the parameter set: the
 forelimb's bones are longer than a straight leg (the rest dog's zigzag), so the
-metacarpus lies flat and the front paw ends ahead of the leg; and the withers →
-neck base direction turns only with ``neck_bend``, so an upright neck's base sits
-low.
+metacarpus lies flat and the front paw ends ahead of the leg. (An upright neck,
+whose base sat low while only ``neck_bend`` turned it, is now ``neck_pitch``.)
 """
 
 from __future__ import annotations
