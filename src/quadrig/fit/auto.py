@@ -320,6 +320,55 @@ def _arc_at(line: np.ndarray, p: np.ndarray) -> float:
     return float(_arc_lengths(line)[k] + u[k] * np.sqrt(dd[k]))
 
 
+#: Torso joints measured over the front leg pair (the others over the hind pair).
+_FRONT_TORSO = ("withers", "shoulder", "neck_base")
+#: Leg joints below the root, which sit in their leg's column of cross-sections.
+_FRONT_LEG, _HIND_LEG = ("elbow", "wrist", "front_paw"), ("knee", "hock", "hind_paw")
+
+
+def _side(name: str) -> tuple[str, str]:
+    """(base name, side ``"l"``/``"r"``, or ``""`` for a midline joint) of a joint name."""
+    return (name[:-2], name[-1]) if name.endswith(("_l", "_r")) else (name, "")
+
+
+def _mirror(name: str) -> str:
+    """The other side's joint name (``elbow_l`` → ``elbow_r``); a midline name itself."""
+    base, side = _side(name)
+    return f"{base}_{'r' if side == 'l' else 'l'}" if side else name
+
+
+def _leg_column(est: "AutoTargets", base: str, side: str):
+    """The leg column (rows of height, x, z, radius; canonical) that leg joint ``base``
+    on ``side`` sits in, or None for a joint that is not below a leg root."""
+    if base in _FRONT_LEG:
+        return est.leg_columns[f"front_{side}"]
+    if base in _HIND_LEG:
+        return est.leg_columns[f"hind_{side}"]
+    return None
+
+
+def _torso_frame(body: dict, name: str, L: float) -> tuple[float, float, float]:
+    """Where torso joint ``name``'s constants are measured from (`AutoConstants.torso`).
+
+    Returns (belly height, the height unit: the body depth for spine joints, the body
+    length ``L`` for the leg roots, z of the leg pair's top), mesh units.
+    """
+    side = "front" if name in _FRONT_TORSO else "hind"
+    belly = body[f"belly_{side}"]
+    return belly, (L if name in _LEG_ROOTS else body[f"back_{side}"] - belly), body[f"z_{side}"]
+
+
+def _neck_anchor(body: dict) -> np.ndarray:
+    """The point at the body's mid-depth above the front legs (canonical): where the
+    head–neck centreline's arc for the neck base ends."""
+    return np.array([0.0, 0.5 * (body["belly_front"] + body["back_front"]), body["z_front"]])
+
+
+def _mid_depth(body: dict) -> float:
+    """Height of the torso's midline: the mean of both leg pairs' belly and back."""
+    return 0.25 * (body["belly_hind"] + body["back_hind"] + body["belly_front"] + body["back_front"])
+
+
 def _pull_inside(mesh: Mesh, orientation: Orientation, targets: dict, anchors: dict) -> None:
     """Move each target that lies outside the mesh towards its anchor until it is inside (in place)."""
     names = list(targets)
@@ -399,21 +448,23 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
         return float(np.percentile(band[:, 1], 98)) if len(band) else H
 
     T_h, T_f = back_top(z_h), back_top(z_f)
+    body = {"belly_hind": B_h, "back_hind": T_h, "z_hind": z_h,
+            "belly_front": B_f, "back_front": T_f, "z_front": z_f}
     t = {}
 
-    def torso(name, front):
-        B, T, z = (B_f, T_f, z_f) if front else (B_h, T_h, z_h)
+    def torso(name):
+        belly, unit, z = _torso_frame(body, name, L)
         fy, fz = constants.torso[name]
-        return B + fy * (L if name in _LEG_ROOTS else T - B), z + fz * L
+        return belly + fy * unit, z + fz * L
 
-    for name, front in (("pelvis", False), ("withers", True), ("neck_base", True), ("tail_base", False)):
-        y, z = torso(name, front)
+    for name in ("pelvis", "withers", "neck_base", "tail_base"):
+        y, z = torso(name)
         t[name] = np.array([0.0, y, z])
     for part, front, left in _LEGS:
         s = "l" if left else "r"
         paw, rows, top = legs[f"{part}_{s}"]
         names = ("shoulder", "elbow", "wrist", "front_paw") if front else ("hip", "knee", "hock", "hind_paw")
-        root_y, root_z = torso(names[0], front)
+        root_y, root_z = torso(names[0])
         xz_top = _at_height(rows, top)
         t[f"{names[0]}_{s}"] = np.array([xz_top[0], root_y, root_z])
         for name in names[1:3]:
@@ -425,7 +476,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
 
     # 3. Head, neck and tail along geodesic centrelines.
     G = _graph(V, F)
-    centre = np.array([0.0, 0.5 * (B_h + T_h + B_f + T_f) / 2, 0.5 * (z_h + z_f)])
+    centre = np.array([0.0, _mid_depth(body), 0.5 * (z_h + z_f)])
     in_leg = np.zeros(len(V), dtype=bool)
     for part, front, left in _LEGS:
         _, rows, top = legs[f"{part}_{'l' if left else 'r'}"]
@@ -475,7 +526,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
             return np.array([np.interp(a, arc, head_line[:, i]) for i in range(3)]) * [0.0, 1.0, 1.0]
 
         a_head = min(constants.head_arc * L, arc[-1])
-        a_back = _arc_at(head_line, np.array([0.0, 0.5 * (B_f + T_f), z_f]))
+        a_back = _arc_at(head_line, _neck_anchor(body))
         t["head"] = at_arc(a_head)
         if a_back > a_head:
             t["neck_base"] = at_arc(a_head + constants.neck_arc * (a_back - a_head))
@@ -499,20 +550,18 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     for part, front, left in _LEGS:
         sfx = "l" if left else "r"
         _, rows, _top = legs[f"{part}_{sfx}"]
-        for n in (("elbow", "wrist", "front_paw") if front else ("knee", "hock", "hind_paw")):
+        for n in (_FRONT_LEG if front else _HIND_LEG):
             xz = _at_height(rows, t[f"{n}_{sfx}"][1])
             anchors[f"{n}_{sfx}"] = np.array([xz[0], t[f"{n}_{sfx}"][1], xz[1]])
-    mid_y = 0.25 * (B_h + T_h + B_f + T_f)
+    mid_y = _mid_depth(body)
     for n, q in t.items():
         anchors.setdefault(n, np.array([0.0, mid_y, float(np.clip(q[2], min(z_h, z_f), max(z_h, z_f)))]))
     _pull_inside(mesh, orientation, t, anchors)
 
     weights = {}
     for n in t:
-        weights[n] = _WEIGHTS[n[:-2] if n.endswith(("_l", "_r")) else n]
+        weights[n] = _WEIGHTS[_side(n)[0]]
     tops = {k: v[2] for k, v in legs.items()}
-    body = {"belly_hind": B_h, "back_hind": T_h, "z_hind": z_h,
-            "belly_front": B_f, "back_front": T_f, "z_front": z_f}
     columns = {k: v[1] for k, v in legs.items()}
     return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S, columns)
 
@@ -541,17 +590,14 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
     out = {}
     for n in TORSO_JOINTS:
         if n in T:
-            front = n in ("withers", "shoulder", "neck_base")
-            B, top, z = ((b["belly_front"], b["back_front"], b["z_front"]) if front
-                         else (b["belly_hind"], b["back_hind"], b["z_hind"]))
-            out[f"torso.{n}.0"] = (T[n][1] - B) / (L if n in _LEG_ROOTS else top - B)
+            belly, unit, z = _torso_frame(b, n, L)
+            out[f"torso.{n}.0"] = (T[n][1] - belly) / unit
             out[f"torso.{n}.1"] = (T[n][2] - z) / L
     for n in LEG_JOINTS:
-        front = n in ("elbow", "wrist")
-        root = "shoulder" if front else "hip"
+        root = "shoulder" if n in _FRONT_LEG else "hip"
         if n in T and root in T and T[root][1] > 0:
             out[f"leg.{n}.0"] = T[n][1] / T[root][1]
-            zs = [_at_height(est.leg_columns[f"{'front' if front else 'hind'}_{s}"], T[n][1])[1] for s in "lr"]
+            zs = [_at_height(_leg_column(est, n, s), T[n][1])[1] for s in "lr"]
             out[f"leg.{n}.1"] = (T[n][2] - float(np.mean(zs))) / L
     paws = [T[n][1] for n in ("front_paw", "hind_paw") if n in T]
     if paws:
@@ -562,7 +608,7 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
             a_head = _arc_at(line, T["head"])
             out["head_arc"] = a_head / L
         if "neck_base" in T and "head" in T:
-            a_back = _arc_at(line, np.array([0.0, 0.5 * (b["belly_front"] + b["back_front"]), b["z_front"]]))
+            a_back = _arc_at(line, _neck_anchor(b))
             if a_back > a_head:
                 out["neck_arc"] = (_arc_at(line, T["neck_base"]) - a_head) / (a_back - a_head)
     return out
@@ -616,10 +662,9 @@ def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.nda
     at p's height and z. The flag says whether the axis runs through the limb's
     middle (a chord through it is centred there) or is the torso's midline.
     """
-    base, side = (name[:-2], name[-1]) if name.endswith(("_l", "_r")) else (name, "")
-    front = base in ("elbow", "wrist", "front_paw")
-    if base in ("elbow", "wrist", "front_paw", "knee", "hock", "hind_paw"):
-        rows = est.leg_columns[f"{'front' if front else 'hind'}_{side}"]
+    base, side = _side(name)
+    rows = _leg_column(est, base, side)
+    if rows is not None:
         xz = _at_height(rows, p[1])
         return np.array([xz[0], p[1], xz[1]]), True
     line = {"nose": est.head_line, "head": est.head_line, "neck_upper": est.head_line,
@@ -639,12 +684,12 @@ def _nearest_axis_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets,
     """
     names, cands = list(joints), []
     b = est.body
-    mid_y = 0.25 * (b["belly_hind"] + b["back_hind"] + b["belly_front"] + b["back_front"])
+    mid_y = _mid_depth(b)
     spine = np.column_stack([np.zeros(9), np.full(9, mid_y), np.linspace(b["z_hind"], b["z_front"], 9)])
     for n in names:
-        base, side = (n[:-2], n[-1]) if n.endswith(("_l", "_r")) else (n, "")
-        if base in ("elbow", "wrist", "front_paw", "knee", "hock", "hind_paw"):
-            rows = est.leg_columns[f"{'front' if base in ('elbow', 'wrist', 'front_paw') else 'hind'}_{side}"]
+        base, side = _side(n)
+        rows = _leg_column(est, base, side)
+        if rows is not None:
             c = rows[:, [1, 0, 2]]
         elif base in ("nose", "head", "neck_base"):
             c = est.head_line * [0.0, 1.0, 1.0]
@@ -703,7 +748,7 @@ def _local_refit(kw: dict, fit: FitResult, joints) -> dict:
     """
     free = set()
     for n in joints:
-        local = _LOCAL.get(n[:-2] if n.endswith(("_l", "_r")) else n)
+        local = _LOCAL.get(_side(n)[0])
         if local is None:
             return kw
         free.update(local)
@@ -736,11 +781,12 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
         if not proposed:
             break
         for n, q in proposed.items():
-            if not n.endswith(("_l", "_r")):  # the spine, head and tail bend in the midline plane only
+            sided = bool(_side(n)[1])
+            if not sided:  # the spine, head and tail bend in the midline plane only
                 q = q * [0.0, 1.0, 1.0]
             pairs = [(n, q)]
-            if mirror and n.endswith(("_l", "_r")):
-                pairs.append((n[:-1] + ("r" if n[-1] == "l" else "l"), q * [-1.0, 1.0, 1.0]))
+            if mirror and sided:
+                pairs.append((_mirror(n), q * [-1.0, 1.0, 1.0]))
             for m, qm in pairs:
                 if skeleton.has(m):
                     t2[m] = orient.to_file(qm)
