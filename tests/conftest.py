@@ -65,3 +65,14 @@ def blender_python() -> Path:
     if not BLENDER_PY.exists():
         _missing("Blender venv .venv-blender (make test-deps)")
     return BLENDER_PY
+
+
+@pytest.fixture(scope="session")
+def husky_rig(tmp_path_factory) -> Path:
+    """The bundled husky (Quaternius, CC0), rigged by ``quadrig rig`` (tests must not modify it)."""
+    from quadrig.cli import main
+    from quadrig.examples import example_path
+
+    out = tmp_path_factory.mktemp("rig") / "husky.rig.glb"
+    assert main(["rig", str(example_path("Husky.glb")), "-o", str(out)]) == 0
+    return out

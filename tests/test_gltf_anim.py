@@ -16,7 +16,6 @@ from quadrig.anim.frame import clip_to_file, to_canonical
 from quadrig.anim.gait import generate_gait
 from quadrig.anim.pose import poses_world
 from quadrig.cli import main
-from quadrig.examples import example_path
 from quadrig.ik import LEGS
 from quadrig.io.bvh import read_bvh
 from quadrig.io.gltf import GlbBuilder, write_skeleton_glb
@@ -32,14 +31,6 @@ def _errors(report: dict) -> list:
 
 def _sha(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
-@pytest.fixture(scope="module")
-def husky_rig(tmp_path_factory) -> Path:
-    """The bundled husky (Quaternius, CC0), rigged by ``quadrig rig``."""
-    out = tmp_path_factory.mktemp("rig") / "husky.rig.glb"
-    assert main(["rig", str(example_path("Husky.glb")), "-o", str(out)]) == 0
-    return out
 
 
 @pytest.fixture(scope="module")

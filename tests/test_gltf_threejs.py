@@ -4,7 +4,6 @@ skinned meshes, every joint and every clip, and plays and skins them as quadrig 
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +13,6 @@ import pytest
 from scipy.spatial import cKDTree
 
 from quadrig.cli import main
-from quadrig.examples import example_path
 from quadrig.io.gltf_read import read_rig
 from quadrig.io.mesh import load_mesh
 from quadrig.skin import deform_lbs
@@ -32,7 +30,7 @@ def threejs():
 
     if not (ROOT / "node_modules" / "three").is_dir():
         _missing("the three npm package (run `npm ci`)")
-    if chromium_path() is None or shutil.which("node") is None:
+    if chromium_path() is None:
         _missing("Chromium")
 
     def run(path, sample=None) -> dict:
@@ -45,12 +43,11 @@ def threejs():
 
 
 @pytest.fixture(scope="module")
-def husky_animated(tmp_path_factory) -> Path:
-    """The bundled husky (Quaternius, CC0), rigged and given a walk and a trot."""
+def husky_animated(husky_rig, tmp_path_factory) -> Path:
+    """The rigged bundled husky (Quaternius, CC0) given a walk and a trot."""
     d = tmp_path_factory.mktemp("three")
-    rig, walk, both = d / "rig.glb", d / "walk.glb", d / "husky.glb"
-    assert main(["rig", str(example_path("Husky.glb")), "-o", str(rig)]) == 0
-    assert main(["animate", str(rig), "--gait", "walk", "--speed", "0.9", "--duration", "2", "-o", str(walk)]) == 0
+    walk, both = d / "walk.glb", d / "husky.glb"
+    assert main(["animate", str(husky_rig), "--gait", "walk", "--speed", "0.9", "--duration", "2", "-o", str(walk)]) == 0
     assert main(["animate", str(walk), "--gait", "trot", "--speed", "2.5", "--duration", "2", "-o", str(both)]) == 0
     return both
 

@@ -66,7 +66,6 @@ def check(path: Path, sample: str | None = None, timeout_s: float = 120.0) -> di
     from PIL import Image
     from playwright.sync_api import sync_playwright
 
-    sys.path.insert(0, str(ROOT / "src"))
     from quadrig.viewer.browser import CHROMIUM_ARGS, chromium_path
 
     exe = chromium_path()
