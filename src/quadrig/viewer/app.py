@@ -1,9 +1,12 @@
 """`ViewerApp`: the browser viewer on viser, a thin layer over `ViewerSession`.
 
 Open it with ``quadrig view [MESH]``. The page shows the mesh (see-through), the
-skeleton (bones as lines, joints as spheres; click a joint for its name) and a floor
-grid, with tabs to fit, skin, animate and export. Every callback goes through
-`_guard`, so an error becomes a message in the page and the server keeps running.
+skeleton (bones as lines, joints as spheres; hover a joint for its name, click to pin
+it) and a floor grid, with tabs to fit, skin, animate and export. Every callback goes
+through `_guard`, so an error becomes a message in the page and the server keeps
+running. The page is quadrig's patched build of viser's client (`._client`), which
+reports hovers; with another viser version it is viser's stock page, and names show
+on click only.
 """
 
 from __future__ import annotations
@@ -127,11 +130,20 @@ class ViewerApp:
     verbose : bool, viser's connection messages (its start banner prints regardless).
     auto_fit : bool, fit the skeleton automatically at start (`quadrig.fit.fit_auto`);
         when False, or when the fit fails, the skeleton is only sized to the mesh.
+    patched_client : bool, serve quadrig's patched page when the installed viser is the
+        version it was built for (`quadrig.viewer._client`); False serves viser's stock page.
+
+    Attributes
+    ----------
+    patched_client : bool, whether the page is the patched build (joint names on hover).
+    hovered_joint : str or None, the joint the page's pointer is over (patched page only).
     """
 
     def __init__(self, mesh_path=None, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False,
-                 auto_fit: bool = True) -> None:
-        viser = require_viser()
+                 auto_fit: bool = True, patched_client: bool = True) -> None:
+        require_viser()
+        from ._client import on_scene_node_hover, start_viser_server
+
         if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
             raise ValueError(f"port: expected an integer in 0..65535, got {port!r}")
         path = Path(mesh_path) if mesh_path is not None else example_path()
@@ -157,11 +169,15 @@ class ViewerApp:
         self._play_t = 0.0
         self._stream_task: concurrent.futures.Future | None = None
         self._stop = threading.Event()
-        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        start = start_viser_server(host, port, verbose, patched=patched_client)
+        self.server = start.server
+        self.patched_client = start.patched
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
         self._build_scene()
         self._build_gui()
         self._push_skeleton()
+        if self.patched_client:
+            on_scene_node_hover(self.server, self._on_hover_message)
         if startup_error:
             self._report_error(startup_error)
 
@@ -279,6 +295,12 @@ class ViewerApp:
             for j, n in enumerate(names)
         }
         self.joints.on_click(self._guard(self._on_joint_click))
+        # One label for the hovered joint, apart from the pinned ones (click, "All joint names").
+        self.hovered_joint: str | None = None
+        self._hover_index: int | None = None
+        self._shown_positions = P  # (J, 3) the joint positions the page shows, mesh frame
+        self.hover_label = scene.add_label("/skeleton/hover", names[0], position=tuple(P[0]), visible=False,
+                                           font_screen_scale=1.0, anchor="bottom-left")
         self.handles: dict = {}
         self._targets: dict = {}
         self._drag: dict = {}
@@ -302,9 +324,30 @@ class ViewerApp:
         if name in self.gui_bone.options:
             self.gui_bone.value = name
 
+    async def _on_hover_message(self, client_id, message) -> None:
+        """A `SceneNodeHoverMessage` from the page (on viser's event loop)."""
+        if message.name == self.joints.name:
+            self._guard(self._hover_joint)(message.instance_index if message.hovered else None)
+
+    def _hover_joint(self, j: int | None) -> None:
+        """Label joint ``j`` (index into the skeleton's joints) at its position, or clear the label (None)."""
+        names = self.session.skeleton.names
+        if j is not None and not 0 <= j < len(names):
+            raise ValueError(f"hover: expected a joint index in 0..{len(names) - 1}, got {j}")
+        self._hover_index = j
+        self.hovered_joint = None if j is None else names[j]
+        label = self.hover_label
+        with self.server.atomic():
+            if j is not None:
+                label.text = names[j]
+                label.position = tuple(self._shown_positions[j])
+            label.visible = j is not None
+        self.server.flush()
+
     def _show_pose(self, P: np.ndarray, wxyz: np.ndarray | None = None) -> None:
         """Send joint positions P (J, 3) (and bone orientations, for the skinned mesh) in one batch."""
         with self._scene_lock, self.server.atomic():
+            self._shown_positions = P
             self.joints.batched_positions = P.astype(np.float32)
             self.bones.points = self.session.segments(P)
             if self.skinned is not None and wxyz is not None:
@@ -312,6 +355,8 @@ class ViewerApp:
             for j, label in enumerate(self.labels.values()):
                 if label.visible:
                     label.position = tuple(P[j])
+            if self._hover_index is not None:
+                self.hover_label.position = tuple(P[self._hover_index])
         self.server.flush()
 
     def _pose_bones(self, wxyz: np.ndarray, P: np.ndarray) -> None:
@@ -342,7 +387,8 @@ class ViewerApp:
         gui.add_markdown(f"**quadrig** · {self.mesh_path.name} · {len(self.session.vertices)} vertices")
         self.gui_readout = gui.add_markdown("update latency: – · updates/s: –")
         self.gui_error = gui.add_markdown("", visible=False)
-        self.gui_joint = gui.add_markdown("Click a joint to see its name.")
+        self.gui_joint = gui.add_markdown("Hover a joint to see its name; click it to pin the name."
+                                          if self.patched_client else "Click a joint to see its name.")
         self.gui_see_through = gui.add_checkbox("See-through mesh", initial_value=True)
         self.gui_see_through.on_update(self._guard(self._on_see_through))
         self.gui_names = gui.add_checkbox("All joint names", initial_value=False)
