@@ -227,64 +227,218 @@ def joint_bones(positions, parents, joints=None, axes=None) -> Bones:
 
 
 # -- geometry helpers ----------------------------------------------------------------------
-def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray, normals=None):
+# numpy reduces short axes slowly (a (n, 3) row sum costs ~10× a matrix-vector
+# product), so the helpers below take row sums and dot products of (n, 3) arrays as
+# products with a vector of ones, and coordinates' extremes over the (3, n) transpose.
+_ONES3 = np.ones(3)
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot products of two (k, 3) arrays, (k,)."""
+    return (a * b) @ _ONES3
+
+
+def _bounds(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-coordinate minimum and maximum of (n, 3) points, each (3,)."""
+    XT = np.ascontiguousarray(X.T)
+    return XT.min(axis=1), XT.max(axis=1)
+
+
+@dataclass(frozen=True, eq=False)
+class _PointTerms:
+    """The bone-independent parts of `_closest_on_segments` for a set of points.
+
+    Attributes
+    ----------
+    centre : (3,) float64, the points' mean (coordinates are centred on it).
+    XN : (n, 3) or (n, 6) float64, centred points, then unit normals when given.
+    xx : (n,) float64, squared norms of the centred points.
+    nx : (n,) float64 or None, normal · centred point.
+    """
+
+    centre: np.ndarray
+    XN: np.ndarray
+    xx: np.ndarray
+    nx: np.ndarray | None
+
+
+def _point_terms(X: np.ndarray, normals=None) -> _PointTerms:
+    centre = (np.ones(len(X)) @ X) / len(X) if len(X) else np.zeros(3)
+    Xc = X - centre
+    if normals is None:
+        return _PointTerms(centre, Xc, _dot3(Xc, Xc), None)
+    return _PointTerms(centre, np.concatenate([Xc, normals], axis=1), _dot3(Xc, Xc), _dot3(normals, Xc))
+
+
+def _closest_on_segments(X, heads: np.ndarray, tails: np.ndarray, normals=None):
     """Distances (N, B) from points to segments and the (N, B) segment parameters t.
 
-    With ``normals`` (N, 3 unit vertex normals), the distance is divided by
-    ½(cos θ + 1.001), θ between the normal and the direction bone → vertex, so a bone
-    behind the surface (one the vertex faces away from) counts as farther.
+    ``X`` is an (N, 3) array or the `_PointTerms` of one (reused across bone sets).
+    With ``normals`` (N, 3 unit vertex normals, or included in the `_PointTerms`),
+    the distance is divided by ½(cos θ + 1.001), θ between the normal and the
+    direction bone → vertex, so a bone behind the surface (one the vertex faces
+    away from) counts as farther.
 
     The squared distance is expanded, |x − h − t d|² = |x − h|² − 2t (x − h)·d + t²|d|²,
-    so the only products of points and bones are two (N, 3) × (3, 2B) matrix
-    products; coordinates are centred first, so the expansion loses no accuracy
+    so the only products of points and bones are one (N, 3 or 6) × (3 or 6, 2B or 4B)
+    matrix product; coordinates are centred first, so the expansion loses no accuracy
     that matters (relative 1e-12 of the mesh size).
     """
-    centre = X.mean(axis=0) if len(X) else np.zeros(3)
-    X = X - centre
-    h = heads - centre
+    P = X if isinstance(X, _PointTerms) else _point_terms(X, normals)
+    h = heads - P.centre
     d = tails - heads  # (B, 3)
     B = len(h)
-    dd = np.einsum("bi,bi->b", d, d)
+    dd = _dot3(d, d)
     dd = np.where(dd > 0, dd, 1.0)
-    hd = np.einsum("bi,bi->b", h, d)
-    hh = np.einsum("bi,bi->b", h, h)
-    bones = np.concatenate([d, h]).T  # (3, 2B)
-    dist = np.empty((len(X), B))
+    hd, hh = _dot3(h, d), _dot3(h, h)
+    aware = P.nx is not None
+    M = np.zeros((6, 4 * B)) if aware else np.empty((3, 2 * B))
+    M[:3, :B], M[:3, B:2 * B] = d.T, h.T
+    if aware:
+        M[3:, 2 * B:3 * B], M[3:, 3 * B:] = d.T, h.T
+    n = len(P.xx)
+    dist = np.empty((n, B))
     t = np.empty_like(dist)
     step = 512  # rows per block: the (step, B) temporaries stay in cache
-    for a in range(0, len(X), step):
-        x = X[a:a + step]
-        xb = x @ bones  # (n, 2B): x·d, x·h
-        along_d = xb[:, :B] - hd  # (x − h)·d
+    for a in range(0, n, step):
+        prod = P.XN[a:a + step] @ M  # (k, 2B or 4B): x·d, x·h, then n·d, n·h
+        along_d = prod[:, :B] - hd  # (x − h)·d
         tb = np.clip(along_d / dd, 0.0, 1.0)
-        dist2 = np.einsum("ij,ij->i", x, x)[:, None] - 2 * xb[:, B:] + hh  # |x − h|²
+        dist2 = prod[:, B:2 * B] * -2.0 + hh
+        dist2 += P.xx[a:a + step, None]  # |x − h|²
         dist2 += tb * (tb * dd - 2 * along_d)
         db = np.sqrt(np.maximum(dist2, 0.0, out=dist2), out=dist2)
-        if normals is not None:
-            nx = normals[a:a + step]
-            nb = nx @ bones  # n·d, n·h
-            along = np.einsum("ij,ij->i", nx, x)[:, None] - nb[:, B:] - tb * nb[:, :B]  # n·(x − h − t d)
-            cos = np.where(db > 0, along / np.where(db > 0, db, 1.0), 1.0)
+        if aware:
+            along = P.nx[a:a + step, None] - prod[:, 3 * B:] - tb * prod[:, 2 * B:3 * B]  # n·(x − h − t d)
+            pos = db > 0
+            cos = np.where(pos, along / np.where(pos, db, 1.0), 1.0)
             db /= 0.5 * (np.clip(cos, -1.0, 1.0) + 1.001)
         dist[a:a + step] = db
         t[a:a + step] = tb
     return dist, t
 
 
-def _weld(V: np.ndarray, F: np.ndarray, tol: float):
+# Multipliers of the weld's 64-bit cell hash (wrapping products of large odd numbers).
+_HASH = np.array([0x9E3779B97F4A7C15 - (1 << 64), 0x632BE59BD9B4E019, 1], dtype=np.int64)
+
+
+def _weld(V: np.ndarray, F: np.ndarray, tol: float, lo=None):
     """Merge vertices that round to the same point of a grid of step ``tol`` (exact
     duplicates, as at UV and normal seams, always merge); returns (welded V, faces
-    without collapsed ones, index per input vertex)."""
-    key = np.floor((V - V.min(axis=0)) / tol + 0.5).astype(np.int64)
-    order = np.lexsort(key.T[::-1])
-    k = key[order]
-    new = np.ones(len(V), dtype=bool)
-    new[1:] = (k[1:] != k[:-1]).any(axis=1)
-    index = np.empty(len(V), dtype=np.int64)
+    without collapsed ones, index per input vertex).
+
+    Each merged vertex sits where the lowest-numbered of its input vertices is. The
+    cells are grouped by sorting a 64-bit hash of their integer coordinates; equal
+    neighbours are then checked on the coordinates themselves, and a hash collision
+    (never seen, but possible) falls back to sorting the coordinates.
+    """
+    VT = np.ascontiguousarray(V.T)
+    if lo is None:
+        lo = VT.min(axis=1)
+    key = ((VT - lo[:, None]) * (1.0 / tol) + 0.5).astype(np.int64)  # (3, N), ≥ 0: truncation is floor
+    with np.errstate(over="ignore"):
+        h = _HASH @ key
+    order = np.argsort(h)
+    hs = h[order]
+    same = hs[1:] == hs[:-1]
+    ks = np.take(key, order, axis=1)
+    pair = np.flatnonzero(same)
+    if not np.array_equal(ks[:, pair], ks[:, pair + 1]):
+        order = np.lexsort(key[::-1])
+        ks = np.take(key, order, axis=1)
+        same = (ks[:, 1:] == ks[:, :-1]).all(axis=0)
+    new = np.empty(len(order), dtype=bool)
+    new[:1] = True
+    np.logical_not(same, out=new[1:])
+    index = np.empty(len(order), dtype=np.int64)
     index[order] = np.cumsum(new) - 1
-    WF = index[F]
-    ok = (WF[:, 0] != WF[:, 1]) & (WF[:, 1] != WF[:, 2]) & (WF[:, 0] != WF[:, 2])
-    return V[order[new]], WF[ok], index
+    first = np.minimum.reduceat(order, np.flatnonzero(new)) if len(order) else order
+    WF = np.take(index, F)
+    a, b, c = WF.T
+    ok = (a != b) & (b != c) & (a != c)
+    return np.take(V, first, axis=0), (WF if ok.all() else WF[ok]), index
+
+
+@dataclass(frozen=True, eq=False)
+class _Stiffness:
+    """A symmetric sparse matrix in canonical compressed form (CSR = CSC).
+
+    Attributes
+    ----------
+    data : (nnz,) float64; indices : (nnz,) int32 column (= row) indices;
+    indptr : (n + 1,) int32; diag : (n,) int64, where each diagonal entry sits in data.
+    """
+
+    data: np.ndarray
+    indices: np.ndarray
+    indptr: np.ndarray
+    diag: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return len(self.indptr) - 1
+
+    def matrix(self, data=None):
+        """The (n, n) scipy.sparse CSC matrix, with ``data`` in place of the stored values."""
+        return sp.csc_matrix((self.data if data is None else data, self.indices, self.indptr), shape=(self.n, self.n))
+
+
+def _assemble(n: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, diag: np.ndarray) -> _Stiffness:
+    """Symmetric matrix of n × n from entries (rows, cols, vals) given once per direction
+    (duplicates add up) and its diagonal ``diag``: one sort of the entry keys."""
+    key = np.concatenate([rows * n + cols, np.arange(n, dtype=np.int64) * (n + 1)])
+    order = np.argsort(key)
+    ks = key[order]
+    first = np.empty(len(ks), dtype=bool)
+    first[:1] = True
+    np.not_equal(ks[1:], ks[:-1], out=first[1:])
+    slot = np.cumsum(first) - 1
+    uk = ks[first]
+    data = np.bincount(slot, weights=np.concatenate([vals, np.zeros(n)])[order], minlength=len(uk))
+    r = uk // n
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(r, minlength=n), out=indptr[1:])
+    pos = np.searchsorted(uk, np.arange(n, dtype=np.int64) * (n + 1))
+    data[pos] = diag
+    return _Stiffness(data, (uk - r * n).astype(np.int32), indptr, pos)
+
+
+def _cotan_parts(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
+    """The cotangent Laplacian as a `_Stiffness` and the (n,) mixed Voronoi areas
+    (see `_cotan_laplacian`); coordinates are handled as (3, m) rows."""
+    n = len(V)
+    f0, f1, f2 = np.ascontiguousarray(F.T)
+    VT = np.ascontiguousarray(V.T)
+    p0, p1, p2 = np.take(VT, f0, axis=1), np.take(VT, f1, axis=1), np.take(VT, f2, axis=1)
+    # Corner k faces edge k, which joins corners k+1 and k+2.
+    e0, e1, e2 = p2 - p1, p0 - p2, p1 - p0
+    l2 = np.stack([_ONES3 @ (e0 * e0), _ONES3 @ (e1 * e1), _ONES3 @ (e2 * e2)])  # (3, m)
+    length = np.sqrt(l2)
+    if F.size:
+        margin = mollify * float(length.mean())
+        slack = length.sum(axis=0) - 2 * length  # l_j + l_k - l_i
+        grow = max(0.0, float((margin - slack).max()))
+        if grow > 0:
+            length += grow
+            l2 = length * length
+    s = 0.5 * length.sum(axis=0)
+    heron = s * (s - length[0]) * (s - length[1]) * (s - length[2])
+    tri_area = np.sqrt(np.maximum(heron, 0.0))
+    # cot of the angle at corner k = (l_{k+1}² + l_{k+2}² - l_k²) / (4 area)
+    l2_sum = l2.sum(axis=0)
+    cot = (l2_sum - 2 * l2) / (4 * np.maximum(tri_area, 1e-300))
+    w = (0.5 * cot).ravel()
+    a = np.concatenate([f1, f2, f0])  # edge k joins a_k = f_{k+1} and b_k = f_{k+2}
+    b = np.concatenate([f2, f0, f1])
+    diag = np.bincount(a, weights=w, minlength=n) + np.bincount(b, weights=w, minlength=n)
+    K = _assemble(n, np.concatenate([a, b]), np.concatenate([b, a]), -np.concatenate([w, w]), diag)
+    c = l2 * cot
+    voronoi = (c.sum(axis=0) - c) / 8
+    neg = cot < 0
+    obtuse = neg[0] | neg[1] | neg[2]
+    corner = np.where(obtuse, np.where(neg, 0.5, 0.25) * tri_area, voronoi)  # (3, m), corner k at f_k
+    area = np.bincount(np.concatenate([f0, f1, f2]), weights=corner.ravel(), minlength=n)
+    return K, area
 
 
 def _cotan_laplacian(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
@@ -315,36 +469,8 @@ def _cotan_laplacian(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
         ij, L_ii = -Σ_j L_ij (unitless).
     area : (n,) float64, mixed Voronoi area of each vertex, mesh units squared.
     """
-    n = len(V)
-    # Corner k faces edge k, which joins corners k+1 and k+2.
-    a, b = F[:, [1, 2, 0]], F[:, [2, 0, 1]]
-    e = V[b] - V[a]  # (m, 3, 3)
-    l2 = np.einsum("mkc,mkc->mk", e, e)
-    length = np.sqrt(l2)
-    if len(F):
-        margin = mollify * float(length.mean())
-        slack = length.sum(axis=1, keepdims=True) - 2 * length  # l_j + l_k - l_i
-        grow = max(0.0, float((margin - slack).max()))
-        if grow > 0:
-            length += grow
-            l2 = length * length
-    s = 0.5 * length.sum(axis=1)
-    heron = s * (s - length[:, 0]) * (s - length[:, 1]) * (s - length[:, 2])
-    tri_area = np.sqrt(np.maximum(heron, 0.0))
-    # cot of the angle at corner k = (l_{k+1}² + l_{k+2}² - l_k²) / (4 area)
-    cot = (l2.sum(axis=1, keepdims=True) - 2 * l2) / (4 * np.maximum(tri_area, 1e-300))[:, None]
-    w = 0.5 * cot
-    rows = np.concatenate([a.ravel(), b.ravel(), a.ravel(), b.ravel()])
-    cols = np.concatenate([b.ravel(), a.ravel(), a.ravel(), b.ravel()])
-    data = np.concatenate([-w.ravel(), -w.ravel(), w.ravel(), w.ravel()])
-    L = sp.csc_matrix((data, (rows, cols)), shape=(n, n))
-    L.sum_duplicates()  # canonical: one sorted entry per (row, column)
-    c = l2 * cot
-    voronoi = (c.sum(axis=1, keepdims=True) - c) / 8
-    obtuse = (cot < 0).any(axis=1)
-    corner = np.where(obtuse[:, None], np.where(cot < 0, 0.5, 0.25) * tri_area[:, None], voronoi)
-    area = np.bincount(F.ravel(), weights=corner.ravel(), minlength=n)
-    return L, area
+    K, area = _cotan_parts(V, F, mollify)
+    return K.matrix(), area
 
 
 def _solve_spd(A, rhs: np.ndarray, bar=None) -> np.ndarray:
@@ -470,7 +596,7 @@ class _Occluder:
             dist = np.einsum("ij,ij->i", loc - origins[rays], dirs[rays])
             inside = dist < limit[rays]
             tri, rays, dist = tri[inside], rays[inside], dist[inside]
-        front = np.einsum("ij,ij->i", self.normals[tri], dirs[rays]) < -1e-5
+        front = _dot3(np.take(self.normals, tri, axis=0), np.take(dirs, rays, axis=0)) < -1e-5
         return rays, front, dist
 
 
@@ -516,45 +642,55 @@ class BoneHeatSolver:
         bar = _Progress(progress, len(V), 3)
         self.vertices = V
         self.num_input_vertices = len(V)
-        span = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+        lo, hi = _bounds(V)
+        span = float(np.sqrt(_dot3(hi - lo, hi - lo)))
         self.span = span if span > 0 else 1.0
 
-        Vw, Fw, index = _weld(V, F.astype(np.int64), 1e-7 * self.span)
+        Vw, Fw, index = _weld(V, F.astype(np.int64, copy=False), 1e-7 * self.span, lo)
         # Compact to vertices that are in a face; the rest are weighted by nearest bone.
-        used = np.zeros(len(Vw), dtype=bool)
-        used[Fw.ravel()] = True
-        compact = -np.ones(len(Vw), dtype=np.int64)
-        compact[used] = np.arange(int(used.sum()))
-        self.index = compact[index]  # (V,) welded vertex of each input vertex, -1 if faceless
-        self.V = Vw[used]
-        self.F = compact[Fw]
+        used = np.bincount(Fw.ravel(), minlength=len(Vw)) > 0
+        if used.all():
+            self.index, self.V, self.F = index, Vw, Fw  # (V,) welded vertex of each input vertex
+        else:
+            compact = -np.ones(len(Vw), dtype=np.int64)
+            compact[used] = np.arange(int(used.sum()))
+            self.index = compact[index]  # -1 for vertices in no face
+            self.V = Vw[used]
+            self.F = compact[Fw]
         bar.step("weld")
 
         n = len(self.V)
         if n:
-            self.L, self.mass = _cotan_laplacian(self.V, self.F)
+            self._K, self.mass = _cotan_parts(self.V, self.F)
             if laplacian == "intrinsic":
                 import robust_laplacian
 
                 L, _ = robust_laplacian.mesh_laplacian(np.ascontiguousarray(self.V), np.ascontiguousarray(self.F))
-                self.L = L.tocsc()
-                self.L.sum_duplicates()
+                L = L.tocsc()
+                L.sum_duplicates()
+                L.sort_indices()
+                diag = np.flatnonzero(L.indices == np.repeat(np.arange(n), np.diff(L.indptr)))
+                self._K = _Stiffness(L.data, L.indices, L.indptr, diag)
             # The Laplacian's pattern is the edge graph (a cotangent may be exactly 0).
-            graph = sp.csr_matrix((np.ones(len(self.L.indices)), self.L.indices, self.L.indptr), shape=(n, n))
+            graph = sp.csr_matrix((np.ones(len(self._K.indices)), self._K.indices, self._K.indptr), shape=(n, n))
             self.num_components, self.component = csgraph.connected_components(graph, directed=False)
         else:
-            self.L, self.mass = sp.csc_matrix((0, 0)), np.zeros(0)
+            self._K = _Stiffness(np.zeros(0), np.zeros(0, np.int32), np.zeros(1, np.int32), np.zeros(0, np.int64))
+            self.mass = np.zeros(0)
             self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
-        # Where the diagonal sits in L.data: the solve adds the heat sources there.
-        self._diag = np.flatnonzero(self.L.indices == np.repeat(np.arange(n), np.diff(self.L.indptr)))
         bar.step("laplacian")
-        fn = np.cross(self.V[self.F[:, 1]] - self.V[self.F[:, 0]], self.V[self.F[:, 2]] - self.V[self.F[:, 0]])
-        self._face_normals = fn / np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+        self._face_normals = _face_normals(self.V, self.F)
         self.normals = self._vertex_normals() if n else np.zeros((0, 3))
+        self._points = _point_terms(self.V, self.normals) if n else None
         self._intersectors = self._build_intersectors()
         bar.step("ray scenes")
         bar.close()
         self.setup_seconds = time.perf_counter() - t0
+
+    @property
+    def L(self):
+        """(n, n) scipy.sparse CSC float64, the welded mesh's Laplacian."""
+        return self._K.matrix()
 
     def _build_intersectors(self) -> dict:
         """One ray occluder per component big enough to occlude itself, each holding
@@ -562,11 +698,13 @@ class BoneHeatSolver:
         out = {}
         if not len(self.F):
             return out
-        face_comp = self.component[self.F[:, 0]]
+        if self.num_components == 1:
+            if len(self.F) >= _MIN_FACES_FOR_OCCLUSION:
+                out[0] = _Occluder(self.V, self.F, self._face_normals, self.span)
+            return out
+        face_comp = np.take(self.component, self.F[:, 0])
         counts = np.bincount(face_comp, minlength=self.num_components)
         big = np.flatnonzero(counts >= _MIN_FACES_FOR_OCCLUSION)
-        if self.num_components == 1 and len(big):
-            return {0: _Occluder(self.V, self.F, self._face_normals, self.span)}
         # Vertices grouped by component; `local` numbers them within their component.
         sizes = np.bincount(self.component, minlength=self.num_components)
         starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
@@ -581,10 +719,11 @@ class BoneHeatSolver:
 
     def _vertex_normals(self) -> np.ndarray:
         """(n, 3) unit vertex normals: the sum of the unit normals of the faces around."""
-        corners = self.F.ravel()
-        acc = np.stack([np.bincount(corners, weights=np.repeat(self._face_normals[:, c], 3), minlength=len(self.V))
-                        for c in range(3)], axis=1)
-        return acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-300)
+        corners = self.F.T.ravel()  # corner k of every face, then k + 1, ...
+        fn = np.ascontiguousarray(self._face_normals.T)
+        acc = np.stack([np.bincount(corners, weights=np.tile(fn[c], 3), minlength=len(self.V)) for c in range(3)])
+        norm = np.sqrt(_ONES3 @ (acc * acc))
+        return np.ascontiguousarray((acc / np.maximum(norm, 1e-300)).T)
 
     # -- visibility --------------------------------------------------------------------
     def _visible(self, verts: np.ndarray, targets: np.ndarray, comp: int) -> np.ndarray:
@@ -598,15 +737,19 @@ class BoneHeatSolver:
         vis = np.ones(len(verts), dtype=bool)
         if entry is None or len(verts) == 0:
             return vis
-        d = targets - self.V[verts]
-        dist = np.linalg.norm(d, axis=1)
-        ok = np.flatnonzero(dist > 1e-9 * self.span)
-        if not len(ok):
-            return vis
+        start = np.take(self.V, verts, axis=0)
+        d = targets - start
+        dist = np.sqrt(_dot3(d, d))
+        far = dist > 1e-9 * self.span
+        ok = None if far.all() else np.flatnonzero(far)
+        if ok is not None:
+            if not len(ok):
+                return vis
+            d, dist, start = d[ok], dist[ok], start[ok]
         eps = 1e-5 * self.span
-        dirs = d[ok] / dist[ok, None]
-        origins = self.V[verts[ok]] + eps * dirs  # step off the surface the ray starts on
-        left = dist[ok] - 2 * eps  # distance still to travel
+        dirs = d / dist[:, None]
+        origins = start + eps * dirs  # step off the surface the ray starts on
+        left = dist - 2 * eps  # distance still to travel
         live = np.flatnonzero(left > 0)
         # First hits only; a ray whose first hit is a back face goes on from just past
         # it (rare, so this costs far less than asking for every hit).
@@ -615,9 +758,10 @@ class BoneHeatSolver:
                 break
             ray_i, front, hit = entry.first_hits(origins[live], dirs[live], left[live])
             r = live[ray_i]
-            vis[ok[r[front]]] = False
-            again = r[~front]
-            step = hit[~front] + eps
+            vis[r[front] if ok is None else ok[r[front]]] = False
+            back = ~front
+            again = r[back]
+            step = hit[back] + eps
             origins[again] += step[:, None] * dirs[again]
             left[again] -= step
             live = again[left[again] > 0]
@@ -630,25 +774,36 @@ class BoneHeatSolver:
         -------
         share : (n, B) float, p_i(j), the source share of bone i at vertex j (rows sum
             to 1 where the vertex is a source, 0 elsewhere).
+        k : (n,) int, the number of bones vertex j is a source for (tied and visible).
         d_near : (n,) float, the nearest (normal-aware) distance.
         closest : (n,) int, the nearest bone regardless of visibility.
         """
         n, B = dist.shape
-        closest = np.argmin(dist, axis=1)
-        d_near = dist[np.arange(n), closest]
+        closest = dist.argmin(axis=1)
+        flat = np.arange(n) * B + closest
+        d_near = dist.ravel()[flat]
         tie = dist <= (d_near * (1 + _TIE))[:, None]
-        share = np.zeros((n, B))
-        rows, bones = np.nonzero(tie)
-        comp = self.component[rows]
-        for c in np.unique(comp):
-            m = comp == c
-            r, b = rows[m], bones[m]
-            target = heads[b] + tpar[r, b][:, None] * (tails[b] - heads[b])
-            vis = self._visible(r, target, int(c))
-            share[r[vis], b[vis]] = 1.0
-        k = share.sum(axis=1)
-        share[k > 0] /= k[k > 0, None]
-        return share, d_near, closest
+        cells = np.flatnonzero(tie)  # row-major: cells = row * B + bone
+        if len(cells) == n:  # no ties (the usual case): the nearest bone of each vertex
+            cells, rows, bones = flat, np.arange(n), closest
+        else:
+            rows, bones = np.divmod(cells, B)
+        target = np.take(heads, bones, axis=0) + tpar.ravel()[cells][:, None] * np.take(tails - heads, bones, axis=0)
+        if self.num_components == 1:
+            vis = self._visible(rows, target, 0)
+        else:
+            vis = np.ones(len(rows), dtype=bool)
+            comp = np.take(self.component, rows)
+            for c in np.unique(comp):
+                m = np.flatnonzero(comp == c)
+                vis[m] = self._visible(rows[m], target[m], int(c))
+        share = np.zeros(n * B)
+        share[cells[vis]] = 1.0
+        share = share.reshape(n, B)
+        k = np.bincount(rows[vis], minlength=n)
+        if len(cells) > n:
+            share /= np.maximum(k, 1)[:, None]
+        return share, k, d_near, closest
 
     # -- solve -------------------------------------------------------------------------
     def solve(self, bone_heads, bone_tails) -> SkinWeights:
@@ -676,26 +831,31 @@ class BoneHeatSolver:
         Wc = np.zeros((n, B))
         blind = 0
         if n:
-            dist, tpar = _closest_on_segments(self.V, heads, tails, self.normals)
-            share, d_near, closest = self._heat_sources(dist, tpar, heads, tails)
-            src = share.sum(axis=1) > 0
+            dist, tpar = _closest_on_segments(self._points, heads, tails)
+            share, k, d_near, closest = self._heat_sources(dist, tpar, heads, tails)
+            src = k > 0
             # A component where no vertex sees a bone would make the system singular:
             # its vertices take their nearest bone regardless of visibility.
-            seen = np.bincount(self.component[src], minlength=self.num_components) > 0
-            blind = int((~seen).sum())
+            if self.num_components == 1:
+                seen = np.array([src.any()])
+            else:
+                seen = np.bincount(self.component, weights=src, minlength=self.num_components) > 0
+            blind = int(len(seen) - np.count_nonzero(seen))
             if blind:
                 m = np.flatnonzero(~seen[self.component])
                 share[m, closest[m]] = 1.0
                 src[m] = True
+                k[m] = 1
             bar.step("visibility")
-            k = np.count_nonzero(share, axis=1)  # Pinocchio: H grows with the number of tied bones
             d2 = np.maximum(d_near, 1e-4 * self.span) ** 2
-            h = np.where(src, _HEAT_C * k * self.mass / d2, 0.0)
+            h = _HEAT_C * k * self.mass / d2  # Pinocchio: H grows with the number of tied bones
             # Vertices of zero lumped area would leave rows empty; give them a tiny source.
-            h = np.where(src & (h <= 0), 1e-12 * h.max(initial=1.0), h)
-            A = self.L.copy()
-            A.data[self._diag] += h
-            Wc = _solve_spd(A, share * h[:, None], bar)
+            low = src & (h <= 0)
+            if low.any():
+                h[low] = 1e-12 * h.max(initial=1.0)
+            data = self._K.data.copy()
+            data[self._K.diag] += h
+            Wc = _solve_spd(self._K.matrix(data), share * h[:, None], bar)
             bar.step("solve")
         out = self._finish(Wc, heads, tails, blind, t0)
         bar.step("finish")
@@ -706,40 +866,60 @@ class BoneHeatSolver:
         """Fade small weights, keep the top 4 per input vertex, normalise; nearest bone
         for vertices left with nothing."""
         B = len(heads)
-        N = self.num_input_vertices
         K = min(MAX_INFLUENCES, B)
-        idx = np.zeros((N, MAX_INFLUENCES), dtype=np.int64)
-        w = np.zeros((N, MAX_INFLUENCES))
-        has = self.index >= 0
-        fallback = ~has
-        if len(Wc):
+        n = len(Wc)
+        # Per welded vertex first, then one gather to the input vertices.
+        top = np.zeros((n, MAX_INFLUENCES), dtype=np.int64)
+        tw = np.zeros((n, MAX_INFLUENCES))
+        good = np.zeros(n, dtype=bool)
+        if n:
             # Clipping and fading are monotonic, so they commute with taking the K
             # largest: only the (n, K) kept weights go through them (a NaN sorts last).
-            top = np.argpartition(-Wc, K - 1, axis=1)[:, :K] if K < B else np.tile(np.arange(B), (len(Wc), 1))
-            tw = np.take_along_axis(Wc, top, axis=1)
-            tw = np.where(np.isfinite(tw), np.clip(tw, 0.0, None), 0.0)
-            ramp = (tw - _FADE_END) / (_FADE_START - _FADE_END) * _FADE_START
-            tw = np.where(tw < _FADE_END, 0.0, np.where(tw < _FADE_START, ramp, tw))
-            order = np.argsort(-tw, axis=1, kind="stable")
-            top = np.take_along_axis(top, order, axis=1)
-            tw = np.take_along_axis(tw, order, axis=1)
-            s = tw.sum(axis=1)
+            kt = np.argpartition(-Wc, K - 1, axis=1)[:, :K] if K < B else np.tile(np.arange(B), (n, 1))
+            kw = np.take_along_axis(Wc, kt, axis=1)
+            kw = np.where(np.isfinite(kw), np.maximum(kw, 0.0), 0.0)
+            ramp = (kw - _FADE_END) * (_FADE_START / (_FADE_START - _FADE_END))
+            kw = np.where(kw < _FADE_END, 0.0, np.where(kw < _FADE_START, ramp, kw))
+            order = np.argsort(-kw, axis=1, kind="stable")
+            kt = np.take_along_axis(kt, order, axis=1)
+            kw = np.take_along_axis(kw, order, axis=1)
+            s = kw @ np.ones(K)
             good = s > 1e-12
-            tw[good] /= s[good, None]
+            kw /= np.where(good, s, 1.0)[:, None]
+            top[:, :K], tw[:, :K] = kt, kw
+        has = self.index >= 0
+        if has.all():
+            idx, w = np.take(top, self.index, axis=0), np.take(tw, self.index, axis=0)
+            fallback = ~np.take(good, self.index)
+        else:
             rows = self.index[has]
-            idx[has, :K] = top[rows]
-            w[has, :K] = tw[rows]
-            fallback[has] = ~good[rows]
+            idx = np.zeros((self.num_input_vertices, MAX_INFLUENCES), dtype=np.int64)
+            w = np.zeros((self.num_input_vertices, MAX_INFLUENCES))
+            idx[has], w[has] = np.take(top, rows, axis=0), np.take(tw, rows, axis=0)
+            fallback = ~has
+            fallback[has] = ~np.take(good, rows)
         if fallback.any():
             d, _ = _closest_on_segments(self.vertices[fallback], heads, tails)
-            idx[fallback] = np.argmin(d, axis=1)[:, None]
+            idx[fallback] = d.argmin(axis=1)[:, None]
             w[fallback] = 0.0
             w[fallback, 0] = 1.0
         # Unused slots point at the vertex's main influence, with weight 0.
-        empty = w <= 0
-        idx[empty] = np.broadcast_to(idx[:, :1], idx.shape)[empty]
-        return SkinWeights(idx, w, B, int(fallback.sum()), int(self.num_components), blind,
+        idx = np.where(w > 0, idx, idx[:, :1])
+        return SkinWeights(idx, w, B, int(np.count_nonzero(fallback)), int(self.num_components), blind,
                            float(time.perf_counter() - t0 + self.setup_seconds))
+
+
+def _face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m, 3) unit face normals (zero for degenerate faces), right-handed corner order."""
+    if not len(F):
+        return np.zeros((0, 3))
+    VT = np.ascontiguousarray(V.T)
+    f0, f1, f2 = np.ascontiguousarray(F.T)
+    p0 = np.take(VT, f0, axis=1)
+    u, v = np.take(VT, f1, axis=1) - p0, np.take(VT, f2, axis=1) - p0
+    fn = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
+    norm = np.sqrt(_ONES3 @ (fn * fn))
+    return np.ascontiguousarray((fn / np.maximum(norm, 1e-300)).T)
 
 
 def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None, laplacian: str = "cotan") -> SkinWeights:
