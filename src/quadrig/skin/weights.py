@@ -251,23 +251,25 @@ class _PointTerms:
     Attributes
     ----------
     centre : (3,) float64, the points' mean (coordinates are centred on it).
-    XN : (n, 3) or (n, 6) float64, centred points, then unit normals when given.
-    xx : (n,) float64, squared norms of the centred points.
-    nx : (n,) float64 or None, normal · centred point.
+    XN : (n, 5) or (n, 9) float64, per point: the centred point x, then the unit
+        normal ν when given, then |x|², ν·x when given, and 1.
+    aware : bool, whether normals are included.
     """
 
     centre: np.ndarray
     XN: np.ndarray
-    xx: np.ndarray
-    nx: np.ndarray | None
+    aware: bool
 
 
 def _point_terms(X: np.ndarray, normals=None) -> _PointTerms:
     centre = (np.ones(len(X)) @ X) / len(X) if len(X) else np.zeros(3)
     Xc = X - centre
-    if normals is None:
-        return _PointTerms(centre, Xc, _dot3(Xc, Xc), None)
-    return _PointTerms(centre, np.concatenate([Xc, normals], axis=1), _dot3(Xc, Xc), _dot3(normals, Xc))
+    cols = [Xc] if normals is None else [Xc, normals]
+    cols.append(_dot3(Xc, Xc)[:, None])
+    if normals is not None:
+        cols.append(_dot3(normals, Xc)[:, None])
+    cols.append(np.ones((len(X), 1)))
+    return _PointTerms(centre, np.concatenate(cols, axis=1), normals is not None)
 
 
 def _closest_on_segments(X, heads: np.ndarray, tails: np.ndarray, normals=None):
@@ -280,9 +282,10 @@ def _closest_on_segments(X, heads: np.ndarray, tails: np.ndarray, normals=None):
     away from) counts as farther.
 
     The squared distance is expanded, |x − h − t d|² = |x − h|² − 2t (x − h)·d + t²|d|²,
-    so the only products of points and bones are one (N, 3 or 6) × (3 or 6, 2B or 4B)
-    matrix product; coordinates are centred first, so the expansion loses no accuracy
-    that matters (relative 1e-12 of the mesh size).
+    and every product of points and bones, constants included, comes out of one
+    matrix product of the `_PointTerms` columns with per-bone coefficients: 2 (x − h)·d,
+    |x − h|², then ν·(x − h) and ν·d. Coordinates are centred first, so the expansion
+    loses no accuracy that matters (relative 1e-12 of the mesh size).
     """
     P = X if isinstance(X, _PointTerms) else _point_terms(X, normals)
     h = heads - P.centre
@@ -290,32 +293,144 @@ def _closest_on_segments(X, heads: np.ndarray, tails: np.ndarray, normals=None):
     B = len(h)
     dd = _dot3(d, d)
     dd = np.where(dd > 0, dd, 1.0)
-    hd, hh = _dot3(h, d), _dot3(h, h)
-    aware = P.nx is not None
-    M = np.zeros((6, 4 * B)) if aware else np.empty((3, 2 * B))
-    M[:3, :B], M[:3, B:2 * B] = d.T, h.T
-    if aware:
-        M[3:, 2 * B:3 * B], M[3:, 3 * B:] = d.T, h.T
-    n = len(P.xx)
-    dist = np.empty((n, B))
-    t = np.empty_like(dist)
+    half_over_dd = 0.5 / dd
+    width = 4 * B if P.aware else 2 * B
+    M = np.zeros((P.XN.shape[1], width))
+    G, Q = slice(0, B), slice(B, 2 * B)
+    M[:3, G], M[-1, G] = 2 * d.T, -2 * _dot3(h, d)  # 2 (x − h)·d
+    M[:3, Q], M[-1, Q] = -2 * h.T, _dot3(h, h)  # |x − h|² = |x|² − 2 x·h + |h|²
+    if P.aware:
+        NA, ND = slice(2 * B, 3 * B), slice(3 * B, 4 * B)
+        M[3:6, NA], M[7, NA] = -h.T, 1.0  # ν·(x − h) = ν·x − ν·h
+        M[3:6, ND] = d.T  # ν·d
+        M[6, Q] = 1.0
+    else:
+        M[3, Q] = 1.0
+    n = len(P.XN)
+    if n == 0:
+        return np.zeros((0, B)), np.zeros((0, B))
+    step = 512  # rows per block: the (step, B) temporaries stay in cache
+    out = None if n <= step else (np.empty((n, B)), np.empty((n, B)))
+    for a in range(0, n, step):
+        prod = P.XN[a:a + step] @ M
+        g, db = prod[:, G], prod[:, Q]
+        tb = np.multiply(g, half_over_dd)
+        np.clip(tb, 0.0, 1.0, out=tb)
+        tmp = np.multiply(tb, dd)
+        tmp -= g
+        tmp *= tb
+        db += tmp  # |x − h − t d|² = |x − h|² + t (t |d|² − 2 (x − h)·d)
+        np.maximum(db, 0.0, out=db)
+        np.sqrt(db, out=db)
+        if P.aware:
+            along = prod[:, NA]
+            np.multiply(tb, prod[:, ND], out=tmp)
+            along -= tmp  # ν·(x − h − t d)
+            np.maximum(db, 1e-300, out=tmp)  # where db = 0 the factor does not matter
+            cos = np.divide(along, tmp, out=along)
+            np.clip(cos, -1.0, 1.0, out=cos)
+            cos += 1.001
+            cos *= 0.5
+            db /= cos
+        if out is None:
+            return np.ascontiguousarray(db), tb
+        out[0][a:a + step], out[1][a:a + step] = db, tb
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class _Nearest:
+    """Each point's nearest bones by normal-aware distance (see `_nearest_bones`).
+
+    Attributes
+    ----------
+    rows, bones : (c,) int64, the (point, bone) pairs within a factor 1 + 1e-4 of the
+        point's nearest distance (ties), sorted by point, then bone.
+    t : (c,) float64, the segment parameter of each pair's closest point.
+    d_near : (n,) float64, the nearest distance (mesh units).
+    closest : (n,) int64, the nearest bone (the first of a tie).
+    """
+
+    rows: np.ndarray
+    bones: np.ndarray
+    t: np.ndarray
+    d_near: np.ndarray
+    closest: np.ndarray
+
+
+def _nearest_bones(P: _PointTerms, heads: np.ndarray, tails: np.ndarray) -> _Nearest:
+    """Nearest bones of every point by the normal-aware distance of `_closest_on_segments`
+    (the points' `_PointTerms` must include normals).
+
+    The normal-aware distance is the plain one divided by ½(cos θ + 1.001) ≤ 1.0005,
+    so it is never below the plain distance / 1.0005. The plain squared distance is
+    computed for every (point, bone) pair, then the normal-aware one only for the
+    pairs that this bound cannot rule out against the normal-aware distance to the
+    plainly nearest bone (about two bones per point on animal meshes). The pairs it
+    rules out could be neither nearest nor tied, so the result is the same as from
+    the full matrix, value for value.
+    """
+    h = heads - P.centre
+    d = tails - heads  # (B, 3)
+    B = len(h)
+    dd = _dot3(d, d)
+    dd = np.where(dd > 0, dd, 1.0)
+    half_over_dd = 0.5 / dd
+    # Plain distances from [x, |x|², 1]; normals only for the candidate pairs.
+    X = P.XN[:, [0, 1, 2, 6, 8]]
+    M = np.zeros((5, 2 * B))
+    M[:3, :B], M[4, :B] = 2 * d.T, -2 * _dot3(h, d)  # 2 (x − h)·d
+    M[:3, B:], M[3, B:], M[4, B:] = -2 * h.T, 1.0, _dot3(h, h)  # |x − h|²
+    nh_bone = P.XN[:, 3:6] @ np.concatenate([h, d]).T  # (n, 2B): ν·h, ν·d
+    # (pairs with q ≤ bound · u² are kept; u is a normal-aware distance, q a plain one)
+    bound = 1.0005 ** 2 * (1 + _TIE) ** 2 * (1 + 1e-9)
+    n = len(X)
+    parts = []
     step = 512  # rows per block: the (step, B) temporaries stay in cache
     for a in range(0, n, step):
-        prod = P.XN[a:a + step] @ M  # (k, 2B or 4B): x·d, x·h, then n·d, n·h
-        along_d = prod[:, :B] - hd  # (x − h)·d
-        tb = np.clip(along_d / dd, 0.0, 1.0)
-        dist2 = prod[:, B:2 * B] * -2.0 + hh
-        dist2 += P.xx[a:a + step, None]  # |x − h|²
-        dist2 += tb * (tb * dd - 2 * along_d)
-        db = np.sqrt(np.maximum(dist2, 0.0, out=dist2), out=dist2)
-        if aware:
-            along = P.nx[a:a + step, None] - prod[:, 3 * B:] - tb * prod[:, 2 * B:3 * B]  # n·(x − h − t d)
-            pos = db > 0
-            cos = np.where(pos, along / np.where(pos, db, 1.0), 1.0)
-            db /= 0.5 * (np.clip(cos, -1.0, 1.0) + 1.001)
-        dist[a:a + step] = db
-        t[a:a + step] = tb
-    return dist, t
+        prod = X[a:a + step] @ M  # (k, 2B), C order
+        k = len(prod)
+        g, q = prod[:, :B], prod[:, B:]
+        tb = np.multiply(g, half_over_dd)
+        np.clip(tb, 0.0, 1.0, out=tb)
+        tmp = np.multiply(tb, dd)
+        tmp -= g
+        tmp *= tb
+        q += tmp  # plain |x − h − t d|² = |x − h|² + t (t |d|² − 2 (x − h)·d)
+        plain = q.argmin(axis=1)
+        rows = np.arange(a, a + k)
+        u = _aware(P, rows, plain, prod.ravel()[(rows - a) * (2 * B) + B + plain],
+                   tb.ravel()[(rows - a) * B + plain], nh_bone, B)
+        cand = np.flatnonzero(q <= (bound * u * u)[:, None])  # row-major over (k, B)
+        r, b = np.divmod(cand, B)
+        t = tb.ravel()[cand]
+        da = _aware(P, r + a, b, prod.ravel()[r * (2 * B) + B + b], t, nh_bone, B)
+        parts.append((r + a, b, da, t))
+    r, b, da, t = (np.concatenate(x) for x in zip(*parts)) if len(parts) > 1 else parts[0]
+    starts = np.flatnonzero(np.concatenate([[True], r[1:] != r[:-1]]))  # every point has a candidate
+    d_near = np.minimum.reduceat(da, starts)
+    near_r = np.take(d_near, r)
+    first = np.flatnonzero(da == near_r)
+    first = first[np.concatenate([[True], r[first[1:]] != r[first[:-1]]])]  # first nearest bone per point
+    tie = np.flatnonzero(da <= near_r * (1 + _TIE))
+    return _Nearest(r[tie], b[tie], t[tie], d_near, b[first])
+
+
+def _aware(P: _PointTerms, r: np.ndarray, b: np.ndarray, q: np.ndarray, t: np.ndarray, nhd: np.ndarray,
+           B: int) -> np.ndarray:
+    """Normal-aware distances of the (c,) pairs (point r, bone b), from their plain
+    squared distances ``q`` and segment parameters ``t``, and the (n, 2B) products
+    ν·h, ν·d: √q / (½(cos θ + 1.001)), cos θ = ν·(x − h − t d) / √q."""
+    db = np.sqrt(np.maximum(q, 0.0))
+    flat = r * (2 * B) + b
+    nhd = nhd.ravel()
+    cos = np.take(P.XN[:, 7], r) - np.take(nhd, flat)  # ν·(x − h)
+    cos -= t * np.take(nhd, flat + B)
+    cos /= np.maximum(db, 1e-300)  # where db = 0 the factor does not matter
+    np.clip(cos, -1.0, 1.0, out=cos)
+    cos += 1.001
+    cos *= 0.5
+    return db / cos
 
 
 # Multipliers of the weld's 64-bit cell hash (wrapping products of large odd numbers).
@@ -479,6 +594,7 @@ def _solve_spd(A, rhs: np.ndarray, bar=None) -> np.ndarray:
     One factorisation for all k columns: CHOLMOD's supernodal Cholesky (cholespy) for
     large systems, whose fill grows more slowly; SuperLU with a symmetric ordering and
     no pivoting for small ones (equally fast there) or when cholespy is missing.
+    (`BoneHeatSolver` solves small single-part meshes with `_Band` instead.)
     """
     rhs = np.ascontiguousarray(rhs, dtype=np.float64)
     CholeskySolverD = None
@@ -496,10 +612,100 @@ def _solve_spd(A, rhs: np.ndarray, bar=None) -> np.ndarray:
         out = np.zeros_like(rhs)
         solver.solve(rhs, out)
         return out
-    lu = spl.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.0))
+    # panel_size=1: SuperLU's panels of several columns only add overhead at these
+    # sizes (15 % of the time on 300–1,200-vertex systems).
+    lu = spl.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", panel_size=1, relax=1,
+                  options=dict(SymmetricMode=True, DiagPivotThresh=0.0))
     if bar is not None:
         bar.step("factorise")
     return lu.solve(rhs)
+
+
+# Rough costs (µs) of the two small-system solvers on one core, fitted on the 12 artist
+# models: SuperLU ≈ 170 + 0.045·n·k; banded ≈ 40 + 1.2e-4·n·w² + 5.6e-4·n·w·k for
+# bandwidth w. Their ratio is what matters, not the machine.
+_SUPERLU_COST = (170.0, 0.045)
+_BAND_COST = (40.0, 1.2e-4, 5.6e-4)
+# Meshes up to this many (welded) vertices are tried with the banded solver.
+_BAND_MAX_SIZE = 2_000
+
+
+def _superlu_cost(n: int, k: int) -> float:
+    return _SUPERLU_COST[0] + _SUPERLU_COST[1] * n * k
+
+
+def _band_cost(n: int, w: int, k: int) -> float:
+    return _BAND_COST[0] + _BAND_COST[1] * n * w * w + _BAND_COST[2] * n * w * k
+
+
+@dataclass(frozen=True, eq=False)
+class _Band:
+    """A banded Cholesky solver for one connected system (LAPACK dpbtrf / dtbtrs).
+
+    The vertices are numbered in breadth-first order from an end of the mesh's longest
+    axis (a nose or a tail tip), which keeps every edge's two ends close in number:
+    the bandwidth ``w`` is 26–48 on the 300–700-vertex farm animals. Factorising the
+    (w + 1, n) band costs n·w² and each triangular solve n·w·k, all inside LAPACK;
+    for small meshes that is 2× less than SuperLU's general sparse LU.
+
+    Attributes
+    ----------
+    order, inv : (n,) int64, the new numbering (order[new] = old) and its inverse.
+    src, dst : (e,) int64, positions in the matrix's data of its lower-triangle entries
+        and their flat positions in the (n, w + 1) row-major transpose of the band.
+    upper : (n, w + 1) int64, where each entry of the upper band of Lᵀ comes from in
+        the factor's flat column-major storage (``zero`` where outside the matrix).
+    zero : (z,) int64, flat positions in ``upper``'s shape that lie outside the matrix.
+    w : int, the bandwidth.
+    """
+
+    order: np.ndarray
+    inv: np.ndarray
+    src: np.ndarray
+    dst: np.ndarray
+    upper: np.ndarray
+    zero: np.ndarray
+    w: int
+
+    @classmethod
+    def build(cls, K: "_Stiffness", graph, start: int) -> "_Band":
+        n = K.n
+        order = csgraph.breadth_first_order(graph, start, directed=False, return_predecessors=False)
+        inv = np.empty(n, dtype=np.int64)
+        inv[order] = np.arange(n)
+        cols = np.repeat(np.arange(n), np.diff(K.indptr))
+        r, c = np.take(inv, K.indices), np.take(inv, cols)
+        src = np.flatnonzero(r >= c)
+        off = r[src] - c[src]
+        w = int(off.max())
+        dst = c[src] * (w + 1) + off  # lower band: ab[r − c, c], stored transposed
+        # Upper band of U = Lᵀ: abu[w − δ, j] = U[j − δ, j] = L[j, j − δ] = fac[δ, j − δ].
+        j = np.arange(n)[:, None]
+        delta = w - np.arange(w + 1)[None, :]
+        upper = (j - delta) * (w + 1) + delta
+        zero = np.flatnonzero(j - delta < 0)
+        upper.ravel()[zero] = 0
+        return cls(order, inv, src, dst, upper, zero, w)
+
+    def solve(self, data: np.ndarray, rhs: np.ndarray):
+        """X with A X = rhs for A with the structure's values ``data``; None when the
+        band factorisation finds A not positive definite."""
+        from scipy.linalg import lapack
+
+        n, w = len(self.order), self.w
+        abT = np.zeros((n, w + 1))
+        abT.ravel()[self.dst] = data[self.src]
+        fac, info = lapack.dpbtrf(abT.T, lower=1, overwrite_ab=1)  # (w + 1, n), Fortran order
+        if info != 0:
+            return None
+        b = np.take(rhs.T, self.order, axis=1).T  # (n, k), Fortran order
+        y, _ = lapack.dtbtrs(fac, b, uplo="L", overwrite_b=1)
+        # LAPACK's transposed band solve is 3× slower than the plain one, so Lᵀ x = y
+        # runs as an upper-triangular solve on a copy of the factor in upper storage.
+        uT = np.take(fac.T.ravel(), self.upper)
+        uT.ravel()[self.zero] = 0.0
+        x, _ = lapack.dtbtrs(uT.T, y, uplo="U", overwrite_b=1)
+        return np.take(x, self.inv, axis=0)
 
 
 def _check_points(name: str, a, width: int) -> np.ndarray:
@@ -557,7 +763,7 @@ class _Occluder:
 
     def __init__(self, V: np.ndarray, F: np.ndarray, normals: np.ndarray, span: float) -> None:
         self.normals = normals
-        self.origin = V.min(axis=0)
+        self.origin = _bounds(V)[0]
         self.scale = 1.0 / span
         try:
             from embreex import mesh_construction, rtcore_scene
@@ -568,8 +774,18 @@ class _Occluder:
             self.ray = trimesh.Trimesh(V, F, process=False, validate=False).ray
             return
         self.scene = rtcore_scene.EmbreeScene(_embree_device())
-        mesh_construction.TriangleMesh(self.scene, ((V - self.origin) * self.scale).astype(np.float32),
-                                       F.astype(np.int32))
+        V32 = ((V - self.origin) * self.scale).astype(np.float32)
+        # embreex copies the buffers into embree one element at a time through
+        # Python-level indexing (``vertices[i, 0]``, ``indices[i][0]``), which costs a
+        # numpy scalar per number. Handing it Python objects instead (floats in an
+        # object array, one list per triangle) is the same copy at half the cost; any
+        # embreex that refuses them gets the numeric arrays.
+        try:
+            mesh_construction.TriangleMesh(self.scene, V32.astype(np.float64).astype(object),
+                                           np.fromiter(F.tolist(), dtype=object, count=len(F)))
+        except (TypeError, ValueError):
+            self.scene = rtcore_scene.EmbreeScene(_embree_device())
+            mesh_construction.TriangleMesh(self.scene, V32, F.astype(np.int32))
 
     def first_hits(self, origins: np.ndarray, dirs: np.ndarray, limit: np.ndarray):
         """The first triangle each ray meets within ``limit``.
@@ -674,10 +890,13 @@ class BoneHeatSolver:
             # The Laplacian's pattern is the edge graph (a cotangent may be exactly 0).
             graph = sp.csr_matrix((np.ones(len(self._K.indices)), self._K.indices, self._K.indptr), shape=(n, n))
             self.num_components, self.component = csgraph.connected_components(graph, directed=False)
+            self._graph = graph
         else:
             self._K = _Stiffness(np.zeros(0), np.zeros(0, np.int32), np.zeros(1, np.int32), np.zeros(0, np.int64))
             self.mass = np.zeros(0)
             self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
+            self._graph = None
+        self._band: _Band | None | bool = None  # built on the first solve that wants it; False: not wanted
         bar.step("laplacian")
         self._face_normals = _face_normals(self.V, self.F)
         self.normals = self._vertex_normals() if n else np.zeros((0, 3))
@@ -767,7 +986,7 @@ class BoneHeatSolver:
             live = again[left[again] > 0]
         return vis
 
-    def _heat_sources(self, dist: np.ndarray, tpar: np.ndarray, heads, tails):
+    def _heat_sources(self, near: _Nearest, heads, tails, B: int):
         """Heat sources (Pinocchio): each vertex's nearest bones (ties share), kept when visible.
 
         Returns
@@ -775,20 +994,10 @@ class BoneHeatSolver:
         share : (n, B) float, p_i(j), the source share of bone i at vertex j (rows sum
             to 1 where the vertex is a source, 0 elsewhere).
         k : (n,) int, the number of bones vertex j is a source for (tied and visible).
-        d_near : (n,) float, the nearest (normal-aware) distance.
-        closest : (n,) int, the nearest bone regardless of visibility.
         """
-        n, B = dist.shape
-        closest = dist.argmin(axis=1)
-        flat = np.arange(n) * B + closest
-        d_near = dist.ravel()[flat]
-        tie = dist <= (d_near * (1 + _TIE))[:, None]
-        cells = np.flatnonzero(tie)  # row-major: cells = row * B + bone
-        if len(cells) == n:  # no ties (the usual case): the nearest bone of each vertex
-            cells, rows, bones = flat, np.arange(n), closest
-        else:
-            rows, bones = np.divmod(cells, B)
-        target = np.take(heads, bones, axis=0) + tpar.ravel()[cells][:, None] * np.take(tails - heads, bones, axis=0)
+        n = len(self.V)
+        rows, bones = near.rows, near.bones
+        target = np.take(heads, bones, axis=0) + near.t[:, None] * np.take(tails - heads, bones, axis=0)
         if self.num_components == 1:
             vis = self._visible(rows, target, 0)
         else:
@@ -798,12 +1007,12 @@ class BoneHeatSolver:
                 m = np.flatnonzero(comp == c)
                 vis[m] = self._visible(rows[m], target[m], int(c))
         share = np.zeros(n * B)
-        share[cells[vis]] = 1.0
+        share[(rows * B + bones)[vis]] = 1.0
         share = share.reshape(n, B)
         k = np.bincount(rows[vis], minlength=n)
-        if len(cells) > n:
+        if len(rows) > n:
             share /= np.maximum(k, 1)[:, None]
-        return share, k, d_near, closest
+        return share, k
 
     # -- solve -------------------------------------------------------------------------
     def solve(self, bone_heads, bone_tails) -> SkinWeights:
@@ -831,8 +1040,9 @@ class BoneHeatSolver:
         Wc = np.zeros((n, B))
         blind = 0
         if n:
-            dist, tpar = _closest_on_segments(self._points, heads, tails)
-            share, k, d_near, closest = self._heat_sources(dist, tpar, heads, tails)
+            near = _nearest_bones(self._points, heads, tails)
+            share, k = self._heat_sources(near, heads, tails, B)
+            d_near, closest = near.d_near, near.closest
             src = k > 0
             # A component where no vertex sees a bone would make the system singular:
             # its vertices take their nearest bone regardless of visibility.
@@ -855,12 +1065,31 @@ class BoneHeatSolver:
                 h[low] = 1e-12 * h.max(initial=1.0)
             data = self._K.data.copy()
             data[self._K.diag] += h
-            Wc = _solve_spd(self._K.matrix(data), share * h[:, None], bar)
+            band = self._banded(B)
+            Wc = band.solve(data, share * h[:, None]) if band is not None else None
+            if Wc is None:
+                Wc = _solve_spd(self._K.matrix(data), share * h[:, None], bar)
             bar.step("solve")
         out = self._finish(Wc, heads, tails, blind, t0)
         bar.step("finish")
         bar.close()
         return out
+
+    def _banded(self, k: int) -> _Band | None:
+        """The banded solver for k right-hand sides when it should beat SuperLU (small
+        single-part meshes), else None."""
+        n = len(self.V)
+        if self._band is False or self.num_components != 1 or n > _BAND_MAX_SIZE:
+            return None
+        if self._band is None:
+            if _band_cost(n, int(2.2 * np.sqrt(n)), k) > _superlu_cost(n, k):  # a typical bandwidth
+                return None
+            lo, hi = _bounds(self.V)
+            axis = int(np.argmax(hi - lo))
+            self._band = _Band.build(self._K, self._graph, int(np.argmin(self.V[:, axis])))
+        if _band_cost(n, self._band.w, k) > _superlu_cost(n, k):
+            return None
+        return self._band
 
     def _finish(self, Wc: np.ndarray, heads, tails, blind: int, t0: float) -> SkinWeights:
         """Fade small weights, keep the top 4 per input vertex, normalise; nearest bone
