@@ -246,96 +246,89 @@ def _bounds(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass(frozen=True, eq=False)
 class _PointTerms:
-    """The bone-independent parts of `_closest_on_segments` for a set of points.
+    """The bone-independent parts of the point–segment distances of a set of points.
 
     Attributes
     ----------
     centre : (3,) float64, the points' mean (coordinates are centred on it).
-    XN : (n, 5) or (n, 9) float64, per point: the centred point x, then the unit
-        normal ν when given, then |x|², ν·x when given, and 1.
-    aware : bool, whether normals are included.
+    X5 : (n, 5) float64, per point: the centred point x, |x|² and 1.
+    normals : (n, 3) float64 unit normals ν, or None.
+    nx : (n,) float64, ν·x, or None.
     """
 
     centre: np.ndarray
-    XN: np.ndarray
-    aware: bool
+    X5: np.ndarray
+    normals: np.ndarray | None = None
+    nx: np.ndarray | None = None
 
 
 def _point_terms(X: np.ndarray, normals=None) -> _PointTerms:
     centre = (np.ones(len(X)) @ X) / len(X) if len(X) else np.zeros(3)
     Xc = X - centre
-    cols = [Xc] if normals is None else [Xc, normals]
-    cols.append(_dot3(Xc, Xc)[:, None])
-    if normals is not None:
-        cols.append(_dot3(normals, Xc)[:, None])
-    cols.append(np.ones((len(X), 1)))
-    return _PointTerms(centre, np.concatenate(cols, axis=1), normals is not None)
+    X5 = np.concatenate([Xc, _dot3(Xc, Xc)[:, None], np.ones((len(X), 1))], axis=1)
+    return _PointTerms(centre, X5, normals, None if normals is None else _dot3(normals, Xc))
 
 
-def _closest_on_segments(X, heads: np.ndarray, tails: np.ndarray, normals=None):
-    """Distances (N, B) from points to segments and the (N, B) segment parameters t.
+def _segment_terms(heads: np.ndarray, tails: np.ndarray, centre: np.ndarray):
+    """Per-bone coefficients of the distance expansion.
 
-    ``X`` is an (N, 3) array or the `_PointTerms` of one (reused across bone sets).
-    With ``normals`` (N, 3 unit vertex normals, or included in the `_PointTerms`),
-    the distance is divided by ½(cos θ + 1.001), θ between the normal and the
-    direction bone → vertex, so a bone behind the surface (one the vertex faces
-    away from) counts as farther.
+    |x − h − t d|² = |x − h|² − 2t (x − h)·d + t²|d|², and both 2 (x − h)·d and
+    |x − h|² are linear in [x, |x|², 1], so one matrix product gives them for every
+    point and bone. Coordinates are centred first, so the expansion loses no accuracy
+    that matters (relative 1e-12 of the mesh size).
 
-    The squared distance is expanded, |x − h − t d|² = |x − h|² − 2t (x − h)·d + t²|d|²,
-    and every product of points and bones, constants included, comes out of one
-    matrix product of the `_PointTerms` columns with per-bone coefficients: 2 (x − h)·d,
-    |x − h|², then ν·(x − h) and ν·d. Coordinates are centred first, so the expansion
-    loses no accuracy that matters (relative 1e-12 of the mesh size).
+    Returns
+    -------
+    M : (5, 2B), the coefficients of 2 (x − h)·d, then of |x − h|².
+    dd : (B,), |d|² (1 for zero-length bones, which are points).
+    h, d : (B, 3), centred heads and head → tail vectors.
     """
-    P = X if isinstance(X, _PointTerms) else _point_terms(X, normals)
-    h = heads - P.centre
-    d = tails - heads  # (B, 3)
+    h = heads - centre
+    d = tails - heads
     B = len(h)
     dd = _dot3(d, d)
     dd = np.where(dd > 0, dd, 1.0)
-    half_over_dd = 0.5 / dd
-    width = 4 * B if P.aware else 2 * B
-    M = np.zeros((P.XN.shape[1], width))
-    G, Q = slice(0, B), slice(B, 2 * B)
-    M[:3, G], M[-1, G] = 2 * d.T, -2 * _dot3(h, d)  # 2 (x − h)·d
-    M[:3, Q], M[-1, Q] = -2 * h.T, _dot3(h, h)  # |x − h|² = |x|² − 2 x·h + |h|²
-    if P.aware:
-        NA, ND = slice(2 * B, 3 * B), slice(3 * B, 4 * B)
-        M[3:6, NA], M[7, NA] = -h.T, 1.0  # ν·(x − h) = ν·x − ν·h
-        M[3:6, ND] = d.T  # ν·d
-        M[6, Q] = 1.0
-    else:
-        M[3, Q] = 1.0
-    n = len(P.XN)
-    if n == 0:
-        return np.zeros((0, B)), np.zeros((0, B))
-    step = 512  # rows per block: the (step, B) temporaries stay in cache
-    out = None if n <= step else (np.empty((n, B)), np.empty((n, B)))
-    for a in range(0, n, step):
-        prod = P.XN[a:a + step] @ M
-        g, db = prod[:, G], prod[:, Q]
-        tb = np.multiply(g, half_over_dd)
-        np.clip(tb, 0.0, 1.0, out=tb)
-        tmp = np.multiply(tb, dd)
-        tmp -= g
-        tmp *= tb
-        db += tmp  # |x − h − t d|² = |x − h|² + t (t |d|² − 2 (x − h)·d)
-        np.maximum(db, 0.0, out=db)
-        np.sqrt(db, out=db)
-        if P.aware:
-            along = prod[:, NA]
-            np.multiply(tb, prod[:, ND], out=tmp)
-            along -= tmp  # ν·(x − h − t d)
-            np.maximum(db, 1e-300, out=tmp)  # where db = 0 the factor does not matter
-            cos = np.divide(along, tmp, out=along)
-            np.clip(cos, -1.0, 1.0, out=cos)
-            cos += 1.001
-            cos *= 0.5
-            db /= cos
-        if out is None:
-            return np.ascontiguousarray(db), tb
-        out[0][a:a + step], out[1][a:a + step] = db, tb
-    return out
+    M = np.zeros((5, 2 * B))
+    M[:3, :B], M[4, :B] = 2 * d.T, -2 * _dot3(h, d)
+    M[:3, B:], M[3, B:], M[4, B:] = -2 * h.T, 1.0, _dot3(h, h)
+    return M, dd, h, d
+
+
+def _plain_block(X5: np.ndarray, M: np.ndarray, dd: np.ndarray):
+    """Plain squared distances and segment parameters of a block of points.
+
+    Returns
+    -------
+    prod : (k, 2B), the product X5 @ M, whose second half has become the squared
+        distances (it may hold round-off negatives).
+    q : (k, B) view into ``prod``, the squared distances.
+    t : (k, B), the parameter of each closest point, in [0, 1].
+    """
+    prod = X5 @ M
+    B = len(dd)
+    g, q = prod[:, :B], prod[:, B:]
+    t = np.multiply(g, 0.5 / dd)
+    np.clip(t, 0.0, 1.0, out=t)
+    tmp = np.multiply(t, dd)
+    tmp -= g
+    tmp *= t
+    q += tmp  # |x − h − t d|² = |x − h|² + t (t |d|² − 2 (x − h)·d)
+    return prod, q, t
+
+
+_STEP = 512  # points per block: the (step, B) temporaries stay in cache
+
+
+def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray):
+    """Distances (N, B) from points (N, 3) to segments, and the (N, B) segment parameters t."""
+    P = _point_terms(X)
+    M, dd, _, _ = _segment_terms(heads, tails, P.centre)
+    dist, t = np.empty((len(X), len(dd))), np.empty((len(X), len(dd)))
+    for a in range(0, len(X), _STEP):
+        _, q, tb = _plain_block(P.X5[a:a + _STEP], M, dd)
+        dist[a:a + _STEP] = np.sqrt(np.maximum(q, 0.0))
+        t[a:a + _STEP] = tb
+    return dist, t
 
 
 @dataclass(frozen=True, eq=False)
@@ -359,53 +352,34 @@ class _Nearest:
 
 
 def _nearest_bones(P: _PointTerms, heads: np.ndarray, tails: np.ndarray) -> _Nearest:
-    """Nearest bones of every point by the normal-aware distance of `_closest_on_segments`
-    (the points' `_PointTerms` must include normals).
+    """Nearest bones of every point by normal-aware distance (P must have normals).
 
-    The normal-aware distance is the plain one divided by ½(cos θ + 1.001) ≤ 1.0005,
-    so it is never below the plain distance / 1.0005. The plain squared distance is
-    computed for every (point, bone) pair, then the normal-aware one only for the
-    pairs that this bound cannot rule out against the normal-aware distance to the
-    plainly nearest bone (about two bones per point on animal meshes). The pairs it
-    rules out could be neither nearest nor tied, so the result is the same as from
-    the full matrix, value for value.
+    As in Blender, the distance is made normal-aware: divided by ½(cos θ + 1.001),
+    θ between the point's normal and the direction from the bone's closest point, so
+    a bone behind the surface (one the point faces away from) counts as farther.
+
+    That factor is at most 1.0005, so the normal-aware distance is never below the
+    plain one / 1.0005. The plain squared distance is computed for every (point, bone)
+    pair, then the normal-aware one only for the pairs that this bound cannot rule out
+    against the normal-aware distance to the plainly nearest bone (about two bones
+    per point on animal meshes). The pairs it rules out could be neither nearest nor
+    tied, so the result is the one of the full matrix, value for value.
     """
-    h = heads - P.centre
-    d = tails - heads  # (B, 3)
-    B = len(h)
-    dd = _dot3(d, d)
-    dd = np.where(dd > 0, dd, 1.0)
-    half_over_dd = 0.5 / dd
-    # Plain distances from [x, |x|², 1]; normals only for the candidate pairs.
-    X = P.XN[:, [0, 1, 2, 6, 8]]
-    M = np.zeros((5, 2 * B))
-    M[:3, :B], M[4, :B] = 2 * d.T, -2 * _dot3(h, d)  # 2 (x − h)·d
-    M[:3, B:], M[3, B:], M[4, B:] = -2 * h.T, 1.0, _dot3(h, h)  # |x − h|²
-    nh_bone = P.XN[:, 3:6] @ np.concatenate([h, d]).T  # (n, 2B): ν·h, ν·d
+    M, dd, h, d = _segment_terms(heads, tails, P.centre)
+    B = len(dd)
     # (pairs with q ≤ bound · u² are kept; u is a normal-aware distance, q a plain one)
     bound = 1.0005 ** 2 * (1 + _TIE) ** 2 * (1 + 1e-9)
-    n = len(X)
     parts = []
-    step = 512  # rows per block: the (step, B) temporaries stay in cache
-    for a in range(0, n, step):
-        prod = X[a:a + step] @ M  # (k, 2B), C order
+    for a in range(0, len(P.X5), _STEP):
+        prod, q, tb = _plain_block(P.X5[a:a + _STEP], M, dd)
         k = len(prod)
-        g, q = prod[:, :B], prod[:, B:]
-        tb = np.multiply(g, half_over_dd)
-        np.clip(tb, 0.0, 1.0, out=tb)
-        tmp = np.multiply(tb, dd)
-        tmp -= g
-        tmp *= tb
-        q += tmp  # plain |x − h − t d|² = |x − h|² + t (t |d|² − 2 (x − h)·d)
         plain = q.argmin(axis=1)
-        rows = np.arange(a, a + k)
-        u = _aware(P, rows, plain, prod.ravel()[(rows - a) * (2 * B) + B + plain],
-                   tb.ravel()[(rows - a) * B + plain], nh_bone, B)
+        local = np.arange(k)
+        u = _aware(P, h, d, local + a, plain, prod.ravel()[local * (2 * B) + B + plain], tb.ravel()[local * B + plain])
         cand = np.flatnonzero(q <= (bound * u * u)[:, None])  # row-major over (k, B)
         r, b = np.divmod(cand, B)
         t = tb.ravel()[cand]
-        da = _aware(P, r + a, b, prod.ravel()[r * (2 * B) + B + b], t, nh_bone, B)
-        parts.append((r + a, b, da, t))
+        parts.append((r + a, b, _aware(P, h, d, r + a, b, prod.ravel()[r * (2 * B) + B + b], t), t))
     r, b, da, t = (np.concatenate(x) for x in zip(*parts)) if len(parts) > 1 else parts[0]
     starts = np.flatnonzero(np.concatenate([[True], r[1:] != r[:-1]]))  # every point has a candidate
     d_near = np.minimum.reduceat(da, starts)
@@ -416,16 +390,13 @@ def _nearest_bones(P: _PointTerms, heads: np.ndarray, tails: np.ndarray) -> _Nea
     return _Nearest(r[tie], b[tie], t[tie], d_near, b[first])
 
 
-def _aware(P: _PointTerms, r: np.ndarray, b: np.ndarray, q: np.ndarray, t: np.ndarray, nhd: np.ndarray,
-           B: int) -> np.ndarray:
-    """Normal-aware distances of the (c,) pairs (point r, bone b), from their plain
-    squared distances ``q`` and segment parameters ``t``, and the (n, 2B) products
-    ν·h, ν·d: √q / (½(cos θ + 1.001)), cos θ = ν·(x − h − t d) / √q."""
+def _aware(P: _PointTerms, h, d, r: np.ndarray, b: np.ndarray, q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Normal-aware distances of the (c,) pairs (point r, bone b) from their plain
+    squared distances ``q`` and segment parameters ``t``: √q / (½(cos θ + 1.001)),
+    cos θ = ν·(x − h − t d) / √q."""
     db = np.sqrt(np.maximum(q, 0.0))
-    flat = r * (2 * B) + b
-    nhd = nhd.ravel()
-    cos = np.take(P.XN[:, 7], r) - np.take(nhd, flat)  # ν·(x − h)
-    cos -= t * np.take(nhd, flat + B)
+    foot = np.take(h, b, axis=0) + t[:, None] * np.take(d, b, axis=0)  # closest points, centred
+    cos = np.take(P.nx, r) - _dot3(np.take(P.normals, r, axis=0), foot)  # ν·(x − foot)
     cos /= np.maximum(db, 1e-300)  # where db = 0 the factor does not matter
     np.clip(cos, -1.0, 1.0, out=cos)
     cos += 1.001
@@ -653,9 +624,6 @@ class _Band:
     order, inv : (n,) int64, the new numbering (order[new] = old) and its inverse.
     src, dst : (e,) int64, positions in the matrix's data of its lower-triangle entries
         and their flat positions in the (n, w + 1) row-major transpose of the band.
-    upper : (n, w + 1) int64, where each entry of the upper band of Lᵀ comes from in
-        the factor's flat column-major storage (``zero`` where outside the matrix).
-    zero : (z,) int64, flat positions in ``upper``'s shape that lie outside the matrix.
     w : int, the bandwidth.
     """
 
@@ -663,29 +631,21 @@ class _Band:
     inv: np.ndarray
     src: np.ndarray
     dst: np.ndarray
-    upper: np.ndarray
-    zero: np.ndarray
     w: int
 
     @classmethod
     def build(cls, K: "_Stiffness", graph, start: int) -> "_Band":
         n = K.n
-        order = csgraph.breadth_first_order(graph, start, directed=False, return_predecessors=False)
+        # (directed: the pattern is symmetric, and scipy then skips making it so)
+        order = csgraph.breadth_first_order(graph, start, directed=True, return_predecessors=False)
         inv = np.empty(n, dtype=np.int64)
         inv[order] = np.arange(n)
-        cols = np.repeat(np.arange(n), np.diff(K.indptr))
-        r, c = np.take(inv, K.indices), np.take(inv, cols)
+        r = np.take(inv, K.indices)
+        c = np.repeat(inv, np.diff(K.indptr))
         src = np.flatnonzero(r >= c)
         off = r[src] - c[src]
         w = int(off.max())
-        dst = c[src] * (w + 1) + off  # lower band: ab[r − c, c], stored transposed
-        # Upper band of U = Lᵀ: abu[w − δ, j] = U[j − δ, j] = L[j, j − δ] = fac[δ, j − δ].
-        j = np.arange(n)[:, None]
-        delta = w - np.arange(w + 1)[None, :]
-        upper = (j - delta) * (w + 1) + delta
-        zero = np.flatnonzero(j - delta < 0)
-        upper.ravel()[zero] = 0
-        return cls(order, inv, src, dst, upper, zero, w)
+        return cls(order, inv, src, c[src] * (w + 1) + off, w)  # lower band ab[r − c, c], transposed
 
     def solve(self, data: np.ndarray, rhs: np.ndarray):
         """X with A X = rhs for A with the structure's values ``data``; None when the
@@ -693,17 +653,24 @@ class _Band:
         from scipy.linalg import lapack
 
         n, w = len(self.order), self.w
-        abT = np.zeros((n, w + 1))
+        # The band's transpose (n, w + 1), row-major, after w (w + 1) zeros: dpbtrf
+        # factorises it in place (as the Fortran-order (w + 1, n) lower band), and
+        # the zeros let the upper band of Lᵀ be a strided view of the same memory.
+        pad = w * (w + 1)
+        buf = np.zeros(pad + n * (w + 1))
+        abT = buf[pad:].reshape(n, w + 1)
         abT.ravel()[self.dst] = data[self.src]
-        fac, info = lapack.dpbtrf(abT.T, lower=1, overwrite_ab=1)  # (w + 1, n), Fortran order
+        _, info = lapack.dpbtrf(abT.T, lower=1, overwrite_ab=1)
         if info != 0:
             return None
         b = np.take(rhs.T, self.order, axis=1).T  # (n, k), Fortran order
-        y, _ = lapack.dtbtrs(fac, b, uplo="L", overwrite_b=1)
+        y, _ = lapack.dtbtrs(abT.T, b, uplo="L", overwrite_b=1)
         # LAPACK's transposed band solve is 3× slower than the plain one, so Lᵀ x = y
-        # runs as an upper-triangular solve on a copy of the factor in upper storage.
-        uT = np.take(fac.T.ravel(), self.upper)
-        uT.ravel()[self.zero] = 0.0
+        # runs as an upper-triangular solve: the upper band of U = Lᵀ holds
+        # U[j − δ, j] = L[j, j − δ] at row w − δ, column j, which in the factor's
+        # memory sits (w + 1)(j − δ) + δ after the pad, i.e. at w + (w + 1) j + w (w − δ):
+        # strides (w + 1, w) from w; where j < δ that lands in the pad's zeros.
+        uT = np.lib.stride_tricks.as_strided(buf[w:], shape=(n, w + 1), strides=(8 * (w + 1), 8 * w), writeable=False)
         x, _ = lapack.dtbtrs(uT.T, y, uplo="U", overwrite_b=1)
         return np.take(x, self.inv, axis=0)
 
@@ -889,7 +856,9 @@ class BoneHeatSolver:
                 self._K = _Stiffness(L.data, L.indices, L.indptr, diag)
             # The Laplacian's pattern is the edge graph (a cotangent may be exactly 0).
             graph = sp.csr_matrix((np.ones(len(self._K.indices)), self._K.indices, self._K.indptr), shape=(n, n))
-            self.num_components, self.component = csgraph.connected_components(graph, directed=False)
+            # The pattern is symmetric, so its strongly connected components are the
+            # mesh's parts (and scipy finds those 3× faster than undirected ones).
+            self.num_components, self.component = csgraph.connected_components(graph, connection="strong")
             self._graph = graph
         else:
             self._K = _Stiffness(np.zeros(0), np.zeros(0, np.int32), np.zeros(1, np.int32), np.zeros(0, np.int64))
@@ -1102,20 +1071,32 @@ class BoneHeatSolver:
         tw = np.zeros((n, MAX_INFLUENCES))
         good = np.zeros(n, dtype=bool)
         if n:
-            # Clipping and fading are monotonic, so they commute with taking the K
-            # largest: only the (n, K) kept weights go through them (a NaN sorts last).
-            kt = np.argpartition(-Wc, K - 1, axis=1)[:, :K] if K < B else np.tile(np.arange(B), (n, 1))
-            kw = np.take_along_axis(Wc, kt, axis=1)
-            kw = np.where(np.isfinite(kw), np.maximum(kw, 0.0), 0.0)
-            ramp = (kw - _FADE_END) * (_FADE_START / (_FADE_START - _FADE_END))
-            kw = np.where(kw < _FADE_END, 0.0, np.where(kw < _FADE_START, ramp, kw))
-            order = np.argsort(-kw, axis=1, kind="stable")
-            kt = np.take_along_axis(kt, order, axis=1)
-            kw = np.take_along_axis(kw, order, axis=1)
-            s = kw @ np.ones(K)
+            # Only weights ≥ 0.025 survive the fade (NaN does not either), a few per
+            # vertex: they are taken as a list, faded (monotonic, so the largest stay
+            # the largest), sorted within each vertex, and the first K kept.
+            cells = np.flatnonzero(Wc >= _FADE_END)
+            r, b = np.divmod(cells, B)
+            v = Wc.ravel()[cells]
+            v = np.where(v < _FADE_START, (v - _FADE_END) * (_FADE_START / (_FADE_START - _FADE_END)), v)
+            order = np.lexsort((-v, r))
+            r, b, v = r[order], b[order], v[order]
+            new = np.empty(len(r), dtype=bool)
+            new[:1] = True
+            np.not_equal(r[1:], r[:-1], out=new[1:])
+            starts = np.flatnonzero(new)
+            rank = np.arange(len(r)) - np.repeat(starts, np.diff(np.append(starts, len(r))))
+            keep = np.flatnonzero(rank < K)
+            r, b, v, rank = r[keep], b[keep], v[keep], rank[keep]
+            s = np.bincount(r, weights=v, minlength=n)
             good = s > 1e-12
-            kw /= np.where(good, s, 1.0)[:, None]
-            top[:, :K], tw[:, :K] = kt, kw
+            main = np.zeros(n, dtype=np.int64)
+            main[r[rank == 0]] = b[rank == 0]
+            top[:] = main[:, None]
+            slot = r * MAX_INFLUENCES + rank
+            top.ravel()[slot] = b
+            tw.ravel()[slot] = v / np.take(np.where(good, s, 1.0), r)
+            # Unused slots point at the vertex's main influence, with weight 0.
+            top = np.where(tw > 0, top, top[:, :1])
         has = self.index >= 0
         if has.all():
             idx, w = np.take(top, self.index, axis=0), np.take(tw, self.index, axis=0)
@@ -1132,8 +1113,6 @@ class BoneHeatSolver:
             idx[fallback] = d.argmin(axis=1)[:, None]
             w[fallback] = 0.0
             w[fallback, 0] = 1.0
-        # Unused slots point at the vertex's main influence, with weight 0.
-        idx = np.where(w > 0, idx, idx[:, :1])
         return SkinWeights(idx, w, B, int(np.count_nonzero(fallback)), int(self.num_components), blind,
                            float(time.perf_counter() - t0 + self.setup_seconds))
 
