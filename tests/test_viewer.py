@@ -3,7 +3,9 @@
 The browser tests start the viewer in this process on a free port and drive
 Debian's Chromium through Playwright (no browser download). They move the h slider
 from the page, check the server's skeleton, read the mesh and the skeleton back from
-screenshot pixels, and validate the GLB the Export button downloads.
+screenshot pixels, hover joints for their names, and validate the GLB the Export
+button downloads. The page is quadrig's patched build of viser's client
+(``quadrig/viewer/client``).
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ from __future__ import annotations
 import json
 import math
 import time
+import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -244,6 +248,45 @@ def test_app_reskins_in_place_and_poses_only_weighted_bones():
         app.stop()
 
 
+def test_patched_page_is_served_only_for_its_viser_version(monkeypatch):
+    import urllib.request
+
+    viser = pytest.importorskip("viser")
+
+    from quadrig.viewer import _client
+
+    stock = (Path(viser.__file__).parent / "client" / "build" / "index.html").read_bytes()
+    ours = (_client.CLIENT_DIR / "index.html").read_bytes()
+    assert ours != stock
+    for version, page in ((_client.CLIENT_VISER_VERSION, ours), ("0.0.1", stock)):
+        monkeypatch.setattr(viser, "__version__", version)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            start = _client.start_viser_server("127.0.0.1", 0, verbose=False)
+        try:
+            assert start.patched == (page is ours)
+            assert [str(w.message) for w in caught if "stock page" in str(w.message)] == ([] if start.patched else [
+                f"quadrig viewer: viser 0.0.1 is installed but the patched page is built for "
+                f"{_client.CLIENT_VISER_VERSION}; serving viser's stock page (joint names on click only, no hover)"])
+            req = urllib.request.Request(f"http://127.0.0.1:{start.server.get_port()}/",
+                                         headers={"Accept-Encoding": "identity"})
+            with urllib.request.urlopen(req, timeout=10) as r:
+                assert r.read() == page
+        finally:
+            start.server.stop()
+    assert viser.infra.WebsockServer.__name__ == "WebsockServer"  # the stock class is back
+
+
+def test_hover_inputs_are_checked(viewer_page):
+    from quadrig.viewer._client import on_scene_node_hover
+
+    app, _ = viewer_page
+    with pytest.raises(ValueError, match=r"hover: expected a joint index in 0\.\.\d+, got 999"):
+        app._hover_joint(999)
+    with pytest.raises(TypeError, match="server: expected a viser.ViserServer, got object"):
+        on_scene_node_hover(object(), lambda client_id, message: None)
+
+
 def test_missing_viser_names_the_extra(monkeypatch):
     import sys
 
@@ -353,6 +396,109 @@ def test_page_shows_mesh_and_skeleton_and_h_slider_moves_them(viewer_page):
     page.page.get_by_role("button", name="Reset parameters").click()
     _wait(lambda: s.params == s.base, what="reset")
     assert np.array_equal(s.joint_positions(), P_before)
+
+
+def _text_mask(rgb: np.ndarray) -> np.ndarray:
+    """Pixels of label text: dark grey (the mesh is brown, the bones blue, the floor light grey)."""
+    c = rgb.astype(np.int32)
+    return (c.max(axis=-1) < 120) & (np.ptp(c, axis=-1) < 25)
+
+
+def _camera(app):
+    return next(iter(app.server.get_clients().values())).camera
+
+
+def _lone_joints_on_screen(app, page, k: int = 2) -> list[int]:
+    """``k`` joints whose spheres are on the canvas left of the control panel and far from any other joint."""
+    box = page.canvas_box()
+    uv = page.canvas_xy(app._shown_positions, _camera(app))
+    d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
+    d[np.diag_indices(len(uv))] = np.inf
+    inside = (uv[:, 0] > box["x"] + 40) & (uv[:, 0] < box["x"] + 0.5 * box["width"]) & \
+             (uv[:, 1] > box["y"] + 60) & (uv[:, 1] < box["y"] + box["height"] - 60)
+    order = np.argsort(-np.where(inside, d.min(axis=1), -np.inf))
+    picked = [int(j) for j in order[:k] if inside[j] and d[j].min() > 25]
+    assert len(picked) == k, f"only {len(picked)} joints stand alone on screen"
+    return picked
+
+
+def test_hovering_a_joint_labels_it_in_the_page_and_leaving_clears_it(viewer_page):
+    app, page = viewer_page
+    assert app.patched_client  # the page built from client/viser-1.1.1.patch
+    pg = page.page
+    names = app.session.skeleton.names
+    box = page.canvas_box()
+    rest = (box["x"] + 20, box["y"] + box["height"] - 20)  # the floor, away from the skeleton
+    pg.mouse.move(*rest)
+    _wait(lambda: app.hovered_joint is None, what="no hovered joint")
+    pg.wait_for_timeout(1000)
+    rgb0 = page.canvas_rgb()
+    a, b = _lone_joints_on_screen(app, page)
+    uv = page.canvas_xy(app._shown_positions, _camera(app))
+    for j in (a, b):  # each joint in turn, straight from one to the other the second time
+        pg.mouse.move(*uv[j], steps=8)
+        _wait(lambda j=j: app.hovered_joint == names[j], what=f"the server to receive the hover on {names[j]}")
+        assert app.hover_label.visible and app.hover_label.text == names[j]
+        assert np.allclose(app.hover_label.position, app._shown_positions[j])
+    # The label is drawn beside the hovered joint: text pixels appear up and to the right of it.
+    pg.wait_for_timeout(1500)
+    rgb1 = page.canvas_rgb()
+    x, y = (uv[b] - [box["x"], box["y"]]).astype(int)
+    near = (slice(max(y - 45, 0), y + 5), slice(max(x - 5, 0), x + 150))
+    before, during = _text_mask(rgb0)[near].sum(), _text_mask(rgb1)[near].sum()
+    assert during > before + 60, f"{before} → {during} text pixels beside {names[b]}"
+    # Moving away clears the name on the server and in the page.
+    pg.mouse.move(*rest, steps=8)
+    _wait(lambda: app.hovered_joint is None, what="the server to receive the leave")
+    assert not app.hover_label.visible
+    pg.wait_for_timeout(1500)
+    after = _text_mask(page.canvas_rgb())[near].sum()
+    assert after < before + 20, f"{after} text pixels beside {names[b]} after leaving (before: {before})"
+    assert not _page_errors(page), _page_errors(page)
+
+
+def test_a_click_on_the_slider_track_sets_the_value_the_slider_shows(viewer_page):
+    # The patched page sends a press on the track at once (stock viser: at the next
+    # animation frame); the value must be the one the slider itself settles on.
+    app, page = viewer_page
+    page.page.get_by_role("tab", name="Fit").click()
+    s = app.session
+    h = app.sliders["pelvis_height"]
+    for frac in (0.3, 0.7):
+        before = s.params.pelvis_height
+        t = page.time_slider_clicks("pelvis height", [frac])
+        assert len(t) == 1 and t[0].to_send_ms < t[0].to_raf_ms + 1.0  # sent no later than the next frame
+        _wait(lambda b=before: s.params.pelvis_height != b, what="the click's value on the server")
+        page.page.wait_for_timeout(300)
+        shown = float(page.slider_thumb("pelvis height").get_attribute("aria-valuenow"))
+        assert h.value == pytest.approx(shown, abs=1e-6)
+        # Where the click landed, to a pixel of the track (mouse events carry whole pixels).
+        px = (h.max - h.min) / page.slider_track("pelvis height").bounding_box()["width"]
+        assert s.params.pelvis_height == pytest.approx(h.min + frac * (h.max - h.min), abs=px + h.step)
+    page.page.get_by_role("button", name="Reset parameters").click()
+    _wait(lambda: s.params == s.base, what="reset")
+
+
+def test_removing_a_skinned_mesh_keeps_the_page_alive(viewer_page):
+    # viser 1.1.1's stock page throws in the skinned mesh's unmount cleanup and tears
+    # its whole React tree down; the patch checks the node reference for null.
+    app, page = viewer_page
+    V = np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.0, 0.3, 0.0]], np.float32)
+    n = len(page.probe()["batches"])
+    probe = app.server.scene.add_mesh_skinned(
+        "/probe_skinned", V, np.array([[0, 1, 2]], np.uint32), bone_wxyzs=np.array([[1.0, 0.0, 0.0, 0.0]]),
+        bone_positions=np.zeros((1, 3)), skin_weights=np.ones((3, 1), np.float32))
+    _wait(lambda: page.batches_since(n, "/probe_skinned"), what="the probe mesh in the page")
+    page.page.wait_for_timeout(500)
+    probe.remove()
+    page.page.wait_for_timeout(1000)
+    assert not _page_errors(page), _page_errors(page)
+    page.page.get_by_role("tab", name="Fit").click()
+    h = app.session.params.pelvis_height
+    page.time_slider_steps("pelvis height", 1, key="ArrowLeft")  # the page still takes input
+    assert app.session.params.pelvis_height < h
+    page.page.get_by_role("button", name="Reset parameters").click()
+    _wait(lambda: app.session.params == app.session.base, what="reset")
 
 
 def test_export_downloads_a_valid_glb_and_params(viewer_page, gltf_validator, tmp_path):

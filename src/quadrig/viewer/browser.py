@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["CHROMIUM_ARGS", "chromium_path", "open_page", "PageDriver", "UpdateTiming"]
+__all__ = ["CHROMIUM_ARGS", "chromium_path", "open_page", "PageDriver", "project_to_canvas", "UpdateTiming"]
 
 #: Flags for headless Chromium without a GPU, sandbox or network side traffic.
 CHROMIUM_ARGS: tuple[str, ...] = (
@@ -116,6 +116,34 @@ def chromium_path() -> Path | None:
     return None
 
 
+def project_to_canvas(points, camera, width: float, height: float) -> np.ndarray:
+    """Canvas pixel coordinates of world points, as a viser camera sees them.
+
+    Parameters
+    ----------
+    points : (N, 3) array, world (scene) frame, scene units.
+    camera : a viser ``CameraHandle`` (``client.camera``): ``position`` (3,), ``wxyz`` (4,),
+        the camera-to-world rotation in OpenCV axes (x right, y down, z forward), and
+        ``fov``, the vertical field of view in radians.
+    width, height : float, the canvas size in CSS pixels.
+
+    Returns
+    -------
+    (N, 2) float64, x right and y down from the canvas' top-left corner, pixels. Points
+    behind the camera get NaN.
+    """
+    from scipy.spatial.transform import Rotation
+
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    w, x, y, z = (float(v) for v in camera.wxyz)
+    p_cam = Rotation.from_quat([x, y, z, w]).inv().apply(P - np.asarray(camera.position, dtype=np.float64))
+    f = 0.5 * height / np.tan(0.5 * float(camera.fov))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.c_[f * p_cam[:, 0] / p_cam[:, 2] + 0.5 * width, f * p_cam[:, 1] / p_cam[:, 2] + 0.5 * height]
+    uv[p_cam[:, 2] <= 0] = np.nan
+    return uv
+
+
 @dataclass(frozen=True)
 class UpdateTiming:
     """One slider change, timed in the page (milliseconds, page clock).
@@ -179,6 +207,11 @@ class PageDriver:
         sid = label.get_attribute("for")
         return self.page.locator(f'[id="{sid}"] [role=slider]')
 
+    def slider_track(self, text: str):
+        """The track of the slider whose label contains ``text``."""
+        label = self.page.locator("label", has_text=text).first
+        return self.page.locator(f'[id="{label.get_attribute("for")}"] .mantine-Slider-track')
+
     def slider_input(self, text: str):
         """The number box beside the slider whose label contains ``text``."""
         label = self.page.locator("label", has_text=text).first
@@ -210,9 +243,7 @@ class PageDriver:
     def time_slider_clicks(self, text: str, fractions, node: str = "/skeleton/joints", pause_ms: float = 50.0,
                            idle_ms: float = 0.0) -> list[UpdateTiming]:
         """Click a slider's track at each fraction of its width (0 = left) and time each update."""
-        label = self.page.locator("label", has_text=text).first
-        track = self.page.locator(f'[id="{label.get_attribute("for")}"] .mantine-Slider-track')
-        box = track.bounding_box()
+        box = self.slider_track(text).bounding_box()
         y = box["y"] + 0.5 * box["height"]
         return [self._timed(lambda f=f: self.page.mouse.click(box["x"] + f * box["width"], y), node, pause_ms, idle_ms)
                 for f in fractions]
@@ -243,6 +274,15 @@ class PageDriver:
         sends = [t for t in rec["sends"] if t >= t0]
         return UpdateTiming(raf, sends[0] - t0 if sends else float("nan"), float("nan") if ws is None else ws - t0,
                             hits[0]["t"] - t0, hits[0]["frame"] - t0)
+
+    def canvas_box(self) -> dict:
+        """The 3D canvas' bounding box in the page: ``x``, ``y``, ``width``, ``height`` (CSS pixels)."""
+        return self.page.locator("canvas").first.bounding_box()
+
+    def canvas_xy(self, points, camera) -> np.ndarray:
+        """Page coordinates (N, 2) of world points (N, 3) on the 3D canvas (see `project_to_canvas`)."""
+        box = self.canvas_box()
+        return project_to_canvas(points, camera, box["width"], box["height"]) + [box["x"], box["y"]]
 
     def canvas_rgb(self) -> np.ndarray:
         """A screenshot of the 3D canvas as an (H, W, 3) uint8 array."""
