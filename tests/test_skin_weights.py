@@ -130,6 +130,75 @@ def test_large_systems_use_cholmod_and_agree_with_superlu(monkeypatch):
     np.testing.assert_allclose(a, b, atol=1e-9)
 
 
+def test_banded_and_sparse_lu_solvers_agree(monkeypatch):
+    import quadrig.skin.weights as W
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)  # 162 vertices, one part
+    V = np.asarray(sphere.vertices) * [1.0, 0.6, 2.0]
+    F = np.asarray(sphere.faces)
+    heads = np.array([[0, 0, -1.5], [0, 0, -0.5], [0, 0, 0.5]])
+    tails = np.array([[0, 0, -0.5], [0, 0, 0.5], [0, 0, 1.5]])
+    solver = BoneHeatSolver(V, F)
+    assert solver._banded(3) is not None  # small and in one part: the banded solver
+    banded = solver.solve(heads, tails).dense()
+    monkeypatch.setattr(W, "_BAND_MAX_SIZE", 0)
+    lu = BoneHeatSolver(V, F).solve(heads, tails).dense()
+    np.testing.assert_allclose(banded, lu, atol=1e-9)
+    # The band solve itself, against SuperLU, and its refusal of an indefinite matrix.
+    K = solver._K
+    band = W._Band.build(K, solver._graph, 0)
+    assert band.w < solver.V.shape[0] // 4
+    data = K.data.copy()
+    data[K.diag] += 0.01
+    rhs = np.random.default_rng(0).random((K.n, 5))
+    np.testing.assert_allclose(band.solve(data, rhs), W._solve_spd(K.matrix(data), rhs), atol=1e-9)
+    assert band.solve(-data, rhs) is None
+
+
+def test_nearest_bones_match_the_full_distance_matrix():
+    import quadrig.skin.weights as W
+
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(700, 3))  # more than one block of points
+    normals = rng.normal(size=(700, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    heads = rng.normal(size=(12, 3))
+    tails = heads + rng.normal(size=(12, 3)) * 0.5
+    tails[3] = heads[3]  # a zero-length bone is a point
+    heads[7], tails[7] = heads[5], tails[5]  # two identical bones tie everywhere
+    near = W._nearest_bones(W._point_terms(X, normals), heads, tails)
+    # Brute force: every (point, bone) pair, normal-aware as in Blender.
+    d = tails - heads
+    dd = np.where((d * d).sum(1) > 0, (d * d).sum(1), 1.0)
+    t = np.clip(np.einsum("nbi,bi->nb", X[:, None] - heads, d) / dd, 0, 1)
+    foot = heads + t[..., None] * d
+    off = X[:, None] - foot
+    dist = np.linalg.norm(off, axis=2)
+    cos = np.einsum("nbi,ni->nb", off, normals) / np.maximum(dist, 1e-300)
+    aware = dist / (0.5 * (np.clip(cos, -1, 1) + 1.001))
+    np.testing.assert_allclose(near.d_near, aware.min(axis=1), rtol=1e-9)
+    np.testing.assert_array_equal(near.closest, aware.argmin(axis=1))
+    tie_r, tie_b = np.nonzero(aware <= aware.min(axis=1, keepdims=True) * (1 + W._TIE))
+    np.testing.assert_array_equal(near.rows, tie_r)
+    np.testing.assert_array_equal(near.bones, tie_b)
+    np.testing.assert_allclose(near.t, t[tie_r, tie_b], atol=1e-12)
+    assert {5, 7} <= set(near.bones[near.rows == near.rows[near.bones == 7][0]])
+
+
+def test_weld_survives_hash_collisions(monkeypatch):
+    import quadrig.skin.weights as W
+
+    V, F, _, _ = _capsule()
+    V3, F3 = V[F.ravel()], np.arange(3 * len(F)).reshape(-1, 3)  # unwelded
+    a = W._weld(V3, F3, 1e-7)
+    monkeypatch.setattr(W, "_HASH", np.zeros(3, dtype=np.int64))  # every cell collides
+    b = W._weld(V3, F3, 1e-7)
+    assert len(a[0]) == len(b[0]) == len(V)
+    # Same partition of the input vertices, same merged positions.
+    np.testing.assert_array_equal(a[0][a[2]], b[0][b[2]])
+    np.testing.assert_array_equal(a[0][a[1]], b[0][b[1]])
+
+
 def test_cotan_laplacian_matches_robust_laplacian_and_stays_psd():
     import robust_laplacian
 

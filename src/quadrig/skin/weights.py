@@ -47,6 +47,7 @@ triangles into embree one Python-level element at a time, about 0.45 µs each).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
 import time
@@ -710,6 +711,23 @@ class _Progress:
 
 
 @functools.lru_cache(maxsize=1)
+def _blas_controller():
+    """threadpoolctl's handle on the loaded BLAS libraries (made once, ~2 ms), or None
+    without threadpoolctl."""
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:
+        return None
+    return ThreadpoolController()
+
+
+def _one_blas_thread():
+    """Context in which BLAS runs on one thread (10 µs once the controller exists)."""
+    c = _blas_controller()
+    return contextlib.nullcontext() if c is None else c.limit(limits=1, user_api="blas")
+
+
+@functools.lru_cache(maxsize=1)
 def _embree_device():
     """One embree device for every scene (making one costs about 60 µs)."""
     from embreex import rtcore
@@ -1008,41 +1026,50 @@ class BoneHeatSolver:
         n = len(self.V)
         Wc = np.zeros((n, B))
         blind = 0
-        if n:
-            near = _nearest_bones(self._points, heads, tails)
-            share, k = self._heat_sources(near, heads, tails, B)
-            d_near, closest = near.d_near, near.closest
-            src = k > 0
-            # A component where no vertex sees a bone would make the system singular:
-            # its vertices take their nearest bone regardless of visibility.
-            if self.num_components == 1:
-                seen = np.array([src.any()])
-            else:
-                seen = np.bincount(self.component, weights=src, minlength=self.num_components) > 0
-            blind = int(len(seen) - np.count_nonzero(seen))
-            if blind:
-                m = np.flatnonzero(~seen[self.component])
-                share[m, closest[m]] = 1.0
-                src[m] = True
-                k[m] = 1
-            bar.step("visibility")
-            d2 = np.maximum(d_near, 1e-4 * self.span) ** 2
-            h = _HEAT_C * k * self.mass / d2  # Pinocchio: H grows with the number of tied bones
-            # Vertices of zero lumped area would leave rows empty; give them a tiny source.
-            low = src & (h <= 0)
-            if low.any():
-                h[low] = 1e-12 * h.max(initial=1.0)
-            data = self._K.data.copy()
-            data[self._K.diag] += h
-            band = self._banded(B)
-            Wc = band.solve(data, share * h[:, None]) if band is not None else None
-            if Wc is None:
-                Wc = _solve_spd(self._K.matrix(data), share * h[:, None], bar)
-            bar.step("solve")
+        # Small systems run their BLAS calls on one thread: with OpenBLAS's default
+        # threads on a busy 2-core machine the husky's solve took 21 ms instead of 7.5.
+        with _one_blas_thread() if n < _CHOLMOD_MIN_SIZE else contextlib.nullcontext():
+            if n:
+                Wc, blind = self._solve_heat(heads, tails, bar)
         out = self._finish(Wc, heads, tails, blind, t0)
         bar.step("finish")
         bar.close()
         return out
+
+    def _solve_heat(self, heads: np.ndarray, tails: np.ndarray, bar) -> tuple[np.ndarray, int]:
+        """The (n, B) heat weights of the welded vertices and the number of blind components."""
+        B = len(heads)
+        near = _nearest_bones(self._points, heads, tails)
+        share, k = self._heat_sources(near, heads, tails, B)
+        d_near, closest = near.d_near, near.closest
+        src = k > 0
+        # A component where no vertex sees a bone would make the system singular:
+        # its vertices take their nearest bone regardless of visibility.
+        if self.num_components == 1:
+            seen = np.array([src.any()])
+        else:
+            seen = np.bincount(self.component, weights=src, minlength=self.num_components) > 0
+        blind = int(len(seen) - np.count_nonzero(seen))
+        if blind:
+            m = np.flatnonzero(~seen[self.component])
+            share[m, closest[m]] = 1.0
+            src[m] = True
+            k[m] = 1
+        bar.step("visibility")
+        d2 = np.maximum(d_near, 1e-4 * self.span) ** 2
+        h = _HEAT_C * k * self.mass / d2  # Pinocchio: H grows with the number of tied bones
+        # Vertices of zero lumped area would leave rows empty; give them a tiny source.
+        low = src & (h <= 0)
+        if low.any():
+            h[low] = 1e-12 * h.max(initial=1.0)
+        data = self._K.data.copy()
+        data[self._K.diag] += h
+        band = self._banded(B)
+        Wc = band.solve(data, share * h[:, None]) if band is not None else None
+        if Wc is None:
+            Wc = _solve_spd(self._K.matrix(data), share * h[:, None], bar)
+        bar.step("solve")
+        return Wc, blind
 
     def _banded(self, k: int) -> _Band | None:
         """The banded solver for k right-hand sides when it should beat SuperLU (small
