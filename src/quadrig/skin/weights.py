@@ -405,7 +405,22 @@ def _aware(P: _PointTerms, h, d, r: np.ndarray, b: np.ndarray, q: np.ndarray, t:
     return db / cos
 
 
-# Multipliers of the weld's 64-bit cell hash (wrapping products of large odd numbers).
+def _sort_keys(key: np.ndarray, key_bits: int):
+    """Stable sort of non-negative int64 keys below 2**key_bits: (sorted keys, order).
+
+    When key and position fit in 63 bits together they are sorted as one packed
+    integer (numpy sorts values twice as fast as it argsorts them); else argsort.
+    """
+    index_bits = max(int(len(key)).bit_length(), 1)
+    if key_bits + index_bits <= 62:
+        packed = np.sort((key << index_bits) | np.arange(len(key)))
+        return packed >> index_bits, packed & ((1 << index_bits) - 1)
+    order = np.argsort(key, kind="stable")
+    return key[order], order
+
+
+# Multipliers of the weld's cell hash (wrapping products of large odd numbers; the top
+# 40 bits of the 64-bit result are used).
 _HASH = np.array([0x9E3779B97F4A7C15 - (1 << 64), 0x632BE59BD9B4E019, 1], dtype=np.int64)
 
 
@@ -415,7 +430,7 @@ def _weld(V: np.ndarray, F: np.ndarray, tol: float, lo=None):
     without collapsed ones, index per input vertex).
 
     Each merged vertex sits where the lowest-numbered of its input vertices is. The
-    cells are grouped by sorting a 64-bit hash of their integer coordinates; equal
+    cells are grouped by sorting a 40-bit hash of their integer coordinates; equal
     neighbours are then checked on the coordinates themselves, and a hash collision
     (never seen, but possible) falls back to sorting the coordinates.
     """
@@ -424,9 +439,8 @@ def _weld(V: np.ndarray, F: np.ndarray, tol: float, lo=None):
         lo = VT.min(axis=1)
     key = ((VT - lo[:, None]) * (1.0 / tol) + 0.5).astype(np.int64)  # (3, N), ≥ 0: truncation is floor
     with np.errstate(over="ignore"):
-        h = _HASH @ key
-    order = np.argsort(h)
-    hs = h[order]
+        h = ((_HASH @ key) >> 24) + (1 << 39)  # 40 bits, ≥ 0
+    hs, order = _sort_keys(h, 40)
     same = hs[1:] == hs[:-1]
     ks = np.take(key, order, axis=1)
     pair = np.flatnonzero(same)
@@ -474,8 +488,7 @@ def _assemble(n: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, diag
     """Symmetric matrix of n × n from entries (rows, cols, vals) given once per direction
     (duplicates add up) and its diagonal ``diag``: one sort of the entry keys."""
     key = np.concatenate([rows * n + cols, np.arange(n, dtype=np.int64) * (n + 1)])
-    order = np.argsort(key)
-    ks = key[order]
+    ks, order = _sort_keys(key, max(n * n - 1, 1).bit_length())
     first = np.empty(len(ks), dtype=bool)
     first[:1] = True
     np.not_equal(ks[1:], ks[:-1], out=first[1:])
@@ -491,8 +504,9 @@ def _assemble(n: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, diag
 
 
 def _cotan_parts(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
-    """The cotangent Laplacian as a `_Stiffness` and the (n,) mixed Voronoi areas
-    (see `_cotan_laplacian`); coordinates are handled as (3, m) rows."""
+    """The cotangent Laplacian as a `_Stiffness`, the (n,) mixed Voronoi areas (see
+    `_cotan_laplacian`) and the (m, 3) unit face normals (zero for degenerate faces,
+    right-handed corner order); coordinates are handled as (3, m) rows."""
     n = len(V)
     f0, f1, f2 = np.ascontiguousarray(F.T)
     VT = np.ascontiguousarray(V.T)
@@ -525,7 +539,10 @@ def _cotan_parts(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
     obtuse = neg[0] | neg[1] | neg[2]
     corner = np.where(obtuse, np.where(neg, 0.5, 0.25) * tri_area, voronoi)  # (3, m), corner k at f_k
     area = np.bincount(np.concatenate([f0, f1, f2]), weights=corner.ravel(), minlength=n)
-    return K, area
+    # (p1 − p0) × (p2 − p0) = e2 × (−e1) = e1 × e2
+    fn = np.stack([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]])
+    fn /= np.maximum(np.sqrt(_ONES3 @ (fn * fn)), 1e-300)
+    return K, area, np.ascontiguousarray(fn.T)
 
 
 def _cotan_laplacian(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
@@ -556,7 +573,7 @@ def _cotan_laplacian(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
         ij, L_ii = -Σ_j L_ij (unitless).
     area : (n,) float64, mixed Voronoi area of each vertex, mesh units squared.
     """
-    K, area = _cotan_parts(V, F, mollify)
+    K, area, _ = _cotan_parts(V, F, mollify)
     return K.matrix(), area
 
 
@@ -862,7 +879,7 @@ class BoneHeatSolver:
 
         n = len(self.V)
         if n:
-            self._K, self.mass = _cotan_parts(self.V, self.F)
+            self._K, self.mass, self._face_normals = _cotan_parts(self.V, self.F)
             if laplacian == "intrinsic":
                 import robust_laplacian
 
@@ -880,12 +897,11 @@ class BoneHeatSolver:
             self._graph = graph
         else:
             self._K = _Stiffness(np.zeros(0), np.zeros(0, np.int32), np.zeros(1, np.int32), np.zeros(0, np.int64))
-            self.mass = np.zeros(0)
+            self.mass, self._face_normals = np.zeros(0), np.zeros((0, 3))
             self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
             self._graph = None
         self._band: _Band | None | bool = None  # built on the first solve that wants it; False: not wanted
         bar.step("laplacian")
-        self._face_normals = _face_normals(self.V, self.F)
         self.normals = self._vertex_normals() if n else np.zeros((0, 3))
         self._points = _point_terms(self.V, self.normals) if n else None
         self._intersectors = self._build_intersectors()
@@ -1102,10 +1118,15 @@ class BoneHeatSolver:
             # vertex: they are taken as a list, faded (monotonic, so the largest stay
             # the largest), sorted within each vertex, and the first K kept.
             cells = np.flatnonzero(Wc >= _FADE_END)
-            r, b = np.divmod(cells, B)
             v = Wc.ravel()[cells]
+            if not np.isfinite(v).all():  # an infinite weight says nothing either
+                cells = cells[np.isfinite(v)]
+                v = Wc.ravel()[cells]
+            r, b = np.divmod(cells, B)
             v = np.where(v < _FADE_START, (v - _FADE_END) * (_FADE_START / (_FADE_START - _FADE_END)), v)
-            order = np.lexsort((-v, r))
+            # By vertex, then largest weight first: one sort of vertex − weight / (max + 1)
+            # (9× faster than lexsort; weights closer than ~1e-16 × vertex count may swap).
+            order = np.argsort(r - v / (v.max(initial=0.0) + 1.0))
             r, b, v = r[order], b[order], v[order]
             new = np.empty(len(r), dtype=bool)
             new[:1] = True
@@ -1142,19 +1163,6 @@ class BoneHeatSolver:
             w[fallback, 0] = 1.0
         return SkinWeights(idx, w, B, int(np.count_nonzero(fallback)), int(self.num_components), blind,
                            float(time.perf_counter() - t0 + self.setup_seconds))
-
-
-def _face_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(m, 3) unit face normals (zero for degenerate faces), right-handed corner order."""
-    if not len(F):
-        return np.zeros((0, 3))
-    VT = np.ascontiguousarray(V.T)
-    f0, f1, f2 = np.ascontiguousarray(F.T)
-    p0 = np.take(VT, f0, axis=1)
-    u, v = np.take(VT, f1, axis=1) - p0, np.take(VT, f2, axis=1) - p0
-    fn = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
-    norm = np.sqrt(_ONES3 @ (fn * fn))
-    return np.ascontiguousarray((fn / np.maximum(norm, 1e-300)).T)
 
 
 def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None, laplacian: str = "cotan") -> SkinWeights:
