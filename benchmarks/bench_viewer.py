@@ -10,11 +10,12 @@
    and the end of the next animation frame. Target: median ≤ 16 ms (one 60 Hz
    frame).
 
-   Where the time goes. A click changes the value only in the page's next
-   animation frame (viser's slider is Mantine's, whose ``useMove`` defers the
-   change with ``requestAnimationFrame``); the "input → next animation frame" row
-   is that wait, and the value is sent within 0.5 ms of it. A key press changes
-   the value at once. From the new value to the bones in the worker is the
+   Where the time goes. The page is quadrig's patched viser client
+   (``quadrig/viewer/client``), which sends a click's value at once; viser's
+   stock page sends it only in the next animation frame (its slider is Mantine's,
+   whose ``useMove`` defers the change with ``requestAnimationFrame``: about 15 ms).
+   A key press changes the value at once in both. From the new value to the bones
+   in the worker is the
    websocket round trip plus the server's work (about 1.3 ms for the slider
    callback with a skinned mesh). Delivery to the main thread then waits for
    the frame it is drawing: with software WebGL it spends most of its time
@@ -22,15 +23,17 @@
    far more than on quadrig.
 2. Animation streaming: the koala (49,999 vertices) is skinned from the page, a
    walk is played, and the page counts the batches of bone transforms
-   (``/skinned``) it receives per second. Target: ≥ 60 updates/s. Chromium's
-   software renderer draws this mesh at about 2 frames/s and takes every CPU it
-   can, so on a small machine the server's 60 Hz can lose a few poses to CPU
-   starvation (the load average is printed for that reason).
+   (``/skinned``) it receives per second. Target: ≥ 60 updates/s; the server
+   sends 64 a second (``quadrig.viewer.app.STREAM_HZ``). Chromium's software
+   renderer draws this mesh at about 2 frames/s and takes every CPU it can, so on
+   a small machine the server loses poses to CPU starvation (the load average is
+   printed for that reason).
 
 Koala model: "Koala" by Yahoo! JAPAN (https://www.thingiverse.com/thing:182245),
 CC BY 3.0, from ../shared/models/koala-yahoojapan-thingiverse.
 
-Run: ``.venv/bin/python benchmarks/bench_viewer.py [--steps 40] [--input both] [--width 960 --height 640]``.
+Run: ``.venv/bin/python benchmarks/bench_viewer.py [--steps 40] [--input both] [--no-slider] [--no-stream]
+[--width 960 --height 640]``.
 """
 
 from __future__ import annotations
@@ -146,6 +149,7 @@ def main(argv=None) -> int:
     ap.add_argument("--input", choices=("mouse", "keys", "both"), default="both",
                     help="slider changes by mouse clicks on its track, by the Home/End keys, or both")
     ap.add_argument("--no-stream", action="store_true", help="skip the koala streaming part")
+    ap.add_argument("--no-slider", action="store_true", help="skip the slider part")
     ap.add_argument("--width", type=int, default=960)
     ap.add_argument("--height", type=int, default=640)
     args = ap.parse_args(argv)
@@ -157,7 +161,7 @@ def main(argv=None) -> int:
     print(f"viewport {args.width}x{args.height}, headless Chromium (software WebGL), "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     t = time.perf_counter()
-    hows = ("mouse", "keys") if args.input == "both" else (args.input,)
+    hows = () if args.no_slider else ("mouse", "keys") if args.input == "both" else (args.input,)
     for how in hows:
         for idle in ([args.idle_ms] if args.idle_ms is not None else [0.0, 600.0]):
             s = bench_slider(args.steps, args.width, args.height, idle, how)

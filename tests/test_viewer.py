@@ -411,7 +411,7 @@ def _camera(app):
 def _lone_joints_on_screen(app, page, k: int = 2) -> list[int]:
     """``k`` joints whose spheres are on the canvas left of the control panel and far from any other joint."""
     box = page.canvas_box()
-    uv = page.canvas_xy(app._shown_positions, _camera(app))
+    uv = page.canvas_xy(app.shown_positions, _camera(app))
     d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
     d[np.diag_indices(len(uv))] = np.inf
     inside = (uv[:, 0] > box["x"] + 40) & (uv[:, 0] < box["x"] + 0.5 * box["width"]) & \
@@ -434,12 +434,12 @@ def test_hovering_a_joint_labels_it_in_the_page_and_leaving_clears_it(viewer_pag
     pg.wait_for_timeout(1000)
     rgb0 = page.canvas_rgb()
     a, b = _lone_joints_on_screen(app, page)
-    uv = page.canvas_xy(app._shown_positions, _camera(app))
+    uv = page.canvas_xy(app.shown_positions, _camera(app))
     for j in (a, b):  # each joint in turn, straight from one to the other the second time
         pg.mouse.move(*uv[j], steps=8)
         _wait(lambda j=j: app.hovered_joint == names[j], what=f"the server to receive the hover on {names[j]}")
         assert app.hover_label.visible and app.hover_label.text == names[j]
-        assert np.allclose(app.hover_label.position, app._shown_positions[j])
+        assert np.allclose(app.hover_label.position, app.shown_positions[j])
     # The label is drawn beside the hovered joint: text pixels appear up and to the right of it.
     pg.wait_for_timeout(1500)
     rgb1 = page.canvas_rgb()

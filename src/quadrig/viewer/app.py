@@ -41,8 +41,12 @@ _JOINT_COLOR = (255, 170, 0)
 _SEMANTIC_COLOR = (230, 40, 60)
 _HANDLE_COLOR = (40, 200, 90)
 _SEE_THROUGH_OPACITY = 0.4
-#: Animation streaming rate (updates per second sent to the page).
-STREAM_HZ = 60.0
+#: Animation streaming rate (updates per second sent to the page), also the rate clips are
+#: baked at, so every update is a new pose. A little above a 60 Hz display's rate: on a
+#: busy machine the event loop sometimes stalls for tens of milliseconds, and the poses it
+#: then sends back to back to catch up are merged by viser's send buffer (newest wins), so
+#: a page fed at exactly 60/s receives 59.x.
+STREAM_HZ = 64.0
 #: Shortest interval between two refreshes of the readout and the error table (seconds):
 #: each refresh is a GUI message the page re-renders as markdown, which at 60 Hz would
 #: compete with drawing the scene.
@@ -137,6 +141,8 @@ class ViewerApp:
     ----------
     patched_client : bool, whether the page is the patched build (joint names on hover).
     hovered_joint : str or None, the joint the page's pointer is over (patched page only).
+    shown_positions : (J, 3) array, the joint positions the page was last sent (mesh frame,
+        mesh units): the skeleton's, or the current animation frame's.
     """
 
     def __init__(self, mesh_path=None, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False,
@@ -298,7 +304,7 @@ class ViewerApp:
         # One label for the hovered joint, apart from the pinned ones (click, "All joint names").
         self.hovered_joint: str | None = None
         self._hover_index: int | None = None
-        self._shown_positions = P  # (J, 3) the joint positions the page shows, mesh frame
+        self.shown_positions = P
         self.hover_label = scene.add_label("/skeleton/hover", names[0], position=tuple(P[0]), visible=False,
                                            font_screen_scale=1.0, anchor="bottom-left")
         self.handles: dict = {}
@@ -340,14 +346,14 @@ class ViewerApp:
         with self.server.atomic():
             if j is not None:
                 label.text = names[j]
-                label.position = tuple(self._shown_positions[j])
+                label.position = tuple(self.shown_positions[j])
             label.visible = j is not None
         self.server.flush()
 
     def _show_pose(self, P: np.ndarray, wxyz: np.ndarray | None = None) -> None:
         """Send joint positions P (J, 3) (and bone orientations, for the skinned mesh) in one batch."""
         with self._scene_lock, self.server.atomic():
-            self._shown_positions = P
+            self.shown_positions = P
             self.joints.batched_positions = P.astype(np.float32)
             self.bones.points = self.session.segments(P)
             if self.skinned is not None and wxyz is not None:
@@ -653,14 +659,14 @@ class ViewerApp:
         buttons = gui.add_button_group("Playback", ("Play", "Pause"))
         buttons.on_click(self._guard(self._on_play_pause))
         self.gui_playback = buttons
-        self.gui_time = gui.add_slider("Time [s]", min=0.0, max=2.0, step=1.0 / 60.0, initial_value=0.0)
+        self.gui_time = gui.add_slider("Time [s]", min=0.0, max=2.0, step=1.0 / STREAM_HZ, initial_value=0.0)
         self.gui_time.on_update(self._guard(self._on_scrub))
         self.gui_anim_status = gui.add_markdown("No clip yet.")
 
     def _on_generate(self, event) -> None:
         with self._lock:
             pb = self.session.make_clip(self.gui_gait.value, self.gui_speed.value, self.gui_path.value.strip(),
-                                        self.gui_duration.value, in_place=self.gui_in_place.value)
+                                        self.gui_duration.value, fps=STREAM_HZ, in_place=self.gui_in_place.value)
         self.gui_time.max = pb.clip.duration
         self.gui_time.value = 0.0
         self._play_t = 0.0

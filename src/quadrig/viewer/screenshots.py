@@ -3,8 +3,9 @@
     python -m quadrig.viewer.screenshots OUT_DIR [--landmarks Husky.landmarks.json]
 
 Opens the viewer on the bundled husky in headless Chromium and saves palette PNGs
-(small enough for a README): the fit, the landmark mode with the ground-truth table,
-the weight heat map, a gait frame, and the skinned mesh adapted to a lowered h.
+(small enough for a README): the fit, a hovered joint's name, the landmark mode with the
+ground-truth table, the weight heat map, a gait frame, and the skinned mesh adapted to a
+lowered h.
 """
 
 from __future__ import annotations
@@ -45,6 +46,12 @@ def take_screenshots(out_dir, landmarks=None, width: int = 1280, height: int = 8
                 sizes[name] = _save_png(pg.screenshot(), out / name)
 
             shot("viewer-fit.png")
+            # Hover the withers: its name appears beside it.
+            camera = next(iter(app.server.get_clients().values())).camera
+            j = app.session.skeleton.index("withers")
+            pg.mouse.move(*d.canvas_xy(app.shown_positions[j], camera)[0], steps=5)
+            shot("viewer-hover.png")
+            pg.mouse.move(5, height - 5)
             if landmarks is not None:
                 with pg.expect_file_chooser() as fc:
                     pg.get_by_role("button", name="Load landmarks (.json)").click()
