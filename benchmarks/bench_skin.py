@@ -7,7 +7,7 @@ skeleton* (its joints that carry weight in the file):
 
 - quadrig: `BoneHeatSolver` on the file as it comes (seconds include all setup);
   both on the same bone segments (`ArtistRig.bones`: Blender's importer's segments
-  for rigs that keep bones on +Y, which is every Quaternius rig); best of 3 runs each;
+  for rigs that keep bones on +Y, which is every Quaternius rig); best of 5 runs each;
 - Blender (bpy, ``parent_set(type="ARMATURE_AUTO")``) on the file as it comes, and again
   after the usual workarounds (apply transforms, merge by distance).
 
@@ -19,7 +19,9 @@ horizontal extent of the bind-pose mesh). Blender's weights are used in full (al
 influences, normalised, as its Armature modifier does); unweighted vertices stay at
 rest, as they do in Blender.
 
-Timing is single-threaded on both sides (see the top of the file), best of 3 runs.
+Timing is single-threaded on both sides (see the top of the file), best of 5 runs of
+each model (3 for the koala sizes), in milliseconds for the models: both tools take
+2–60 ms there, and on a shared machine single runs scatter by ±30 %.
 
 Then scaling: the koala (Yahoo Japan, CC BY 3.0) at 3.5k, 14k, 50k and 200k vertices
 (midpoint subdivision), weighted on quadrig's automatically fitted skeleton, with
@@ -32,6 +34,9 @@ Models: Quaternius (CC0), Fox (mesh CC0 PixelMannen, rig CC BY 4.0 @tomkranis), 
 from __future__ import annotations
 
 import os
+
+# Runs per model for both tools (the best counts).
+MODEL_REPEATS = 5
 
 # Both sides single-threaded: Blender's bone heat runs on one thread, and on a small
 # busy machine BLAS/OpenMP threads only fight each other. QUADRIG_BENCH_THREADS=N
@@ -137,13 +142,14 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
         deforming = rig.deforming()
         bones = rig.bones()  # Blender's importer's bone segments: the same bones for both
         names = list(rig.names)
-        t_ours, w = ours(mesh.vertices, mesh.faces, bones.heads, bones.tails)
+        t_ours, w = ours(mesh.vertices, mesh.faces, bones.heads, bones.tails, repeats=MODEL_REPEATS)
         W_ours = w.to_joints(bones.joint_index, rig.num_joints).dense()
         with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
             json.dump([names[j] for j in np.flatnonzero(deforming)], f)
             bones_file = f.name
-        raw = blender(["autoweights", path, "--bones", bones_file, "--repeats", 3], timeout)
-        fixed = blender(["autoweights", path, "--bones", bones_file, "--workarounds", "--repeats", 3], timeout)
+        raw = blender(["autoweights", path, "--bones", bones_file, "--repeats", MODEL_REPEATS], timeout)
+        fixed = blender(["autoweights", path, "--bones", bones_file, "--workarounds", "--repeats", MODEL_REPEATS],
+                        timeout)
         Path(bones_file).unlink()
         ext = np.ptp(mesh.vertices, axis=0)
         body = float(max(ext[0], ext[2]))
@@ -223,10 +229,14 @@ def _f(x, fmt="{:.3f}"):
     return "—" if x is None else fmt.format(x)
 
 
+def _ms(seconds):
+    return "—" if seconds is None else f"{1e3 * seconds:.2f}"
+
+
 def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> None:
     print("\n(a) seconds, (b) failures, (c) deformation error / body length vs the artist's weights, all clips")
     print("Blender as-is = the file as it comes; Blender fixed = after apply transforms + merge by distance.\n")
-    hdr = (f"{'model':34} {'verts':>6} {'bones':>5} {'frames':>6} | {'ours s':>7} {'B as-is s':>9} {'B fixed s':>9}"
+    hdr = (f"{'model':34} {'verts':>6} {'bones':>5} {'frames':>6} | {'ours ms':>7} {'B as-is ms':>10} {'B fixed ms':>10}"
            f" {'speed-up':>8} | {'ours unw':>8} {'B as-is unw (fail)':>18} {'B fixed unw (fail)':>18} |"
            f" {'ours mean':>9} {'B fix mean':>10} {'ratio':>5} {'ours max':>8} {'B fix max':>9}")
     print(hdr)
@@ -240,8 +250,8 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
                 return "timeout"
             return f"{r[f'{k}_unweighted']} ({'yes' if r[f'{k}_failed'] else 'no'})"
 
-        print(f"{r['model']:34} {r['vertices']:>6} {r['bones']:>5} {r['frames']:>6} | {r['ours_s']:>7.3f}"
-              f" {_f(r.get('blender_s')):>9} {_f(r.get('blender_fixed_s')):>9} {_f(sp, '{:.1f}x'):>8} |"
+        print(f"{r['model']:34} {r['vertices']:>6} {r['bones']:>5} {r['frames']:>6} | {1e3 * r['ours_s']:>7.2f}"
+              f" {_ms(r.get('blender_s')):>10} {_ms(r.get('blender_fixed_s')):>10} {_f(sp, '{:.1f}x'):>8} |"
               f" {r['ours_unweighted']:>8} {fails('blender'):>18} {fails('blender_fixed'):>18} |"
               f" {r['ours_err_mean']:>9.5f} {_f(r.get('blender_fixed_err_mean'), '{:.5f}'):>10}"
               f" {_f(ratio, '{:.2f}'):>5} {r['ours_err_max']:>8.4f} {_f(r.get('blender_fixed_err_max'), '{:.4f}'):>9}")
@@ -257,6 +267,10 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
     print("-" * len(hdr))
     print(f"totals: ours {t_o:.3f} s on {len(models)} models, {sum(r['ours_unweighted'] for r in models)} "
           f"unweighted vertices; Blender fixed {t_b:.3f} s (speed-up {t_b / max(t_o_same, 1e-12):.1f}x on the same models)")
+    if fixed:
+        per = sorted((r["blender_fixed_s"] / r["ours_s"], r["model"]) for r in fixed)
+        print(f"per-model speed-up: lowest {per[0][0]:.1f}x ({per[0][1]}), median {np.median([x for x, _ in per]):.1f}x, "
+              f"highest {per[-1][0]:.1f}x; {sum(x >= 3 for x, _ in per)}/{len(per)} models at 3x or more")
     print(f"Blender 'failed to find solution': {n_fail}/{len(models)} files as they come, "
           f"{n_fail_fixed}/{len(models)} after workarounds")
     print(f"mean deformation error (average over models): ours {m_o:.5f}, Blender fixed {m_b:.5f} "

@@ -35,14 +35,24 @@ system, and it clamps distances in absolute units. Here:
 Weights below 0.025 are dropped and those up to 0.05 faded (as Blender does), then
 the 4 largest are kept and normalised. The equation is scale invariant (H scales as
 1/length², M as length²), so tiny or huge coordinates behave alike. The components
-are decoupled, so the block-diagonal system is factorised once (sparse Cholesky or
-LU) and all bones are solved together.
+are decoupled, so the block-diagonal system is factorised once and all bones are
+solved together: by a banded Cholesky (LAPACK, vertices numbered breadth-first) for
+small single-part meshes where a cost model says it beats SuperLU's sparse LU (the
+farm animals: 0.2–0.3 ms less), by SuperLU up to 20k vertices, by CHOLMOD (cholespy)
+above. BLAS runs on one thread for the small systems (threadpoolctl): OpenBLAS's
+threads only fight each other there, and on a busy 2-core machine they doubled the
+husky's time.
 
-Speed (benchmarks/bench_skin.py, one thread): 3–13 ms on 1–5k-vertex artist models,
-0.7 s for 50k vertices and 40 bones, 3.5–3.7 s for 200k; the sparse factorisation
-is the one part that grows faster than the vertex count. On small meshes most of the
-time is fixed per-call cost (numpy/scipy calls, and embreex copies vertices and
-triangles into embree one Python-level element at a time, about 0.45 µs each).
+Speed (benchmarks/bench_skin.py, one thread): 2–10 ms on the 1–5k-vertex artist
+models, 0.7 s for 50k vertices and 40 bones, 3.5–3.7 s for 200k; the sparse
+factorisation is the one part that grows faster than the vertex count. On small
+meshes the time is fixed per-call cost, in about 250 numpy calls of 2–10 µs, the
+linear solve (0.3–0.5 ms for 300–400 welded vertices) and embree (its scene
+build, which embreex fills one Python-level element at a time, and the ray casts,
+0.4 ms). So the code avoids what is slow in numpy at these sizes: reductions along
+short axes (coordinates are kept as (3, n) rows, row sums are matrix products),
+argsort where a sort of packed integers does, and full (vertex, bone) matrices where
+a bound leaves two candidates per vertex.
 """
 
 from __future__ import annotations
@@ -730,18 +740,20 @@ class _Progress:
 @functools.lru_cache(maxsize=1)
 def _blas_controller():
     """threadpoolctl's handle on the loaded BLAS libraries (made once, ~2 ms), or None
-    without threadpoolctl."""
+    without threadpoolctl or when every BLAS already runs one thread (as with
+    OPENBLAS_NUM_THREADS=1)."""
     try:
         from threadpoolctl import ThreadpoolController
     except ImportError:
         return None
-    return ThreadpoolController()
+    c = ThreadpoolController().select(user_api="blas")
+    return c if any(lib.num_threads > 1 for lib in c.lib_controllers) else None
 
 
 def _one_blas_thread():
-    """Context in which BLAS runs on one thread (10 µs once the controller exists)."""
+    """Context in which BLAS runs on one thread (~40 µs once the controller exists)."""
     c = _blas_controller()
-    return contextlib.nullcontext() if c is None else c.limit(limits=1, user_api="blas")
+    return contextlib.nullcontext() if c is None else c.limit(limits=1)
 
 
 @functools.lru_cache(maxsize=1)
