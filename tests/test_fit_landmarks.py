@@ -12,6 +12,7 @@ from quadrig.fit.landmarks import FitResult, fit_landmarks, landmarks_from_json,
 from quadrig.fit.orient import detect_orientation
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
 from quadrig.skeleton import PARAM_NAMES, PARAMS_PAPER, SEMANTIC_JOINTS, param_model, reference_skeleton
+from quadrig.skeleton.params import LENGTH_PARAMS
 
 SK = reference_skeleton()
 MODEL = param_model(SK)
@@ -23,9 +24,15 @@ def random_params(rng, scale=None):
     b = MODEL.bounds(s)
     vals = {n: rng.uniform(lo + 0.25 * (hi - lo), hi - 0.25 * (hi - lo)) for n, (lo, hi) in b.items() if n != "scale"}
     p = MODEL.rest_params(s).replace(**vals)
-    for leg, name, ankle, paw in (("hip_l", "ankle_angle", "hock_l", "hind_paw_l"),
-                                  ("shoulder_l", "front_ankle_angle", "wrist_l", "front_paw_l")):
+    for leg, name, ankle, paw, stretch in (("hip_l", "ankle_angle", "hock_l", "hind_paw_l", "hind_leg_stretch"),
+                                           ("shoulder_l", "front_ankle_angle", "wrist_l", "front_paw_l",
+                                            "front_leg_stretch")):
+        # A leg too short to reach its paw is straight whatever its ankle angle (which
+        # then cannot be recovered): lengthen it until a range of angles is reachable.
         lo, hi = MODEL.ankle_reach(p, leg)
+        while hi - lo < 0.2 and getattr(p, stretch) < b[stretch][1] / 1.02:
+            p = p.replace(**{stretch: getattr(p, stretch) * 1.02})
+            lo, hi = MODEL.ankle_reach(p, leg)
         lo, hi = max(lo, b[name][0]), min(hi, b[name][1])
         for _ in range(50):  # also avoid the window where the ankle would come too close to the root
             p = p.replace(**{name: lo + rng.uniform(0.02, 0.98) * (hi - lo)})
@@ -41,7 +48,10 @@ def placed_targets(params, names, yaw, t):
     return {n: R @ P[SK.index(n)] + t for n in names}
 
 
-@pytest.mark.parametrize("seed", range(6))
+# Seeds 59, 62 and 92 stop in a local minimum without `fit_landmarks`' restarts: 62
+# curls the tail the wrong way (tail_curl 4.6 rad off), 59 and 92 leave an ankle
+# angle beyond its leg's reach, where the cost is flat in it.
+@pytest.mark.parametrize("seed", [*range(6), 59, 62, 92])
 def test_synthetic_recovery_of_every_parameter(seed):
     rng = np.random.default_rng(seed)
     truth = random_params(rng)
@@ -49,7 +59,7 @@ def test_synthetic_recovery_of_every_parameter(seed):
     fit = fit_landmarks(SK, targets)
     assert isinstance(fit, FitResult)
     for n in PARAM_NAMES:
-        tol = 1e-6 * (truth.scale if n not in ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl") else 1.0)
+        tol = 1e-6 * (truth.scale if n in LENGTH_PARAMS or n == "scale" else 1.0)
         assert abs(getattr(fit.params, n) - getattr(truth, n)) < tol, n
     assert fit.total_rss < 1e-6 * truth.scale
     # Joints are reported in the targets' (file) frame.

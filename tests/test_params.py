@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -107,7 +107,14 @@ def test_ankle_angle_keeps_paw_hip_and_lengths(p, phi, hip):
     a = apply_params(SK, p).world_positions()
     b = apply_params(SK, p.replace(ankle_angle=phi)).world_positions()
     lo, hi = MODEL.ankle_reach(p.replace(ankle_angle=phi), hip)
-    assert lo < hi  # the paw is always within reach of the leg's total length
+    if not lo < hi:
+        # A leg shortened (hind_leg_stretch < 1) below its root → paw distance: its upper
+        # bones are straight (hip, knee and hock in line) whatever φ, hip and paw stay.
+        assert p.hind_leg_stretch < 1.0
+        u, v = b[chain[1]] - b[chain[0]], b[chain[2]] - b[chain[0]]
+        assert np.linalg.norm(np.cross(u, v)) <= 1e-7 * np.linalg.norm(u) * np.linalg.norm(v)
+        np.testing.assert_array_equal(a[[chain[0], chain[3]]], b[[chain[0], chain[3]]])
+        return
     got = angle_to_floor(b, f"hock_{side}", f"hind_paw_{side}")
     if got != pytest.approx(phi, abs=1e-9):
         # φ is only given up at a reach limit: the leg is straight or fully folded there,
@@ -166,10 +173,12 @@ def test_pelvis_height_interpolates_leg_joints_before_ankle_solve():
                                       metatarsus_ratio=lower_ratio(stretched, "hip_l", "knee_l", "hock_l", "hind_paw_l"),
                                       metacarpus_ratio=lower_ratio(fs, "shoulder_l", "elbow_l", "wrist_l", "front_paw_l"),
                                       humerus_ratio=upper_ratio(fs, "shoulder_l", "elbow_l", "wrist_l"))).world_positions()
+    # (To a few 1e-8: the re-solve turns the knee towards the leg's rest bend plane,
+    # which the interpolation tilts a little, the rest leg not being quite planar.)
     for n in ("knee_l", "hock_r"):
-        np.testing.assert_allclose(P[IX(n), 1] - P_REST[IX(n), 1], t[IX(n)] * dh, atol=1e-12)
+        np.testing.assert_allclose(P[IX(n), 1] - P_REST[IX(n), 1], t[IX(n)] * dh, atol=2e-7)
     for n in ("elbow_l", "wrist_r"):
-        np.testing.assert_allclose(P[IX(n), 1] - P_REST[IX(n), 1], ts[IX(n)] * dh, atol=1e-12)
+        np.testing.assert_allclose(P[IX(n), 1] - P_REST[IX(n), 1], ts[IX(n)] * dh, atol=2e-7)
 
 
 @settings(max_examples=5, deadline=None)
@@ -421,3 +430,86 @@ def test_variant_positions_equal_full_evaluations(p, frac):
     np.testing.assert_array_equal(P, MODEL.world_positions(p))
     for n, v, q in zip(names, variants, Q):
         np.testing.assert_allclose(q, MODEL.world_positions(v), atol=1e-12 * p.scale, err_msg=n)
+
+
+@pytest.mark.parametrize("name, legs, factor", [("front_leg_stretch", ("front_l", "front_r"), 1.3),
+                                                ("hind_leg_stretch", ("hind_l", "hind_r"), 1.15)])
+def test_leg_stretch_lengthens_the_bones_and_keeps_paw_root_angle_and_shares(name, legs, factor):
+    P = apply_params(SK, REST.replace(**{name: factor})).world_positions()
+    chains = [LEGS[leg][:4] for leg in legs]
+    length = lambda Q, c: sum(np.linalg.norm(Q[IX(b)] - Q[IX(a)]) for a, b in zip(c, c[1:]))  # noqa: E731
+    phi = "front_ankle_angle" if name.startswith("front") else "ankle_angle"
+    for c in chains:
+        assert length(P, c) == pytest.approx(factor * length(P_REST, c), rel=1e-12)
+        assert lower_ratio(P, *c) == pytest.approx(lower_ratio(P_REST, *c), rel=1e-12)
+        assert upper_ratio(P, *c[:3]) == pytest.approx(upper_ratio(P_REST, *c[:3]), rel=1e-12)
+        assert angle_to_floor(P, c[2], c[3]) == pytest.approx(getattr(REST, phi), abs=1e-12)
+    # Only the mid joints (knee/elbow and hock/wrist) move; paws and roots stay.
+    assert changed(P, P_REST, atol=1e-15) == {n for c in chains for n in c[1:3]}
+
+
+@pytest.mark.parametrize("name, mid", [("front_leg_stretch", "elbow_l"), ("hind_leg_stretch", "knee_l")])
+def test_a_nearly_straight_leg_keeps_bending_the_rest_way(name, mid):
+    # Shortened towards straight, the leg's mid joint stays on the side its rest pose bends
+    # to (the pole follows the rest bend), never flipping sideways or the other way.
+    root = {"elbow_l": "shoulder_l", "knee_l": "hip_l"}[mid]
+    end = {"elbow_l": "wrist_l", "knee_l": "hock_l"}[mid]
+    def bend(P):  # the mid joint's offset from the root → end line
+        u = P[IX(end)] - P[IX(root)]
+        v = P[IX(mid)] - P[IX(root)]
+        return v - (v @ u) / (u @ u) * u
+
+    bend0 = bend(P_REST)
+    for s in np.linspace(0.8, 1.0, 21):
+        b = bend(apply_params(SK, REST.replace(**{name: float(s)})).world_positions())
+        if np.linalg.norm(b) > 1e-6 * np.linalg.norm(bend0):  # (a leg too short is straight)
+            cos = b @ bend0 / np.linalg.norm(b) / np.linalg.norm(bend0)
+            assert cos > 0.99, s  # the same side as at rest, not flipped or turned sideways
+
+
+@SETTINGS
+@given(valid_params())
+def test_derivatives_match_finite_differences_of_full_evaluations(p):
+    # The staged derivatives the fitter's Jacobian uses (exact linear and rotation
+    # stages, differenced IK and angles) against central differences of whole evaluations.
+    bounds = MODEL.bounds(p.scale)
+    # Away from a straight leg, where a mid joint's offset from the line is √(rounding).
+    for leg, phi in (("hip_l", p.ankle_angle), ("shoulder_l", p.front_ankle_angle)):
+        lo, hi = MODEL.ankle_reach(p, leg)
+        assume(lo + 0.05 < phi < hi - 0.05)
+    names = [n for n in PARAM_NAMES if n != "scale"]
+    steps = []
+    for n in names:
+        lo, hi = bounds[n]
+        h = 1e-6 * (hi - lo)
+        steps.append(h if getattr(p, n) + h <= hi else -h)
+    P, dP = MODEL.derivatives(p, names, steps)
+    np.testing.assert_array_equal(P, MODEL.world_positions(p))
+    for n, h, d in zip(names, steps, dP):
+        # Central differences with a 10× step: rounding in a bent leg's IK would swamp
+        # a forward difference of whole evaluations at the fitter's own step.
+        v, H = getattr(p, n), 10 * abs(h)
+        lo, hi = bounds[n]
+        a, b = max(v - H, lo), min(v + H, hi)
+        ref = (MODEL.world_positions(p.replace(**{n: b})) - MODEL.world_positions(p.replace(**{n: a}))) / (b - a)
+        np.testing.assert_allclose(d, ref, atol=1e-3 * max(1.0, np.abs(ref).max()), err_msg=n)
+    with pytest.raises(ValueError, match="names: 'scale'"):
+        MODEL.derivatives(p, ["scale"], [1e-6])
+
+
+def test_a_long_slanted_front_leg_does_not_flip_its_elbow():
+    # A case where the old pole (the interpolated elbow itself) turned the elbow to the
+    # opposite side (cos −0.95 to its rest bend): a long (1.4×), slanted, narrowed leg.
+    p = REST.replace(pelvis_height=1.0803, body_length=1.0124, withers_rise=0.0995, front_stance_width=0.5796,
+                     shoulder_drop=0.0727, shoulder_forward=0.0607, front_splay=-0.1245, humerus_ratio=0.5736,
+                     front_reach=0.1396, metacarpus_ratio=0.3856, front_ankle_angle=0.6849, front_leg_stretch=1.3982)
+    P = apply_params(SK, p).world_positions()
+    for side in "lr":
+        root, mid, end = (IX(f"{n}_{side}") for n in ("shoulder", "elbow", "wrist"))
+
+        def bend(Q):
+            u, v = Q[end] - Q[root], Q[mid] - Q[root]
+            return v - (v @ u) / (u @ u) * u
+
+        b, b0 = bend(P), bend(P_REST)
+        assert b @ b0 / np.linalg.norm(b) / np.linalg.norm(b0) > 0.9

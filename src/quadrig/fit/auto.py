@@ -24,8 +24,8 @@ reached through `detect_orientation`, and results are mapped back to the file fr
    Nose and tail targets are projected onto the midline plane, the only plane the
    skeleton's head and tail bend in. Any target that falls outside the mesh slides
    towards its limb's axis.
-4. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor,
-   restarting from both tail-curl directions. A semantic joint that still ends
+4. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor
+   (it restarts the tail curl from both directions when the tail fits badly). A semantic joint that still ends
    outside the mesh gets a new target inside, with a weight that triples every
    round (at most 5 rounds per rule). The first rule centres it in its limb: the
    middle of the chord from the joint through the limb's axis (leg column, head or
@@ -146,8 +146,6 @@ _PAW_AXIS = 0.08
 _INSIDE_ROUNDS, _INSIDE_WEIGHT, _CENTRE_RADIUS = 5, 3.0, 0.06
 #: Points tested along each chord of the first rule.
 _CHORD_SAMPLES = 21
-#: Extra starting tail curls (radians) tried by `fit_auto`.
-_CURL_STARTS = (-1.5, 1.5)
 #: Parameters that move a joint without moving the joints around it much (the paw
 #: and the leg root stay when an ankle angle or a bone share changes): the first
 #: inside rule frees only these. Spine joints have none (every parameter is free).
@@ -801,11 +799,6 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
     return best, best_out
 
 
-def _weighted_cost(fit: FitResult, weights: dict) -> float:
-    e = fit.errors
-    return float(sum(weights[n] * v * v for n, v in zip(e.names, e.per_joint)))
-
-
 def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None, *,
              samples: int = 8000, regularization: float = 0.02,
              constants: AutoConstants = DEFAULT_CONSTANTS) -> FitResult:
@@ -842,13 +835,9 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     weights = {n: est.weights[n] for n in targets}
     kw = dict(orientation=orient, root_free=("x", "z", "yaw"), root_fixed={"y": constants.paw_lift * est.height},
               regularization=regularization, tol=1e-9)
+    # (The tail curl's two basins, a raised tail reached curling either way, are
+    # fit_landmarks' own restarts.)
     fit = fit_landmarks(skeleton, targets, weights, **kw)
-    # The tail curl has local minima (a raised tail can be reached curling either
-    # way): restart from both sides and keep the best weighted fit.
-    for curl in _CURL_STARTS:
-        other = fit_landmarks(skeleton, targets, weights, init=fit.params.replace(tail_curl=curl), **kw)
-        if _weighted_cost(other, weights) < _weighted_cost(fit, weights):
-            fit = other
     # Joints that end outside the mesh get new targets inside (see `_inside_rounds`),
     # by two rules; the fit with the fewest joints outside is kept (ties: the first).
     names = [n for n in SEMANTIC_JOINTS if skeleton.has(n)]

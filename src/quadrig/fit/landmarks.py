@@ -13,8 +13,16 @@ with ``u ∈ [0, 1]`` and the range ``[lo₁, hi₁]`` of `ParamModel.bounds` at
 angle is ``lo + u · (hi − lo)``, and the scale is ``scale₀ · exp(v)``. A length that is
 not free keeps its ``u``, so it follows the scale.
 
-Speed (the 10 ms goal for a live drag): the placement columns of the Jacobian are
-analytic, the parameter columns are forward differences of the model; a cold start
+Robustness. The LM stops on first-order optimality and relative progress (see
+`_lm_box`), not after a count of evaluations, and then restarts out of the local
+minima the model is known to have (`_restart_starts`): a tail curled the wrong way
+(when the tail fits worse than the rest) and an ankle angle beyond its leg's reach
+(where the cost is flat in it). Each restart is a short trial, kept only if it gets
+below the cost already reached.
+
+Speed (the 10 ms goal for a live drag): the placement and scale columns of the
+Jacobian are analytic, the others come from `ParamModel.derivatives` (exact through
+the linear and rotation edits, one batched difference of the leg IK); a cold start
 (the rest pose) takes its Jacobian from derivatives cached once per `ParamModel`,
 which the model's scale equivariance makes valid at any scale; and evaluations inside
 the box skip the parameter range check.
@@ -181,22 +189,52 @@ def _forward_differences(fun, x, f, hi, cols=None):
     return J
 
 
-#: Rejected steps in a row after which `_lm_box` recomputes the Jacobian.
+#: Rejected steps in a row after which `_lm_box` measures the Jacobian again.
 _REJECTS = 2
+#: Accepted steps in a row that gained less than a quarter of what the Broyden model
+#: promised, after which `_lm_box` measures the Jacobian again (a stale model crawls).
+_POOR_STEPS = 3
+#: Relative progress: when the last `_STALL_STEPS` accepted steps together lowered the
+#: cost by at most a fraction ``min(_STALL_DROP, _STALL_PER_TOL · tol)`` of it (a crawl
+#: along a curved valley of nearly equal cost), `_lm_box` measures the Jacobian and
+#: stops if the measured model promises no more than that fraction either.
+_STALL_STEPS, _STALL_DROP, _STALL_PER_TOL = 5, 1e-3, 1e5
+#: First-order optimality: the largest cosine between the residual and a free column
+#: of a measured Jacobian (MINPACK's gtol measure) at which `_lm_box` may stop.
+_GTOL = 1e-4
 
 
-def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None):
+def _optimality(J: np.ndarray, f: np.ndarray) -> float:
+    """Largest |cos| between the residual f (m,) and the columns of J (m, n): 0 at a
+    stationary point, and scale-free (MINPACK's gtol measure)."""
+    norms = np.sqrt(np.einsum("ij,ij->j", J, J)) * math.sqrt(float(f @ f))
+    g = np.abs(J.T @ f)
+    ok = norms > 0
+    return float(np.max(g[ok] / norms[ok])) if ok.any() else 0.0
+
+
+def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_floor: float = 0.0):
     """Box-constrained Levenberg–Marquardt with Broyden Jacobian updates.
 
     The Jacobian comes from ``J0`` when given, else from ``jac(x, f) -> (J, nfev)``
     (default: forward differences, n evaluations), and is then updated by Broyden's
-    rank-1 rule from every step taken, so an iteration costs one evaluation; after
-    two rejected steps in a row it is recomputed. Variables on a bound whose gradient
-    pushes outwards are held there (active set).
+    rank-1 rule from every step taken, so an iteration costs one evaluation. It is
+    measured again after `_REJECTS` rejected steps in a row, after `_POOR_STEPS` steps
+    in a row that gained less than a quarter of the promised decrease, and when the
+    relative progress stalls (see `_STALL_STEPS`). The damping follows Nielsen's rule.
+    Variables on a bound whose gradient pushes outwards are held there (active set).
+
+    Stopping, by first-order optimality and relative progress rather than by counting
+    evaluations: an accepted step whose relative decrease is at most ``tol``; a
+    negligible step or gradient; with a measured Jacobian, first-order optimality
+    (`_optimality` ≤ `_GTOL`) or a predicted decrease of at most ``tol`` (after a
+    stall: of at most the stall's fraction); a cost at most ``cost_floor`` (targets
+    met to rounding); or ``max_nfev`` evaluations.
 
     Returns
     -------
-    (x, nfev)
+    (x, nfev, J): the solution, the evaluations spent and the last Jacobian (measured
+    or updated), which a restart from a nearby point can reuse.
     """
     if jac is None:
         def jac(x, f):
@@ -211,44 +249,79 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None):
         nfev += k
     else:
         J = np.array(J0, dtype=np.float64)
-    lam = 1e-3
-    rejects = 0
-    while nfev < max_nfev and cost > 0:
+    measured = True  # J was measured at x (not Broyden-updated since)
+    lam, nu = 1e-3, 2.0  # damping, and its growth on a rejected step (Nielsen's rule)
+    rejects = poor = 0
+    recent = [cost]
+    stalled = False
+    stall_drop = min(_STALL_DROP, _STALL_PER_TOL * tol)
+    while nfev < max_nfev and cost > cost_floor:
         g = J.T @ f
-        free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
-        if not free.any() or np.max(np.abs(g[free])) <= tol * max(cost, 1e-300) ** 0.5 * 1e-3:
+        held = ((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0))
+        if held.any():
+            free = ~held
+            if not free.any():
+                break
+            Jf, gf = J[:, free], g[free]
+        else:
+            free, Jf, gf = None, J, g
+        if np.max(np.abs(gf)) <= tol * max(cost, 1e-300) ** 0.5 * 1e-3:
             break
-        A = J[:, free].T @ J[:, free]
-        d = np.maximum(np.diag(A), 1e-12)
-        step = np.zeros_like(x)
+        if measured and _optimality(Jf, f) <= _GTOL:
+            break
+        if not measured:
+            stalled = False
+        A = Jf.T @ Jf
+        diag = np.einsum("ii->i", A)
+        diag += lam * np.maximum(diag, 1e-12)
         try:
-            step[free] = np.linalg.solve(A + lam * np.diag(d), -g[free])
+            s = np.linalg.solve(A, -gf)
         except np.linalg.LinAlgError:
             lam *= 10
             continue
+        if free is None:
+            step = s
+        else:
+            step = np.zeros_like(x)
+            step[free] = s
         x_new = np.clip(x + step, lo, hi)
         dx = x_new - x
         if np.linalg.norm(dx) <= tol * (np.linalg.norm(x) + tol):
             break
+        Jdx = J @ dx
+        r = f + Jdx
+        predicted = cost - float(r @ r)  # the decrease the linear model promises
+        if (measured and predicted <= (stall_drop if stalled else tol) * cost
+                and np.array_equal(x_new, x + step)):
+            break  # a measured model sees (almost) nothing left to gain (the box did not cut the step)
         f_new = fun(x_new)
         nfev += 1
         cost_new = float(f_new @ f_new)
-        J += np.outer(f_new - f - J @ dx, dx) / float(dx @ dx)
+        J += np.outer((f_new - f - Jdx) / float(dx @ dx), dx)
+        measured = False
         if cost_new < cost:
-            done = cost - cost_new <= tol * cost
+            actual = cost - cost_new
             x, f, cost = x_new, f_new, cost_new
-            lam = max(lam / 3.0, 1e-12)
+            rho = actual / predicted if predicted > 0 else 0.0
+            lam, nu = max(lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 1e-12), 2.0
             rejects = 0
-            if done:
+            if actual <= tol * cost:
                 break
+            recent.append(cost)
+            poor = poor + 1 if actual < 0.25 * predicted else 0
+            stalled = len(recent) > _STALL_STEPS and recent[-1 - _STALL_STEPS] - cost <= stall_drop * cost
+            if stalled or poor >= _POOR_STEPS:
+                J, k = jac(x, f)
+                nfev += k
+                measured, poor, recent = True, 0, [cost]
         else:
-            lam = min(lam * 4.0, 1e12)
+            lam, nu = min(lam * nu, 1e12), nu * 2.0
             rejects += 1
             if rejects >= _REJECTS:
                 J, k = jac(x, f)
                 nfev += k
-                rejects = 0
-    return x, nfev
+                measured, rejects = True, 0
+    return x, nfev, J
 
 
 def _trusted_params(v: np.ndarray) -> ControlParams:
@@ -301,7 +374,12 @@ class _Problem:
         self._tr_ix = np.array([i for i, d in enumerate("xyz") if d in root_free], dtype=int)
         self._tr_pos = np.array([self._k + root_free.index(d) for d in "xyz" if d in root_free], dtype=int)
         self.nfev = 0
-        self._last = None
+        # For `jacobian`: the free parameters other than the scale, and each one's
+        # d value / d u (times the scale for lengths).
+        self._not_scale = np.array([n != "scale" for n in free], dtype=bool)
+        self._other_names = [n for n in free if n != "scale"]
+        self._du = np.array([0.0 if n == "scale" else self.b1[n][1] - self.b1[n][0] for n in free])
+        self._du_len = np.array([n in LENGTH_PARAMS for n in free], dtype=bool)
 
     def _to_u(self, name, value, scale):
         lo, hi = self.b1[name]
@@ -328,6 +406,16 @@ class _Problem:
         root = {"x": tr0[0] / self.s0, "y": tr0[1] / self.s0, "z": tr0[2] / self.s0, "yaw": yaw0}
         return np.array(x + [root[d] for d in self.root_free])
 
+    def with_values(self, x: np.ndarray, values: dict) -> np.ndarray:
+        """A copy of ``x`` with free angles or ratios set to ``values`` (name → value,
+        clipped into range); names that are not free are ignored."""
+        x = x.copy()
+        for n, v in values.items():
+            if n in self.free and n not in LENGTH_PARAMS and n != "scale":
+                lo, hi = self.b1[n]
+                x[self.free.index(n)] = min(max((v - lo) / (hi - lo), 0.0), 1.0)
+        return x
+
     def decode(self, x, yaw0, tr0):
         """Normalised variables → (ControlParams, yaw, canonical translation)."""
         k = self._k
@@ -350,7 +438,6 @@ class _Problem:
         self.nfev += 1
         params, yaw, tr = self.decode(x, yaw0, tr0)
         P = _positions(self.model, params)[self.idx]
-        self._last = (x.copy(), P)
         r = ((P @ _yaw_matrix(yaw).T + tr - self.Q) * self.sw).ravel()
         if self.reg > 0:
             k = len(self.free)
@@ -367,7 +454,7 @@ class _Problem:
         R = _yaw_matrix(yaw)
         c, s = math.cos(yaw), math.sin(yaw)
         dR = np.array([[-s, 0.0, c], [0.0, 0.0, 0.0], [-c, 0.0, -s]])
-        cols = [((d @ R.T) * self.sw).ravel() for d in dP]
+        cols = list((np.einsum("kna,ba->knb", dP, R) * self.sw).reshape(len(dP), -1)) if len(dP) else []
         for dof in self.root_free:
             if dof == "yaw":
                 cols.append(((P @ dR.T) * self.sw).ravel())
@@ -384,25 +471,25 @@ class _Problem:
         return J
 
     def jacobian(self, x, f, yaw0, tr0, hi):
-        """(m, n) Jacobian at x: forward differences of the model for the parameters
-        (one evaluation each, sharing the stages a parameter does not change:
-        `ParamModel.variant_positions`), analytic for the placement; returns
-        (J, evaluations)."""
-        k = len(self.free)
-        yaw = dict(zip(self.root_free, x[k:])).get("yaw", yaw0)
-        base, _, _ = self.decode(x, yaw0, tr0)
-        steps, variants = np.empty(k), []
-        for i in range(k):
-            h = 1.49e-8 * max(1.0, abs(x[i]))
-            steps[i] = -h if x[i] + h > hi[i] else h
-            xp = x.copy()
-            xp[i] += steps[i]
-            variants.append(self.decode(xp, yaw0, tr0)[0])
-        P_all, Q = self.model.variant_positions(base, variants, self.free)
-        P = P_all[self.idx]
-        dP = (Q[:, self.idx] - P) / steps[:, None, None]
-        self.nfev += k + 1
-        return self._assemble(dP, P, yaw), k + 1
+        """(m, n) Jacobian at x, analytic for the placement and the scale (the model is
+        scale-equivariant: the derivative of log-scale is P itself), from
+        `ParamModel.derivatives` for the other parameters (exact for the linear and
+        rotation edits, forward differences of the leg IK and the rotation angles,
+        stepping inwards at an upper bound); returns (J, evaluations)."""
+        k = self._k
+        yaw = x[self._yaw_pos] if self._yaw_pos is not None else yaw0
+        base = self.decode(x, yaw0, tr0)[0]
+        h = 1.49e-8 * np.maximum(1.0, np.abs(x[:k]))
+        h = np.where(x[:k] + h > hi[:k], -h, h)
+        others = self._not_scale
+        P_all, D = self.model.derivatives(base, self._other_names, h[others] * self._du[others] *
+                                          np.where(self._du_len[others], base.scale, 1.0))
+        dP = np.empty((k, len(self.idx), 3))
+        dP[others] = D[:, self.idx] * (self._du[others] * np.where(self._du_len[others], base.scale, 1.0))[:, None, None]
+        if self._scale_pos is not None:
+            dP[self._scale_pos] = P_all[self.idx]
+        self.nfev += 1
+        return self._assemble(dP, P_all[self.idx], yaw), 1
 
     def rest_jacobian(self, x, yaw0):
         """The Jacobian at the rest parameters (``init`` = rest), from the model's cached
@@ -442,6 +529,58 @@ def _rest_derivatives(model) -> np.ndarray:
     return D
 
 
+#: Evaluations a restart may take, besides one Jacobian, before it must have gone
+#: below the cost already reached.
+_TRIAL_NFEV = 25
+#: Tail curls (radians) `fit_landmarks` restarts from when the tail fits worse than the
+#: rest (a raised tail can be reached curling either way: two basins).
+_CURL_STARTS = (-1.5, 1.5)
+#: The tail "fits worse" when its targets' mean squared residual exceeds this factor
+#: times the other targets'.
+_TAIL_WORSE = 4.0
+#: Where a restart puts an ankle angle that lay beyond its leg's reach: this fraction
+#: of the reachable range inside it.
+_REACH_MARGIN = 0.05
+_LEG_ANGLES = (("ankle_angle", "hip_l"), ("front_ankle_angle", "shoulder_l"))
+_LEG_RATIOS = {"ankle_angle": ("femur_ratio", "metatarsus_ratio"),
+               "front_ankle_angle": ("humerus_ratio", "metacarpus_ratio")}
+_TAIL_PARAMS = ("tail_length", "tail_curl", "tail_pitch", "tail_drop", "tail_back")
+
+
+def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: np.ndarray,
+                    yaw0: float, tr0: np.ndarray) -> list:
+    """Starting points for restarts from the LM solution x with residuals f, out of the
+    local minima the model is known to have: a list of (x_start, related), ``related``
+    the indices of the variables whose Jacobian columns the change affects most.
+
+    - Tail curl: when the tail's targets (``tail_rows``, a mask over the targets) fit
+      worse than the others by `_TAIL_WORSE`, the curl restarts from each of
+      `_CURL_STARTS` (the LM curled the tail the wrong way).
+    - Out-of-reach ankle angles: an ankle angle beyond its leg's reach leaves the leg
+      straight at the nearest reachable angle, so the cost is flat in it and the LM
+      cannot bring it back; it restarts `_REACH_MARGIN` inside the reach.
+    """
+    starts = []
+    e2 = (f[: 3 * len(tail_rows)].reshape(-1, 3) ** 2).sum(axis=1)
+    if "tail_curl" in prob.free and tail_rows.any():
+        tail, other = e2[tail_rows].mean(), e2[~tail_rows].mean() if (~tail_rows).any() else 0.0
+        if tail > _TAIL_WORSE * other + (1e-8 * prob.s0) ** 2:
+            related = {prob.free.index(n) for n in _TAIL_PARAMS if n in prob.free}
+            starts += [(prob.with_values(x, {"tail_curl": c, "tail_pitch": 0.0}), related) for c in _CURL_STARTS]
+    params = prob.decode(x, yaw0, tr0)[0]
+    moved = {}
+    for name, leg in _LEG_ANGLES:
+        if name in prob.free:
+            lo, hi = prob.model.ankle_reach(params, leg)
+            phi, m = getattr(params, name), _REACH_MARGIN * max(hi - lo, 0.0)
+            if hi > lo and not lo - 1e-9 <= phi <= hi + 1e-9:
+                moved[name] = min(max(phi, lo + m), hi - m)
+    if moved:
+        related = {prob.free.index(n) for name in moved for n in _LEG_RATIOS[name] if n in prob.free}
+        starts.append((prob.with_values(x, moved), related))
+    return starts
+
+
 def _check_names(names, skeleton: Skeleton, label: str):
     unknown = [n for n in names if not skeleton.has(n)]
     if unknown:
@@ -472,9 +611,12 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
         the detected floor).
     regularization : float ≥ 0, pulls each free normalised parameter towards ``init``
         (useful with few targets; 0 reproduces eq. 12 exactly).
-    tol : float, relative tolerance on the cost decrease, the step and the gradient.
-    method : "lm" (default: box Levenberg–Marquardt with Broyden updates, fast) or
-        "trf" (scipy ``least_squares`` with a finite-difference Jacobian, the reference).
+    tol : float, relative tolerance on the cost decrease, the step and the gradient;
+        the LM also stops where ``min(1e-3, 1e5·tol)`` of the cost is all that five
+        steps and a measured model can gain (a crawl along a flat, curved valley).
+    method : "lm" (default: box Levenberg–Marquardt with Broyden updates and restarts
+        out of known local minima, fast) or "trf" (scipy ``least_squares`` with a
+        finite-difference Jacobian, from the start only: the reference).
     max_nfev : int or None, cap on objective evaluations.
 
     Returns
@@ -531,6 +673,8 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
         raise TypeError(f"orientation: expected Orientation, got {type(orientation).__name__}")
 
     idx = np.array([skeleton.index(n) for n in names])
+    tail_joints = set(skeleton.descendants(skeleton.index("tail_base")).tolist()) - {skeleton.index("tail_base")}
+    tail_rows = np.array([i in tail_joints for i in idx.tolist()])
     Q = orientation.to_canonical(T)
     P1 = model.world_positions(model.rest_params(1.0))[idx]
     s_est, yaw0, qc, pc = _similarity_init(P1, Q, w)
@@ -569,16 +713,29 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                 return prob.jacobian(x, f, yaw0, tr0, hi)
 
             J0 = prob.rest_jacobian(x0, yaw0) if at_rest else None
-            x, nfev = _lm_box(fun, x0, lo, hi, tol, max_nfev or 200 * (len(x0) + 1), jac, J0)
-            if max_nfev is None and nfev > 8 * (len(x0) + 1):
-                # Broyden updates can stall in a narrow valley: when they are slow, also run
-                # scipy's trust region from the same start and keep whichever fits better.
-                f_lm = fun(x)
-                x_trf = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
-                                      ftol=tol, xtol=tol, gtol=tol).x
-                f_trf = fun(x_trf)
-                if f_trf @ f_trf < f_lm @ f_lm:
-                    x = x_trf
+            # Exact targets are met to rounding: stop there (1e-13 of the size, per target).
+            floor = (1e-13 * prob.s0) ** 2 * len(names)
+            cap = max_nfev or 200 * (len(x0) + 1)
+            x, _, J = _lm_box(fun, x0, lo, hi, tol, cap, jac, J0, floor)
+            f = fun(x)
+            cost = float(f @ f)
+            if cost > floor:
+                for xs, related in _restart_starts(prob, x, f, tail_rows, yaw0, tr0):
+                    # The start differs from x in a few variables: only their columns (and
+                    # those of the parameters they interact with) are measured again.
+                    cols = sorted(set(np.flatnonzero(xs != x).tolist()) | related)
+                    fs = fun(xs)
+                    Js = J.copy()
+                    Js[:, cols] = _forward_differences(fun, xs, fs, hi, cols)[:, cols]
+                    # A short trial first: most restarts do not lead below the cost
+                    # already reached, and are dropped after `_TRIAL_NFEV` evaluations
+                    # and one Jacobian.
+                    xr, _, Jr = _lm_box(fun, xs, lo, hi, tol, _TRIAL_NFEV + len(xs) + 1, jac, Js, floor)
+                    fr = fun(xr)
+                    if float(fr @ fr) < cost:
+                        xr, _, _ = _lm_box(fun, xr, lo, hi, tol, cap, jac, Jr, floor)
+                        fr = fun(xr)
+                        x, cost = xr, float(fr @ fr)
         else:
             x = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
                               ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev).x

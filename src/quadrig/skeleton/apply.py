@@ -14,6 +14,7 @@ curl) go through forward kinematics of the subtrees they rotate.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -23,12 +24,28 @@ from .skeleton import Skeleton
 
 __all__ = ["ParamModel", "apply_params", "param_model", "REQUIRED_JOINTS"]
 
-_LEGS = (  # (root, upper, ankle, paw, ankle-angle, upper-bone ratio and lower-leg ratio parameters)
-    ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_ankle_angle", "humerus_ratio", "metacarpus_ratio"),
-    ("shoulder_r", "elbow_r", "wrist_r", "front_paw_r", "front_ankle_angle", "humerus_ratio", "metacarpus_ratio"),
-    ("hip_l", "knee_l", "hock_l", "hind_paw_l", "ankle_angle", "femur_ratio", "metatarsus_ratio"),
-    ("hip_r", "knee_r", "hock_r", "hind_paw_r", "ankle_angle", "femur_ratio", "metatarsus_ratio"),
+_LEGS = (  # (root, upper, ankle, paw, ankle-angle, upper-bone ratio, lower-leg ratio and stretch parameters)
+    ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_ankle_angle", "humerus_ratio", "metacarpus_ratio",
+     "front_leg_stretch"),
+    ("shoulder_r", "elbow_r", "wrist_r", "front_paw_r", "front_ankle_angle", "humerus_ratio", "metacarpus_ratio",
+     "front_leg_stretch"),
+    ("hip_l", "knee_l", "hock_l", "hind_paw_l", "ankle_angle", "femur_ratio", "metatarsus_ratio", "hind_leg_stretch"),
+    ("hip_r", "knee_r", "hock_r", "hind_paw_r", "ankle_angle", "femur_ratio", "metatarsus_ratio", "hind_leg_stretch"),
 )
+
+
+class _Leg(NamedTuple):
+    """One leg of the model: joint indices, its subtree and its parameters' names."""
+
+    root: int
+    upper: int
+    ankle: int
+    paw: int
+    angle: str
+    sub: np.ndarray
+    upper_ratio: str
+    lower_ratio: str
+    stretch: str
 _NECK_BEND_JOINTS = ("withers", "neck_base", "neck_upper")
 #: Joints `apply_params` needs by name.
 REQUIRED_JOINTS: tuple[str, ...] = (
@@ -56,6 +73,15 @@ def _lower_ratio(P: np.ndarray, root: int, mid: int, ankle: int, paw: int) -> fl
     a, b, c, d = (P[i].tolist() for i in (root, mid, ankle, paw))
     l3 = math.dist(c, d)
     return l3 / (math.dist(a, b) + math.dist(b, c) + l3)
+
+
+def _unchecked(params: ControlParams, name: str, value: float) -> ControlParams:
+    """``params`` with one value changed, without ``ControlParams``' per-field checks
+    (a finite-difference variant of a value that is already valid)."""
+    p = object.__new__(ControlParams)
+    p.__dict__.update(params.__dict__)
+    p.__dict__[name] = value
+    return p
 
 
 def _chain_length(P: np.ndarray, chain: list[int]) -> float:
@@ -90,10 +116,10 @@ class ParamModel:
         # Joint groups, from topology.
         legs = []
         in_leg = np.zeros(J, dtype=bool)
-        for root, upper, ankle, paw, pname, rname, lname in _LEGS:
+        for root, upper, ankle, paw, pname, rname, lname, sname in _LEGS:
             sub = sk.descendants(ix(root))
             in_leg[sub] = True
-            legs.append((ix(root), ix(upper), ix(ankle), ix(paw), pname, sub, rname, lname))
+            legs.append(_Leg(ix(root), ix(upper), ix(ankle), ix(paw), pname, sub, rname, lname, sname))
         self._legs = legs
         # Each leg's rest horizontal direction paw → ankle: ankle angles are measured from it.
         self._ankle_back = []
@@ -101,6 +127,29 @@ class ParamModel:
             v = P0[leg[2]] - P0[leg[3]]
             n = math.hypot(v[0], v[2])
             self._ankle_back.append((float(v[0] / n), float(v[2] / n)) if n > 1e-12 else (0.0, -1.0))
+        # Each leg's rest bend direction: from the root → ankle line to the mid joint (unit,
+        # world). It steadies the two-bone pole, so a nearly straight leg keeps bending the
+        # way its rest pose does instead of flipping sideways.
+        self._bend_rest = []
+        for leg in legs:
+            u = P0[leg.ankle] - P0[leg.root]
+            u /= np.linalg.norm(u)
+            w = P0[leg.upper] - P0[leg.root]
+            w = w - (w @ u) * u
+            self._bend_rest.append(tuple(float(x) for x in w / np.linalg.norm(w)))
+        # Whether leg k is the mirror image (x → −x) of leg k − 1 in its rest data (the
+        # right legs of a symmetric skeleton): `_solve_legs` then mirrors the solution.
+        def params_of(leg):
+            return leg.angle, leg.upper_ratio, leg.lower_ratio, leg.stretch
+
+        self._mirrored = [k % 2 == 1 and params_of(legs[k]) == params_of(legs[k - 1])
+                          and self._ankle_back[k] == (-self._ankle_back[k - 1][0], self._ankle_back[k - 1][1])
+                          and self._bend_rest[k] == (-self._bend_rest[k - 1][0],) + self._bend_rest[k - 1][1:]
+                          for k in range(len(legs))]
+        # The same per-leg data as arrays, for `_solve_legs_batch`.
+        self._leg_ix = np.array([leg[:4] for leg in legs]).T  # (4 joints, 4 legs): root, upper, ankle, paw
+        self._ankle_back_arr = np.array(self._ankle_back)
+        self._bend_rest_arr = np.array(self._bend_rest)
         spine = sk.chain("pelvis", "withers")[1:-1]
         front = np.zeros(J, dtype=bool)
         front[sk.descendants(ix("withers"))] = True
@@ -198,6 +247,8 @@ class ParamModel:
             "tail_back": float(z_p - P0[ix("tail_base"), 2]),
             "tail_pitch": 0.0,
             "neck_pitch": 0.0,
+            "front_leg_stretch": 1.0,
+            "hind_leg_stretch": 1.0,
             "neck_base_offset": float(np.linalg.norm(P0[nb] - P0[w_])),
             "front_reach": float(P0[ix("front_paw_l"), 2] - P0[ix("shoulder_l"), 2]),
             "hind_reach": float(P0[ix("hind_paw_l"), 2] - P0[ix("hip_l"), 2]),
@@ -212,6 +263,8 @@ class ParamModel:
         self._lin_rest = np.array([r[n] for n in _LINEAR])
         self._lin_about = np.array([n in _SCALED_ABOUT for n in _LINEAR])
         self._lin_div = np.where(self._lin_about, self._lin_rest, 1.0)  # the others' rest may be 0
+        self._lin_pos = {n: k for k, n in enumerate(_LINEAR)}
+        self._ik_params = frozenset(n for leg in legs for n in (leg.angle, leg.upper_ratio, leg.lower_ratio, leg.stretch))
         b1 = param_bounds(self._rest1, 1.0)
         self._lo1 = np.array([b1[n][0] for n in PARAM_NAMES])
         self._hi1 = np.array([b1[n][1] for n in PARAM_NAMES])
@@ -272,6 +325,7 @@ class ParamModel:
                     C[j, q] = 1.0
                     q = edit_parent[q]
             self._planar = (e1, e2, C, np.array(edit_parent))
+            self._planar_e = e1 + 1j * e2
         self._leg_rows = [i for leg in legs for i in leg[:4]]
 
     # -- parameters ---------------------------------------------------------------------
@@ -320,12 +374,12 @@ class ParamModel:
         of angles where the ankle would come too close to the root is also out of reach."""
         self.validate(params)
         P = self._linear_positions(params)
-        for k, (root, upper, ankle, paw, _, _, _, lname) in enumerate(self._legs):
-            if self.skeleton.names[root] == leg:
-                a, b, c, d = (P[i].tolist() for i in (root, upper, ankle, paw))
+        for k, leg_k in enumerate(self._legs):
+            if self.skeleton.names[leg_k.root] == leg:
+                a, b, c, d = (P[i].tolist() for i in leg_k[:4])
                 bx, bz, _ = self._ankle_direction(k, c, d)
-                total = math.dist(a, b) + math.dist(b, c) + math.dist(c, d)
-                l3 = getattr(params, lname) * total
+                total = getattr(params, leg_k.stretch) * (math.dist(a, b) + math.dist(b, c) + math.dist(c, d))
+                l3 = getattr(params, leg_k.lower_ratio) * total
                 return self._reach_interval(a, d, bx, bz, total - l3, l3)[:2]
         raise ValueError(f"leg: expected one of {[self.skeleton.names[l[0]] for l in self._legs]}, got {leg!r}")
 
@@ -397,19 +451,32 @@ class ParamModel:
         return phi
 
     def _solve_legs(self, P: np.ndarray, p: ControlParams) -> None:
-        """Set each leg's ankle angle, upper-bone ratio and lower-leg length in place
-        (eqs. 8–11): paw and root fixed, the upper two bones' summed length kept."""
+        """Set each leg's ankle angle, upper-bone ratio, lower-leg share and stretch in
+        place (eqs. 8–11): paw and root fixed, the leg's bone length kept (times its
+        stretch). The two-bone pole is the mid joint pushed along the leg's rest bend
+        direction, so a nearly straight leg bends the way its rest pose does."""
         rows = P[self._leg_rows].tolist()
         idx, vals = [], []
-        for k, (_, upper, ankle, _, pname, _, rname, lname) in enumerate(self._legs):
-            phi, ratio, lower = getattr(p, pname), getattr(p, rname), getattr(p, lname)
-            a, b, c, d = rows[4 * k: 4 * k + 4]
+        left = None  # the previous (left) leg's rows and solution, for its mirror image
+        for k, (_, upper, ankle, _, pname, _, rname, lname, sname) in enumerate(self._legs):
+            leg_rows = rows[4 * k: 4 * k + 4]
+            if self._mirrored[k] and left is not None and leg_rows == [[-q[0], q[1], q[2]] for q in left[0]]:
+                # The right leg mirrors the left one (same parameters, mirrored joints and
+                # rest data): its solution is the mirror image, to the last bit.
+                if left[1] is not None:
+                    idx += (upper, ankle)
+                    vals += [(-q[0], q[1], q[2]) for q in left[1]]
+                left = None
+                continue
+            left = (leg_rows, None)
+            phi, ratio, lower, stretch = getattr(p, pname), getattr(p, rname), getattr(p, lname), getattr(p, sname)
+            a, b, c, d = leg_rows
             l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.dist(c, d)
             bx, bz, phi_now = self._ankle_direction(k, c, d)
-            if phi_now == phi and l1 / (l1 + l2) == ratio and l3 / (l1 + l2 + l3) == lower:
+            if stretch == 1.0 and phi_now == phi and l1 / (l1 + l2) == ratio and l3 / (l1 + l2 + l3) == lower:
                 continue
             # Split the leg's total length: lower leg, then the upper bone's share of the rest.
-            total = l1 + l2 + l3
+            total = stretch * (l1 + l2 + l3)
             l3 = lower * total
             l12 = total - l3
             l1, l2 = ratio * l12, (1.0 - ratio) * l12
@@ -419,9 +486,12 @@ class ParamModel:
                 # Out of reach: the leg straightens (or folds) at the nearest reachable angle.
                 phi = self._clamp_ankle(phi, a, d, bx, bz, l12, l3, abs(l1 - l2))
                 tx, ty, tz = d[0] + l3 * math.cos(phi) * bx, d[1] + l3 * math.sin(phi), d[2] + l3 * math.cos(phi) * bz
-            mid, end, _ = two_bone_mid(a, (tx, ty, tz), l1, l2, b)
+            ex, ey, ez = self._bend_rest[k]
+            pole = (b[0] + l12 * ex, b[1] + l12 * ey, b[2] + l12 * ez)
+            mid, end, _ = two_bone_mid(a, (tx, ty, tz), l1, l2, pole)
             idx += (upper, ankle)
             vals += (mid, end)
+            left = (leg_rows, (mid, end))
         if idx:
             P[idx] = vals
 
@@ -491,20 +561,15 @@ class ParamModel:
         all in the plane ⊥ u, in a handful of array operations.
         """
         e1, e2, C, parent = self._planar
-        psi = np.append(C[:-1] @ angles, 0.0)  # slot n: no edited ancestor
-        psi_par, psi_k = psi[parent], psi[:-1]
-        piv = P[self._edit_idx]
-        py, pz = piv @ e1, piv @ e2
-        cp, sp, ck, sk = np.cos(psi_par), np.sin(psi_par), np.cos(psi_k), np.sin(psi_k)
-        ty = C @ ((cp - ck) * py - (sp - sk) * pz)
-        tz = C @ ((sp - sk) * py + (cp - ck) * pz)
+        # In the plane, as complex numbers q = q·e1 + i q·e2: a turn by ψ is e^{iψ} q.
+        z = np.exp(1j * np.append(C[:-1] @ angles, 0.0))  # slot n: no edited ancestor
+        e = self._planar_e
+        t = C @ ((z[parent] - z[:-1]) * (P[self._edit_idx] @ e))
         g, J = self._pos_group, self._pos_joints
         Q = P[J]
-        qy, qz = Q @ e1, Q @ e2
-        c, s = np.cos(psi[g]), np.sin(psi[g])
-        dy = c * qy - s * qz + ty[g] - qy
-        dz = s * qy + c * qz + tz[g] - qz
-        P[J] = Q + dy[:, None] * e1 + dz[:, None] * e2
+        q = Q @ e
+        dq = (z[g] - 1.0) * q + t[g]
+        P[J] = Q + np.outer(dq.real, e1) + np.outer(dq.imag, e2)
 
     def _evaluate(self, params: ControlParams, with_rotations: bool, validate: bool = True):
         if validate:
@@ -596,6 +661,194 @@ class ParamModel:
             Q[i] = X
         return P, Q
 
+    def derivatives(self, params: ControlParams, names, steps) -> tuple[np.ndarray, np.ndarray]:
+        """World joint positions of ``params`` and their derivatives with respect to the
+        parameters ``names``, for a fitter's Jacobian (no range check: the caller keeps
+        ``params`` and ``params + steps`` in range).
+
+        Each stage is differentiated on its own, all variants at once: the linear edits
+        exactly (their displacement field), the rotation edits exactly too (they are
+        linear in the positions they turn, so a displacement field goes through them),
+        and only the leg IK (for the parameters that move or shape a leg, one batched
+        solve, `_solve_legs_batch`) and the rotation angles by forward differences of
+        their own stage.
+
+        Parameters
+        ----------
+        params : ControlParams.
+        names : sequence of k parameter names (not ``"scale"``: it changes every length).
+        steps : (k,) forward-difference steps, in each parameter's units (radians,
+            output units, fractions); negative steps difference backwards.
+
+        Returns
+        -------
+        P : (J, 3) float64, world positions (output units, skeleton frame).
+        dP : (k, J, 3) float64, ∂P/∂parameter for each name (per radian, per output
+            unit, per unit fraction).
+        """
+        if "scale" in names:
+            raise ValueError("names: 'scale' changes every length; difference whole evaluations for it")
+        _, no_legs, _, ik_rows = self._stage_classes()
+        P_lin = self._linear_positions(params)
+        P_ik = P_lin.copy()
+        self._solve_legs(P_ik, params)
+        angles = self._rotation_angles(params)
+        P = P_ik.copy()
+        if angles is not None:
+            self._rotate_subtrees(P, angles, None)
+        k, J = len(names), len(P)
+        dP = np.zeros((k, J, 3))
+        steps = np.asarray(steps, dtype=np.float64)
+        lin = [i for i, n in enumerate(names) if n in self._lin_pos]
+        if lin:
+            cols = [self._lin_pos[names[i]] for i in lin]
+            D = (self._M[:, cols] / self._lin_div[cols]).T.reshape(len(lin), J, 3)
+            dP[lin] = self._rotate_fields(D, angles) if angles is not None else D
+        # The leg IK, as one batch: variant 0 is params itself (so rounding cancels),
+        # then the linear edits that move a leg, then the parameters the IK reads.
+        ik_lin = [i for i in lin if names[i] not in no_legs]
+        ik_par = [i for i, n in enumerate(names) if n in self._ik_params]
+        if ik_lin or ik_par:
+            rows = [0] + ik_lin + ik_par
+            X = np.broadcast_to(P_lin, (len(rows), J, 3)).copy()
+            X[1:1 + len(ik_lin)] += steps[ik_lin, None, None] * (dP[ik_lin] if angles is None else
+                                                                 self._linear_fields(names, ik_lin, J))
+            vals = self._leg_values(params, len(rows))
+            for r, i in enumerate(ik_par, start=1 + len(ik_lin)):
+                for field in vals:
+                    field[1][r, field[0] == names[i]] += steps[i]
+            self._solve_legs_batch(X, *(v[1] for v in vals))
+            d = (X[1:, ik_rows] - X[0, ik_rows]) / steps[rows[1:], None, None]
+            dP[np.array(rows[1:])[:, None], ik_rows[None, :]] = d
+        for i, n in enumerate(names):
+            if n not in self._lin_pos and n not in self._ik_params:  # a rotation edit's angle
+                X = P_ik.copy()
+                a = self._rotation_angles(_unchecked(params, n, getattr(params, n) + float(steps[i])))
+                if a is not None:
+                    self._rotate_subtrees(X, a, None)
+                dP[i] = (X - P) / steps[i]
+        return P, dP
+
+    def _linear_fields(self, names, which, J: int) -> np.ndarray:
+        """The linear edits' displacement fields (len(which), J, 3) of ``names[which]``."""
+        cols = [self._lin_pos[names[i]] for i in which]
+        return (self._M[:, cols] / self._lin_div[cols]).T.reshape(len(which), J, 3)
+
+    def _leg_values(self, params: ControlParams, k: int):
+        """Per leg the names and (k, 4) values of the parameters the leg IK reads, in the
+        order of `_solve_legs_batch`: ankle angle, upper-bone ratio, lower ratio, stretch."""
+        out = []
+        for f in ("angle", "upper_ratio", "lower_ratio", "stretch"):
+            names = np.array([getattr(leg, f) for leg in self._legs])
+            vals = np.array([getattr(params, n) for n in names])
+            out.append((names, np.broadcast_to(vals, (k, len(names))).copy()))
+        return out
+
+    def _rotate_fields(self, D: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """The rotation edits applied to k displacement fields D (k, J, 3) at once: they
+        are linear in the positions they turn (pivots included), so this is their
+        derivative. Returns a new array."""
+        if self._planar is None:
+            out = D.copy()
+            for X in out:
+                self._rotate_subtrees(X, angles, None)
+            return out
+        e1, e2, C, parent = self._planar
+        psi = np.append(C[:-1] @ angles, 0.0)
+        psi_par, psi_k = psi[parent], psi[:-1]
+        piv = D[:, self._edit_idx]
+        py, pz = piv @ e1, piv @ e2
+        cp, sp, ck, sk = np.cos(psi_par), np.sin(psi_par), np.cos(psi_k), np.sin(psi_k)
+        ty = ((cp - ck) * py - (sp - sk) * pz) @ C.T
+        tz = ((sp - sk) * py + (cp - ck) * pz) @ C.T
+        g, Jj = self._pos_group, self._pos_joints
+        Q = D[:, Jj]
+        qy, qz = Q @ e1, Q @ e2
+        c, s = np.cos(psi[g]), np.sin(psi[g])
+        dy = c * qy - s * qz + ty[:, g] - qy
+        dz = s * qy + c * qz + tz[:, g] - qz
+        out = D.copy()
+        out[:, Jj] = Q + dy[..., None] * e1 + dz[..., None] * e2
+        return out
+
+    def _solve_legs_batch(self, X: np.ndarray, phi, ratio, lower, stretch) -> None:
+        """`_solve_legs` for k position sets X (k, J, 3) at once, in place; the leg
+        parameters are (k, 4) arrays (ankle angle, upper-bone ratio, lower ratio and
+        stretch of each leg, in `_legs` order). The same arithmetic, vectorised."""
+        R, U, A, D = self._leg_ix
+        a, b, c, d = X[:, R], X[:, U], X[:, A], X[:, D]
+        l1 = np.linalg.norm(a - b, axis=-1)
+        l2 = np.linalg.norm(b - c, axis=-1)
+        l3 = np.linalg.norm(c - d, axis=-1)
+        v = c - d
+        horiz = np.hypot(v[..., 0], v[..., 2])
+        bx0, bz0 = self._ankle_back_arr[:, 0], self._ankle_back_arr[:, 1]
+        flat = horiz <= 1e-12
+        hs = np.where(flat, 1.0, horiz)
+        bx, bz = np.where(flat, bx0, v[..., 0] / hs), np.where(flat, bz0, v[..., 2] / hs)
+        flip = ~flat & (bx * bx0 + bz * bz0 < 0.0)
+        bx, bz, horiz = np.where(flip, -bx, bx), np.where(flip, -bz, bz), np.where(flip, -horiz, horiz)
+        phi_now = np.where(flat, np.copysign(math.pi / 2, v[..., 1]), np.arctan2(v[..., 1], horiz))
+        skip = (phi_now == phi) & (l1 / (l1 + l2) == ratio) & (l3 / (l1 + l2 + l3) == lower) & (stretch == 1.0)
+        total = stretch * (l1 + l2 + l3)
+        l3 = lower * total
+        l12 = total - l3
+        l1, l2 = ratio * l12, (1.0 - ratio) * l12
+
+        def ankle_at(phi):
+            cp = np.cos(phi)
+            return d + np.stack([l3 * cp * bx, l3 * np.sin(phi), l3 * cp * bz], axis=-1)
+
+        t = ankle_at(phi)
+        reach = np.linalg.norm(a - t, axis=-1)
+        ldiff = np.abs(l1 - l2)
+        out = (reach > l12 * (1.0 - 1e-12)) | (reach < ldiff * (1.0 + 1e-12))
+        if out.any():
+            # `_reach_interval` and `_clamp_ankle`, vectorised.
+            w = a - d
+            vb, vu = w[..., 0] * bx + w[..., 2] * bz, w[..., 1]
+            Rr = np.hypot(vb, vu)
+            alpha = np.arctan2(vu, vb)
+            Aa = (w * w).sum(axis=-1) + l3 * l3
+            den = np.where(Rr > 0, 2.0 * l3 * Rr, 1.0)
+            cmin = (Aa - (l12 * (1.0 - 1e-12)) ** 2) / den
+            cmax = (Aa - (ldiff * (1.0 + 1e-12)) ** 2) / den
+            beta = np.arccos(np.clip(cmin, -1.0, 1.0))
+            gap = np.arccos(np.clip(cmax, -1.0, 1.0))
+            beta = np.where(cmin >= 1.0, 0.0, beta)
+            gap = np.where(cmin >= 1.0, 0.0, gap)
+            lo = np.where(Rr > 0, alpha - beta, -math.pi)
+            hi = np.where(Rr > 0, alpha + beta, math.pi)
+            g0, g1 = alpha - np.where(Rr > 0, gap, 0.0), alpha + np.where(Rr > 0, gap, 0.0)
+            pc = np.clip(phi, lo, hi)
+            inside = (g0 < pc) & (pc < g1)
+            pc = np.where(inside, np.where(pc - g0 <= g1 - pc, g0, g1), pc)
+            phi = np.where(out, pc, phi)
+            t = ankle_at(phi)
+        # Two-bone IK towards t with the rest-bend pole (`two_bone_mid`).
+        pole = b + l12[..., None] * self._bend_rest_arr
+        dv = t - a
+        dist = np.linalg.norm(dv, axis=-1)
+        u = dv / np.where(dist > 1e-12, dist, 1.0)[..., None]
+        pv = pole - a
+        wv = pv - (pv * u).sum(axis=-1)[..., None] * u
+        wn = np.linalg.norm(wv, axis=-1)
+        if (wn < 1e-12).any():  # pole on the line: a perpendicular, as `two_bone_mid` picks it
+            h = np.where((np.abs(u[..., 0]) < 0.9)[..., None], (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+            alt = np.cross(u, h)
+            wv = np.where((wn < 1e-12)[..., None], alt, wv)
+            wn = np.linalg.norm(wv, axis=-1)
+        wv = wv / wn[..., None]
+        d_max, d_min = l1 + l2, np.abs(l1 - l2)
+        reached = (d_min - 1e-12 <= dist) & (dist <= d_max + 1e-12)
+        dc = np.clip(dist, d_min, d_max)
+        x = (l1 * l1 - l2 * l2 + dc * dc) / (2.0 * dc)
+        y = np.sqrt(np.maximum(l1 * l1 - x * x, 0.0))
+        mid = a + x[..., None] * u + y[..., None] * wv
+        end = np.where(reached[..., None], t, a + dc[..., None] * u)
+        X[:, U] = np.where(skip[..., None], b, mid)
+        X[:, A] = np.where(skip[..., None], c, end)
+
     def _stage_classes(self):
         """Which parameters can skip a stage (`variant_positions`), found once per model.
 
@@ -610,10 +863,10 @@ class ParamModel:
             return c
         leg = np.zeros(self.skeleton.num_joints, dtype=bool)
         ik = []
-        for _, upper, ankle, _, _, sub, _, _ in self._legs:
-            leg[sub] = True
-            ik += [upper, ankle]
-        ik_names = {n for l in self._legs for n in (l[4], l[6], l[7])}
+        for l in self._legs:
+            leg[l.sub] = True
+            ik += [l.upper, l.ankle]
+        ik_names = {n for l in self._legs for n in (l.angle, l.upper_ratio, l.lower_ratio, l.stretch)}
         b1 = self.bounds(1.0)
         # A probe point with every angle off zero, so the rotation edits are active.
         probe = self.rest_params(1.0).replace(

@@ -67,6 +67,13 @@ Placement of the leg roots and the tail, which differ most between species and r
     the lower leg's share (wrist → front paw, hock → hind paw) of the whole leg's bone
     length root → upper → ankle → paw; the paw stays, the ankle moves along the ankle
     angle and the knee (elbow) is re-solved, the leg's total length is kept.
+``front_leg_stretch``, ``hind_leg_stretch``
+    a factor on the front (hind) legs' bone length root → upper → ankle → paw, over
+    what the other parameters give it (1 at rest: the rest skeleton's legs are too
+    short for a horse or a deer, too long for a pug); paw and root stay, the bone
+    shares and the ankle angle are kept and the knee (elbow) is re-solved, bending the
+    way the rest leg bends. A leg too short to reach its paw straightens its upper
+    bones and leaves the ankle where they end (the lower bone then spans the rest).
 ``tail_drop``, ``tail_back``
     how far ``tail_base`` sits below and behind ``pelvis``; the whole tail moves.
 ``neck_base_offset``
@@ -92,8 +99,9 @@ LENGTH_PARAMS: tuple[str, ...] = (
 #: Angles, in radians.
 ANGLE_PARAMS: tuple[str, ...] = ("neck_bend", "ankle_angle", "front_ankle_angle", "tail_curl", "tail_pitch",
                                  "neck_pitch")
-#: Dimensionless fractions (the same at any scale).
-RATIO_PARAMS: tuple[str, ...] = ("femur_ratio", "humerus_ratio", "metacarpus_ratio", "metatarsus_ratio")
+#: Dimensionless fractions and factors (the same at any scale).
+RATIO_PARAMS: tuple[str, ...] = ("femur_ratio", "humerus_ratio", "metacarpus_ratio", "metatarsus_ratio",
+                                 "front_leg_stretch", "hind_leg_stretch")
 #: The paper's three parameters.
 PARAMS_PAPER: tuple[str, ...] = ("pelvis_height", "neck_bend", "ankle_angle")
 
@@ -137,6 +145,8 @@ _FIXED_RANGES: dict[str, tuple[float, float]] = {
     "humerus_ratio": (0.3, 0.7),
     "metacarpus_ratio": (0.08, 0.45),
     "metatarsus_ratio": (0.08, 0.45),
+    "front_leg_stretch": (0.8, 1.4),
+    "hind_leg_stretch": (0.8, 1.4),
 }
 _SCALE_RANGE = (1e-4, 1e4)
 
@@ -179,6 +189,8 @@ class ControlParams:
     metacarpus_ratio: float
     metatarsus_ratio: float
     neck_pitch: float
+    front_leg_stretch: float
+    hind_leg_stretch: float
 
     def __post_init__(self) -> None:
         for f in fields(self):
