@@ -448,22 +448,22 @@ def _weld(V: np.ndarray, F: np.ndarray, tol: float, lo=None):
     if lo is None:
         lo = VT.min(axis=1)
     key = ((VT - lo[:, None]) * (1.0 / tol) + 0.5).astype(np.int64)  # (3, N), ≥ 0: truncation is floor
-    with np.errstate(over="ignore"):
-        h = ((_HASH @ key) >> 24) + (1 << 39)  # 40 bits, ≥ 0
+    h = ((_HASH @ key) >> 24) + (1 << 39)  # 40 bits, ≥ 0 (array products wrap silently)
     hs, order = _sort_keys(h, 40)
     same = hs[1:] == hs[:-1]
     ks = np.take(key, order, axis=1)
     pair = np.flatnonzero(same)
-    if not np.array_equal(ks[:, pair], ks[:, pair + 1]):
+    if not np.array_equal(np.take(ks, pair, axis=1), np.take(ks, pair + 1, axis=1)):
         order = np.lexsort(key[::-1])
         ks = np.take(key, order, axis=1)
         same = (ks[:, 1:] == ks[:, :-1]).all(axis=0)
     new = np.empty(len(order), dtype=bool)
     new[:1] = True
     np.logical_not(same, out=new[1:])
+    starts = np.flatnonzero(new)
     index = np.empty(len(order), dtype=np.int64)
-    index[order] = np.cumsum(new) - 1
-    first = np.minimum.reduceat(order, np.flatnonzero(new)) if len(order) else order
+    index[order] = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, len(order))))
+    first = np.minimum.reduceat(order, starts) if len(order) else order
     WF = np.take(index, F)
     a, b, c = WF.T
     ok = (a != b) & (b != c) & (a != c)
@@ -502,9 +502,9 @@ def _assemble(n: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, diag
     first = np.empty(len(ks), dtype=bool)
     first[:1] = True
     np.not_equal(ks[1:], ks[:-1], out=first[1:])
-    slot = np.cumsum(first) - 1
-    uk = ks[first]
-    data = np.bincount(slot, weights=np.concatenate([vals, np.zeros(n)])[order], minlength=len(uk))
+    starts = np.flatnonzero(first)
+    uk = np.take(ks, starts)
+    data = np.add.reduceat(np.take(np.concatenate([vals, np.zeros(n)]), order), starts)
     r = uk // n
     indptr = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(np.bincount(r, minlength=n), out=indptr[1:])
@@ -990,7 +990,7 @@ class BoneHeatSolver:
         for _ in range(8):
             if not len(live):
                 break
-            ray_i, front, hit = entry.first_hits(origins[live], dirs[live], left[live])
+            ray_i, front, hit = entry.first_hits(np.take(origins, live, axis=0), np.take(dirs, live, axis=0), left[live])
             r = live[ray_i]
             vis[r[front] if ok is None else ok[r[front]]] = False
             back = ~front
