@@ -13,8 +13,9 @@ detected forward axis) and given in percent. Sections:
 2. Landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints.
 3. The paper's failure case (a horse too long and narrow for the skeleton): fit to all
    landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
-4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), and of the
-   automatic fit on the 50k-vertex koala (goal ≤ 1 s).
+4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), synthetic
+   recovery on many seeds (robustness), and the automatic fit on the 50k-vertex
+   koala (goal ≤ 1 s).
 5. Per joint, averaged over the models that map it: error of the estimated target,
    of the automatic fit (also leave-one-out), and of the floor; so one sees whether
    error comes from the estimate (geometry against rig convention), from the solve
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -37,7 +39,8 @@ from quadrig.fit.auto import DEFAULT_CONSTANTS, calibrate_constants, estimate_ta
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
-from quadrig.skeleton import PARAMS_PAPER, SEMANTIC_JOINTS, param_model, reference_skeleton
+from quadrig.skeleton import PARAM_NAMES, PARAMS_PAPER, SEMANTIC_JOINTS, param_model, reference_skeleton
+from quadrig.skeleton.params import LENGTH_PARAMS
 
 MODELS = Path(__file__).resolve().parents[2] / "shared" / "models"
 SIX = ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "head", "pelvis")
@@ -52,9 +55,27 @@ def _pct(x):
     return f"{100 * x:5.1f}"
 
 
+def _recovery(seeds: int) -> int:
+    """How many of ``seeds`` synthetic recoveries (tests/test_fit_landmarks.py's
+    generator) bring every parameter back to 1e-6 (lengths: of the scale)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_fit_landmarks import SK, placed_targets, random_params
+
+    ok = 0
+    for seed in range(seeds):
+        rng = np.random.default_rng(seed)
+        truth = random_params(rng)
+        targets = placed_targets(truth, SK.names, rng.uniform(-np.pi, np.pi), rng.uniform(-5, 5, 3))
+        fit = fit_landmarks(SK, targets)
+        ok += all(abs(getattr(fit.params, n) - getattr(truth, n))
+                  < 1e-6 * (truth.scale if n in LENGTH_PARAMS or n == "scale" else 1.0) for n in PARAM_NAMES)
+    return ok
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer timing repeats")
+    ap.add_argument("--seeds", type=int, default=100, help="synthetic recoveries in section 4")
     args = ap.parse_args(argv)
     if not MODELS.is_dir():
         print(f"models folder {MODELS} not found")
@@ -177,6 +198,9 @@ def main(argv=None) -> int:
     print(f"landmark fit, all {len(model.rest_params().to_dict())} params + placement, 20 targets: "
           f"median {1e3 * statistics.median(times):.2f} ms, p90 {1e3 * np.percentile(times, 90):.2f} ms "
           f"(CPU median {1e3 * statistics.median(cpu):.2f} ms) over {reps} fits (goal ≤ 10 ms)")
+    # The landmark fit's robustness: the unit test's synthetic recovery on many seeds.
+    print(f"synthetic recovery (random valid params, every joint a target, random placement): "
+          f"{_recovery(args.seeds)} of {args.seeds} seeds recover every parameter to 1e-6")
     koala = MODELS / "koala-yahoojapan-thingiverse" / "koala.obj"
     if koala.exists():
         mesh = load_mesh(koala)

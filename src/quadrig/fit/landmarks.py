@@ -454,20 +454,17 @@ class _Problem:
         R = _yaw_matrix(yaw)
         c, s = math.cos(yaw), math.sin(yaw)
         dR = np.array([[-s, 0.0, c], [0.0, 0.0, 0.0], [-c, 0.0, -s]])
-        cols = list((np.einsum("kna,ba->knb", dP, R) * self.sw).reshape(len(dP), -1)) if len(dP) else []
-        for dof in self.root_free:
+        N, k = len(P), len(dP)
+        J = np.zeros((3 * N + (k if self.reg > 0 else 0), k + len(self.root_free)))
+        if k:
+            J[: 3 * N, :k] = (np.einsum("kna,ba->knb", dP, R) * self.sw).reshape(k, -1).T
+        for i, dof in enumerate(self.root_free, start=k):
             if dof == "yaw":
-                cols.append(((P @ dR.T) * self.sw).ravel())
+                J[: 3 * N, i] = ((P @ dR.T) * self.sw).ravel()
             else:
-                e = np.zeros((len(P), 3))
-                e[:, "xyz".index(dof)] = self.s0
-                cols.append((e * self.sw).ravel())
-        J = np.column_stack(cols) if cols else np.zeros((3 * len(P), 0))
+                J["xyz".index(dof): 3 * N: 3, i] = self.s0 * self.sw[:, 0]
         if self.reg > 0:
-            k = len(self.free)
-            Jr = np.zeros((k, J.shape[1]))
-            Jr[np.arange(k), np.arange(k)] = self.reg * self.s0
-            J = np.vstack([J, Jr])
+            J[3 * N + np.arange(k), np.arange(k)] = self.reg * self.s0
         return J
 
     def jacobian(self, x, f, yaw0, tr0, hi):
@@ -531,7 +528,7 @@ def _rest_derivatives(model) -> np.ndarray:
 
 #: Evaluations a restart may take, besides one Jacobian, before it must have gone
 #: below the cost already reached.
-_TRIAL_NFEV = 25
+_TRIAL_NFEV = 15
 #: Tail curls (radians) `fit_landmarks` restarts from when the tail fits worse than the
 #: rest (a raised tail can be reached curling either way: two basins).
 _CURL_STARTS = (-1.5, 1.5)
@@ -730,7 +727,7 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                     # A short trial first: most restarts do not lead below the cost
                     # already reached, and are dropped after `_TRIAL_NFEV` evaluations
                     # and one Jacobian.
-                    xr, _, Jr = _lm_box(fun, xs, lo, hi, tol, _TRIAL_NFEV + len(xs) + 1, jac, Js, floor)
+                    xr, _, Jr = _lm_box(fun, xs, lo, hi, tol, _TRIAL_NFEV, jac, Js, floor)
                     fr = fun(xr)
                     if float(fr @ fr) < cost:
                         xr, _, _ = _lm_box(fun, xr, lo, hi, tol, cap, jac, Jr, floor)

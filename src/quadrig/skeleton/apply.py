@@ -264,6 +264,7 @@ class ParamModel:
         self._lin_about = np.array([n in _SCALED_ABOUT for n in _LINEAR])
         self._lin_div = np.where(self._lin_about, self._lin_rest, 1.0)  # the others' rest may be 0
         self._lin_pos = {n: k for k, n in enumerate(_LINEAR)}
+        self._leg_value_names = [[getattr(leg, f) for leg in legs] for f in ("angle", "upper_ratio", "lower_ratio", "stretch")]
         self._ik_params = frozenset(n for leg in legs for n in (leg.angle, leg.upper_ratio, leg.lower_ratio, leg.stretch))
         b1 = param_bounds(self._rest1, 1.0)
         self._lo1 = np.array([b1[n][0] for n in PARAM_NAMES])
@@ -688,7 +689,8 @@ class ParamModel:
         """
         if "scale" in names:
             raise ValueError("names: 'scale' changes every length; difference whole evaluations for it")
-        _, no_legs, _, ik_rows = self._stage_classes()
+        plan = self._derivative_plan(tuple(names))
+        lin, D, ik_lin, ik_par, ik_rows, ik_fields, angle_ix = plan
         P_lin = self._linear_positions(params)
         P_ik = P_lin.copy()
         self._solve_legs(P_ik, params)
@@ -696,53 +698,64 @@ class ParamModel:
         P = P_ik.copy()
         if angles is not None:
             self._rotate_subtrees(P, angles, None)
-        k, J = len(names), len(P)
-        dP = np.zeros((k, J, 3))
+        J = len(P)
+        dP = np.zeros((len(names), J, 3))
         steps = np.asarray(steps, dtype=np.float64)
-        lin = [i for i, n in enumerate(names) if n in self._lin_pos]
-        if lin:
-            cols = [self._lin_pos[names[i]] for i in lin]
-            D = (self._M[:, cols] / self._lin_div[cols]).T.reshape(len(lin), J, 3)
+        if len(lin):
             dP[lin] = self._rotate_fields(D, angles) if angles is not None else D
         # The leg IK, as one batch: variant 0 is params itself (so rounding cancels),
         # then the linear edits that move a leg, then the parameters the IK reads.
-        ik_lin = [i for i in lin if names[i] not in no_legs]
-        ik_par = [i for i, n in enumerate(names) if n in self._ik_params]
-        if ik_lin or ik_par:
-            rows = [0] + ik_lin + ik_par
-            X = np.broadcast_to(P_lin, (len(rows), J, 3)).copy()
-            X[1:1 + len(ik_lin)] += steps[ik_lin, None, None] * (dP[ik_lin] if angles is None else
-                                                                 self._linear_fields(names, ik_lin, J))
-            vals = self._leg_values(params, len(rows))
-            for r, i in enumerate(ik_par, start=1 + len(ik_lin)):
-                for field in vals:
-                    field[1][r, field[0] == names[i]] += steps[i]
-            self._solve_legs_batch(X, *(v[1] for v in vals))
-            d = (X[1:, ik_rows] - X[0, ik_rows]) / steps[rows[1:], None, None]
-            dP[np.array(rows[1:])[:, None], ik_rows[None, :]] = d
-        for i, n in enumerate(names):
-            if n not in self._lin_pos and n not in self._ik_params:  # a rotation edit's angle
-                X = P_ik.copy()
-                a = self._rotation_angles(_unchecked(params, n, getattr(params, n) + float(steps[i])))
-                if a is not None:
-                    self._rotate_subtrees(X, a, None)
-                dP[i] = (X - P) / steps[i]
+        if len(ik_lin) or len(ik_par):
+            n_lin = len(ik_lin)
+            X = np.broadcast_to(P_lin, (1 + n_lin + len(ik_par), J, 3)).copy()
+            X[1:1 + n_lin] += steps[ik_lin, None, None] * D[np.searchsorted(lin, ik_lin)]
+            vals = self._leg_values(params, len(X))
+            for r, (i, field, legs) in enumerate(zip(ik_par, *ik_fields), start=1 + n_lin):
+                vals[field][r, legs] += steps[i]
+            self._solve_legs_batch(X, *vals)
+            rows = np.concatenate([ik_lin, ik_par]).astype(int)
+            dP[rows[:, None], ik_rows[None, :]] = (X[1:, ik_rows] - X[0, ik_rows]) / steps[rows, None, None]
+        for i in angle_ix:  # the rotation edits' angles
+            n = names[i]
+            X = P_ik.copy()
+            a = self._rotation_angles(_unchecked(params, n, getattr(params, n) + float(steps[i])))
+            if a is not None:
+                self._rotate_subtrees(X, a, None)
+            dP[i] = (X - P) / steps[i]
         return P, dP
 
-    def _linear_fields(self, names, which, J: int) -> np.ndarray:
-        """The linear edits' displacement fields (len(which), J, 3) of ``names[which]``."""
-        cols = [self._lin_pos[names[i]] for i in which]
-        return (self._M[:, cols] / self._lin_div[cols]).T.reshape(len(which), J, 3)
+    def _derivative_plan(self, names: tuple):
+        """What `derivatives` does for each of ``names``, worked out once per tuple of
+        names: the linear edits (their indices and displacement fields), those of them
+        that move a leg, the parameters the leg IK reads (with the field and legs of
+        `_leg_values` each one steps), the IK's joints, and the rotation angles."""
+        cache = self.__dict__.setdefault("_derivative_plans", {})
+        plan = cache.get(names)
+        if plan is None:
+            _, no_legs, _, ik_rows = self._stage_classes()
+            lin = np.array([i for i, n in enumerate(names) if n in self._lin_pos], dtype=int)
+            cols = [self._lin_pos[names[i]] for i in lin]
+            D = (self._M[:, cols] / self._lin_div[cols]).T.reshape(len(lin), -1, 3)
+            ik_lin = np.array([i for i in lin if names[i] not in no_legs], dtype=int)
+            ik_par = [i for i, n in enumerate(names) if n in self._ik_params]
+            fields, legs = [], []
+            for i in ik_par:
+                for f, attr in enumerate(("angle", "upper_ratio", "lower_ratio", "stretch")):
+                    mask = np.array([getattr(leg, attr) == names[i] for leg in self._legs])
+                    if mask.any():
+                        fields.append(f)
+                        legs.append(mask)
+                        break
+            angle_ix = [i for i, n in enumerate(names) if n not in self._lin_pos and n not in self._ik_params]
+            plan = (lin, D, ik_lin, np.array(ik_par, dtype=int), ik_rows, (fields, legs), angle_ix)
+            cache[names] = plan
+        return plan
 
-    def _leg_values(self, params: ControlParams, k: int):
-        """Per leg the names and (k, 4) values of the parameters the leg IK reads, in the
-        order of `_solve_legs_batch`: ankle angle, upper-bone ratio, lower ratio, stretch."""
-        out = []
-        for f in ("angle", "upper_ratio", "lower_ratio", "stretch"):
-            names = np.array([getattr(leg, f) for leg in self._legs])
-            vals = np.array([getattr(params, n) for n in names])
-            out.append((names, np.broadcast_to(vals, (k, len(names))).copy()))
-        return out
+    def _leg_values(self, params: ControlParams, k: int) -> list:
+        """The (k, 4) values, per leg, of the parameters the leg IK reads, in the order
+        of `_solve_legs_batch`: ankle angle, upper-bone ratio, lower ratio, stretch."""
+        names = self._leg_value_names
+        return [np.tile([getattr(params, n) for n in row], (k, 1)) for row in names]
 
     def _rotate_fields(self, D: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """The rotation edits applied to k displacement fields D (k, J, 3) at once: they
