@@ -33,7 +33,7 @@ Koala model: "Koala" by Yahoo! JAPAN (https://www.thingiverse.com/thing:182245),
 CC BY 3.0, from ../shared/models/koala-yahoojapan-thingiverse.
 
 Run: ``.venv/bin/python benchmarks/bench_viewer.py [--steps 40] [--input both] [--no-slider] [--no-stream]
-[--width 960 --height 640]``.
+[--page patched|stock] [--width 960 --height 640]``.
 """
 
 from __future__ import annotations
@@ -60,10 +60,18 @@ def _free_port() -> int:
 
 
 @contextlib.contextmanager
-def viewer_process(mesh: Path | None):
-    """``quadrig view [mesh] --port P`` in a child process; yields its URL."""
+def viewer_process(mesh: Path | None, page: str = "patched"):
+    """``quadrig view [mesh] --port P`` in a child process; yields its URL.
+
+    ``page="stock"`` serves viser's stock page instead of quadrig's patched one
+    (`quadrig.viewer.app.serve` with ``patched_client=False``).
+    """
     port = _free_port()
-    cmd = [sys.executable, "-m", "quadrig", "view", "--port", str(port)] + ([str(mesh)] if mesh else [])
+    if page == "stock":
+        cmd = [sys.executable, "-c", "import sys; from quadrig.viewer.app import serve; "
+               "serve(sys.argv[1] or None, port=int(sys.argv[2]), patched_client=False)", str(mesh or ""), str(port)]
+    else:
+        cmd = [sys.executable, "-m", "quadrig", "view", "--port", str(port)] + ([str(mesh)] if mesh else [])
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     try:
         for line in proc.stdout:  # viser's banner comes first, then our "open http://..." line
@@ -77,11 +85,11 @@ def viewer_process(mesh: Path | None):
         proc.wait(timeout=20)
 
 
-def bench_slider(steps: int, width: int, height: int, idle_ms: float, how: str) -> dict:
+def bench_slider(steps: int, width: int, height: int, idle_ms: float, how: str, page_kind: str) -> dict:
     """Time ``steps`` changes of the h slider; ``how`` is "mouse" (track clicks) or "keys" (Home / End)."""
     from quadrig.viewer.browser import open_page
 
-    with viewer_process(None) as url, open_page(url, width, height) as page:
+    with viewer_process(None, page_kind) as url, open_page(url, width, height) as page:
         if how == "mouse":
             page.time_slider_clicks("pelvis height", [0.4, 0.6])  # warm up
             # Click the h slider's track alternately left and right of the middle, as a mouse does.
@@ -101,10 +109,10 @@ def bench_slider(steps: int, width: int, height: int, idle_ms: float, how: str) 
     return out
 
 
-def bench_stream(seconds: float, width: int, height: int) -> dict:
+def bench_stream(seconds: float, width: int, height: int, page_kind: str) -> dict:
     from quadrig.viewer.browser import open_page
 
-    with viewer_process(KOALA) as url, open_page(url, width, height) as page:
+    with viewer_process(KOALA, page_kind) as url, open_page(url, width, height) as page:
         pg = page.page
         pg.get_by_role("tab", name="Skin").click()
         pg.get_by_role("button", name="Compute weights").click()
@@ -150,6 +158,8 @@ def main(argv=None) -> int:
                     help="slider changes by mouse clicks on its track, by the Home/End keys, or both")
     ap.add_argument("--no-stream", action="store_true", help="skip the koala streaming part")
     ap.add_argument("--no-slider", action="store_true", help="skip the slider part")
+    ap.add_argument("--page", choices=("patched", "stock"), default="patched",
+                    help="quadrig's patched viser page (default) or viser's stock page, for comparison")
     ap.add_argument("--width", type=int, default=960)
     ap.add_argument("--height", type=int, default=640)
     args = ap.parse_args(argv)
@@ -158,13 +168,13 @@ def main(argv=None) -> int:
     if chromium_path() is None:
         print("bench_viewer: no Chromium at /usr/bin/chromium; nothing measured", file=sys.stderr)
         return 1
-    print(f"viewport {args.width}x{args.height}, headless Chromium (software WebGL), "
+    print(f"{args.page} page, viewport {args.width}x{args.height}, headless Chromium (software WebGL), "
           f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     t = time.perf_counter()
     hows = () if args.no_slider else ("mouse", "keys") if args.input == "both" else (args.input,)
     for how in hows:
         for idle in ([args.idle_ms] if args.idle_ms is not None else [0.0, 600.0]):
-            s = bench_slider(args.steps, args.width, args.height, idle, how)
+            s = bench_slider(args.steps, args.width, args.height, idle, how, args.page)
             what = "back to back" if idle == 0 else f"{idle:.0f} ms after the page came to rest"
             inputs = "clicks on its track" if how == "mouse" else "Home/End presses"
             print(f"slider → bone transforms in the page (husky, {s['n']} {inputs} on the h slider, {what}; "
@@ -181,7 +191,7 @@ def main(argv=None) -> int:
                 verdict = f" [target ≤ 16 ms: {'PASS' if m <= 16 else 'FAIL'}]" if key in ("socket", "batch") else ""
                 print(f"  {text:<52} {m:6.1f} / {p90:6.1f} ms{verdict}")
     if KOALA.is_file() and not args.no_stream:
-        a = bench_stream(args.seconds, args.width, args.height)
+        a = bench_stream(args.seconds, args.width, args.height, args.page)
         ok = lambda v: "PASS" if v >= 60 else "FAIL"  # noqa: E731
         print(f"animation streaming (koala, 49,999 vertices, skinned, {a['seconds']:.1f} s window):")
         print(f"  pose updates arriving in the page's websocket worker: {a['socket_updates_per_s']:.1f}/s "

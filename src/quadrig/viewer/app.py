@@ -771,9 +771,9 @@ class ViewerApp:
         event.client.send_file_download(f"{self._stem()}.params.json", text.encode("utf-8"), save_immediately=True)
 
 
-def serve(mesh_path=None, host: str = "127.0.0.1", port: int = 8080) -> None:
-    """Run the viewer until interrupted (Ctrl-C)."""
-    app = ViewerApp(mesh_path, host=host, port=port, verbose=False)
+def serve(mesh_path=None, host: str = "127.0.0.1", port: int = 8080, patched_client: bool = True) -> None:
+    """Run the viewer until interrupted (Ctrl-C); arguments as for `ViewerApp`."""
+    app = ViewerApp(mesh_path, host=host, port=port, verbose=False, patched_client=patched_client)
     print(f"quadrig viewer: open {app.url}  (Ctrl-C to stop)", flush=True)
     try:
         while True:
