@@ -185,6 +185,18 @@ def test_nearest_bones_match_the_full_distance_matrix():
     assert {5, 7} <= set(near.bones[near.rows == near.rows[near.bones == 7][0]])
 
 
+def test_small_solves_run_blas_on_one_thread():
+    import quadrig.skin.weights as W
+
+    controller = W._blas_controller()
+    if controller is None:
+        pytest.skip("every BLAS already runs one thread (or threadpoolctl is missing)")
+    with W._one_blas_thread():
+        assert all(lib.num_threads == 1 for lib in controller.select(user_api="blas").lib_controllers)
+    # Restored afterwards.
+    assert any(lib.num_threads > 1 for lib in controller.select(user_api="blas").lib_controllers)
+
+
 def test_weld_survives_hash_collisions(monkeypatch):
     import quadrig.skin.weights as W
 

@@ -912,7 +912,7 @@ class BoneHeatSolver:
             self.mass, self._face_normals = np.zeros(0), np.zeros((0, 3))
             self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
             self._graph = None
-        self._band: _Band | None | bool = None  # built on the first solve that wants it; False: not wanted
+        self._band: _Band | None = None  # built on the first solve that wants it
         bar.step("laplacian")
         self.normals = self._vertex_normals() if n else np.zeros((0, 3))
         self._points = _point_terms(self.V, self.normals) if n else None
@@ -1103,7 +1103,7 @@ class BoneHeatSolver:
         """The banded solver for k right-hand sides when it should beat SuperLU (small
         single-part meshes), else None."""
         n = len(self.V)
-        if self._band is False or self.num_components != 1 or n > _BAND_MAX_SIZE:
+        if self.num_components != 1 or n > _BAND_MAX_SIZE:
             return None
         if self._band is None:
             if _band_cost(n, int(2.2 * np.sqrt(n)), k) > _superlu_cost(n, k):  # a typical bandwidth
