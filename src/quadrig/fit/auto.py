@@ -43,10 +43,11 @@ the same measures on the artist rigs of ``../shared/models`` (`measure_constants
 leave-one-out (constants from 11 rigs, error on the 12th). Of what the rigs
 disagree on, see the per-joint table there: most of the remaining error is rig
 convention (where a withers or neck-base joint sits differs by more than 10 % of
-the body length between rig families), and a limit of the parameter set: the
-forelimb's bones are longer than a straight leg (the rest dog's zigzag), so the
-metacarpus lies flat and the front paw ends ahead of the leg. (An upright neck,
-whose base sat low while only ``neck_bend`` turned it, is now ``neck_pitch``.)
+the body length between rig families, a paw joint sits at the sole or at the
+fetlock). The solve itself now adds almost nothing to the estimates' error: an
+upright neck is ``neck_pitch``, and legs longer or shorter than the rest dog's
+(whose forelimb bones, longer than a straight leg, laid the metacarpus flat) are
+``front_leg_stretch`` / ``hind_leg_stretch``.
 """
 
 from __future__ import annotations

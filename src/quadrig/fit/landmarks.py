@@ -291,6 +291,9 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
         Jdx = J @ dx
         r = f + Jdx
         predicted = cost - float(r @ r)  # the decrease the linear model promises
+        if predicted < 0.0 and lam < 1e12:  # an ill-conditioned solve: a linear model cannot lose
+            lam, nu = min(lam * nu, 1e12), nu * 2.0
+            continue
         if (measured and predicted <= (stall_drop if stalled else tol) * cost
                 and np.array_equal(x_new, x + step)):
             break  # a measured model sees (almost) nothing left to gain (the box did not cut the step)
