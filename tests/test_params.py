@@ -513,3 +513,15 @@ def test_a_long_slanted_front_leg_does_not_flip_its_elbow():
 
         b, b0 = bend(P), bend(P_REST)
         assert b @ b0 / np.linalg.norm(b) / np.linalg.norm(b0) > 0.9
+
+
+def test_derivatives_of_a_subset_match_those_of_all():
+    # Any subset of names (none of them linear, or none at all) gives the same columns.
+    p = REST.replace(neck_bend=0.2, tail_curl=0.4, ankle_angle=1.1, front_leg_stretch=1.1)
+    names = [n for n in PARAM_NAMES if n != "scale"]
+    steps = [1e-7] * len(names)
+    _, every = MODEL.derivatives(p, names, steps)
+    for subset in (["ankle_angle", "tail_curl"], ["metatarsus_ratio"], []):
+        P, d = MODEL.derivatives(p, subset, [1e-7] * len(subset))
+        assert d.shape == (len(subset), SK.num_joints, 3)
+        np.testing.assert_array_equal(d, every[[names.index(n) for n in subset]])

@@ -735,7 +735,7 @@ class ParamModel:
             _, no_legs, _, ik_rows = self._stage_classes()
             lin = np.array([i for i, n in enumerate(names) if n in self._lin_pos], dtype=int)
             cols = [self._lin_pos[names[i]] for i in lin]
-            D = (self._M[:, cols] / self._lin_div[cols]).T.reshape(len(lin), -1, 3)
+            D = (self._M[:, cols] / self._lin_div[cols]).T.reshape(len(lin), self.skeleton.num_joints, 3)
             ik_lin = np.array([i for i in lin if names[i] not in no_legs], dtype=int)
             ik_par = [i for i, n in enumerate(names) if n in self._ik_params]
             fields, legs = [], []
