@@ -180,14 +180,15 @@ def test_skeleton_type_error():
 
 
 def test_fast_solver_agrees_with_scipy_trf():
-    """The Broyden Levenberg–Marquardt solver reaches scipy's trf optimum on noisy targets."""
+    """The Broyden Levenberg–Marquardt solver reaches scipy's trf optimum (or a better
+    one: trf runs once from the start, without restarts) on noisy targets."""
     rng = np.random.default_rng(5)
     truth = random_params(rng, scale=2.5)
     targets = placed_targets(truth, SEMANTIC_JOINTS[:20], 0.4, np.array([1.0, 0.0, -1.0]))
     targets = {n: p + rng.normal(0.0, 0.02, 3) for n, p in targets.items()}
     fast = fit_landmarks(SK, targets)
     ref = fit_landmarks(SK, targets, method="trf")
-    assert fast.total_rss == pytest.approx(ref.total_rss, rel=1e-3)
+    assert fast.total_rss <= ref.total_rss * (1 + 1e-3)
     with pytest.raises(ValueError, match="method: expected 'lm' or 'trf'"):
         fit_landmarks(SK, targets, method="bfgs")
 

@@ -109,10 +109,11 @@ def test_ankle_angle_keeps_paw_hip_and_lengths(p, phi, hip):
     lo, hi = MODEL.ankle_reach(p.replace(ankle_angle=phi), hip)
     if not lo < hi:
         # A leg shortened (hind_leg_stretch < 1) below its root → paw distance: its upper
-        # bones are straight (hip, knee and hock in line) whatever φ, hip and paw stay.
+        # bones are straight (hip, knee and hock in line, to a bend of ~1e-6 rad that keeps
+        # the leg a bend plane) whatever φ, hip and paw stay.
         assert p.hind_leg_stretch < 1.0
         u, v = b[chain[1]] - b[chain[0]], b[chain[2]] - b[chain[0]]
-        assert np.linalg.norm(np.cross(u, v)) <= 1e-7 * np.linalg.norm(u) * np.linalg.norm(v)
+        assert np.linalg.norm(np.cross(u, v)) <= 1e-5 * np.linalg.norm(u) * np.linalg.norm(v)  # a hair short of straight
         np.testing.assert_array_equal(a[[chain[0], chain[3]]], b[[chain[0], chain[3]]])
         return
     got = angle_to_floor(b, f"hock_{side}", f"hind_paw_{side}")

@@ -46,6 +46,9 @@ class _Leg(NamedTuple):
     upper_ratio: str
     lower_ratio: str
     stretch: str
+#: A leg too short to reach its ankle's place stops at this fraction of its upper
+#: bones' length (a bend of about 1e-6 rad, so the leg keeps a bend plane).
+_REACH = 1.0 - 1e-12
 _NECK_BEND_JOINTS = ("withers", "neck_base", "neck_upper")
 #: Joints `apply_params` needs by name.
 REQUIRED_JOINTS: tuple[str, ...] = (
@@ -487,6 +490,12 @@ class ParamModel:
                 # Out of reach: the leg straightens (or folds) at the nearest reachable angle.
                 phi = self._clamp_ankle(phi, a, d, bx, bz, l12, l3, abs(l1 - l2))
                 tx, ty, tz = d[0] + l3 * math.cos(phi) * bx, d[1] + l3 * math.sin(phi), d[2] + l3 * math.cos(phi) * bz
+                reach = math.dist(a, (tx, ty, tz))
+                if reach > _REACH * l12:
+                    # Too short to reach at all (a stretch below 1): the upper bones end a
+                    # hair short of straight towards it, so the leg keeps a bend plane.
+                    f = _REACH * l12 / reach
+                    tx, ty, tz = a[0] + f * (tx - a[0]), a[1] + f * (ty - a[1]), a[2] + f * (tz - a[2])
             ex, ey, ez = self._bend_rest[k]
             pole = (b[0] + l12 * ex, b[1] + l12 * ey, b[2] + l12 * ez)
             mid, end, _ = two_bone_mid(a, (tx, ty, tz), l1, l2, pole)
@@ -838,6 +847,11 @@ class ParamModel:
             pc = np.where(inside, np.where(pc - g0 <= g1 - pc, g0, g1), pc)
             phi = np.where(out, pc, phi)
             t = ankle_at(phi)
+            reach = np.linalg.norm(a - t, axis=-1)
+            far = out & (reach > _REACH * l12)
+            if far.any():  # as in `_solve_legs`: a hair short of straight
+                f = np.where(far, _REACH * l12 / np.where(far, reach, 1.0), 1.0)
+                t = a + f[..., None] * (t - a)
         # Two-bone IK towards t with the rest-bend pole (`two_bone_mid`).
         pole = b + l12[..., None] * self._bend_rest_arr
         dv = t - a

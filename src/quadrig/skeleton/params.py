@@ -73,7 +73,8 @@ Placement of the leg roots and the tail, which differ most between species and r
     short for a horse or a deer, too long for a pug); paw and root stay, the bone
     shares and the ankle angle are kept and the knee (elbow) is re-solved, bending the
     way the rest leg bends. A leg too short to reach its paw straightens its upper
-    bones and leaves the ankle where they end (the lower bone then spans the rest).
+    bones (to within about 1e-6 rad, so it keeps a bend plane for the animation IK)
+    and leaves the ankle where they end (the lower bone then spans the rest).
 ``tail_drop``, ``tail_back``
     how far ``tail_base`` sits below and behind ``pelvis``; the whole tail moves.
 ``neck_base_offset``
