@@ -398,27 +398,32 @@ def test_page_shows_mesh_and_skeleton_and_h_slider_moves_them(viewer_page):
     assert np.array_equal(s.joint_positions(), P_before)
 
 
-def _text_mask(rgb: np.ndarray) -> np.ndarray:
-    """Pixels of label text: dark grey (the mesh is brown, the bones blue, the floor light grey)."""
-    c = rgb.astype(np.int32)
-    return (c.max(axis=-1) < 120) & (np.ptp(c, axis=-1) < 25)
-
-
 def _camera(app):
     return next(iter(app.server.get_clients().values())).camera
 
 
-def _lone_joints_on_screen(app, page, k: int = 2) -> list[int]:
-    """``k`` joints whose spheres are on the canvas left of the control panel and far from any other joint."""
+def _label_region(xy, box) -> tuple[slice, slice]:
+    """Canvas rows and columns right of the joint at page point ``xy`` where its label goes
+    (anchored bottom-left at the joint), leaving out the joint's sphere and hover outline."""
+    x, y = int(xy[0] - box["x"]), int(xy[1] - box["y"])
+    return slice(max(y - 40, 0), y + 3), slice(x + 20, x + 140)
+
+
+def _changed(rgb0: np.ndarray, rgb1: np.ndarray) -> np.ndarray:
+    """Pixels that differ clearly between two screenshots of the canvas."""
+    return np.abs(rgb0.astype(np.int32) - rgb1.astype(np.int32)).max(axis=-1) > 40
+
+
+def _joints_to_hover(app, page, k: int = 2) -> list[int]:
+    """``k`` joints on the canvas left of the control panel, the farthest on screen from any other joint."""
     box = page.canvas_box()
     uv = page.canvas_xy(app.shown_positions, _camera(app))
     d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
     d[np.diag_indices(len(uv))] = np.inf
-    inside = (uv[:, 0] > box["x"] + 40) & (uv[:, 0] < box["x"] + 0.5 * box["width"]) & \
+    inside = (uv[:, 0] > box["x"] + 40) & (uv[:, 0] < box["x"] + 0.45 * box["width"]) & \
              (uv[:, 1] > box["y"] + 60) & (uv[:, 1] < box["y"] + box["height"] - 60)
-    order = np.argsort(-np.where(inside, d.min(axis=1), -np.inf))
-    picked = [int(j) for j in order[:k] if inside[j] and d[j].min() > 25]
-    assert len(picked) == k, f"only {len(picked)} joints stand alone on screen"
+    picked = [int(j) for j in np.argsort(-np.where(inside, d.min(axis=1), -np.inf))[:k]]
+    assert all(inside[j] and d[j].min() > 25 for j in picked), "too few joints stand alone on screen"
     return picked
 
 
@@ -433,27 +438,26 @@ def test_hovering_a_joint_labels_it_in_the_page_and_leaving_clears_it(viewer_pag
     _wait(lambda: app.hovered_joint is None, what="no hovered joint")
     pg.wait_for_timeout(1000)
     rgb0 = page.canvas_rgb()
-    a, b = _lone_joints_on_screen(app, page)
+    a, b = _joints_to_hover(app, page)
     uv = page.canvas_xy(app.shown_positions, _camera(app))
     for j in (a, b):  # each joint in turn, straight from one to the other the second time
         pg.mouse.move(*uv[j], steps=8)
         _wait(lambda j=j: app.hovered_joint == names[j], what=f"the server to receive the hover on {names[j]}")
         assert app.hover_label.visible and app.hover_label.text == names[j]
         assert np.allclose(app.hover_label.position, app.shown_positions[j])
-    # The label is drawn beside the hovered joint: text pixels appear up and to the right of it.
+    # The label is drawn beside the hovered joint (a light box with its name); nothing else
+    # in the scene changed, so hundreds of pixels there change, and change back on leaving.
     pg.wait_for_timeout(1500)
-    rgb1 = page.canvas_rgb()
-    x, y = (uv[b] - [box["x"], box["y"]]).astype(int)
-    near = (slice(max(y - 45, 0), y + 5), slice(max(x - 5, 0), x + 150))
-    before, during = _text_mask(rgb0)[near].sum(), _text_mask(rgb1)[near].sum()
-    assert during > before + 60, f"{before} → {during} text pixels beside {names[b]}"
+    near = _label_region(uv[b], box)
+    during = _changed(rgb0, page.canvas_rgb())[near].sum()
+    assert during > 300, f"only {during} pixels changed where {names[b]}'s label goes"
     # Moving away clears the name on the server and in the page.
     pg.mouse.move(*rest, steps=8)
     _wait(lambda: app.hovered_joint is None, what="the server to receive the leave")
     assert not app.hover_label.visible
     pg.wait_for_timeout(1500)
-    after = _text_mask(page.canvas_rgb())[near].sum()
-    assert after < before + 20, f"{after} text pixels beside {names[b]} after leaving (before: {before})"
+    after = _changed(rgb0, page.canvas_rgb())[near].sum()
+    assert after < 0.05 * during, f"{after} pixels still changed where {names[b]}'s label was ({during} during)"
     assert not _page_errors(page), _page_errors(page)
 
 
