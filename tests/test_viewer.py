@@ -144,8 +144,10 @@ def test_weights_follow_the_skeleton_and_export_rigged_animated_glb(husky_sessio
     assert np.allclose(P, s.joint_positions())
     colors = s.weight_colors("hip_l")
     assert colors.shape == (len(s.vertices), 3) and colors.dtype == np.uint8
-    # Lower the pelvis: the mesh follows (paws stay, the back comes down).
-    s.set_param("pelvis_height", s.params.pelvis_height * 0.8)
+    # Lower the pelvis by a fifth, or to near its lower bound if that is closer: the mesh
+    # follows (paws stay, the back comes down).
+    h, lo = s.params.pelvis_height, s.slider("pelvis_height").lo
+    s.set_param("pelvis_height", max(0.8 * h, lo + 0.1 * (h - lo)))
     V = s.skinned_vertices()
     top = np.argmax(s.vertices[:, 1] * (np.abs(s.vertices[:, 2] - s.joint_positions()[s.skeleton.index("pelvis"), 2]) < 0.3))
     assert V[top, 1] < s.vertices[top, 1] - 0.1
