@@ -79,9 +79,11 @@ def take_screenshots(out_dir, landmarks=None, width: int = 1280, height: int = 8
             app._show_frame(pb, pb.frame(0.3))
             shot("viewer-animate.png")
             pg.get_by_role("tab", name="Fit").click()
-            # Lower h by a fifth (typed into the number box: arrow keys would also orbit the camera).
+            # Lower h by a fifth, or to near its lower bound if that is closer (typed into the
+            # number box: arrow keys would also orbit the camera).
+            h, lo = app.session.params.pelvis_height, app.session.slider("pelvis_height").lo
             box = d.slider_input("pelvis height")
-            box.fill(f"{0.8 * app.session.params.pelvis_height:.4f}")
+            box.fill(f"{max(0.8 * h, lo + 0.1 * (h - lo)):.4f}")
             box.press("Enter")
             shot("viewer-adapt.png")
     finally:
