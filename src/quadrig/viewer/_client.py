@@ -29,8 +29,8 @@ from typing import Optional
 import viser
 from viser import _messages, infra
 
-__all__ = ["CLIENT_DIR", "CLIENT_VISER_VERSION", "SceneNodeHoverMessage", "ServerStart", "on_scene_node_hover", "patched_client_dir",
-           "start_viser_server"]
+__all__ = ["CLIENT_DIR", "CLIENT_VISER_VERSION", "SceneNodeHoverMessage", "ServerStart", "on_scene_node_hover",
+           "patched_client_dir", "start_viser_server"]
 
 #: The viser version whose client source the patch applies to and the build was made from.
 CLIENT_VISER_VERSION = "1.1.1"
@@ -80,13 +80,19 @@ def patched_client_dir() -> Path | None:
 
 @dataclasses.dataclass(frozen=True)
 class ServerStart:
-    """What `start_viser_server` returns: the server and whether it serves the patched page."""
+    """What `start_viser_server` returns.
+
+    Attributes
+    ----------
+    server : viser.ViserServer, started.
+    patched : bool, whether it serves the patched page (else viser's stock page).
+    """
 
     server: object
     patched: bool
 
 
-def start_viser_server(host: str, port: int, verbose: bool, patched: bool = True):
+def start_viser_server(host: str, port: int, verbose: bool, patched: bool = True) -> ServerStart:
     """A started `viser.ViserServer`, serving the patched page when possible.
 
     Parameters
