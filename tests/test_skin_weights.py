@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from importlib import util as importlib_util
+
 import numpy as np
 import pytest
 import trimesh
@@ -138,11 +140,11 @@ def test_banded_and_sparse_lu_solvers_agree(monkeypatch):
     F = np.asarray(sphere.faces)
     heads = np.array([[0, 0, -1.5], [0, 0, -0.5], [0, 0, 0.5]])
     tails = np.array([[0, 0, -0.5], [0, 0, 0.5], [0, 0, 1.5]])
-    solver = BoneHeatSolver(V, F)
+    solver = BoneHeatSolver(V, F, accelerate=False)  # (the numpy structures are tested below)
     assert solver._banded(3) is not None  # small and in one part: the banded solver
     banded = solver.solve(heads, tails).dense()
     monkeypatch.setattr(W, "_BAND_MAX_SIZE", 0)
-    lu = BoneHeatSolver(V, F).solve(heads, tails).dense()
+    lu = BoneHeatSolver(V, F, accelerate=False).solve(heads, tails).dense()
     np.testing.assert_allclose(banded, lu, atol=1e-9)
     # The band solve itself, against SuperLU, and its refusal of an indefinite matrix.
     K = solver._K
@@ -357,3 +359,168 @@ def test_every_model_gets_full_weights(path, models_dir):
     heads, tails = _box_bones(mesh.vertices)
     w = skin_weights(mesh.vertices, mesh.faces, heads, tails)
     _assert_valid(w, mesh.num_vertices, len(heads))
+
+
+# -- the optional numba kernels (quadrig.skin._fast): same weights as the numpy path --------
+
+
+def _same_weights(V, F, heads, tails, **kw):
+    """Weights from the numba kernels and from numpy agree to 1e-12, with the same
+    bookkeeping; returns the numba result.
+
+    Where two bones tie for the 4th influence (left and right bones of a symmetric
+    rig), round-off decides which one is kept: there the weights must still agree
+    and the swapped bones must be tied in the heat solution.
+    """
+    import quadrig.skin.weights as W
+
+    sa, sb = BoneHeatSolver(V, F, accelerate=False, **kw), BoneHeatSolver(V, F, accelerate=True, **kw)
+    assert sa._fast is None and sb._fast is not None
+    a, b = sa.solve(heads, tails), sb.solve(heads, tails)
+    np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-12)
+    assert (b.fallback_vertices, b.components, b.blind_components) == (a.fallback_vertices, a.components,
+                                                                        a.blind_components)
+    swapped = np.flatnonzero((np.sort(a.indices, axis=1) != np.sort(b.indices, axis=1)).any(axis=1))
+    same = np.setdiff1d(np.arange(a.num_vertices), swapped)
+    np.testing.assert_allclose(b.dense()[same], a.dense()[same], rtol=0, atol=1e-12)
+    if len(swapped):
+        heat, _ = sa._solve_heat(heads, tails, W._Progress(False, 0, 1))
+        for v in swapped:
+            row = heat[sa.index[v]]
+            only_a, only_b = set(a.indices[v]) - set(b.indices[v]), set(b.indices[v]) - set(a.indices[v])
+            assert all(abs(row[i] - row[j]) <= 1e-9 for i in only_a for j in only_b)
+    _assert_valid(b, len(np.asarray(V)), len(np.asarray(heads)))
+    return b
+
+
+def test_numba_kernels_give_the_same_weights_on_synthetic_meshes(monkeypatch):
+    pytest.importorskip("numba")
+    V, F, heads, tails = _capsule()
+    assert BoneHeatSolver(V, F, accelerate=True)._fast is not None
+    _same_weights(V, F, heads, tails)  # one part: the banded solver
+    _same_weights(V * 1e3 + 7.0, F, heads * 1e3 + 7.0, tails * 1e3 + 7.0)
+    _same_weights(V, F, heads, tails, laplacian="intrinsic")
+    # Islands (inside, far, a shell), unwelded faces and a vertex in no face: SuperLU,
+    # per-component visibility, a blind component, the nearest-bone fallback.
+    eye = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    SV, SF, _, _ = _capsule(radius=0.36)
+    parts = [(V, F), (np.asarray(eye.vertices) + [0, 0, 0.5], eye.faces),
+             (np.asarray(eye.vertices) * 3 + [5.0, 0, 0], eye.faces), (SV, SF)]
+    offs = np.cumsum([0] + [len(v) for v, _ in parts])
+    V2 = np.concatenate([v for v, _ in parts])
+    F2 = np.concatenate([np.asarray(f) + o for (_, f), o in zip(parts, offs)])
+    V3 = np.vstack([V2[F2.ravel()], [[0.0, 3.0, 0.0]]])
+    F3 = np.arange(3 * len(F2)).reshape(-1, 3)
+    w = _same_weights(V3, F3, heads, tails)
+    assert (w.components, w.fallback_vertices) == (4, 1)
+    # Components that see no bone take their nearest bone (bones without a shared end:
+    # a blind vertex exactly tied between two bones takes either, by round-off).
+    monkeypatch.setattr(BoneHeatSolver, "_visible", lambda self, verts, targets, comp: np.zeros(len(verts), bool))
+    gap_heads, gap_tails = np.array([[0, 0, -1.0], [0, 0, 0.07]]), np.array([[0, 0, -0.05], [0, 0, 1.0]])
+    assert _same_weights(V3, F3, gap_heads, gap_tails).blind_components == 4
+    assert _same_weights(V, F, gap_heads, gap_tails).blind_components == 1
+    monkeypatch.undo()
+    # Non-manifold fins, a duplicated and a zero-area face; one triangle and one bone.
+    Vn = np.array([[0, 0, 0], [0, 0, 1], [1, 0, 0.5], [-1, 0, 0.5], [0, 1, 0.5], [0.5, 0, 0.25]], float)
+    Fn = np.array([[0, 1, 2], [0, 1, 3], [0, 1, 4], [0, 1, 4], [0, 5, 2]])
+    _same_weights(Vn, Fn, [[0, -0.2, 0], [0, -0.2, 0.5]], [[0, -0.2, 0.5], [0, -0.2, 1.0]])
+    _same_weights([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], [[0, 0, 1]], [[1, 0, 1]])
+    # More points than one nearest-bone block (4096), 5 bones with two identical (ties).
+    S = trimesh.creation.icosphere(subdivisions=5)  # 10,242 vertices
+    hb = np.array([[0, 0, -1.5], [0, 0, -0.7], [0, 0, 0.0], [0, 0, 0.0], [0, 0, 0.7]])
+    tb = np.array([[0, 0, -0.7], [0, 0, 0.0], [0, 0, 0.7], [0, 0, 0.7], [0, 0, 1.5]])
+    _same_weights(np.asarray(S.vertices) * [1.0, 0.6, 2.0], S.faces, hb, tb)
+
+
+def test_numba_kernels_match_the_numpy_stages():
+    pytest.importorskip("numba")
+    import quadrig.skin._fast as fast
+    import quadrig.skin.weights as W
+
+    V, F, heads, tails = _capsule()
+    V3, F3 = V[F.ravel()], np.arange(3 * len(F)).reshape(-1, 3)  # unwelded
+    Vw, Fw, index = W._weld(V3, F3, 1e-7)
+    lo = V3.min(axis=0)
+    for mult in (W._HASH, np.zeros(3, dtype=np.int64)):  # real hash; every cell colliding
+        idx, first, faces, used = fast.weld(V3, F3, 1e-7, lo, mult)
+        assert used.all() and len(first) == len(Vw)
+        np.testing.assert_array_equal(V3[first][idx], Vw[index])  # the same partition and positions
+        np.testing.assert_array_equal(V3[first][faces], Vw[Fw])
+    np.testing.assert_array_equal(fast.weld(V3, F3, 1e-7, lo, W._HASH)[0], index)  # same numbering
+    solver = BoneHeatSolver(V, F, accelerate=False)
+    K = solver._K
+    data, indices, indptr, diag, area, fn, normals = fast.cotan_parts(solver.V, solver.F, 1e-5)
+    np.testing.assert_array_equal(indices, K.indices)
+    np.testing.assert_array_equal(indptr, K.indptr)
+    np.testing.assert_array_equal(diag, K.diag)
+    np.testing.assert_allclose(data, K.data, rtol=1e-13, atol=1e-13 * np.abs(K.data).max())
+    np.testing.assert_allclose(area, solver.mass, rtol=1e-12)
+    np.testing.assert_allclose(fn, solver._face_normals, atol=1e-15)
+    np.testing.assert_allclose(normals, solver.normals, atol=1e-15)
+    count, label = fast.components(indices, indptr)
+    assert count == 1 and (label == 0).all()
+    # Nearest bones on random points, with a point bone and two identical bones (ties).
+    rng = np.random.default_rng(1)
+    X = rng.normal(size=(700, 3))
+    nrm = rng.normal(size=(700, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    hb = rng.normal(size=(12, 3))
+    tb = hb + rng.normal(size=(12, 3)) * 0.5
+    tb[3] = hb[3]
+    hb[7], tb[7] = hb[5], tb[5]
+    P = W._point_terms(X, nrm)
+    ref = W._nearest_bones(P, hb, tb)
+    rows, bones, t, d_near, closest = fast.nearest(X, nrm, hb, tb, W._TIE, P.centre)
+    np.testing.assert_array_equal(rows, ref.rows)
+    np.testing.assert_array_equal(bones, ref.bones)
+    np.testing.assert_array_equal(closest, ref.closest)
+    np.testing.assert_allclose(d_near, ref.d_near, rtol=1e-12)
+    np.testing.assert_allclose(t, ref.t, atol=1e-12)
+    # The band: same numbering and width as the numpy build, same solve.
+    band = W._Band.build(K, solver._graph, 0)
+    order, inv, w = fast.band_order(K.indices, K.indptr, 0)
+    np.testing.assert_array_equal(order, band.order)
+    assert w == band.w
+    h = np.full(K.n, 0.01)
+    data = K.data.copy()
+    data[K.diag] += h
+    rhs = rng.random((K.n, 3))
+    np.testing.assert_allclose(band.solve_fast(fast, K, h, rhs), band.solve(data, rhs), rtol=0, atol=1e-12)
+    assert band.solve_fast(fast, W._Stiffness(-K.data, K.indices, K.indptr, K.diag), -h, rhs) is None
+
+
+def test_accelerate_choice(monkeypatch):
+    import sys
+
+    import quadrig.skin.weights as W
+
+    V, F, heads, tails = _capsule()
+    with pytest.raises(TypeError, match="accelerate: expected True, False or None, got 'yes'"):
+        BoneHeatSolver(V, F, accelerate="yes")
+    assert BoneHeatSolver(V, F, accelerate=False)._fast is None
+    # Not loaded yet: small meshes stay on numpy (loading costs more than it saves),
+    # large ones load the kernels.
+    monkeypatch.setattr(W, "_LOADED_KERNELS", None)
+    assert BoneHeatSolver(V, F)._fast is None
+    if importlib_util.find_spec("numba") is not None:
+        monkeypatch.setattr(W, "_ACCELERATE_MIN_VERTICES", 10)
+        assert BoneHeatSolver(V, F)._fast is not None
+        monkeypatch.setattr(W, "_ACCELERATE_MIN_VERTICES", 10**9)
+        assert BoneHeatSolver(V, F)._fast is not None  # loaded now, so used
+    # Without numba: accelerate=True says what to install, None falls back to numpy.
+    monkeypatch.setattr(W, "_LOADED_KERNELS", None)
+    monkeypatch.delitem(sys.modules, "quadrig.skin._fast", raising=False)
+    monkeypatch.delattr("quadrig.skin._fast", raising=False)
+    monkeypatch.setitem(sys.modules, "numba", None)  # makes `import numba` fail
+    monkeypatch.setattr(W, "_ACCELERATE_MIN_VERTICES", 10)
+    with pytest.raises(ImportError, match=r"accelerate=True needs numba: pip install 'quadrig\[fast\]'"):
+        BoneHeatSolver(V, F, accelerate=True)
+    assert BoneHeatSolver(V, F)._fast is None
+
+
+@pytest.mark.parametrize("path", _all_models(), ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_numba_kernels_give_the_same_weights_on_every_model(path, models_dir):
+    pytest.importorskip("numba")
+    mesh = load_mesh(path)
+    heads, tails = _box_bones(mesh.vertices)
+    _same_weights(mesh.vertices, mesh.faces, heads, tails)

@@ -328,6 +328,7 @@ def _plain_block(X5: np.ndarray, M: np.ndarray, dd: np.ndarray):
 
 
 _STEP = 512  # points per block: the (step, B) temporaries stay in cache
+_FAST_BLOCK = 4096  # points per call of the numba nearest-bone kernel (it holds (block, B) pairs)
 
 
 def _closest_on_segments(X: np.ndarray, heads: np.ndarray, tails: np.ndarray):
@@ -678,20 +679,30 @@ class _Band:
     def solve(self, data: np.ndarray, rhs: np.ndarray):
         """X with A X = rhs for A with the structure's values ``data``; None when the
         band factorisation finds A not positive definite."""
-        from scipy.linalg import lapack
-
         n, w = len(self.order), self.w
         # The band's transpose (n, w + 1), row-major, after w (w + 1) zeros: dpbtrf
         # factorises it in place (as the Fortran-order (w + 1, n) lower band), and
         # the zeros let the upper band of Lᵀ be a strided view of the same memory.
         pad = w * (w + 1)
         buf = np.zeros(pad + n * (w + 1))
-        abT = buf[pad:].reshape(n, w + 1)
-        abT.ravel()[self.dst] = data[self.src]
+        buf[pad:][self.dst] = data[self.src]
+        return self._factor_solve(buf, np.take(rhs.T, self.order, axis=1).T)  # (n, k), Fortran order
+
+    def solve_fast(self, fast, K: "_Stiffness", h: np.ndarray, rhs: np.ndarray):
+        """`solve` for K + diag(h), the band filled and the rows permuted by numba ``fast``."""
+        return self._factor_solve(fast.band_matrix(K.data, K.indices, K.indptr, h, self.inv, self.w),
+                                  fast.permute_rows(rhs, self.order))
+
+    def _factor_solve(self, buf: np.ndarray, b: np.ndarray):
+        """Factorise the padded band ``buf`` in place and solve for the permuted (n, k)
+        Fortran-ordered ``b``; the solution in the original numbering, or None."""
+        from scipy.linalg import lapack
+
+        n, w = len(self.order), self.w
+        abT = buf[w * (w + 1):].reshape(n, w + 1)
         _, info = lapack.dpbtrf(abT.T, lower=1, overwrite_ab=1)
         if info != 0:
             return None
-        b = np.take(rhs.T, self.order, axis=1).T  # (n, k), Fortran order
         y, _ = lapack.dtbtrs(abT.T, b, uplo="L", overwrite_b=1)
         # LAPACK's transposed band solve is 3× slower than the plain one, so Lᵀ x = y
         # runs as an upper-triangular solve: the upper band of U = Lᵀ holds
@@ -754,6 +765,37 @@ def _one_blas_thread():
     """Context in which BLAS runs on one thread (~40 µs once the controller exists)."""
     c = _blas_controller()
     return contextlib.nullcontext() if c is None else c.limit(limits=1)
+
+
+# With ``accelerate=None``, meshes with at least this many vertices use the numba kernels
+# even before they are loaded: there the kernels save more (0.4 s at 50k vertices) than
+# loading them costs (0.3 s once per process).
+_ACCELERATE_MIN_VERTICES = 40_000
+
+
+def _kernels(accelerate, num_vertices: int):
+    """The numba kernels module (`quadrig.skin._fast`) to use, or None for numpy.
+
+    accelerate : True (numba required), False (numpy), or None: numba when it is
+    installed and either the kernels are loaded already or the mesh is large.
+    """
+    global _LOADED_KERNELS
+    if accelerate is False:
+        return None
+    if _LOADED_KERNELS is None:
+        if accelerate is None and num_vertices < _ACCELERATE_MIN_VERTICES:
+            return None
+        try:
+            from . import _fast
+        except ImportError:
+            if accelerate:
+                raise ImportError("accelerate=True needs numba: pip install 'quadrig[fast]'") from None
+            return None
+        _LOADED_KERNELS = _fast
+    return _LOADED_KERNELS
+
+
+_LOADED_KERNELS = None  # the kernels module once a solver has loaded it
 
 
 @functools.lru_cache(maxsize=1)
@@ -842,6 +884,13 @@ class BoneHeatSolver:
         vertices on an interactive terminal).
     laplacian : {"cotan", "intrinsic"}, the mesh's cotangent Laplacian (default) or
         robust-laplacian's intrinsic Delaunay one (see the module docstring).
+    accelerate : bool or None, run the per-mesh stages as numba kernels
+        (`quadrig.skin._fast`, ``pip install 'quadrig[fast]'``; same weights to ~1e-13,
+        1.3–1.6× faster). True requires numba, False never uses it, None (default)
+        uses it when numba is installed and either the kernels are loaded already in
+        this process or the mesh has ≥ 40k vertices: loading them costs ~0.3 s once
+        per process (~15 s the first time, when numba compiles them), more than they
+        save on one small mesh.
 
     Examples
     --------
@@ -849,7 +898,7 @@ class BoneHeatSolver:
     >>> w = solver.solve(heads, tails)     # SkinWeights over the B bones
     """
 
-    def __init__(self, vertices, faces, progress=None, laplacian: str = "cotan") -> None:
+    def __init__(self, vertices, faces, progress=None, laplacian: str = "cotan", accelerate: bool | None = None) -> None:
         t0 = time.perf_counter()
         V = _check_points("vertices", vertices, 3)
         try:
@@ -868,6 +917,9 @@ class BoneHeatSolver:
             raise ValueError(f"faces: expected indices in [0, {len(V) - 1}], got [{F.min()}, {F.max()}]")
         if laplacian not in ("cotan", "intrinsic"):
             raise ValueError(f"laplacian: expected 'cotan' or 'intrinsic', got {laplacian!r}")
+        if accelerate not in (None, True, False):
+            raise TypeError(f"accelerate: expected True, False or None, got {accelerate!r}")
+        accelerate = None if accelerate is None else bool(accelerate)
         self._progress_opt = progress
         bar = _Progress(progress, len(V), 3)
         self.vertices = V
@@ -876,9 +928,14 @@ class BoneHeatSolver:
         span = float(np.sqrt(_dot3(hi - lo, hi - lo)))
         self.span = span if span > 0 else 1.0
 
-        Vw, Fw, index = _weld(V, F.astype(np.int64, copy=False), 1e-7 * self.span, lo)
+        fast = self._fast = _kernels(accelerate, len(V))
+        if fast is not None:
+            index, first, Fw, used = fast.weld(V, F.astype(np.int64, copy=False), 1e-7 * self.span, lo, _HASH)
+            Vw = np.take(V, first, axis=0)
+        else:
+            Vw, Fw, index = _weld(V, F.astype(np.int64, copy=False), 1e-7 * self.span, lo)
+            used = np.bincount(Fw.ravel(), minlength=len(Vw)) > 0
         # Compact to vertices that are in a face; the rest are weighted by nearest bone.
-        used = np.bincount(Fw.ravel(), minlength=len(Vw)) > 0
         if used.all():
             self.index, self.V, self.F = index, Vw, Fw  # (V,) welded vertex of each input vertex
         else:
@@ -891,7 +948,13 @@ class BoneHeatSolver:
 
         n = len(self.V)
         if n:
-            self._K, self.mass, self._face_normals = _cotan_parts(self.V, self.F)
+            normals = None
+            if fast is not None:
+                data, indices, indptr, diag, self.mass, self._face_normals, normals = fast.cotan_parts(
+                    self.V, self.F, 1e-5)
+                self._K = _Stiffness(data, indices, indptr, diag)
+            else:
+                self._K, self.mass, self._face_normals = _cotan_parts(self.V, self.F)
             if laplacian == "intrinsic":
                 import robust_laplacian
 
@@ -902,11 +965,16 @@ class BoneHeatSolver:
                 diag = np.flatnonzero(L.indices == np.repeat(np.arange(n), np.diff(L.indptr)))
                 self._K = _Stiffness(L.data, L.indices, L.indptr, diag)
             # The Laplacian's pattern is the edge graph (a cotangent may be exactly 0).
-            graph = sp.csr_matrix((np.ones(len(self._K.indices)), self._K.indices, self._K.indptr), shape=(n, n))
-            # The pattern is symmetric, so its strongly connected components are the
-            # mesh's parts (and scipy finds those 3× faster than undirected ones).
-            self.num_components, self.component = csgraph.connected_components(graph, connection="strong")
-            self._graph = graph
+            if fast is not None:
+                self.num_components, self.component = fast.components(self._K.indices, self._K.indptr)
+                self._graph = None
+            else:
+                graph = sp.csr_matrix((np.ones(len(self._K.indices)), self._K.indices, self._K.indptr),
+                                      shape=(n, n))
+                # The pattern is symmetric, so its strongly connected components are the
+                # mesh's parts (and scipy finds those 3× faster than undirected ones).
+                self.num_components, self.component = csgraph.connected_components(graph, connection="strong")
+                self._graph = graph
         else:
             self._K = _Stiffness(np.zeros(0), np.zeros(0, np.int32), np.zeros(1, np.int32), np.zeros(0, np.int64))
             self.mass, self._face_normals = np.zeros(0), np.zeros((0, 3))
@@ -914,8 +982,14 @@ class BoneHeatSolver:
             self._graph = None
         self._band: _Band | None = None  # built on the first solve that wants it
         bar.step("laplacian")
-        self.normals = self._vertex_normals() if n else np.zeros((0, 3))
-        self._points = _point_terms(self.V, self.normals) if n else None
+        if not n:
+            self.normals, self._points = np.zeros((0, 3)), None
+        elif fast is not None:
+            self.normals = normals
+            self._points = _PointTerms((np.ones(n) @ self.V) / n, np.zeros((0, 5)))  # the centre only
+        else:
+            self.normals = self._vertex_normals()
+            self._points = _point_terms(self.V, self.normals)
         self._intersectors = self._build_intersectors()
         bar.step("ray scenes")
         bar.close()
@@ -1012,6 +1086,18 @@ class BoneHeatSolver:
         """
         n = len(self.V)
         rows, bones = near.rows, near.bones
+        vis = self._visibility(near, heads, tails)
+        share = np.zeros(n * B)
+        share[(rows * B + bones)[vis]] = 1.0
+        share = share.reshape(n, B)
+        k = np.bincount(rows[vis], minlength=n)
+        if len(rows) > n:
+            share /= np.maximum(k, 1)[:, None]
+        return share, k
+
+    def _visibility(self, near: _Nearest, heads, tails) -> np.ndarray:
+        """(c,) bool, whether the vertex of each pair of ``near`` sees its bone."""
+        rows, bones = near.rows, near.bones
         target = np.take(heads, bones, axis=0) + near.t[:, None] * np.take(tails - heads, bones, axis=0)
         if self.num_components == 1:
             vis = self._visible(rows, target, 0)
@@ -1021,13 +1107,7 @@ class BoneHeatSolver:
             for c in np.unique(comp):
                 m = np.flatnonzero(comp == c)
                 vis[m] = self._visible(rows[m], target[m], int(c))
-        share = np.zeros(n * B)
-        share[(rows * B + bones)[vis]] = 1.0
-        share = share.reshape(n, B)
-        k = np.bincount(rows[vis], minlength=n)
-        if len(rows) > n:
-            share /= np.maximum(k, 1)[:, None]
-        return share, k
+        return vis
 
     # -- solve -------------------------------------------------------------------------
     def solve(self, bone_heads, bone_tails) -> SkinWeights:
@@ -1066,6 +1146,8 @@ class BoneHeatSolver:
 
     def _solve_heat(self, heads: np.ndarray, tails: np.ndarray, bar) -> tuple[np.ndarray, int]:
         """The (n, B) heat weights of the welded vertices and the number of blind components."""
+        if self._fast is not None:
+            return self._solve_heat_fast(heads, tails, bar)
         B = len(heads)
         near = _nearest_bones(self._points, heads, tails)
         share, k = self._heat_sources(near, heads, tails, B)
@@ -1099,6 +1181,35 @@ class BoneHeatSolver:
         bar.step("solve")
         return Wc, blind
 
+    def _solve_heat_fast(self, heads: np.ndarray, tails: np.ndarray, bar) -> tuple[np.ndarray, int]:
+        """`_solve_heat` with the numba kernels (same steps, same results)."""
+        fast = self._fast
+        B, n = len(heads), len(self.V)
+        blocks = [fast.nearest(self.V[a:a + _FAST_BLOCK], self.normals[a:a + _FAST_BLOCK], heads, tails, _TIE,
+                               self._points.centre) for a in range(0, n, _FAST_BLOCK)]
+        rows, bones, t, d_near, closest = (np.concatenate(x) for x in zip(*blocks)) if len(blocks) > 1 else blocks[0]
+        if len(blocks) > 1:
+            rows = rows + np.repeat(np.arange(0, n, _FAST_BLOCK), [len(b[0]) for b in blocks])
+        near = _Nearest(rows, bones, t, d_near, closest)
+        vis = self._visibility(near, heads, tails)
+        src = np.zeros(n, dtype=bool)
+        src[rows[vis]] = True
+        seen = (np.array([src.any()]) if self.num_components == 1
+                else np.bincount(self.component, weights=src, minlength=self.num_components) > 0)
+        blind = int(len(seen) - np.count_nonzero(seen))
+        blind_rows = np.flatnonzero(~seen[self.component]) if blind else np.zeros(0, dtype=np.int64)
+        rhs, h = fast.heat_terms(n, B, rows, bones, vis, d_near, self.mass, 1e-4 * self.span, _HEAT_C, blind_rows,
+                                 closest)
+        bar.step("visibility")
+        band = self._banded(B)
+        Wc = band.solve_fast(fast, self._K, h, rhs) if band is not None else None
+        if Wc is None:
+            data = self._K.data.copy()
+            data[self._K.diag] += h
+            Wc = _solve_spd(self._K.matrix(data), rhs, bar)
+        bar.step("solve")
+        return Wc, blind
+
     def _banded(self, k: int) -> _Band | None:
         """The banded solver for k right-hand sides when it should beat SuperLU (small
         single-part meshes), else None."""
@@ -1110,7 +1221,12 @@ class BoneHeatSolver:
                 return None
             lo, hi = _bounds(self.V)
             axis = int(np.argmax(hi - lo))
-            self._band = _Band.build(self._K, self._graph, int(np.argmin(self.V[:, axis])))
+            start = int(np.argmin(self.V[:, axis]))
+            if self._fast is not None:
+                order, inv, w = self._fast.band_order(self._K.indices, self._K.indptr, start)
+                self._band = _Band(order, inv, None, None, int(w))
+            else:
+                self._band = _Band.build(self._K, self._graph, start)
         if _band_cost(n, self._band.w, k) > _superlu_cost(n, k):
             return None
         return self._band
@@ -1121,6 +1237,9 @@ class BoneHeatSolver:
         B = len(heads)
         K = min(MAX_INFLUENCES, B)
         n = len(Wc)
+        if self._fast is not None:
+            idx, w, fallback = self._fast.top_weights(Wc, K, MAX_INFLUENCES, self.index)
+            return self._with_fallback(idx, w, fallback, heads, tails, blind, t0)
         # Per welded vertex first, then one gather to the input vertices.
         top = np.zeros((n, MAX_INFLUENCES), dtype=np.int64)
         tw = np.zeros((n, MAX_INFLUENCES))
@@ -1138,7 +1257,9 @@ class BoneHeatSolver:
             v = np.where(v < _FADE_START, (v - _FADE_END) * (_FADE_START / (_FADE_START - _FADE_END)), v)
             # By vertex, then largest weight first: one sort of vertex − weight / (max + 1)
             # (9× faster than lexsort; weights closer than ~1e-16 × vertex count may swap).
-            order = np.argsort(r - v / (v.max(initial=0.0) + 1.0))
+            # Stable, so equal weights (left and right bones of a symmetric rig) keep the
+            # lower bone first, as the numba kernel does.
+            order = np.argsort(r - v / (v.max(initial=0.0) + 1.0), kind="stable")
             r, b, v = r[order], b[order], v[order]
             new = np.empty(len(r), dtype=bool)
             new[:1] = True
@@ -1168,6 +1289,11 @@ class BoneHeatSolver:
             idx[has], w[has] = np.take(top, rows, axis=0), np.take(tw, rows, axis=0)
             fallback = ~has
             fallback[has] = ~np.take(good, rows)
+        return self._with_fallback(idx, w, fallback, heads, tails, blind, t0)
+
+    def _with_fallback(self, idx, w, fallback, heads, tails, blind: int, t0: float) -> SkinWeights:
+        """The result, after the vertices flagged in ``fallback`` take their nearest bone."""
+        B = len(heads)
         if fallback.any():
             d, _ = _closest_on_segments(self.vertices[fallback], heads, tails)
             idx[fallback] = d.argmin(axis=1)[:, None]
@@ -1177,7 +1303,8 @@ class BoneHeatSolver:
                            float(time.perf_counter() - t0 + self.setup_seconds))
 
 
-def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None, laplacian: str = "cotan") -> SkinWeights:
+def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None, laplacian: str = "cotan",
+                 accelerate: bool | None = None) -> SkinWeights:
     """Automatic bone-heat skin weights for any bones on any triangle mesh.
 
     One-shot wrapper of `BoneHeatSolver` (use the class to weight one mesh for
@@ -1190,10 +1317,12 @@ def skin_weights(vertices, faces, bone_heads, bone_tails, progress=None, laplaci
     bone_heads, bone_tails : (B, 3) float arrays, bone segments in the same frame.
     progress : bool or None, tqdm bar on stderr (None: only for long interactive runs).
     laplacian : {"cotan", "intrinsic"}, see `BoneHeatSolver`.
+    accelerate : bool or None, numba kernels or not, see `BoneHeatSolver`.
 
     Returns
     -------
     SkinWeights with (V, 4) ``indices`` into the B bones and (V, 4) ``weights``
     (rows sum to 1, largest first); ``.dense()`` gives the (V, B) matrix.
     """
-    return BoneHeatSolver(vertices, faces, progress=progress, laplacian=laplacian).solve(bone_heads, bone_tails)
+    return BoneHeatSolver(vertices, faces, progress=progress, laplacian=laplacian,
+                          accelerate=accelerate).solve(bone_heads, bone_tails)
