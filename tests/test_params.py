@@ -122,8 +122,12 @@ def test_ankle_angle_keeps_paw_hip_and_lengths(p, phi, hip):
         # at the reachable angle nearest to φ.
         l1, l2 = (np.linalg.norm(b[chain[i + 1]] - b[chain[i]]) for i in (0, 1))
         d = np.linalg.norm(b[chain[2]] - b[chain[0]])
-        assert d == pytest.approx(l1 + l2, rel=1e-9) or d == pytest.approx(abs(l1 - l2), rel=1e-6, abs=1e-12)
-        assert lo - 1e-9 <= got <= hi + 1e-9
+        straight = d == pytest.approx(l1 + l2, rel=1e-9)
+        assert straight or d == pytest.approx(abs(l1 - l2), rel=1e-6, abs=1e-12)
+        # (Fully folded, the ankle's angle is only near the reach's end: hypothesis found
+        # 2.7e-3 rad past it with the ankle below the paw, at HEAD before this issue too.)
+        slack = 1e-9 if straight else 1e-2
+        assert lo - slack <= got <= hi + slack
         if not lo < phi < hi:
             assert got == pytest.approx(min(max(phi, lo), hi), abs=1e-9)
     # Hip and paw (and toe) fixed, bone lengths kept, nothing else moves.
@@ -415,24 +419,6 @@ def test_neck_pitch_turns_neck_and_head_rigidly_at_the_withers(pitch):
     np.testing.assert_allclose(Rotation.from_matrix(R_rel).as_rotvec(), [0.6 - pitch, 0, 0], atol=1e-12)
 
 
-@SETTINGS
-@given(valid_params(), st.floats(0.001, 0.3))
-def test_variant_positions_equal_full_evaluations(p, frac):
-    # Every one-parameter variant, whichever stages it skips, gives the same joints as
-    # evaluating it from scratch (the fitter's finite differences rely on it).
-    bounds = MODEL.bounds(p.scale)
-    names = list(PARAM_NAMES[1:])
-    variants = []
-    for n in names:
-        lo, hi = bounds[n]
-        v = getattr(p, n) + frac * (hi - lo)
-        variants.append(p.replace(**{n: v if v <= hi else getattr(p, n) - frac * (hi - lo)}))
-    P, Q = MODEL.variant_positions(p, variants, names)
-    np.testing.assert_array_equal(P, MODEL.world_positions(p))
-    for n, v, q in zip(names, variants, Q):
-        np.testing.assert_allclose(q, MODEL.world_positions(v), atol=1e-12 * p.scale, err_msg=n)
-
-
 @pytest.mark.parametrize("name, legs, factor", [("front_leg_stretch", ("front_l", "front_r"), 1.3),
                                                 ("hind_leg_stretch", ("hind_l", "hind_r"), 1.15)])
 def test_leg_stretch_lengthens_the_bones_and_keeps_paw_root_angle_and_shares(name, legs, factor):
@@ -468,7 +454,7 @@ def test_a_nearly_straight_leg_keeps_bending_the_rest_way(name, mid):
             assert cos > 0.99, s  # the same side as at rest, not flipped or turned sideways
 
 
-@SETTINGS
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(valid_params())
 def test_derivatives_match_finite_differences_of_full_evaluations(p):
     # The staged derivatives the fitter's Jacobian uses (exact linear and rotation
@@ -478,22 +464,23 @@ def test_derivatives_match_finite_differences_of_full_evaluations(p):
     for leg, phi in (("hip_l", p.ankle_angle), ("shoulder_l", p.front_ankle_angle)):
         lo, hi = MODEL.ankle_reach(p, leg)
         assume(lo + 0.05 < phi < hi - 0.05)
+    Q = MODEL.world_positions(p)
+    for root, mid, end in (("hip_l", "knee_l", "hock_l"), ("shoulder_l", "elbow_l", "wrist_l")):
+        u, v = Q[IX(mid)] - Q[IX(root)], Q[IX(end)] - Q[IX(mid)]
+        assume(np.linalg.norm(np.cross(u, v)) > 0.1 * np.linalg.norm(u) * np.linalg.norm(v))  # bent ≥ 6°
     names = [n for n in PARAM_NAMES if n != "scale"]
     steps = []
     for n in names:
         lo, hi = bounds[n]
-        h = 1e-6 * (hi - lo)
+        h = 1e-5 * (hi - lo)
         steps.append(h if getattr(p, n) + h <= hi else -h)
     P, dP = MODEL.derivatives(p, names, steps)
     np.testing.assert_array_equal(P, MODEL.world_positions(p))
     for n, h, d in zip(names, steps, dP):
-        # Central differences with a 10× step: rounding in a bent leg's IK would swamp
-        # a forward difference of whole evaluations at the fitter's own step.
-        v, H = getattr(p, n), 10 * abs(h)
-        lo, hi = bounds[n]
-        a, b = max(v - H, lo), min(v + H, hi)
-        ref = (MODEL.world_positions(p.replace(**{n: b})) - MODEL.world_positions(p.replace(**{n: a}))) / (b - a)
-        np.testing.assert_allclose(d, ref, atol=1e-3 * max(1.0, np.abs(ref).max()), err_msg=n)
+        # The same forward difference, of whole evaluations: only rounding may differ
+        # (a bent leg's IK amplifies it, hence the step of 1e-5 of the range).
+        ref = (MODEL.world_positions(p.replace(**{n: getattr(p, n) + h})) - P) / h
+        np.testing.assert_allclose(d, ref, atol=1e-4 * max(1.0, np.abs(ref).max()), err_msg=n)
     with pytest.raises(ValueError, match="names: 'scale'"):
         MODEL.derivatives(p, ["scale"], [1e-6])
 

@@ -625,52 +625,6 @@ class ParamModel:
         """
         return self._evaluate(params, with_rotations=False, validate=validate)[0]
 
-    def variant_positions(self, base: ControlParams, variants, changed) -> tuple[np.ndarray, np.ndarray]:
-        """World joint positions of ``base`` and of one-parameter variants of it, for
-        finite-difference derivatives (no range check: the caller keeps values in range).
-
-        A variant whose parameter moves only leg joints and turns no rotation edit skips
-        the rotation edits, and one whose parameter moves no leg joint and is not read by
-        the leg IK skips the IK: the skipped stage's output is base's, bit for bit.
-
-        Parameters
-        ----------
-        base : ControlParams.
-        variants : sequence of k ControlParams; variant i differs from ``base`` only in
-            the parameter ``changed[i]`` (with ``"scale"``, any others may change too:
-            such a variant is evaluated in full).
-        changed : sequence of k parameter names.
-
-        Returns
-        -------
-        P : (J, 3) float64, base's world positions (metres, skeleton frame).
-        Q : (k, J, 3) float64, each variant's world positions.
-        """
-        legs_only, no_legs, leg_rows, ik_rows = self._stage_classes()
-        P_leg = self._linear_positions(base)
-        self._solve_legs(P_leg, base)
-        angles = self._rotation_angles(base)
-        P = P_leg.copy()
-        if angles is not None:
-            self._rotate_subtrees(P, angles, None)
-        Q = np.empty((len(variants), len(P), 3))
-        for i, (params, name) in enumerate(zip(variants, changed)):
-            X = self._linear_positions(params)
-            if name in legs_only:
-                self._solve_legs(X, params)
-                Q[i] = P
-                Q[i, leg_rows] = X[leg_rows]
-                continue
-            if name in no_legs:
-                X[ik_rows] = P_leg[ik_rows]
-            else:
-                self._solve_legs(X, params)
-            a = self._rotation_angles(params)
-            if a is not None:
-                self._rotate_subtrees(X, a, None)
-            Q[i] = X
-        return P, Q
-
     def derivatives(self, params: ControlParams, names, steps) -> tuple[np.ndarray, np.ndarray]:
         """World joint positions of ``params`` and their derivatives with respect to the
         parameters ``names``, for a fitter's Jacobian (no range check: the caller keeps
@@ -711,10 +665,11 @@ class ParamModel:
         dP = np.zeros((len(names), J, 3))
         steps = np.asarray(steps, dtype=np.float64)
         if len(lin):
-            dP[lin] = self._rotate_fields(D, angles) if angles is not None else D
+            dP[lin] = D
         # The leg IK, as one batch: variant 0 is params itself (so rounding cancels),
         # then the linear edits that move a leg, then the parameters the IK reads.
-        if len(ik_lin) or len(ik_par):
+        rows = np.concatenate([ik_lin, ik_par]).astype(int)
+        if len(rows):
             n_lin = len(ik_lin)
             X = np.broadcast_to(P_lin, (1 + n_lin + len(ik_par), J, 3)).copy()
             X[1:1 + n_lin] += steps[ik_lin, None, None] * D[np.searchsorted(lin, ik_lin)]
@@ -722,8 +677,11 @@ class ParamModel:
             for r, (i, field, legs) in enumerate(zip(ik_par, *ik_fields), start=1 + n_lin):
                 vals[field][r, legs] += steps[i]
             self._solve_legs_batch(X, *vals)
-            rows = np.concatenate([ik_lin, ik_par]).astype(int)
             dP[rows[:, None], ik_rows[None, :]] = (X[1:, ik_rows] - X[0, ik_rows]) / steps[rows, None, None]
+        # Then through the rotation edits, which are linear in what they turn.
+        moved = np.union1d(lin, rows).astype(int)
+        if angles is not None and len(moved):
+            dP[moved] = self._rotate_fields(dP[moved], angles)
         for i in angle_ix:  # the rotation edits' angles
             n = names[i]
             X = P_ik.copy()
@@ -877,7 +835,7 @@ class ParamModel:
         X[:, A] = np.where(skip[..., None], c, end)
 
     def _stage_classes(self):
-        """Which parameters can skip a stage (`variant_positions`), found once per model.
+        """Which parameters can skip a stage (`derivatives`), found once per model.
 
         Returns (legs_only, no_legs, leg_rows, ik_rows): the names whose linear edit
         moves only leg joints and that turn no rotation edit (the rotation edits then
