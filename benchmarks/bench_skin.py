@@ -23,6 +23,11 @@ Timing is single-threaded on both sides (see the top of the file), best of 5 run
 each model (3 for the koala sizes), in milliseconds for the models: both tools take
 2–60 ms there, and on a shared machine single runs scatter by ±30 %.
 
+"ours" runs the numba kernels (quadrig.skin._fast, ``accelerate=True``) when numba is
+installed, and the pure-numpy path is timed beside it in the same run. The kernels'
+one-time cost is measured in fresh processes (first call on the fox: numpy, numba
+with its on-disk cache, numba compiling from an empty cache) and printed first.
+
 Then scaling: the koala (Yahoo Japan, CC BY 3.0) at 3.5k, 14k, 50k and 200k vertices
 (midpoint subdivision), weighted on quadrig's automatically fitted skeleton, with
 Blender's time beside ours where it finishes within the timeout.
@@ -45,6 +50,7 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, os.environ.get("QUADRIG_BENCH_THREADS", "1"))
 
 import argparse  # noqa: E402
+import importlib.util  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -67,6 +73,10 @@ from quadrig.io.gltf_read import read_rig  # noqa: E402
 from quadrig.io.mesh import load_mesh, mesh_from_arrays  # noqa: E402
 from quadrig.skin import BoneHeatSolver, deform_lbs  # noqa: E402
 
+# Our timed path: numba kernels when numba is installed (the numpy path is timed beside it).
+FAST = importlib.util.find_spec("numba") is not None
+PATH = "numba kernels (quadrig.skin._fast)" if FAST else "numpy (numba not installed)"
+
 
 def blender(args, timeout: float) -> dict | None:
     """Run the Blender driver; None when it times out."""
@@ -80,14 +90,50 @@ def blender(args, timeout: float) -> dict | None:
     return json.loads(out.stdout.split("@@JSON@@", 1)[1])
 
 
-def ours(vertices, faces, heads, tails, repeats: int = 3):
+def ours(vertices, faces, heads, tails, repeats: int = 3, accelerate: bool = FAST):
     """Best-of-``repeats`` wall time (setup + solve) and the weights."""
     best, w = np.inf, None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        w = BoneHeatSolver(vertices, faces, progress=False).solve(heads, tails)
+        w = BoneHeatSolver(vertices, faces, progress=False, accelerate=accelerate).solve(heads, tails)
         best = min(best, time.perf_counter() - t0)
     return best, w
+
+
+_FIRST_CALL = """
+import sys, time
+sys.path.insert(0, {src!r})
+from quadrig.io.gltf_read import read_rig
+from quadrig.io.mesh import load_mesh
+from quadrig.skin import BoneHeatSolver
+mesh = load_mesh({path!r})
+bones = read_rig({path!r}, mesh, fps=30).bones()
+times = []
+for _ in range(3):
+    t0 = time.perf_counter()
+    BoneHeatSolver(mesh.vertices, mesh.faces, progress=False, accelerate={accelerate}).solve(bones.heads, bones.tails)
+    times.append(time.perf_counter() - t0)
+print(times[0], min(times[1:]))
+"""
+
+
+def first_call_costs(path: Path) -> list[tuple[str, float, float]]:
+    """(label, first call s, later calls s) of a fresh process weighting ``path``: numpy,
+    and with numba both from its cache and compiling (an empty NUMBA_CACHE_DIR)."""
+    cases = [("numpy", False, None)]
+    if FAST:
+        cases += [("numba, kernels in numba's cache", True, None), ("numba, compiling (empty cache)", True, "empty")]
+    out = []
+    with tempfile.TemporaryDirectory() as empty:
+        for label, accelerate, cache in cases:
+            env = dict(os.environ)
+            if cache:
+                env["NUMBA_CACHE_DIR"] = empty
+            code = _FIRST_CALL.format(src=str(ROOT / "src"), path=str(path), accelerate=accelerate)
+            res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+            first, later = map(float, res.stdout.split())
+            out.append((label, first, later))
+    return out
 
 
 def blender_dense(doc: dict, vertices: np.ndarray, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -143,6 +189,8 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
         bones = rig.bones()  # Blender's importer's bone segments: the same bones for both
         names = list(rig.names)
         t_ours, w = ours(mesh.vertices, mesh.faces, bones.heads, bones.tails, repeats=MODEL_REPEATS)
+        t_numpy = (ours(mesh.vertices, mesh.faces, bones.heads, bones.tails, repeats=MODEL_REPEATS,
+                        accelerate=False)[0] if FAST else t_ours)
         W_ours = w.to_joints(bones.joint_index, rig.num_joints).dense()
         with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
             json.dump([names[j] for j in np.flatnonzero(deforming)], f)
@@ -157,7 +205,7 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
         row = {
             "model": f"{path.parent.name}/{path.name}", "vertices": mesh.num_vertices, "bones": len(bones.heads),
             "frames": int(sum(len(c.times) for c in rig.clips)), "clips": len(rig.clips),
-            "ours_s": t_ours, "ours_unweighted": int((w.weights.sum(axis=1) <= 0).sum()),
+            "ours_s": t_ours, "ours_numpy_s": t_numpy, "ours_unweighted": int((w.weights.sum(axis=1) <= 0).sum()),
             "ours_fallback": w.fallback_vertices,
         }
         for key, doc in (("blender", raw), ("blender_fixed", fixed)):
@@ -207,19 +255,22 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         for m0, k in sizes:
             m = sub(m0, k) if k else m0
-            t_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=2 if m.num_vertices > 100_000 else 3)
+            reps = 2 if m.num_vertices > 100_000 else 3
+            t_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=reps)
+            t_numpy = ours(m.vertices, m.faces, heads, tails, repeats=reps, accelerate=False)[0] if FAST else t_ours
             glb = Path(tmp) / f"koala_{m.num_vertices}.glb"
             write_rigged_glb(glb, m, skel, w.to_joints(ji, skel.num_joints))
             doc = blender(["autoweights", glb, "--no-positions", "--repeats", 1 if m.num_vertices > 100_000 else 3],
                           timeout)
-            rows.append({"vertices": m.num_vertices, "bones": len(heads), "ours_s": t_ours,
+            rows.append({"vertices": m.num_vertices, "bones": len(heads), "ours_s": t_ours, "ours_numpy_s": t_numpy,
                          "ours_fallback": w.fallback_vertices,
                          "blender_s": None if doc is None else doc["seconds"],
                          "blender_failed": None if doc is None else doc["failed_to_find_solution"],
                          "blender_unweighted": None if doc is None else doc["unweighted"]})
             print(f"  koala {m.num_vertices}: ours {t_ours:.2f} s, Blender {rows[-1]['blender_s']}", file=sys.stderr)
         t40, w40 = ours(base.vertices, base.faces, heads40, tails40)
-        rows.append({"vertices": base.num_vertices, "bones": len(heads40), "ours_s": t40,
+        t40_numpy = ours(base.vertices, base.faces, heads40, tails40, accelerate=False)[0] if FAST else t40
+        rows.append({"vertices": base.num_vertices, "bones": len(heads40), "ours_s": t40, "ours_numpy_s": t40_numpy,
                      "ours_fallback": w40.fallback_vertices, "blender_s": None, "blender_failed": None,
                      "blender_unweighted": None, "extra": True})
     return rows
@@ -233,10 +284,16 @@ def _ms(seconds):
     return "—" if seconds is None else f"{1e3 * seconds:.2f}"
 
 
-def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> None:
+def print_tables(models: list[dict], scaling: list[dict], first: list, timeout: float) -> None:
+    print(f"\nour path: {PATH}; 'numpy ms' is the pure-numpy path in the same run")
+    if first:
+        print("first call in a fresh process (fox; import and load costs included):")
+        for label, t_first, t_later in first:
+            print(f"  {label:34} first {1e3 * t_first:9.1f} ms, later calls {1e3 * t_later:6.2f} ms")
     print("\n(a) seconds, (b) failures, (c) deformation error / body length vs the artist's weights, all clips")
     print("Blender as-is = the file as it comes; Blender fixed = after apply transforms + merge by distance.\n")
-    hdr = (f"{'model':34} {'verts':>6} {'bones':>5} {'frames':>6} | {'ours ms':>7} {'B as-is ms':>10} {'B fixed ms':>10}"
+    hdr = (f"{'model':34} {'verts':>6} {'bones':>5} {'frames':>6} | {'ours ms':>7} {'numpy ms':>8} {'B as-is ms':>10}"
+           f" {'B fixed ms':>10}"
            f" {'speed-up':>8} | {'ours unw':>8} {'B as-is unw (fail)':>18} {'B fixed unw (fail)':>18} |"
            f" {'ours mean':>9} {'B fix mean':>10} {'ratio':>5} {'ours max':>8} {'B fix max':>9}")
     print(hdr)
@@ -251,7 +308,7 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
             return f"{r[f'{k}_unweighted']} ({'yes' if r[f'{k}_failed'] else 'no'})"
 
         print(f"{r['model']:34} {r['vertices']:>6} {r['bones']:>5} {r['frames']:>6} | {1e3 * r['ours_s']:>7.2f}"
-              f" {_ms(r.get('blender_s')):>10} {_ms(r.get('blender_fixed_s')):>10} {_f(sp, '{:.1f}x'):>8} |"
+              f" {1e3 * r['ours_numpy_s']:>8.2f} {_ms(r.get('blender_s')):>10} {_ms(r.get('blender_fixed_s')):>10} {_f(sp, '{:.1f}x'):>8} |"
               f" {r['ours_unweighted']:>8} {fails('blender'):>18} {fails('blender_fixed'):>18} |"
               f" {r['ours_err_mean']:>9.5f} {_f(r.get('blender_fixed_err_mean'), '{:.5f}'):>10}"
               f" {_f(ratio, '{:.2f}'):>5} {r['ours_err_max']:>8.4f} {_f(r.get('blender_fixed_err_max'), '{:.4f}'):>9}")
@@ -259,6 +316,7 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
     fixed = [r for r in models if r.get("blender_fixed_s") is not None]
     t_b = sum(r["blender_fixed_s"] for r in fixed)
     t_o_same = sum(r["ours_s"] for r in fixed)
+    t_np_same = sum(r["ours_numpy_s"] for r in fixed)
     n_fail = sum(bool(r.get("blender_failed")) for r in models)
     n_fail_fixed = sum(bool(r.get("blender_fixed_failed")) for r in models)
     m_o = np.mean([r["ours_err_mean"] for r in fixed]) if fixed else float("nan")
@@ -266,11 +324,15 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
     m_raw = np.mean([r["blender_err_mean"] for r in models if r.get("blender_err_mean") is not None] or [np.nan])
     print("-" * len(hdr))
     print(f"totals: ours {t_o:.3f} s on {len(models)} models, {sum(r['ours_unweighted'] for r in models)} "
-          f"unweighted vertices; Blender fixed {t_b:.3f} s (speed-up {t_b / max(t_o_same, 1e-12):.1f}x on the same models)")
+          f"unweighted vertices; Blender fixed {t_b:.3f} s (speed-up {t_b / max(t_o_same, 1e-12):.2f}x on the same models;"
+          f" numpy path {t_np_same:.3f} s, {t_b / max(t_np_same, 1e-12):.2f}x)")
     if fixed:
         per = sorted((r["blender_fixed_s"] / r["ours_s"], r["model"]) for r in fixed)
         print(f"per-model speed-up: lowest {per[0][0]:.1f}x ({per[0][1]}), median {np.median([x for x, _ in per]):.1f}x, "
               f"highest {per[-1][0]:.1f}x; {sum(x >= 3 for x, _ in per)}/{len(per)} models at 3x or more")
+        per_np = [r["blender_fixed_s"] / r["ours_numpy_s"] for r in fixed]
+        print(f"numpy path: lowest {min(per_np):.1f}x, median {np.median(per_np):.1f}x, "
+              f"{sum(x >= 3 for x in per_np)}/{len(per_np)} models at 3x or more")
     print(f"Blender 'failed to find solution': {n_fail}/{len(models)} files as they come, "
           f"{n_fail_fixed}/{len(models)} after workarounds")
     print(f"mean deformation error (average over models): ours {m_o:.5f}, Blender fixed {m_b:.5f} "
@@ -280,15 +342,16 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
         print(f"per-model ratio ours / Blender fixed: median {np.median(ratios):.2f}, geometric mean "
               f"{np.exp(np.mean(np.log(ratios))):.2f}, ours better on {sum(x < 1 for x in ratios)}/{len(ratios)} models")
     print(f"\nscaling on the subdivided koala (quadrig's fitted skeleton; Blender capped at {timeout:.0f} s):\n")
-    print(f"{'vertices':>9} {'bones':>5} {'ours s':>8} {'us/vertex':>9} {'Blender s':>10} {'speed-up':>8} {'B unweighted':>12}")
+    print(f"{'vertices':>9} {'bones':>5} {'ours s':>8} {'numpy s':>8} {'us/vertex':>9} {'Blender s':>10} {'speed-up':>8}"
+          f" {'B unweighted':>12}")
     for r in scaling:
         sp = None if r["blender_s"] is None else r["blender_s"] / r["ours_s"]
         if r.get("extra"):
-            print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {1e6 * r['ours_s'] / r['vertices']:>9.1f}"
-                  f" {'(not run)':>10}   (the 50k koala with 40 bones: 11 bones split in halves)")
+            print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {r['ours_numpy_s']:>8.3f}"
+                  f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {'(not run)':>10}   (the 50k koala with 40 bones: 11 bones split in halves)")
             continue
-        print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {1e6 * r['ours_s'] / r['vertices']:>9.1f}"
-              f" {_f(r['blender_s']) if r['blender_s'] is not None else 'timeout':>10} {_f(sp, '{:.1f}x'):>8}"
+        print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {r['ours_numpy_s']:>8.3f}"
+              f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {_f(r['blender_s']) if r['blender_s'] is not None else 'timeout':>10} {_f(sp, '{:.1f}x'):>8}"
               f" {_f(r['blender_unweighted'], '{}'):>12}")
     grow = [r for r in scaling if not r.get("extra")]
     if len(grow) >= 2:
@@ -309,11 +372,13 @@ def main() -> int:
     if not BLENDER_PY.exists():
         print(f"bench_skin: {BLENDER_PY} is missing; run `make .venv-blender/.installed`", file=sys.stderr)
         return 2
+    first = first_call_costs(MODELS / "fox" / "Fox.glb") if (MODELS / "fox" / "Fox.glb").exists() else []
     models = bench_models(args.blender_timeout, args.quick)
     scaling = bench_scaling(args.blender_timeout, args.quick)
-    print_tables(models, scaling, args.blender_timeout)
+    print_tables(models, scaling, first, args.blender_timeout)
     if args.json:
-        Path(args.json).write_text(json.dumps({"models": models, "scaling": scaling}, indent=1))
+        Path(args.json).write_text(json.dumps({"path": PATH, "first_call": first, "models": models,
+                                               "scaling": scaling}, indent=1))
     return 0
 
 

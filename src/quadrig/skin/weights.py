@@ -53,6 +53,13 @@ build, which embreex fills one Python-level element at a time, and the ray casts
 short axes (coordinates are kept as (3, n) rows, row sums are matrix products),
 argsort where a sort of packed integers does, and full (vertex, bone) matrices where
 a bound leaves two candidates per vertex.
+
+With numba installed (``pip install 'quadrig[fast]'``), ``accelerate`` runs those
+per-mesh stages as compiled loops instead (`quadrig.skin._fast`): the same weights
+to ~1e-13, fox 2.1 → 1.3 ms, the 12 artist models 52 → 37 ms, the 50k koala
+1.3 → 0.9 s; embree and the linear solvers stay the same. Loading the kernels costs
+0.3–0.6 s once per process, so by default only large meshes, or a process that has
+loaded them already, use them.
 """
 
 from __future__ import annotations
@@ -652,7 +659,8 @@ class _Band:
     ----------
     order, inv : (n,) int64, the new numbering (order[new] = old) and its inverse.
     src, dst : (e,) int64, positions in the matrix's data of its lower-triangle entries
-        and their flat positions in the (n, w + 1) row-major transpose of the band.
+        and their flat positions in the (n, w + 1) row-major transpose of the band
+        (None when the numba kernels, which fill the band themselves, built it).
     w : int, the bandwidth.
     """
 
@@ -888,8 +896,8 @@ class BoneHeatSolver:
         (`quadrig.skin._fast`, ``pip install 'quadrig[fast]'``; same weights to ~1e-13,
         1.3–1.6× faster). True requires numba, False never uses it, None (default)
         uses it when numba is installed and either the kernels are loaded already in
-        this process or the mesh has ≥ 40k vertices: loading them costs ~0.3 s once
-        per process (~15 s the first time, when numba compiles them), more than they
+        this process or the mesh has ≥ 40k vertices: loading them costs 0.3–0.6 s once
+        per process (7–15 s the first time, when numba compiles them), more than they
         save on one small mesh.
 
     Examples
@@ -985,8 +993,8 @@ class BoneHeatSolver:
         if not n:
             self.normals, self._points = np.zeros((0, 3)), None
         elif fast is not None:
-            self.normals = normals
-            self._points = _PointTerms((np.ones(n) @ self.V) / n, np.zeros((0, 5)))  # the centre only
+            self.normals, self._points = normals, None
+            self._centre = (np.ones(n) @ self.V) / n  # as `_point_terms`, so both centre alike
         else:
             self.normals = self._vertex_normals()
             self._points = _point_terms(self.V, self.normals)
@@ -1186,7 +1194,7 @@ class BoneHeatSolver:
         fast = self._fast
         B, n = len(heads), len(self.V)
         blocks = [fast.nearest(self.V[a:a + _FAST_BLOCK], self.normals[a:a + _FAST_BLOCK], heads, tails, _TIE,
-                               self._points.centre) for a in range(0, n, _FAST_BLOCK)]
+                               self._centre) for a in range(0, n, _FAST_BLOCK)]
         rows, bones, t, d_near, closest = (np.concatenate(x) for x in zip(*blocks)) if len(blocks) > 1 else blocks[0]
         if len(blocks) > 1:
             rows = rows + np.repeat(np.arange(0, n, _FAST_BLOCK), [len(b[0]) for b in blocks])
