@@ -202,6 +202,42 @@ def test_fitted_skeleton_with_rest_rotations():
     np.testing.assert_allclose(L, np.broadcast_to(sk.bone_lengths()[1:], L.shape), atol=1e-9)
 
 
+@pytest.mark.parametrize("gait", ["walk", "trot", "canter", "gallop"])
+def test_legs_straight_at_rest_still_plant_their_paws(gait):
+    """A fit can leave legs (nearly) straight at rest; heave and pitch would then lift a
+    planted paw off its foothold. The body comes down instead, smoothly."""
+    rest = reference_skeleton()
+    params = ControlParams.rest(rest).replace(front_leg_stretch=0.8, hind_leg_stretch=0.8, pelvis_height=0.9)
+    sk = apply_params(rest, params)
+    P0 = sk.world_positions()
+    legs = [[sk.index(n) for n in v] for v in LEGS.values()]
+    for leg in legs:  # every leg stands straight
+        span = np.linalg.norm(P0[leg[-1]] - P0[leg[0]])
+        assert span == pytest.approx(np.linalg.norm(np.diff(P0[leg], axis=0), axis=1).sum(), rel=1e-9)
+    res = generate_gait(sk, gait, 1.5, 2.0)
+    paws = _paws(res.clip, sk)
+    assert _stance_drift(paws, res.contact) < 1e-9
+    assert np.where(res.contact, res.ik_residual, 0.0).max() < 1e-9
+    # Planted paws are on the ground, not just on a lowered foothold.
+    assert np.abs(paws[..., 1][res.contact]).max() < 1e-9
+    # The drop is smooth: no frame-to-frame jump of the root beyond 1 % of a leg.
+    y = res.clip.sample(sk).translations[:, sk.index("root"), 1]
+    assert np.abs(np.diff(y)).max() < 0.01 * min(np.linalg.norm(np.diff(P0[leg], axis=0), axis=1).sum()
+                                                 for leg in legs)
+
+
+def test_bent_legs_need_no_drop(monkeypatch):
+    """On a skeleton whose legs are bent at rest the body keeps its own height: the
+    clip is the one made without any reach passes."""
+    import quadrig.anim.gait as gait_module
+
+    res = generate_gait(SK, "gallop", 3.0, 2.0)
+    monkeypatch.setattr(gait_module, "_REACH_PASSES", 1)
+    plain = generate_gait(SK, "gallop", 3.0, 2.0)
+    for a, b in zip(res.clip.tracks, plain.clip.tracks):
+        np.testing.assert_array_equal(a.values, b.values)
+
+
 def test_footfall_diagram(tmp_path):
     from PIL import Image
 

@@ -233,6 +233,9 @@ class _Body:
         self.width = float(np.mean(P[[rootj[0], rootj[1]], 0]) - np.mean(P[[rootj[2], rootj[3]], 0]))
         self.leg_len = np.array([c.length for c in self.poser.chains])
         self.root_h = np.array([P[c.joints[0], 1] for c in self.poser.chains])
+        # A leg that stands (nearly) straight cannot step: the body stands lower by
+        # what puts every leg at most _MAX_STAND_EXTENSION of its length (0 for most rigs).
+        self.stand_drop = float(max(0.0, (self.root_h - _MAX_STAND_EXTENSION * self.leg_len).max()))
         self.spine = [sk.index(n) for n in ("spine_1", "spine_2", "spine_3") if sk.has(n)]
         self.neck = [sk.index(n) for n in ("neck_base", "neck_upper") if sk.has(n)]
         self.head = sk.index("head") if sk.has("head") else None
@@ -242,12 +245,12 @@ class _Body:
         """Longest stance (units) the legs reach in ``gait``.
 
         The paw sweeps ± half a stance about the point under its leg root, with the
-        root lowered by the gait's crouch and the leg at most ``reach_margin`` of
-        straight; spine flex swings the shoulders about the pelvis, so that much
-        reach is kept spare.
+        root lowered by the gait's crouch (and the stand drop) and the leg at most
+        ``reach_margin`` of straight; spine flex swings the shoulders about the pelvis,
+        so that much reach is kept spare.
         """
         spec = GAITS[gait]
-        h = self.root_h - spec.crouch * self.pelvis_h
+        h = self.root_h - self.stand_drop - spec.crouch * self.pelvis_h
         half = (reach_margin - spec.spine_flex) * np.sqrt(np.maximum(self.leg_len**2 - h**2, 0.0))
         return 2.0 * float(half.min())
 
@@ -311,6 +314,26 @@ class GaitResult:
     ik_residual: np.ndarray
     touchdowns: tuple = field(default=())
     liftoffs: tuple = field(default=())
+
+
+# Body drop that keeps planted paws in reach: passes of IK (each lowers the body by what
+# the planted paws still miss), the tolerance as a fraction of the shortest leg, and the
+# half-width of the smoothing window in seconds.
+_REACH_PASSES = 6
+_REACH_TOL = 1e-7
+_REACH_SMOOTH_S = 0.05
+# Legs straighter than this at rest make the body stand lower in every gait.
+_MAX_STAND_EXTENSION = 0.97
+
+
+def _envelope(x: np.ndarray, w: int) -> np.ndarray:
+    """A smooth curve at or above ``x`` (T,): the running maximum over ±w samples,
+    then its running mean over the same window (every mean at t averages maxima
+    that each cover t, so it never drops below x[t])."""
+    pad = np.pad(x, w, mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, 2 * w + 1)
+    m = np.pad(win.max(axis=1), w, mode="edge")
+    return np.lib.stride_tricks.sliding_window_view(m, 2 * w + 1).mean(axis=1)
 
 
 def _speed_profile(speed, duration: float):
@@ -564,7 +587,7 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     pitch = -np.arctan2((g_front + heave_f) - (g_hind + heave_h), body.girdle_dz) - 0.5 * flex
     roll = np.arctan2(g_left - g_right, max(body.width, 1e-9)) + 0.03 * (
         (load[:, 0] + load[:, 1]) - (load[:, 2] + load[:, 3])) * 0.5
-    root_y = body.P0[body.root, 1] + g_hind + heave_h - st["crouch"] * body.pelvis_h
+    root_y = body.P0[body.root, 1] + g_hind + heave_h - st["crouch"] * body.pelvis_h - body.stand_drop
     heading = np.interp(times, tg, head_g)
 
     R_loc = rest_local_matrices(skeleton, T)
@@ -609,11 +632,25 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
         if in_place:
             goal = goal - shift
         look_at_frames(skeleton, R_loc, t_loc, goal)
-    R_w, P_w = forward_kinematics(skeleton, R_loc, t_loc)
+    R_w0, P_w0 = forward_kinematics(skeleton, R_loc, t_loc)
     rot = _yaw(paw_yaw.ravel()).reshape(T, 4, 3, 3)
     if not terrain.is_flat:
         rot = _tilt(terrain.normal(targets[..., 0], targets[..., 2])) @ rot
-    ik = body.poser.pose(R_w, P_w, targets, paw_rotation=rot)
+    # Planted paws must stay on their footholds. Where heave, pitch or a leg that stands
+    # (nearly) straight at rest puts a planted paw out of reach, the body comes down by
+    # just enough, smoothly; every joint moves with the root, so the drop shifts the
+    # world positions as they are.
+    drop = np.zeros(T)
+    for k in range(_REACH_PASSES):
+        R_w, P_w = R_w0.copy(), P_w0.copy()
+        P_w[..., 1] -= drop[:, None]
+        ik = body.poser.pose(R_w, P_w, targets, paw_rotation=rot)
+        short = np.where(contact, np.stack([r.residual for r in ik], axis=1), 0.0).max(axis=1)
+        if short.max() <= _REACH_TOL * body.leg_len.min() or k == _REACH_PASSES - 1:
+            break
+        drop += _envelope(np.where(short > 0.0, short + _REACH_TOL * body.leg_len.min(), 0.0),
+                          max(1, int(round(_REACH_SMOOTH_S * fps))))
+    t_loc[:, body.root, 1] -= drop
     R_l = local_from_world(skeleton, R_w)
     poses = Poses(t_loc, matrices_to_quats(R_l))
     clip = bake_clip(name or (fixed or "auto"), skeleton, poses, fps, translated=[skeleton.names[body.root]],
