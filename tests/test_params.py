@@ -95,8 +95,11 @@ def test_neck_bend_pitches_head_by_3theta_and_leaves_legs(p, theta):
     for n in ("withers", "neck_base", "neck_upper"):
         a_n = theta - p.neck_pitch if n == "withers" else theta  # the neck's pitch turns at the withers
         np.testing.assert_allclose(b.rotations[IX(n)], [math.sin(a_n / 2), 0, 0, math.cos(a_n / 2)], atol=1e-15)
-    if theta > 0.05:  # positive bends the neck down
-        assert b.position("nose")[1] < a.position("nose")[1]
+    # Positive bends the neck down: a small bend lowers a nose that is ahead of the
+    # joints it turns about (a neck pitched far down can hold it behind them).
+    if a.position("nose")[2] > max(a.position(n)[2] for n in ("withers", "neck_base", "neck_upper")):
+        small = apply_params(SK, p.replace(neck_bend=0.05))
+        assert small.position("nose")[1] < a.position("nose")[1]
 
 
 @SETTINGS
