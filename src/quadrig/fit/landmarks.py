@@ -65,7 +65,8 @@ class FitResult:
     errors : JointErrors of the fitted joints against the targets (file frame, mesh units).
     total_sum, total_rss : float, Σeⱼ and √(Σeⱼ²) of ``errors``.
     seconds : float, wall time of the fit.
-    iterations : int, objective evaluations of the optimiser.
+    iterations : int, objective evaluations of the optimiser (with method "lm", a
+        Jacobian counts as one).
     T_file_skel : (4, 4) float64, maps ``skeleton_canonical`` points into the file frame.
     yaw : float, radians about canonical +Y. translation : (3,) canonical-frame offset.
     orientation : Orientation between file and canonical frames.
@@ -529,7 +530,7 @@ def _rest_derivatives(model) -> np.ndarray:
     return D
 
 
-#: Evaluations a restart may take, besides one Jacobian, before it must have gone
+#: Evaluations (a Jacobian counting one) a restart may take before it must have gone
 #: below the cost already reached.
 _TRIAL_NFEV = 15
 #: Tail curls (radians) `fit_landmarks` restarts from when the tail fits worse than the
@@ -728,8 +729,7 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                     Js = J.copy()
                     Js[:, cols] = _forward_differences(fun, xs, fs, hi, cols)[:, cols]
                     # A short trial first: most restarts do not lead below the cost
-                    # already reached, and are dropped after `_TRIAL_NFEV` evaluations
-                    # and one Jacobian.
+                    # already reached, and are dropped after `_TRIAL_NFEV` evaluations.
                     xr, _, Jr = _lm_box(fun, xs, lo, hi, tol, _TRIAL_NFEV, jac, Js, floor)
                     fr = fun(xr)
                     if float(fr @ fr) < cost:
