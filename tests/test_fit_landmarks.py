@@ -48,10 +48,11 @@ def placed_targets(params, names, yaw, t):
     return {n: R @ P[SK.index(n)] + t for n in names}
 
 
-# Seeds 59, 62 and 92 stop in a local minimum without `fit_landmarks`' restarts: 62
-# curls the tail the wrong way (tail_curl 4.6 rad off), 59 and 92 leave an ankle
-# angle beyond its leg's reach, where the cost is flat in it.
-@pytest.mark.parametrize("seed", [*range(6), 59, 62, 92])
+# Seeds 59, 62, 92 and 285 stop in a local minimum without `fit_landmarks`' restarts:
+# 62 curls the tail the wrong way (tail_curl 4.6 rad off), 59 and 92 leave an ankle
+# angle beyond its leg's reach, where the cost is flat in it, and 285 a front leg too
+# short to reach its paw at all.
+@pytest.mark.parametrize("seed", [*range(6), 59, 62, 92, 285])
 def test_synthetic_recovery_of_every_parameter(seed):
     rng = np.random.default_rng(seed)
     truth = random_params(rng)

@@ -543,8 +543,12 @@ _TAIL_WORSE = 4.0
 #: of the reachable range inside it.
 _REACH_MARGIN = 0.05
 _LEG_ANGLES = (("ankle_angle", "hip_l"), ("front_ankle_angle", "shoulder_l"))
-_LEG_RATIOS = {"ankle_angle": ("femur_ratio", "metatarsus_ratio"),
-               "front_ankle_angle": ("humerus_ratio", "metacarpus_ratio")}
+#: A leg too short to reach restarts with its stretch raised until this range of
+#: ankle angles (radians) is reachable.
+_REACH_SPAN = 0.2
+#: Each leg's ankle angle → its bone shares and stretch.
+_LEG_RATIOS = {"ankle_angle": ("femur_ratio", "metatarsus_ratio", "hind_leg_stretch"),
+               "front_ankle_angle": ("humerus_ratio", "metacarpus_ratio", "front_leg_stretch")}
 _TAIL_PARAMS = ("tail_length", "tail_curl", "tail_pitch", "tail_drop", "tail_back")
 
 
@@ -559,7 +563,8 @@ def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: n
       `_CURL_STARTS` (the LM curled the tail the wrong way).
     - Out-of-reach ankle angles: an ankle angle beyond its leg's reach leaves the leg
       straight at the nearest reachable angle, so the cost is flat in it and the LM
-      cannot bring it back; it restarts `_REACH_MARGIN` inside the reach.
+      cannot bring it back; it restarts `_REACH_MARGIN` inside the reach. A leg too
+      short to reach at all restarts lengthened (its stretch) until `_REACH_SPAN` is.
     """
     starts = []
     e2 = (f[: 3 * len(tail_rows)].reshape(-1, 3) ** 2).sum(axis=1)
@@ -571,13 +576,25 @@ def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: n
     params = prob.decode(x, yaw0, tr0)[0]
     moved = {}
     for name, leg in _LEG_ANGLES:
-        if name in prob.free:
-            lo, hi = prob.model.ankle_reach(params, leg)
-            phi, m = getattr(params, name), _REACH_MARGIN * max(hi - lo, 0.0)
-            if hi > lo and not lo - 1e-9 <= phi <= hi + 1e-9:
-                moved[name] = min(max(phi, lo + m), hi - m)
+        if name not in prob.free:
+            continue
+        lo, hi = prob.model.ankle_reach(params, leg)
+        stretch = _LEG_RATIOS[name][2]
+        if hi <= lo and stretch in prob.free:
+            # A leg too short to reach its paw at all (straight, flat in its angle and
+            # shares): lengthen it until a range of angles is reachable.
+            top = prob.b1[stretch][1]
+            p = params
+            while hi - lo < _REACH_SPAN and getattr(p, stretch) < top:
+                p = p.replace(**{stretch: min(getattr(p, stretch) * 1.05, top)})
+                lo, hi = prob.model.ankle_reach(p, leg)
+            moved[stretch] = getattr(p, stretch)
+        phi, m = getattr(params, name), _REACH_MARGIN * max(hi - lo, 0.0)
+        if hi > lo and not lo - 1e-9 <= phi <= hi + 1e-9:
+            moved[name] = min(max(phi, lo + m), hi - m)
     if moved:
-        related = {prob.free.index(n) for name in moved for n in _LEG_RATIOS[name] if n in prob.free}
+        related = {prob.free.index(n) for name, _ in _LEG_ANGLES if name in moved or _LEG_RATIOS[name][2] in moved
+                   for n in (name,) + _LEG_RATIOS[name] if n in prob.free}
         starts.append((prob.with_values(x, moved), related))
     return starts
 
