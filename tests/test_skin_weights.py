@@ -497,22 +497,18 @@ def test_accelerate_choice(monkeypatch):
     V, F, heads, tails = _capsule()
     with pytest.raises(TypeError, match="accelerate: expected True, False or None, got 'yes'"):
         BoneHeatSolver(V, F, accelerate="yes")
-    assert BoneHeatSolver(V, F, accelerate=False)._fast is None
-    # Not loaded yet: small meshes stay on numpy (loading costs more than it saves),
-    # large ones load the kernels.
+    # Not loaded: the default stays on numpy (loading costs more than one mesh gains).
     monkeypatch.setattr(W, "_LOADED_KERNELS", None)
     assert BoneHeatSolver(V, F)._fast is None
     if importlib_util.find_spec("numba") is not None:
-        monkeypatch.setattr(W, "_ACCELERATE_MIN_VERTICES", 10)
-        assert BoneHeatSolver(V, F)._fast is not None
-        monkeypatch.setattr(W, "_ACCELERATE_MIN_VERTICES", 10**9)
-        assert BoneHeatSolver(V, F)._fast is not None  # loaded now, so used
-    # Without numba: accelerate=True says what to install, None falls back to numpy.
+        assert BoneHeatSolver(V, F, accelerate=True)._fast is not None
+        assert BoneHeatSolver(V, F)._fast is not None  # loaded now, so the default uses them
+        assert BoneHeatSolver(V, F, accelerate=False)._fast is None
+    # Without numba: accelerate=True says what to install, None stays on numpy.
     monkeypatch.setattr(W, "_LOADED_KERNELS", None)
     monkeypatch.delitem(sys.modules, "quadrig.skin._fast", raising=False)
     monkeypatch.delattr("quadrig.skin._fast", raising=False)
     monkeypatch.setitem(sys.modules, "numba", None)  # makes `import numba` fail
-    monkeypatch.setattr(W, "_ACCELERATE_MIN_VERTICES", 10)
     with pytest.raises(ImportError, match=r"accelerate=True needs numba: pip install 'quadrig\[fast\]'"):
         BoneHeatSolver(V, F, accelerate=True)
     assert BoneHeatSolver(V, F)._fast is None

@@ -7,13 +7,16 @@ those stages in a single compiled loop; embree's ray casts and LAPACK / SuperLU 
 as they are. Same weights as the numpy path (to ~1e-13: only summation orders
 differ), same numbering of the welded vertices.
 
-Speed (same process, interleaved, best of 15): fox 2.1 → 1.3 ms, the 12 artist models
-together 52 → 37 ms, the 50k koala 1.34 → 0.92 s.
+Speed (benchmarks/bench_skin.py, both paths in the same run, best of 5): fox 2.2 →
+1.3 ms, the 12 artist models together 49 → 37 ms (3.5× Blender's automatic weights
+instead of 2.65×), the 50k koala 0.63 → 0.59 s, 200k vertices 3.1 → 2.8 s (there
+CHOLMOD and embree dominate).
 
 Cost: importing numba and loading these kernels from numba's on-disk cache takes
-~0.3 s once per process, and the very first run after installing (or after numba or
-this file changes) compiles them, ~15 s. That is why `BoneHeatSolver` uses them by
-default only on large meshes or once they are loaded (see ``accelerate`` there).
+0.35–0.45 s once per process, and the very first run after installing (or after numba
+or this file changes) compiles them, 6.5–7 s. That is more than they save on one
+mesh, so `BoneHeatSolver` uses them only when asked (``accelerate=True``) or once
+they are loaded.
 
 All functions are ``nopython`` with ``cache=True``; arrays are float64 / int64 unless
 said otherwise, coordinates in mesh units.

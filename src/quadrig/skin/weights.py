@@ -54,12 +54,11 @@ short axes (coordinates are kept as (3, n) rows, row sums are matrix products),
 argsort where a sort of packed integers does, and full (vertex, bone) matrices where
 a bound leaves two candidates per vertex.
 
-With numba installed (``pip install 'quadrig[fast]'``), ``accelerate`` runs those
+With numba installed (``pip install 'quadrig[fast]'``), ``accelerate=True`` runs those
 per-mesh stages as compiled loops instead (`quadrig.skin._fast`): the same weights
-to ~1e-13, fox 2.1 → 1.3 ms, the 12 artist models 52 → 37 ms, the 50k koala
-1.3 → 0.9 s; embree and the linear solvers stay the same. Loading the kernels costs
-0.3–0.6 s once per process, so by default only large meshes, or a process that has
-loaded them already, use them.
+to 1e-12, fox 2.2 → 1.3 ms, the 12 artist models 49 → 37 ms together, the 50k koala
+0.63 → 0.59 s; embree and the linear solvers stay the same. Loading the kernels costs
+0.35–0.45 s once per process, so they are used only when asked for (or once loaded).
 """
 
 from __future__ import annotations
@@ -775,32 +774,20 @@ def _one_blas_thread():
     return contextlib.nullcontext() if c is None else c.limit(limits=1)
 
 
-# With ``accelerate=None``, meshes with at least this many vertices use the numba kernels
-# even before they are loaded: there the kernels save more (0.4 s at 50k vertices) than
-# loading them costs (0.3 s once per process).
-_ACCELERATE_MIN_VERTICES = 40_000
-
-
-def _kernels(accelerate, num_vertices: int):
+def _kernels(accelerate):
     """The numba kernels module (`quadrig.skin._fast`) to use, or None for numpy.
 
-    accelerate : True (numba required), False (numpy), or None: numba when it is
-    installed and either the kernels are loaded already or the mesh is large.
+    accelerate : True (load them; numba required), False (numpy), or None: the
+    kernels if a solver in this process has loaded them already, else numpy.
     """
     global _LOADED_KERNELS
-    if accelerate is False:
-        return None
-    if _LOADED_KERNELS is None:
-        if accelerate is None and num_vertices < _ACCELERATE_MIN_VERTICES:
-            return None
+    if accelerate and _LOADED_KERNELS is None:
         try:
             from . import _fast
         except ImportError:
-            if accelerate:
-                raise ImportError("accelerate=True needs numba: pip install 'quadrig[fast]'") from None
-            return None
+            raise ImportError("accelerate=True needs numba: pip install 'quadrig[fast]'") from None
         _LOADED_KERNELS = _fast
-    return _LOADED_KERNELS
+    return None if accelerate is False else _LOADED_KERNELS
 
 
 _LOADED_KERNELS = None  # the kernels module once a solver has loaded it
@@ -893,12 +880,13 @@ class BoneHeatSolver:
     laplacian : {"cotan", "intrinsic"}, the mesh's cotangent Laplacian (default) or
         robust-laplacian's intrinsic Delaunay one (see the module docstring).
     accelerate : bool or None, run the per-mesh stages as numba kernels
-        (`quadrig.skin._fast`, ``pip install 'quadrig[fast]'``; same weights to ~1e-13,
-        1.3–1.6× faster). True requires numba, False never uses it, None (default)
-        uses it when numba is installed and either the kernels are loaded already in
-        this process or the mesh has ≥ 40k vertices: loading them costs 0.3–0.6 s once
-        per process (7–15 s the first time, when numba compiles them), more than they
-        save on one small mesh.
+        (`quadrig.skin._fast`, ``pip install 'quadrig[fast]'``; same weights to 1e-12).
+        True loads them (numba required), False never uses them, None (default) uses
+        them only once a solver in this process has loaded them. Loading costs
+        0.35–0.45 s once per process (6.5–7 s the first time, when numba compiles
+        them), while they save about 0.8 ms on a 1–5k-vertex mesh, 0.07 s at 50k
+        vertices and 0.4 s at 200k: worth it for many meshes in one process (batch
+        runs, an interactive session), not for one.
 
     Examples
     --------
@@ -936,7 +924,7 @@ class BoneHeatSolver:
         span = float(np.sqrt(_dot3(hi - lo, hi - lo)))
         self.span = span if span > 0 else 1.0
 
-        fast = self._fast = _kernels(accelerate, len(V))
+        fast = self._fast = _kernels(accelerate)
         if fast is not None:
             index, first, Fw, used = fast.weld(V, F.astype(np.int64, copy=False), 1e-7 * self.span, lo, _HASH)
             Vw = np.take(V, first, axis=0)
