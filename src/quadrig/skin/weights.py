@@ -894,7 +894,8 @@ class BoneHeatSolver:
     >>> w = solver.solve(heads, tails)     # SkinWeights over the B bones
     """
 
-    def __init__(self, vertices, faces, progress=None, laplacian: str = "cotan", accelerate: bool | None = None) -> None:
+    def __init__(self, vertices, faces, progress=None, laplacian: str = "cotan",
+                 accelerate: bool | None = None) -> None:
         t0 = time.perf_counter()
         V = _check_points("vertices", vertices, 3)
         try:
