@@ -14,12 +14,20 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT.parent / "shared" / "models"
 REQUIRE = os.environ.get("QUADRIG_REQUIRE_MODELS") == "1"
 BLENDER_PY = ROOT / ".venv-blender" / "bin" / "python"
 VALIDATOR = ROOT / "tools" / "validate_gltf.mjs"
+
+
+# CI runs property tests on a fixed sequence of examples (the same inputs every run, so a
+# red CI points at a change, not at the draw); local runs keep drawing new examples.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if REQUIRE:
+    settings.load_profile("ci")
 
 
 def _missing(what: str):
