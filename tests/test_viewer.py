@@ -80,6 +80,7 @@ def test_slider_specs_cover_every_parameter_in_display_units(husky_session):
     assert phi.unit == "°" and phi.value == pytest.approx(math.degrees(s.params.ankle_angle))
     assert ViewerSession.from_display("ankle_angle", 90.0) == pytest.approx(math.pi / 2)
     assert "[u]" in s.slider("pelvis_height").label and s.slider("pelvis_height").label.startswith("h ")
+    assert s.slider("front_leg_stretch").unit == "ratio" and "[ratio]" in s.slider("femur_ratio").label
 
 
 def test_bone_poses_are_wxyz_of_the_world_rotations(husky_session):

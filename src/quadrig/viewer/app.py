@@ -453,7 +453,8 @@ class ViewerApp:
         with gui.add_folder("Control parameters"):
             for name in PARAM_NAMES:
                 spec = self.session.slider(name)
-                unit = {"°": "degrees", "u": "mesh units"}.get(spec.unit, "times the reference size")
+                unit = {"°": "degrees", "u": "mesh units", "ratio": "a ratio (no unit)"}.get(spec.unit,
+                                                                                    "times the reference size")
                 h = gui.add_slider(spec.label, min=spec.lo, max=spec.hi, step=spec.step, initial_value=spec.value,
                                    hint=f"{name}, in {unit}")
                 h.on_update(self._guard_async(functools.partial(self._on_slider, name)))

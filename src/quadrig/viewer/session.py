@@ -32,7 +32,7 @@ from ..io.gltf import GlbBuilder
 from ..io.gltf_anim import add_clips
 from ..io.mesh import Mesh
 from ..skeleton import (
-    ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, SEMANTIC_JOINTS, ControlParams, Skeleton, apply_params, param_model,
+    ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, RATIO_PARAMS, SEMANTIC_JOINTS, ControlParams, Skeleton, apply_params, param_model,
 )
 from ..skeleton.params_io import params_document
 from ..skin import BoneHeatSolver, SkinWeights, deform_lbs
@@ -56,7 +56,8 @@ class SliderSpec:
     ----------
     name : str, the `ControlParams` field.
     label : str, the text beside the slider (paper symbol, name, unit).
-    unit : str, "°" for angles, "×" for the scale, "u" (mesh units) for lengths.
+    unit : str, "°" for angles, "×" for the scale, "u" (mesh units) for lengths, "ratio"
+        for the dimensionless shares and factors (`RATIO_PARAMS`).
     lo, hi, step : float, range and step in display units (degrees for angles).
     value : float, the current value in display units.
     """
@@ -248,7 +249,8 @@ class ViewerSession:
             unit, conv = "×", 1.0
         else:
             lo, hi = self.model.bounds(self.params.scale)[name]
-            unit, conv = ("°", 180.0 / math.pi) if name in ANGLE_PARAMS else ("u", 1.0)
+            unit, conv = (("°", 180.0 / math.pi) if name in ANGLE_PARAMS
+                          else ("ratio", 1.0) if name in RATIO_PARAMS else ("u", 1.0))
         lo, hi, value = lo * conv, hi * conv, value * conv
         step = _nice_step((hi - lo) / 400.0)
         symbol = _SYMBOLS.get(name)
