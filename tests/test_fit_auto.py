@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from quadrig.fit.auto import (
     DEFAULT_CONSTANTS, AutoConstants, _arc_at, calibrate_constants, estimate_targets, fit_auto, measure_constants,
 )
-from quadrig.fit.landmarks import load_landmarks
+from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
 from quadrig.skeleton import SEMANTIC_JOINTS, param_model, reference_skeleton
@@ -103,6 +103,30 @@ def test_same_fit_whichever_way_the_file_is_turned(models_dir):
     for n in SEMANTIC_JOINTS:
         np.testing.assert_allclose(b.skeleton.position(n), R @ a.skeleton.position(n) + [5.0, 1.0, -2.0],
                                    atol=2e-3 * body, err_msg=n)
+
+
+def test_scale_is_the_similarity_size(models_dir):
+    """The scale is held at the best similarity fit of the rest skeleton (the semantic
+    joints barely constrain it once every length is free), so the joints no target
+    reaches (ears, jaw, toes) take the animal's overall size; and a file scaled by k
+    fits the same skeleton scaled by k, every joint included."""
+    mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    fit = fit_auto(mesh, SK)
+    est = estimate_targets(mesh, fit.orientation)
+    targets = {n: fit.orientation.to_file(p) for n, p in est.targets.items()}
+    similar = fit_landmarks(SK, targets, est.weights, free=(), orientation=fit.orientation)
+    assert fit.params.scale == pytest.approx(similar.params.scale, rel=1e-12)
+    k = 2.5
+    big = fit_auto(mesh_from_arrays(mesh.vertices * k, mesh.faces), SK)
+    assert big.params.scale == pytest.approx(k * fit.params.scale, rel=1e-9)
+    body = np.ptp(mesh.vertices[:, 2])
+    # (To the depth of the optimum's shallow valleys, as for a turned file: the tail's
+    # curl settles 0.5 % of the body length apart, every other joint within 0.1 %.)
+    P, Q = big.skeleton.world_positions(), k * fit.skeleton.world_positions()
+    tail = [SK.index(n) for n in ("tail_base", "tail_1", "tail_2", "tail_3", "tail_tip")]
+    rest = np.setdiff1d(np.arange(SK.num_joints), tail)
+    np.testing.assert_allclose(P[rest], Q[rest], atol=1e-3 * k * body)
+    np.testing.assert_allclose(P[tail], Q[tail], atol=6e-3 * k * body)
 
 
 def test_head_and_tail_targets_lie_on_the_midline(models_dir, fits):
