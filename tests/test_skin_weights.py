@@ -213,6 +213,26 @@ def test_weld_survives_hash_collisions(monkeypatch):
     np.testing.assert_array_equal(a[0][a[1]], b[0][b[1]])
 
 
+def test_weld_hash_separates_every_coordinate(monkeypatch):
+    """Cells that differ in one coordinate only (a column of vertices along z, along x,
+    along y) get different hashes: the weld never needs its fallback sort there."""
+    import quadrig.skin.weights as W
+
+    def no_fallback(*args, **kwargs):
+        raise AssertionError("the weld fell back to sorting coordinates: a hash collision")
+
+    t = np.linspace(0.0, 1.0, 500)
+    for axis in range(3):
+        V = np.zeros((500, 3))
+        V[:, axis] = t
+        V[:, (axis + 1) % 3] = 0.25  # off the axis itself
+        F = np.stack([np.arange(498), np.arange(1, 499), np.arange(2, 500)], axis=1)
+        monkeypatch.setattr(np, "lexsort", no_fallback)
+        Vw, Fw, index = W._weld(V, F, 1e-7)
+        monkeypatch.undo()
+        assert len(Vw) == 500 and np.array_equal(Vw[index], V)
+
+
 def test_cotan_laplacian_matches_robust_laplacian_and_stays_psd():
     import robust_laplacian
 

@@ -437,8 +437,10 @@ def _sort_keys(key: np.ndarray, key_bits: int):
 
 
 # Multipliers of the weld's cell hash (wrapping products of large odd numbers; the top
-# 40 bits of the 64-bit result are used).
-_HASH = np.array([0x9E3779B97F4A7C15 - (1 << 64), 0x632BE59BD9B4E019, 1], dtype=np.int64)
+# 40 bits of the 64-bit result are used, so every coordinate needs a multiplier that
+# carries it into those bits: with 1 for z, cells sharing x and y always collided).
+_HASH = np.array([0x9E3779B97F4A7C15 - (1 << 64), 0x632BE59BD9B4E019, 0xC2B2AE3D27D4EB4F - (1 << 64)],
+                 dtype=np.int64)
 
 
 def _weld(V: np.ndarray, F: np.ndarray, tol: float, lo=None):
