@@ -130,6 +130,7 @@ def test_auto_fit_and_landmark_fit_go_through_the_fit_module(husky_session):
     assert np.allclose(s.joint_positions(), fit2.skeleton.world_positions())
     w = s.skeleton.index("withers")
     assert np.linalg.norm(s.joint_positions()[w] - targets["withers"]) < np.linalg.norm(fit.skeleton.world_positions()[w] - targets["withers"])
+    assert fit2.params.scale == fit.params.scale  # a drag reshapes, it does not resize
 
 
 def test_weights_follow_the_skeleton_and_export_rigged_animated_glb(husky_session, tmp_path, gltf_validator):

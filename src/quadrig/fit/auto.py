@@ -62,8 +62,8 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..io.mesh import Mesh
-from ..skeleton import PARAM_NAMES, SEMANTIC_JOINTS, Skeleton, reference_skeleton
-from .landmarks import FitResult, fit_landmarks
+from ..skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
+from .landmarks import SHAPE_PARAMS, FitResult, fit_landmarks
 from .orient import Orientation, detect_orientation, surface_samples
 
 __all__ = ["fit_auto", "estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANTS",
@@ -800,10 +800,6 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
     return best, best_out
 
 
-#: What the automatic fit solves for: every parameter but the scale (see `fit_auto`).
-_FREE = tuple(n for n in PARAM_NAMES if n != "scale")
-
-
 def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None, *,
              samples: int = 8000, regularization: float = 0.02,
              constants: AutoConstants = DEFAULT_CONSTANTS) -> FitResult:
@@ -823,9 +819,7 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     -------
     FitResult in the file frame; ``targets`` holds the estimated targets (file frame).
     The scale is held at the size of the best similarity fit of the rest skeleton to
-    the targets: with every length and both leg stretches free, the semantic joints
-    barely depend on it (about 1e-4 relative), so the solve would leave it wherever the
-    noise puts it, and with it the size of the joints no target reaches (ears, jaw, toes).
+    the targets (see `SHAPE_PARAMS`).
 
     Raises
     ------
@@ -843,7 +837,7 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     targets = {n: orient.to_file(p) for n, p in est.targets.items() if skeleton.has(n)}
     weights = {n: est.weights[n] for n in targets}
     kw = dict(orientation=orient, root_free=("x", "z", "yaw"), root_fixed={"y": constants.paw_lift * est.height},
-              regularization=regularization, tol=1e-9, free=_FREE)
+              regularization=regularization, tol=1e-9, free=SHAPE_PARAMS)
     # (The tail curl's two basins, a raised tail reached curling either way, are
     # fit_landmarks' own restarts.)
     fit = fit_landmarks(skeleton, targets, weights, **kw)

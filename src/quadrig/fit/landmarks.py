@@ -46,8 +46,15 @@ from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
 from .errors import JointErrors, joint_errors
 from .orient import Orientation
 
-__all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "ROOT_DOFS", "place_skeleton",
-           "identity_orientation"]
+__all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "ROOT_DOFS", "SHAPE_PARAMS",
+           "place_skeleton", "identity_orientation"]
+
+#: Every control parameter but the scale: what a fit to the semantic joints alone solves
+#: for (`fit_auto`, the viewer's landmark drag). With every length and both leg stretches
+#: free, those joints barely feel the scale (about 1e-4 relative): a free scale would end
+#: wherever the noise puts it, and with it the size of the joints no target reaches (ears,
+#: jaw, toes). Held, it keeps its start (the similarity size, or the user's choice).
+SHAPE_PARAMS: tuple[str, ...] = tuple(n for n in PARAM_NAMES if n != "scale")
 
 #: Degrees of freedom of the root placement: translation along canonical x, y, z and yaw about +Y.
 ROOT_DOFS: tuple[str, ...] = ("x", "y", "z", "yaw")

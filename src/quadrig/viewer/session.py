@@ -27,7 +27,8 @@ from ..anim.gait import generate_gait
 from ..anim.path import parse_path
 from ..anim.pose import poses_world
 from ..fit.errors import JointErrors, joint_errors
-from ..fit.landmarks import FitResult, fit_landmarks, identity_orientation, landmarks_from_json, place_skeleton
+from ..fit.landmarks import (SHAPE_PARAMS, FitResult, fit_landmarks, identity_orientation, landmarks_from_json,
+                             place_skeleton)
 from ..io.gltf import GlbBuilder
 from ..io.gltf_anim import add_clips
 from ..io.mesh import Mesh
@@ -277,8 +278,10 @@ class ViewerSession:
         return {n: P[self.skeleton.index(n)].copy() for n in SEMANTIC_JOINTS if self.skeleton.has(n)}
 
     def fit_to_landmarks(self, targets: dict) -> FitResult:
-        """Fit to target joint positions (file frame, `quadrig.fit.fit_landmarks`), from the current state."""
-        fit = fit_landmarks(self.rest, dict(targets), init=self.params, orientation=self.orientation)
+        """Fit to target joint positions (file frame, `quadrig.fit.fit_landmarks`), from the current state.
+        The scale stays as it is (`SHAPE_PARAMS`): dragging a paw does not resize the ears."""
+        fit = fit_landmarks(self.rest, dict(targets), free=SHAPE_PARAMS, init=self.params,
+                            orientation=self.orientation)
         self.place(Placement.from_fit(fit))
         return fit
 
