@@ -632,30 +632,30 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
         if in_place:
             goal = goal - shift
         look_at_frames(skeleton, R_loc, t_loc, goal)
-    R_w0, P_w0 = forward_kinematics(skeleton, R_loc, t_loc)
+    R_w, P_w = forward_kinematics(skeleton, R_loc, t_loc)
     rot = _yaw(paw_yaw.ravel()).reshape(T, 4, 3, 3)
     if not terrain.is_flat:
         rot = _tilt(terrain.normal(targets[..., 0], targets[..., 2])) @ rot
     # Planted paws must stay on their footholds. Where heave, pitch or a leg that stands
     # (nearly) straight at rest puts a planted paw out of reach, the body comes down by
-    # just enough, smoothly; every joint moves with the root, so the drop shifts the
-    # world positions as they are.
+    # just enough, smoothly. Every joint moves with the root, so a drop shifts the world
+    # positions as they are (the legs, which the IK overwrites, included).
     drop = np.zeros(T)
+    tol = _REACH_TOL * body.leg_len.min()
     for k in range(_REACH_PASSES):
-        R_w, P_w = R_w0.copy(), P_w0.copy()
-        P_w[..., 1] -= drop[:, None]
         ik = body.poser.pose(R_w, P_w, targets, paw_rotation=rot)
-        short = np.where(contact, np.stack([r.residual for r in ik], axis=1), 0.0).max(axis=1)
-        if short.max() <= _REACH_TOL * body.leg_len.min() or k == _REACH_PASSES - 1:
+        resid = np.stack([r.residual for r in ik], axis=1)
+        short = np.where(contact, resid, 0.0).max(axis=1)
+        if short.max() <= tol or k == _REACH_PASSES - 1:
             break
-        drop += _envelope(np.where(short > 0.0, short + _REACH_TOL * body.leg_len.min(), 0.0),
-                          max(1, int(round(_REACH_SMOOTH_S * fps))))
+        more = _envelope(np.where(short > 0.0, short + tol, 0.0), max(1, int(round(_REACH_SMOOTH_S * fps))))
+        drop += more
+        P_w[..., 1] -= more[:, None]
     t_loc[:, body.root, 1] -= drop
     R_l = local_from_world(skeleton, R_w)
     poses = Poses(t_loc, matrices_to_quats(R_l))
     clip = bake_clip(name or (fixed or "auto"), skeleton, poses, fps, translated=[skeleton.names[body.root]],
                      ground_velocity=ground_velocity, loop=in_place)
-    resid = np.stack([r.residual for r in ik], axis=1)
     return GaitResult(
         clip, times, targets, contact, duty_f, np.stack([np.interp(times, tg, off[:, i]) % 1.0 for i in range(4)], 1),
         np.interp(times, tg, freq), np.array([dom[int(np.clip(np.searchsorted(tg, t), 0, tg.size - 1))] for t in times]),
