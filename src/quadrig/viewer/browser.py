@@ -201,22 +201,22 @@ class PageDriver:
             note.locator("button").first.click(timeout=1000)
             self.page.wait_for_timeout(800)
 
+    def _slider(self, text: str):
+        """The slider element whose label contains ``text`` (the label's ``for`` target)."""
+        label = self.page.locator("label", has_text=text).first
+        return self.page.locator(f'[id="{label.get_attribute("for")}"]')
+
     def slider_thumb(self, text: str):
         """The slider thumb whose label contains ``text``."""
-        label = self.page.locator("label", has_text=text).first
-        sid = label.get_attribute("for")
-        return self.page.locator(f'[id="{sid}"] [role=slider]')
+        return self._slider(text).locator("[role=slider]")
 
     def slider_track(self, text: str):
         """The track of the slider whose label contains ``text``."""
-        label = self.page.locator("label", has_text=text).first
-        return self.page.locator(f'[id="{label.get_attribute("for")}"] .mantine-Slider-track')
+        return self._slider(text).locator(".mantine-Slider-track")
 
     def slider_input(self, text: str):
         """The number box beside the slider whose label contains ``text``."""
-        label = self.page.locator("label", has_text=text).first
-        sid = label.get_attribute("for")
-        return self.page.locator(f'[id="{sid}"]').locator("xpath=..").locator("input:not([type=hidden])").first
+        return self._slider(text).locator("xpath=..").locator("input:not([type=hidden])").first
 
     def probe(self) -> dict:
         return self.page.evaluate("window.__quadrigProbe")
