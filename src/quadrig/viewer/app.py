@@ -302,7 +302,6 @@ class ViewerApp:
         }
         self.joints.on_click(self._guard(self._on_joint_click))
         # One label for the hovered joint, apart from the pinned ones (click, "All joint names").
-        self.hovered_joint: str | None = None
         self._hover_index: int | None = None
         self.shown_positions = P
         self.hover_label = scene.add_label("/skeleton/hover", names[0], position=tuple(P[0]), visible=False,
@@ -341,7 +340,6 @@ class ViewerApp:
         if j is not None and not 0 <= j < len(names):
             raise ValueError(f"hover: expected a joint index in 0..{len(names) - 1}, got {j}")
         self._hover_index = j
-        self.hovered_joint = None if j is None else names[j]
         label = self.hover_label
         with self.server.atomic():
             if j is not None:
@@ -349,6 +347,12 @@ class ViewerApp:
                 label.position = tuple(self.shown_positions[j])
             label.visible = j is not None
         self.server.flush()
+
+    @property
+    def hovered_joint(self) -> str | None:
+        """The joint the page's pointer is over (patched page only), or None."""
+        j = self._hover_index
+        return None if j is None else self.session.skeleton.names[j]
 
     def _show_pose(self, P: np.ndarray, wxyz: np.ndarray | None = None) -> None:
         """Send joint positions P (J, 3) (and bone orientations, for the skinned mesh) in one batch."""
