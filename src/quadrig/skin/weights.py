@@ -1152,15 +1152,8 @@ class BoneHeatSolver:
         share, k = self._heat_sources(near, heads, tails, B)
         d_near, closest = near.d_near, near.closest
         src = k > 0
-        # A component where no vertex sees a bone would make the system singular:
-        # its vertices take their nearest bone regardless of visibility.
-        if self.num_components == 1:
-            seen = np.array([src.any()])
-        else:
-            seen = np.bincount(self.component, weights=src, minlength=self.num_components) > 0
-        blind = int(len(seen) - np.count_nonzero(seen))
+        blind, m = self._blind_vertices(src)
         if blind:
-            m = np.flatnonzero(~seen[self.component])
             share[m, closest[m]] = 1.0
             src[m] = True
             k[m] = 1
@@ -1193,10 +1186,7 @@ class BoneHeatSolver:
         vis = self._visibility(near, heads, tails)
         src = np.zeros(n, dtype=bool)
         src[rows[vis]] = True
-        seen = (np.array([src.any()]) if self.num_components == 1
-                else np.bincount(self.component, weights=src, minlength=self.num_components) > 0)
-        blind = int(len(seen) - np.count_nonzero(seen))
-        blind_rows = np.flatnonzero(~seen[self.component]) if blind else np.zeros(0, dtype=np.int64)
+        blind, blind_rows = self._blind_vertices(src)
         rhs, h = fast.heat_terms(n, B, rows, bones, vis, d_near, self.mass, 1e-4 * self.span, _HEAT_C, blind_rows,
                                  closest)
         bar.step("visibility")
@@ -1208,6 +1198,20 @@ class BoneHeatSolver:
             Wc = _solve_spd(self._K.matrix(data), rhs, bar)
         bar.step("solve")
         return Wc, blind
+
+    def _blind_vertices(self, src: np.ndarray) -> tuple[int, np.ndarray]:
+        """The number of components in which no vertex is a source (``src``, (n,) bool)
+        and the (r,) int64 vertices of those components.
+
+        Such a component would make the system singular, so its vertices take their
+        nearest bone regardless of visibility.
+        """
+        if self.num_components == 1:
+            seen = np.array([src.any()])
+        else:
+            seen = np.bincount(self.component, weights=src, minlength=self.num_components) > 0
+        blind = int(len(seen) - np.count_nonzero(seen))
+        return blind, (np.flatnonzero(~seen[self.component]) if blind else np.zeros(0, dtype=np.int64))
 
     def _banded(self, k: int) -> _Band | None:
         """The banded solver for k right-hand sides when it should beat SuperLU (small
