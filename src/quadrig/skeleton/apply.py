@@ -699,7 +699,7 @@ class ParamModel:
         cache = self.__dict__.setdefault("_derivative_plans", {})
         plan = cache.get(names)
         if plan is None:
-            _, no_legs, _, ik_rows = self._stage_classes()
+            no_legs, ik_rows = self._stage_classes()
             lin = np.array([i for i, n in enumerate(names) if n in self._lin_pos], dtype=int)
             cols = [self._lin_pos[names[i]] for i in lin]
             D = (self._M[:, cols] / self._lin_div[cols]).T.reshape(len(lin), self.skeleton.num_joints, 3)
@@ -835,13 +835,13 @@ class ParamModel:
         X[:, A] = np.where(skip[..., None], c, end)
 
     def _stage_classes(self):
-        """Which parameters can skip a stage (`derivatives`), found once per model.
+        """Which parameters can skip the leg IK (`derivatives`), found once per model.
 
-        Returns (legs_only, no_legs, leg_rows, ik_rows): the names whose linear edit
-        moves only leg joints and that turn no rotation edit (the rotation edits then
-        see the same input, and, as checked here, never move a leg joint); the names
-        whose linear edit moves no leg joint and that are not read by the leg IK; the
-        joints of the four legs; the joints the leg IK writes.
+        Returns (no_legs, ik_rows): the names whose linear edit moves no leg joint, that
+        turn no rotation edit and that the leg IK does not read (its output is then
+        unchanged), leaving out those whose edit moves no joint outside the legs either
+        while the rotation edits never move a leg joint (such an edit gives the IK
+        nothing to skip); and the joints the leg IK writes.
         """
         c = self.__dict__.get("_stage_classes_cache")
         if c is not None:
@@ -851,7 +851,6 @@ class ParamModel:
         for l in self._legs:
             leg[l.sub] = True
             ik += [l.upper, l.ankle]
-        ik_names = {n for l in self._legs for n in (l.angle, l.upper_ratio, l.lower_ratio, l.stretch)}
         b1 = self.bounds(1.0)
         # A probe point with every angle off zero, so the rotation edits are active.
         probe = self.rest_params(1.0).replace(
@@ -864,9 +863,9 @@ class ParamModel:
         if a0 is not None:
             self._rotate_subtrees(R, a0, None)
         legs_rotate = not np.array_equal(R[leg], P[leg])
-        legs_only, no_legs = set(), set()
+        no_legs = set()
         for n, (lo, hi) in b1.items():
-            if n == "scale":
+            if n == "scale" or n in self._ik_params:
                 continue
             v = getattr(probe, n)
             p = probe.replace(**{n: v + 0.05 * (hi - lo) * (1 if v < hi else -1)})
@@ -874,11 +873,9 @@ class ParamModel:
             if (a is None) != (a0 is None) or (a is not None and not np.array_equal(a, a0)):
                 continue  # turns a rotation edit
             moved = (self._linear_positions(p) != L0).any(axis=1)
-            if not legs_rotate and not moved[~leg].any():
-                legs_only.add(n)
-            elif not moved[leg].any() and n not in ik_names:
+            if not moved[leg].any() and (legs_rotate or moved[~leg].any()):
                 no_legs.add(n)
-        c = (frozenset(legs_only), frozenset(no_legs), np.flatnonzero(leg), np.array(ik))
+        c = (frozenset(no_legs), np.array(ik))
         self.__dict__["_stage_classes_cache"] = c
         return c
 
