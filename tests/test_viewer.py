@@ -252,6 +252,38 @@ def test_app_reskins_in_place_and_poses_only_weighted_bones():
         app.stop()
 
 
+def test_error_table_refresh_does_not_wait_for_a_busy_lock():
+    # The animation stream refreshes the table on viser's event loop while holding the
+    # scene lock; "Compute weights" holds the app lock for seconds and then takes the
+    # scene lock. The refresh must not wait for the app lock: it asks again later.
+    import threading
+
+    from quadrig.viewer.app import ViewerApp
+
+    app = ViewerApp(port=0, auto_fit=False)
+    try:
+        shown = []
+        app._show_table = lambda: shown.append(time.monotonic())
+        app._landmarks = {}
+        held, release = threading.Event(), threading.Event()
+
+        def hold() -> None:
+            with app._lock:
+                held.set()
+                release.wait(10.0)
+
+        holder = threading.Thread(target=hold, daemon=True)
+        holder.start()
+        held.wait(10.0)
+        app._refresh_table()  # returns at once, without the table
+        assert shown == []
+        release.set()
+        holder.join(10.0)
+        _wait(lambda: len(shown) == 1, timeout=5.0, what="the table once the lock is free")
+    finally:
+        app.stop()
+
+
 def test_patched_page_is_served_only_for_its_viser_version(monkeypatch):
     import urllib.request
 
@@ -581,6 +613,7 @@ def test_compute_weights_after_export_reskins_and_the_page_keeps_updating(viewer
     assert _bone_mask(page.canvas_rgb()).sum() > 300  # still drawing the skeleton
     pg.get_by_role("button", name="Reset parameters").click()
     _wait(lambda: s.params == s.base, what="reset")
+
 
 def test_errors_show_in_the_page_and_the_server_keeps_serving(viewer_page, tmp_path):
     app, page = viewer_page

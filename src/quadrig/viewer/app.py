@@ -440,9 +440,21 @@ class ViewerApp:
         self.gui_readout.content = f"update latency: {self.last_latency_ms:.2f} ms · updates/s: {rate:.0f}"
 
     def _refresh_table(self) -> None:
-        with self._lock:
+        """Show the error table, or ask again in `READOUT_INTERVAL` while `_lock` is busy.
+
+        It may run on viser's event loop from the animation stream, which holds
+        `_scene_lock`: waiting there for `_lock` (held for seconds by "Compute
+        weights", which then takes `_scene_lock`) would stall the page and
+        deadlock the two.
+        """
+        if not self._lock.acquire(blocking=False):
+            self._table()  # the trailing call, once the interval has passed
+            return
+        try:
             if self._landmarks is not None:
                 self._show_table()
+        finally:
+            self._lock.release()
 
     # Fit tab.
     def _build_fit_tab(self) -> None:
