@@ -498,6 +498,12 @@ class _Stiffness:
     def n(self) -> int:
         return len(self.indptr) - 1
 
+    def plus_diagonal(self, h: np.ndarray) -> np.ndarray:
+        """(nnz,) the values of this matrix + diag(h), for (n,) ``h``, in this structure."""
+        data = self.data.copy()
+        data[self.diag] += h
+        return data
+
     def matrix(self, data=None):
         """The (n, n) scipy.sparse CSC matrix, with ``data`` in place of the stored values."""
         return sp.csc_matrix((self.data if data is None else data, self.indices, self.indptr), shape=(self.n, self.n))
@@ -1164,12 +1170,11 @@ class BoneHeatSolver:
         low = src & (h <= 0)
         if low.any():
             h[low] = 1e-12 * h.max(initial=1.0)
-        data = self._K.data.copy()
-        data[self._K.diag] += h
+        data, rhs = self._K.plus_diagonal(h), share * h[:, None]
         band = self._banded(B)
-        Wc = band.solve(data, share * h[:, None]) if band is not None else None
+        Wc = band.solve(data, rhs) if band is not None else None
         if Wc is None:
-            Wc = _solve_spd(self._K.matrix(data), share * h[:, None], bar)
+            Wc = _solve_spd(self._K.matrix(data), rhs, bar)
         bar.step("solve")
         return Wc, blind
 
@@ -1193,9 +1198,7 @@ class BoneHeatSolver:
         band = self._banded(B)
         Wc = band.solve_fast(fast, self._K, h, rhs) if band is not None else None
         if Wc is None:
-            data = self._K.data.copy()
-            data[self._K.diag] += h
-            Wc = _solve_spd(self._K.matrix(data), rhs, bar)
+            Wc = _solve_spd(self._K.matrix(self._K.plus_diagonal(h)), rhs, bar)
         bar.step("solve")
         return Wc, blind
 
