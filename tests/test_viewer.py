@@ -284,6 +284,28 @@ def test_error_table_refresh_does_not_wait_for_a_busy_lock():
         app.stop()
 
 
+def test_pinned_names_go_where_the_joints_are_drawn():
+    # With an animation frame shown, a click (or "All joint names") pins the names at
+    # the joints as drawn, as the hover label and every later pose place them.
+    from types import SimpleNamespace
+
+    from quadrig.viewer.app import ViewerApp
+
+    app = ViewerApp(port=0, auto_fit=False)
+    try:
+        wxyz, P = app.session.bone_poses_wxyz()
+        app._show_pose(P + [0.0, 0.5, 0.0], wxyz)  # a pose off the skeleton, as a clip frame is
+        j = app.session.skeleton.index("withers")
+        app._on_joint_click(SimpleNamespace(instance_index=j))
+        assert app.labels["withers"].visible
+        assert np.allclose(app.labels["withers"].position, app.shown_positions[j])
+        app.gui_names.value = True
+        app._on_all_names(None)
+        assert np.allclose([label.position for label in app.labels.values()], app.shown_positions)
+    finally:
+        app.stop()
+
+
 def test_patched_page_is_served_only_for_its_viser_version(monkeypatch):
     import urllib.request
 

@@ -323,7 +323,7 @@ class ViewerApp:
             return
         name = self.session.skeleton.names[j]
         label = self.labels[name]
-        label.position = tuple(self.session.joint_positions()[j])
+        label.position = tuple(self.shown_positions[j])  # where the joint is drawn (maybe an animation frame)
         label.visible = not label.visible
         self.gui_joint.content = f"Joint **{name}**" + (" (semantic)" if name in SEMANTIC_JOINTS else "")
         if name in self.gui_bone.options:
@@ -420,7 +420,7 @@ class ViewerApp:
                 h.opacity = opacity
 
     def _on_all_names(self, event) -> None:
-        P = self.session.joint_positions()
+        P = self.shown_positions
         with self.server.atomic():
             for j, label in enumerate(self.labels.values()):
                 label.position = tuple(P[j])
