@@ -404,7 +404,7 @@ class ViewerSession:
     def placed_clip(self) -> Clip:
         """The current clip with its root tracks moved into the mesh frame by ``T_mesh_skel``."""
         T = self.T_mesh_skel
-        root = self.skeleton.names[[j for j, p in enumerate(self.skeleton.parents) if p < 0][0]]
+        root = self.skeleton.names[0]  # a parent comes before its children, so joint 0 is a root
         return clip_to_file(self.playback.clip, CanonicalFrame(T[:3, :3], T[:3, 3]), root)
 
     # -- outputs ----------------------------------------------------------------------------
