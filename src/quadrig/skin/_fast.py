@@ -27,8 +27,6 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-_FADE_END, _FADE_START = 0.025, 0.05  # as in weights.py
-
 
 @nb.njit(cache=True)
 def weld(V, F, tol, lo, mult):
@@ -419,7 +417,7 @@ def permute_rows(X, order):
 
 
 @nb.njit(cache=True)
-def top_weights(W, K, slots, index):
+def top_weights(W, K, slots, index, fade_end, fade_start):
     """Fade, keep the K largest (earlier bone first on equal weights), normalise, and
     gather to the input vertices (as `BoneHeatSolver._finish`).
 
@@ -427,6 +425,9 @@ def top_weights(W, K, slots, index):
     ----------
     W : (n, B) heat weights; K : int ≤ slots; slots : int, columns of the result;
     index : (V,) int64, the welded vertex of each input vertex, -1 for none.
+    fade_end, fade_start : float, weights below ``fade_end`` are dropped and those up
+        to ``fade_start`` ramp from 0 (the solver's constants, passed rather than
+        copied: numba freezes globals into its cached machine code).
 
     Returns
     -------
@@ -437,15 +438,15 @@ def top_weights(W, K, slots, index):
     top, tw = np.zeros((n, slots), np.int64), np.zeros((n, slots))
     good = np.zeros(n, np.bool_)
     vals, ids = np.empty(slots), np.empty(slots, np.int64)
-    ramp = _FADE_START / (_FADE_START - _FADE_END)
+    ramp = fade_start / (fade_start - fade_end)
     for i in range(n):
         c = 0
         for j in range(B):
             v = W[i, j]
-            if not (v >= _FADE_END and np.isfinite(v)):
+            if not (v >= fade_end and np.isfinite(v)):
                 continue
-            if v < _FADE_START:
-                v = (v - _FADE_END) * ramp
+            if v < fade_start:
+                v = (v - fade_end) * ramp
             if c < K or v > vals[c - 1]:  # insert into the sorted list of the K largest
                 p = c if c < K else K - 1
                 while p > 0 and vals[p - 1] < v:

@@ -1244,7 +1244,7 @@ class BoneHeatSolver:
         K = min(MAX_INFLUENCES, B)
         n = len(Wc)
         if self._fast is not None:
-            idx, w, fallback = self._fast.top_weights(Wc, K, MAX_INFLUENCES, self.index)
+            idx, w, fallback = self._fast.top_weights(Wc, K, MAX_INFLUENCES, self.index, _FADE_END, _FADE_START)
             return self._with_fallback(idx, w, fallback, heads, tails, blind, t0)
         # Per welded vertex first, then one gather to the input vertices.
         top = np.zeros((n, MAX_INFLUENCES), dtype=np.int64)
