@@ -221,7 +221,7 @@ def _optimality(J: np.ndarray, f: np.ndarray) -> float:
     return float(np.max(g[ok] / norms[ok])) if ok.any() else 0.0
 
 
-def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_floor: float = 0.0):
+def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_floor: float = 0.0, f0=None):
     """Box-constrained Levenberg–Marquardt with Broyden Jacobian updates.
 
     The Jacobian comes from ``J0`` when given, else from ``jac(x, f) -> (J, nfev)``
@@ -237,11 +237,12 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
     negligible step or gradient; with a measured Jacobian, first-order optimality
     (`_optimality` ≤ `_GTOL`) or a predicted decrease of at most ``tol`` (after a
     stall: of at most the stall's fraction); a cost at most ``cost_floor`` (targets
-    met to rounding); or ``max_nfev`` evaluations.
+    met to rounding); or ``max_nfev`` evaluations (the start's among them, also when
+    ``f0``, the residuals ``fun(x0)`` of a start inside the box, is given).
 
     Returns
     -------
-    (x, nfev, J): the solution, the evaluations spent and the last Jacobian (measured
+    (x, f, J): the solution, its residuals ``fun(x)`` and the last Jacobian (measured
     or updated), which a restart from a nearby point can reuse.
     """
     if jac is None:
@@ -249,7 +250,7 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
             return _forward_differences(fun, x, f, hi), len(x)
 
     x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
-    f = fun(x)
+    f = fun(x) if f0 is None else f0
     nfev = 1
     cost = float(f @ f)
     if J0 is None:
@@ -332,7 +333,7 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
                 J, k = jac(x, f)
                 nfev += k
                 measured, rejects = True, 0
-    return x, nfev, J
+    return x, f, J
 
 
 def _trusted_params(v: np.ndarray) -> ControlParams:
@@ -741,8 +742,7 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
             # Exact targets are met to rounding: stop there (1e-13 of the size, per target).
             floor = (1e-13 * prob.s0) ** 2 * len(names)
             cap = max_nfev or 200 * (len(x0) + 1)
-            x, _, J = _lm_box(fun, x0, lo, hi, tol, cap, jac, J0, floor)
-            f = fun(x)
+            x, f, J = _lm_box(fun, x0, lo, hi, tol, cap, jac, J0, floor)
             cost = float(f @ f)
             if cost > floor:
                 for xs, related in _restart_starts(prob, x, f, tail_rows, yaw0, tr0):
@@ -754,11 +754,9 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                     Js[:, cols] = _forward_differences(fun, xs, fs, hi, cols)[:, cols]
                     # A short trial first: most restarts do not lead below the cost
                     # already reached, and are dropped after `_TRIAL_NFEV` evaluations.
-                    xr, _, Jr = _lm_box(fun, xs, lo, hi, tol, _TRIAL_NFEV, jac, Js, floor)
-                    fr = fun(xr)
+                    xr, fr, Jr = _lm_box(fun, xs, lo, hi, tol, _TRIAL_NFEV, jac, Js, floor, fs)
                     if float(fr @ fr) < cost:
-                        xr, _, _ = _lm_box(fun, xr, lo, hi, tol, cap, jac, Jr, floor)
-                        fr = fun(xr)
+                        xr, fr, _ = _lm_box(fun, xr, lo, hi, tol, cap, jac, Jr, floor, fr)
                         x, cost = xr, float(fr @ fr)
         else:
             x = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
