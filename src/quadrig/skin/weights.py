@@ -279,8 +279,13 @@ class _PointTerms:
     nx: np.ndarray | None = None
 
 
+def _centroid(X: np.ndarray) -> np.ndarray:
+    """(3,) mean of (n, 3) points (the origin for none), as a matrix product."""
+    return (np.ones(len(X)) @ X) / len(X) if len(X) else np.zeros(3)
+
+
 def _point_terms(X: np.ndarray, normals=None) -> _PointTerms:
-    centre = (np.ones(len(X)) @ X) / len(X) if len(X) else np.zeros(3)
+    centre = _centroid(X)
     Xc = X - centre
     X5 = np.concatenate([Xc, _dot3(Xc, Xc)[:, None], np.ones((len(X), 1))], axis=1)
     return _PointTerms(centre, X5, normals, None if normals is None else _dot3(normals, Xc))
@@ -991,7 +996,7 @@ class BoneHeatSolver:
             self.normals, self._points = np.zeros((0, 3)), None
         elif fast is not None:
             self.normals, self._points = normals, None
-            self._centre = (np.ones(n) @ self.V) / n  # as `_point_terms`, so both centre alike
+            self._centre = _centroid(self.V)  # as `_point_terms`, so both centre alike
         else:
             self.normals = self._vertex_normals()
             self._points = _point_terms(self.V, self.normals)
