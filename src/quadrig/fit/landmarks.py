@@ -386,12 +386,12 @@ class _Problem:
         self._tr_ix = np.array([i for i, d in enumerate("xyz") if d in root_free], dtype=int)
         self._tr_pos = np.array([self._k + root_free.index(d) for d in "xyz" if d in root_free], dtype=int)
         self.nfev = 0
-        # For `jacobian`: the free parameters other than the scale, and each one's
-        # d value / d u (times the scale for lengths).
+        # For `jacobian`: the free parameters other than the scale, each one's d value / d u
+        # at scale 1 (its span) and whether it is a length (times the scale).
         self._not_scale = np.array([n != "scale" for n in free], dtype=bool)
         self._other_names = [n for n in free if n != "scale"]
-        self._du = np.array([0.0 if n == "scale" else self.b1[n][1] - self.b1[n][0] for n in free])
-        self._du_len = np.array([n in LENGTH_PARAMS for n in free], dtype=bool)
+        other_ix = self._free_ix[self._not_scale]
+        self._other_span, self._other_len = self._span[other_ix], self._is_len[other_ix]
 
     def _to_u(self, name, value, scale):
         lo, hi = self.b1[name]
@@ -491,10 +491,10 @@ class _Problem:
         h = 1.49e-8 * np.maximum(1.0, np.abs(x[:k]))
         h = np.where(x[:k] + h > hi[:k], -h, h)
         others = self._not_scale
-        P_all, D = self.model.derivatives(base, self._other_names, h[others] * self._du[others] *
-                                          np.where(self._du_len[others], base.scale, 1.0))
+        by_scale = np.where(self._other_len, base.scale, 1.0)
+        P_all, D = self.model.derivatives(base, self._other_names, h[others] * self._other_span * by_scale)
         dP = np.empty((k, len(self.idx), 3))
-        dP[others] = D[:, self.idx] * (self._du[others] * np.where(self._du_len[others], base.scale, 1.0))[:, None, None]
+        dP[others] = D[:, self.idx] * (self._other_span * by_scale)[:, None, None]
         if self._scale_pos is not None:
             dP[self._scale_pos] = P_all[self.idx]
         self.nfev += 1
@@ -504,12 +504,11 @@ class _Problem:
         """The Jacobian at the rest parameters (``init`` = rest), from the model's cached
         derivatives at scale 1: the model is scale-equivariant, so at scale s every
         derivative is s times the one at scale 1, and that of log-scale is P itself."""
-        dP1 = _rest_derivatives(self.model)[:, self.idx]
         P = _positions(self.model, self.init)[self.idx]
-        dP = np.array([P if n == "scale" else self.s0 * dP1[PARAM_NAMES.index(n)] for n in self.free])
-        dP = dP.reshape(len(self.free), len(P), 3)
-        k = len(self.free)
-        yaw = dict(zip(self.root_free, x[k:])).get("yaw", yaw0)
+        dP = self.s0 * _rest_derivatives(self.model)[self._free_ix][:, self.idx]
+        if self._scale_pos is not None:
+            dP[self._scale_pos] = P
+        yaw = x[self._yaw_pos] if self._yaw_pos is not None else yaw0
         return self._assemble(dP, P, yaw)
 
 
@@ -517,7 +516,7 @@ _REST_DERIVATIVES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def _rest_derivatives(model) -> np.ndarray:
-    """(25, J, 3) derivatives of every joint with respect to each parameter's
+    """(len(PARAM_NAMES), J, 3) derivatives of every joint with respect to each parameter's
     normalised variable u, at the rest parameters and scale 1 (central differences,
     computed once per `ParamModel`). The scale's row is unused (0)."""
     D = _REST_DERIVATIVES.get(model)
