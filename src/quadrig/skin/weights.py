@@ -738,7 +738,7 @@ def _check_points(name: str, a, width: int) -> np.ndarray:
     try:
         x = np.asarray(a, dtype=np.float64)
     except (TypeError, ValueError):
-        raise TypeError(f"{name}: expected a ({'N'}, {width}) array of numbers, got {type(a).__name__}") from None
+        raise TypeError(f"{name}: expected a (N, {width}) array of numbers, got {type(a).__name__}") from None
     if x.ndim != 2 or x.shape[1] != width:
         raise ValueError(f"{name}: expected shape (N, {width}), got {x.shape}")
     if not np.isfinite(x).all():
@@ -1085,7 +1085,7 @@ class BoneHeatSolver:
             live = again[left[again] > 0]
         return vis
 
-    def _heat_sources(self, near: _Nearest, heads, tails, B: int):
+    def _heat_sources(self, near: _Nearest, heads, tails):
         """Heat sources (Pinocchio): each vertex's nearest bones (ties share), kept when visible.
 
         Returns
@@ -1094,7 +1094,7 @@ class BoneHeatSolver:
             to 1 where the vertex is a source, 0 elsewhere).
         k : (n,) int, the number of bones vertex j is a source for (tied and visible).
         """
-        n = len(self.V)
+        n, B = len(self.V), len(heads)
         rows, bones = near.rows, near.bones
         vis = self._visibility(near, heads, tails)
         share = np.zeros(n * B)
@@ -1160,7 +1160,7 @@ class BoneHeatSolver:
             return self._solve_heat_fast(heads, tails, bar)
         B = len(heads)
         near = _nearest_bones(self._points, heads, tails)
-        share, k = self._heat_sources(near, heads, tails, B)
+        share, k = self._heat_sources(near, heads, tails)
         d_near, closest = near.d_near, near.closest
         src = k > 0
         blind, m = self._blind_vertices(src)
