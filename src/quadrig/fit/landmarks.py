@@ -549,13 +549,14 @@ _TAIL_WORSE = 4.0
 #: Where a restart puts an ankle angle that lay beyond its leg's reach: this fraction
 #: of the reachable range inside it.
 _REACH_MARGIN = 0.05
-_LEG_ANGLES = (("ankle_angle", "hip_l"), ("front_ankle_angle", "shoulder_l"))
+#: Per leg pair: its ankle angle, the root joint `ParamModel.ankle_reach` takes, and the
+#: parameters that shape the leg with it (upper-bone share, lower share, stretch).
+_LEG_RESTARTS = (("ankle_angle", "hip_l", ("femur_ratio", "metatarsus_ratio", "hind_leg_stretch")),
+                 ("front_ankle_angle", "shoulder_l", ("humerus_ratio", "metacarpus_ratio", "front_leg_stretch")))
 #: A leg too short to reach restarts with its stretch raised until this range of
 #: ankle angles (radians) is reachable.
 _REACH_SPAN = 0.2
-#: Each leg's ankle angle → its bone shares and stretch.
-_LEG_RATIOS = {"ankle_angle": ("femur_ratio", "metatarsus_ratio", "hind_leg_stretch"),
-               "front_ankle_angle": ("humerus_ratio", "metacarpus_ratio", "front_leg_stretch")}
+#: The tail's parameters: a tail-curl restart measures their Jacobian columns again.
 _TAIL_PARAMS = ("tail_length", "tail_curl", "tail_pitch", "tail_drop", "tail_back")
 
 
@@ -582,11 +583,11 @@ def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: n
             starts += [(prob.with_values(x, {"tail_curl": c, "tail_pitch": 0.0}), related) for c in _CURL_STARTS]
     params = prob.decode(x, yaw0, tr0)[0]
     moved = {}
-    for name, leg in _LEG_ANGLES:
+    for name, leg, shape in _LEG_RESTARTS:
         if name not in prob.free:
             continue
         lo, hi = prob.model.ankle_reach(params, leg)
-        stretch = _LEG_RATIOS[name][2]
+        stretch = shape[2]
         if hi <= lo and stretch in prob.free:
             # A leg too short to reach its paw at all (straight, flat in its angle and
             # shares): lengthen it until a range of angles is reachable.
@@ -600,8 +601,8 @@ def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: n
         if hi > lo and not lo - 1e-9 <= phi <= hi + 1e-9:
             moved[name] = min(max(phi, lo + m), hi - m)
     if moved:
-        related = {prob.free.index(n) for name, _ in _LEG_ANGLES if name in moved or _LEG_RATIOS[name][2] in moved
-                   for n in (name,) + _LEG_RATIOS[name] if n in prob.free}
+        related = {prob.free.index(n) for name, _, shape in _LEG_RESTARTS if name in moved or shape[2] in moved
+                   for n in (name,) + shape if n in prob.free}
         starts.append((prob.with_values(x, moved), related))
     return starts
 
