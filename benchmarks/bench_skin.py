@@ -100,6 +100,12 @@ def ours(vertices, faces, heads, tails, repeats: int = 3, accelerate: bool = FAS
     return best, w
 
 
+def ours_numpy(vertices, faces, heads, tails, t_ours: float, repeats: int = 3) -> float:
+    """Best-of-``repeats`` wall time of the pure-numpy path, timed beside ``t_ours``
+    (which already is that path's time when numba is not installed)."""
+    return ours(vertices, faces, heads, tails, repeats=repeats, accelerate=False)[0] if FAST else t_ours
+
+
 _FIRST_CALL = """
 import sys, time
 sys.path.insert(0, {src!r})
@@ -189,8 +195,7 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
         bones = rig.bones()  # Blender's importer's bone segments: the same bones for both
         names = list(rig.names)
         t_ours, w = ours(mesh.vertices, mesh.faces, bones.heads, bones.tails, repeats=MODEL_REPEATS)
-        t_numpy = (ours(mesh.vertices, mesh.faces, bones.heads, bones.tails, repeats=MODEL_REPEATS,
-                        accelerate=False)[0] if FAST else t_ours)
+        t_numpy = ours_numpy(mesh.vertices, mesh.faces, bones.heads, bones.tails, t_ours, repeats=MODEL_REPEATS)
         W_ours = w.to_joints(bones.joint_index, rig.num_joints).dense()
         with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
             json.dump([names[j] for j in np.flatnonzero(deforming)], f)
@@ -257,7 +262,7 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
             m = sub(m0, k) if k else m0
             reps = 2 if m.num_vertices > 100_000 else 3
             t_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=reps)
-            t_numpy = ours(m.vertices, m.faces, heads, tails, repeats=reps, accelerate=False)[0] if FAST else t_ours
+            t_numpy = ours_numpy(m.vertices, m.faces, heads, tails, t_ours, repeats=reps)
             glb = Path(tmp) / f"koala_{m.num_vertices}.glb"
             write_rigged_glb(glb, m, skel, w.to_joints(ji, skel.num_joints))
             doc = blender(["autoweights", glb, "--no-positions", "--repeats", 1 if m.num_vertices > 100_000 else 3],
@@ -269,7 +274,7 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
                          "blender_unweighted": None if doc is None else doc["unweighted"]})
             print(f"  koala {m.num_vertices}: ours {t_ours:.2f} s, Blender {rows[-1]['blender_s']}", file=sys.stderr)
         t40, w40 = ours(base.vertices, base.faces, heads40, tails40)
-        t40_numpy = ours(base.vertices, base.faces, heads40, tails40, accelerate=False)[0] if FAST else t40
+        t40_numpy = ours_numpy(base.vertices, base.faces, heads40, tails40, t40)
         rows.append({"vertices": base.num_vertices, "bones": len(heads40), "ours_s": t40, "ours_numpy_s": t40_numpy,
                      "ours_fallback": w40.fallback_vertices, "blender_s": None, "blender_failed": None,
                      "blender_unweighted": None, "extra": True})
