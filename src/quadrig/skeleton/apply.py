@@ -46,6 +46,14 @@ class _Leg(NamedTuple):
     upper_ratio: str
     lower_ratio: str
     stretch: str
+
+    @property
+    def params(self) -> tuple[str, str, str, str]:
+        """The parameters the leg IK reads, in `_solve_legs_batch`'s order: ankle angle,
+        upper-bone ratio, lower-leg ratio, stretch."""
+        return self.angle, self.upper_ratio, self.lower_ratio, self.stretch
+
+
 #: A leg too short to reach its ankle's place stops at this fraction of its upper
 #: bones' length (a bend of about 1e-6 rad, so the leg keeps a bend plane).
 _REACH = 1.0 - 1e-12
@@ -127,7 +135,7 @@ class ParamModel:
         # Each leg's rest horizontal direction paw → ankle: ankle angles are measured from it.
         self._ankle_back = []
         for leg in legs:
-            v = P0[leg[2]] - P0[leg[3]]
+            v = P0[leg.ankle] - P0[leg.paw]
             n = math.hypot(v[0], v[2])
             self._ankle_back.append((float(v[0] / n), float(v[2] / n)) if n > 1e-12 else (0.0, -1.0))
         # Each leg's rest bend direction: from the root → ankle line to the mid joint (unit,
@@ -142,10 +150,7 @@ class ParamModel:
             self._bend_rest.append(tuple(float(x) for x in w / np.linalg.norm(w)))
         # Whether leg k is the mirror image (x → −x) of leg k − 1 in its rest data (the
         # right legs of a symmetric skeleton): `_solve_legs` then mirrors the solution.
-        def params_of(leg):
-            return leg.angle, leg.upper_ratio, leg.lower_ratio, leg.stretch
-
-        self._mirrored = [k % 2 == 1 and params_of(legs[k]) == params_of(legs[k - 1])
+        self._mirrored = [k % 2 == 1 and legs[k].params == legs[k - 1].params
                           and self._ankle_back[k] == (-self._ankle_back[k - 1][0], self._ankle_back[k - 1][1])
                           and self._bend_rest[k] == (-self._bend_rest[k - 1][0],) + self._bend_rest[k - 1][1:]
                           for k in range(len(legs))]
@@ -157,7 +162,7 @@ class ParamModel:
         front = np.zeros(J, dtype=bool)
         front[sk.descendants(ix("withers"))] = True
         for leg in legs[:2]:
-            front[leg[5]] = True
+            front[leg.sub] = True
 
         p_, w_ = ix("pelvis"), ix("withers")
         z_p, z_w = P0[p_, 2], P0[w_, 2]
@@ -179,7 +184,7 @@ class ParamModel:
         # withers_rise: front body up; front legs interpolated; spine interpolated.
         up_front = np.where(front & ~in_leg, 1.0, f_spine)
         for leg in legs[:2]:
-            up_front[leg[5]] = t_leg[leg[5]]
+            up_front[leg.sub] = t_leg[leg.sub]
         M[:, 1, 1] = up_front
         # pelvis_height: whole upper body up, legs interpolated, roots (ground) stay.
         upper = np.ones(J)
@@ -189,7 +194,7 @@ class ParamModel:
         # stance widths: whole leg chains sideways, half each side.
         for k, pair in ((3, legs[:2]), (4, legs[2:])):
             for leg, sign in zip(pair, (0.5, -0.5)):
-                M[leg[5], 0, k] = sign
+                M[leg.sub, 0, k] = sign
         # neck, head, tail lengths: offsets scaled about the chain start, as (k - 1) · offset.
         neck = sk.chain("neck_base", "head")
         head_sub = sk.descendants(ix("head"))
@@ -203,7 +208,7 @@ class ParamModel:
         # Leg roots: drop (down, interpolated), forward (whole chain), splay (interpolated).
         for k_drop, k_fwd, k_width, pair in ((8, 9, 10, legs[2:]), (11, 12, 13, legs[:2])):
             for leg, sign in zip(pair, (0.5, -0.5)):
-                sub = leg[5]
+                sub = leg.sub
                 M[sub, 1, k_drop] = -t_leg[sub]
                 M[sub, 2, k_fwd] = 1.0
                 M[sub, 0, k_width] = sign * t_leg[sub]
@@ -216,7 +221,7 @@ class ParamModel:
         # Leg slant: the paws move forward, leg joints interpolated, the roots stay.
         for k, pair in ((17, legs[:2]), (18, legs[2:])):
             for leg in pair:
-                M[leg[5], 2, k] = 1.0 - t_leg[leg[5]]
+                M[leg.sub, 2, k] = 1.0 - t_leg[leg.sub]
         self._M = M.reshape(J * 3, len(_LINEAR))
 
         # Rest measurements at scale 1.
@@ -267,8 +272,8 @@ class ParamModel:
         self._lin_about = np.array([n in _SCALED_ABOUT for n in _LINEAR])
         self._lin_div = np.where(self._lin_about, self._lin_rest, 1.0)  # the others' rest may be 0
         self._lin_pos = {n: k for k, n in enumerate(_LINEAR)}
-        self._leg_value_names = [[getattr(leg, f) for leg in legs] for f in ("angle", "upper_ratio", "lower_ratio", "stretch")]
-        self._ik_params = frozenset(n for leg in legs for n in (leg.angle, leg.upper_ratio, leg.lower_ratio, leg.stretch))
+        self._leg_value_names = [list(names) for names in zip(*(leg.params for leg in legs))]
+        self._ik_params = frozenset(n for leg in legs for n in leg.params)
         b1 = param_bounds(self._rest1, 1.0)
         self._lo1 = np.array([b1[n][0] for n in PARAM_NAMES])
         self._hi1 = np.array([b1[n][1] for n in PARAM_NAMES])
@@ -385,7 +390,7 @@ class ParamModel:
                 total = getattr(params, leg_k.stretch) * (math.dist(a, b) + math.dist(b, c) + math.dist(c, d))
                 l3 = getattr(params, leg_k.lower_ratio) * total
                 return self._reach_interval(a, d, bx, bz, total - l3, l3)[:2]
-        raise ValueError(f"leg: expected one of {[self.skeleton.names[l[0]] for l in self._legs]}, got {leg!r}")
+        raise ValueError(f"leg: expected one of {[self.skeleton.names[l.root] for l in self._legs]}, got {leg!r}")
 
     # -- evaluation ---------------------------------------------------------------------
     def _linear_positions(self, p: ControlParams) -> np.ndarray:
@@ -402,7 +407,7 @@ class ParamModel:
     def _rest_ankle_angle(self, P: np.ndarray, k: int) -> float:
         """Ankle angle of leg ``k`` in positions ``P``, measured as `_solve_legs` does."""
         leg = self._legs[k]
-        return self._ankle_direction(k, P[leg[2]].tolist(), P[leg[3]].tolist())[2]
+        return self._ankle_direction(k, P[leg.ankle].tolist(), P[leg.paw].tolist())[2]
 
     def _ankle_direction(self, k: int, c, d) -> tuple[float, float, float]:
         """Horizontal unit direction (x, z) from paw ``d`` towards ankle ``c`` of leg ``k``,
@@ -707,8 +712,8 @@ class ParamModel:
             ik_par = [i for i, n in enumerate(names) if n in self._ik_params]
             fields, legs = [], []
             for i in ik_par:
-                for f, attr in enumerate(("angle", "upper_ratio", "lower_ratio", "stretch")):
-                    mask = np.array([getattr(leg, attr) == names[i] for leg in self._legs])
+                for f in range(4):
+                    mask = np.array([leg.params[f] == names[i] for leg in self._legs])
                     if mask.any():
                         fields.append(f)
                         legs.append(mask)
