@@ -157,17 +157,23 @@ def test_banded_and_sparse_lu_solvers_agree(monkeypatch):
     assert band.solve(-data, rhs) is None
 
 
-def test_nearest_bones_match_the_full_distance_matrix():
-    import quadrig.skin.weights as W
-
-    rng = np.random.default_rng(1)
-    X = rng.normal(size=(700, 3))  # more than one block of points
+def _random_points_and_bones(rng):
+    """700 random points (more than one block) with unit normals, and 12 random bones:
+    bone 3 of zero length (a point), bones 5 and 7 identical (they tie everywhere)."""
+    X = rng.normal(size=(700, 3))
     normals = rng.normal(size=(700, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     heads = rng.normal(size=(12, 3))
     tails = heads + rng.normal(size=(12, 3)) * 0.5
-    tails[3] = heads[3]  # a zero-length bone is a point
-    heads[7], tails[7] = heads[5], tails[5]  # two identical bones tie everywhere
+    tails[3] = heads[3]
+    heads[7], tails[7] = heads[5], tails[5]
+    return X, normals, heads, tails
+
+
+def test_nearest_bones_match_the_full_distance_matrix():
+    import quadrig.skin.weights as W
+
+    X, normals, heads, tails = _random_points_and_bones(np.random.default_rng(1))
     near = W._nearest_bones(W._point_terms(X, normals), heads, tails)
     # Brute force: every (point, bone) pair, normal-aware as in Blender.
     d = tails - heads
@@ -481,13 +487,7 @@ def test_numba_kernels_match_the_numpy_stages():
     assert count == 1 and (label == 0).all()
     # Nearest bones on random points, with a point bone and two identical bones (ties).
     rng = np.random.default_rng(1)
-    X = rng.normal(size=(700, 3))
-    nrm = rng.normal(size=(700, 3))
-    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    hb = rng.normal(size=(12, 3))
-    tb = hb + rng.normal(size=(12, 3)) * 0.5
-    tb[3] = hb[3]
-    hb[7], tb[7] = hb[5], tb[5]
+    X, nrm, hb, tb = _random_points_and_bones(rng)  # (rng goes on to the band's right-hand side)
     P = W._point_terms(X, nrm)
     ref = W._nearest_bones(P, hb, tb)
     rows, bones, t, d_near, closest = fast.nearest(X, nrm, hb, tb, W._TIE, P.centre)
