@@ -309,7 +309,7 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
         f_new = fun(x_new)
         nfev += 1
         cost_new = float(f_new @ f_new)
-        J += np.outer((f_new - f - Jdx) / float(dx @ dx), dx)
+        J += ((f_new - f - Jdx) / float(dx @ dx))[:, None] * dx  # the outer product
         measured = False
         if cost_new < cost:
             actual = cost - cost_new

@@ -584,7 +584,7 @@ class ParamModel:
         Q = P[J]
         q = Q @ e
         dq = (z[g] - 1.0) * q + t[g]
-        P[J] = Q + np.outer(dq.real, e1) + np.outer(dq.imag, e2)
+        P[J] = Q + dq.real[:, None] * e1 + dq.imag[:, None] * e2  # np.outer's arithmetic, without its overhead
 
     def _evaluate(self, params: ControlParams, with_rotations: bool, validate: bool = True):
         if validate:
