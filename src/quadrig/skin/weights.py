@@ -92,6 +92,12 @@ _CHOLMOD_MIN_SIZE = 20_000
 _TIE = 1e-4
 # Small heat weights are faded out as in Blender: w < 0.025 → 0, 0.025..0.05 ramps to 0.05.
 _FADE_END, _FADE_START = 0.025, 0.05
+# In mesh diagonals (both the numpy and the numba path use these): vertices closer than
+# _WELD_TOL merge, and distances to bones below _DIST_FLOOR count as _DIST_FLOOR in H.
+_WELD_TOL = 1e-7
+_DIST_FLOOR = 1e-4
+# The cotangent Laplacian's triangle-inequality margin, in mean edge lengths.
+_MOLLIFY = 1e-5
 
 
 @dataclass(frozen=True, eq=False)
@@ -533,7 +539,7 @@ def _assemble(n: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, diag
     return _Stiffness(data, (uk - r * n).astype(np.int32), indptr, pos)
 
 
-def _cotan_parts(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
+def _cotan_parts(V: np.ndarray, F: np.ndarray, mollify: float = _MOLLIFY):
     """The cotangent Laplacian as a `_Stiffness`, the (n,) mixed Voronoi areas (see
     `_cotan_laplacian`) and the (m, 3) unit face normals (zero for degenerate faces,
     right-handed corner order); coordinates are handled as (3, m) rows."""
@@ -575,7 +581,7 @@ def _cotan_parts(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
     return K, area, np.ascontiguousarray(fn.T)
 
 
-def _cotan_laplacian(V: np.ndarray, F: np.ndarray, mollify: float = 1e-5):
+def _cotan_laplacian(V: np.ndarray, F: np.ndarray, mollify: float = _MOLLIFY):
     """Cotangent Laplacian and mixed Voronoi vertex areas of a triangle soup.
 
     The Laplacian is the sum of each triangle's own P1 stiffness matrix, so it is
@@ -940,10 +946,10 @@ class BoneHeatSolver:
 
         fast = self._fast = _kernels(accelerate)
         if fast is not None:
-            index, first, Fw, used = fast.weld(V, F.astype(np.int64, copy=False), 1e-7 * self.span, lo, _HASH)
+            index, first, Fw, used = fast.weld(V, F.astype(np.int64, copy=False), _WELD_TOL * self.span, lo, _HASH)
             Vw = np.take(V, first, axis=0)
         else:
-            Vw, Fw, index = _weld(V, F.astype(np.int64, copy=False), 1e-7 * self.span, lo)
+            Vw, Fw, index = _weld(V, F.astype(np.int64, copy=False), _WELD_TOL * self.span, lo)
             used = np.bincount(Fw.ravel(), minlength=len(Vw)) > 0
         # Compact to vertices that are in a face; the rest are weighted by nearest bone.
         if used.all():
@@ -961,7 +967,7 @@ class BoneHeatSolver:
             normals = None
             if fast is not None:
                 data, indices, indptr, diag, self.mass, self._face_normals, normals = fast.cotan_parts(
-                    self.V, self.F, 1e-5)
+                    self.V, self.F, _MOLLIFY)
                 self._K = _Stiffness(data, indices, indptr, diag)
             else:
                 self._K, self.mass, self._face_normals = _cotan_parts(self.V, self.F)
@@ -1169,7 +1175,7 @@ class BoneHeatSolver:
             src[m] = True
             k[m] = 1
         bar.step("visibility")
-        d2 = np.maximum(d_near, 1e-4 * self.span) ** 2
+        d2 = np.maximum(d_near, _DIST_FLOOR * self.span) ** 2
         h = _HEAT_C * k * self.mass / d2  # Pinocchio: H grows with the number of tied bones
         # Vertices of zero lumped area would leave rows empty; give them a tiny source.
         low = src & (h <= 0)
@@ -1197,8 +1203,8 @@ class BoneHeatSolver:
         src = np.zeros(n, dtype=bool)
         src[rows[vis]] = True
         blind, blind_rows = self._blind_vertices(src)
-        rhs, h = fast.heat_terms(n, B, rows, bones, vis, d_near, self.mass, 1e-4 * self.span, _HEAT_C, blind_rows,
-                                 closest)
+        rhs, h = fast.heat_terms(n, B, rows, bones, vis, d_near, self.mass, _DIST_FLOOR * self.span, _HEAT_C,
+                                 blind_rows, closest)
         bar.step("visibility")
         band = self._banded(B)
         Wc = band.solve_fast(fast, self._K, h, rhs) if band is not None else None
