@@ -452,9 +452,8 @@ class _Problem:
         P = _positions(self.model, params)[self.idx]
         r = ((P @ _yaw_matrix(yaw).T + tr - self.Q) * self.sw).ravel()
         if self.reg > 0:
-            k = len(self.free)
-            prior = [x[i] if n == "scale" else x[i] - self.u0[n] for i, n in enumerate(self.free)]
-            r = np.concatenate([r, self.reg * self.s0 * np.asarray(prior[:k])])
+            # The pull towards init: u − u₀ for each free parameter, log-scale itself.
+            r = np.concatenate([r, self.reg * self.s0 * (x[: self._k] - self._u[self._free_ix])])
         return r
 
 
