@@ -54,6 +54,22 @@ class _Leg(NamedTuple):
         return self.angle, self.upper_ratio, self.lower_ratio, self.stretch
 
 
+class _DerivativePlan(NamedTuple):
+    """What `ParamModel.derivatives` does for a tuple of names (indices into it)."""
+
+    lin: np.ndarray  # the names with a linear edit
+    D: np.ndarray  # (len(lin), J, 3) their displacement fields, per unit of the parameter
+    ik_lin: np.ndarray  # those of them whose edit moves a leg joint
+    D_ik: np.ndarray  # their displacement fields
+    ik_par: np.ndarray  # the names the leg IK reads
+    ik_fields: list  # for each, its row of `_leg_values` (ankle angle, ratios, stretch)
+    ik_legs: list  # for each, a (4,) mask of the legs it is read by
+    ik_variants: np.ndarray  # ik_lin then ik_par: the IK batch's variants after the first
+    ik_rows: np.ndarray  # the joints the leg IK writes
+    moved: np.ndarray  # lin ∪ ik_variants: the fields that go through the rotation edits
+    angle_ix: list  # the names that only turn rotation edits
+
+
 #: A leg too short to reach its ankle's place stops at this fraction of its upper
 #: bones' length (a bend of about 1e-6 rad, so the leg keeps a bend plane).
 _REACH = 1.0 - 1e-12
@@ -658,7 +674,7 @@ class ParamModel:
         if "scale" in names:
             raise ValueError("names: 'scale' changes every length; difference whole evaluations for it")
         plan = self._derivative_plan(tuple(names))
-        lin, D, ik_lin, ik_par, ik_rows, ik_fields, angle_ix = plan
+        lin, ik_lin, ik_par, rows, ik_rows = plan.lin, plan.ik_lin, plan.ik_par, plan.ik_variants, plan.ik_rows
         P_lin = self._linear_positions(params)
         P_ik = P_lin.copy()
         self._solve_legs(P_ik, params)
@@ -670,24 +686,23 @@ class ParamModel:
         dP = np.zeros((len(names), J, 3))
         steps = np.asarray(steps, dtype=np.float64)
         if len(lin):
-            dP[lin] = D
+            dP[lin] = plan.D
         # The leg IK, as one batch: variant 0 is params itself (so rounding cancels),
         # then the linear edits that move a leg, then the parameters the IK reads.
-        rows = np.concatenate([ik_lin, ik_par]).astype(int)
         if len(rows):
             n_lin = len(ik_lin)
             X = np.broadcast_to(P_lin, (1 + n_lin + len(ik_par), J, 3)).copy()
-            X[1:1 + n_lin] += steps[ik_lin, None, None] * D[np.searchsorted(lin, ik_lin)]
+            X[1:1 + n_lin] += steps[ik_lin, None, None] * plan.D_ik
             vals = self._leg_values(params, len(X))
-            for r, (i, field, legs) in enumerate(zip(ik_par, *ik_fields), start=1 + n_lin):
+            for r, (i, field, legs) in enumerate(zip(ik_par, plan.ik_fields, plan.ik_legs), start=1 + n_lin):
                 vals[field][r, legs] += steps[i]
             self._solve_legs_batch(X, *vals)
             dP[rows[:, None], ik_rows[None, :]] = (X[1:, ik_rows] - X[0, ik_rows]) / steps[rows, None, None]
         # Then through the rotation edits, which are linear in what they turn.
-        moved = np.union1d(lin, rows).astype(int)
+        moved = plan.moved
         if angles is not None and len(moved):
             dP[moved] = self._rotate_fields(dP[moved], angles)
-        for i in angle_ix:  # the rotation edits' angles
+        for i in plan.angle_ix:  # the rotation edits' angles
             n = names[i]
             X = P_ik.copy()
             a = self._rotation_angles(_unchecked(params, n, getattr(params, n) + float(steps[i])))
@@ -696,11 +711,9 @@ class ParamModel:
             dP[i] = (X - P) / steps[i]
         return P, dP
 
-    def _derivative_plan(self, names: tuple):
+    def _derivative_plan(self, names: tuple) -> "_DerivativePlan":
         """What `derivatives` does for each of ``names``, worked out once per tuple of
-        names: the linear edits (their indices and displacement fields), those of them
-        that move a leg, the parameters the leg IK reads (with the field and legs of
-        `_leg_values` each one steps), the IK's joints, and the rotation angles."""
+        names (see `_DerivativePlan`)."""
         cache = self.__dict__.setdefault("_derivative_plans", {})
         plan = cache.get(names)
         if plan is None:
@@ -719,7 +732,10 @@ class ParamModel:
                         legs.append(mask)
                         break
             angle_ix = [i for i, n in enumerate(names) if n not in self._lin_pos and n not in self._ik_params]
-            plan = (lin, D, ik_lin, np.array(ik_par, dtype=int), ik_rows, (fields, legs), angle_ix)
+            ik_par = np.array(ik_par, dtype=int)
+            variants = np.concatenate([ik_lin, ik_par]).astype(int)
+            plan = _DerivativePlan(lin, D, ik_lin, D[np.searchsorted(lin, ik_lin)], ik_par, fields, legs, variants,
+                                   ik_rows, np.union1d(lin, variants).astype(int), angle_ix)
             cache[names] = plan
         return plan
 
