@@ -93,42 +93,43 @@ def solve_two_bone(root, target, len_upper: float, len_lower: float, pole) -> Tw
     return TwoBoneResult(np.array(mid), end_a, reached, float(np.linalg.norm(end_a - vecs[1])))
 
 
-def two_bone_batch(root, target, len_upper: float, len_lower: float, pole):
-    """Vectorised `two_bone_mid` over N chains (the per-frame leg solves use this).
+def two_bone_batch(root, target, len_upper, len_lower, pole):
+    """Vectorised `two_bone_mid` over many chains (the per-frame leg solves and the
+    fitter's batched leg IK use this).
 
     Parameters
     ----------
-    root, target, pole : (N, 3) float64 arrays, model space.
-    len_upper, len_lower : float, bone lengths (> 0, not checked here).
+    root, target, pole : (..., 3) float64 arrays, model space.
+    len_upper, len_lower : float or (...) arrays of bone lengths (> 0, not checked here).
 
     Returns
     -------
-    mid : (N, 3) float64, the middle joints.
-    end : (N, 3) float64, the chain ends (the target where reached).
-    reached : (N,) bool.
+    mid : (..., 3) float64, the middle joints.
+    end : (..., 3) float64, the chain ends (the target where reached).
+    reached : (...) bool.
     """
     a = np.asarray(root, dtype=np.float64)
     t = np.asarray(target, dtype=np.float64)
     p = np.asarray(pole, dtype=np.float64) - a
-    l1, l2 = float(len_upper), float(len_lower)
+    l1, l2 = np.asarray(len_upper, dtype=np.float64), np.asarray(len_lower, dtype=np.float64)
     dv = t - a
     d = np.linalg.norm(dv, axis=-1)
     near = d < 1e-12
-    u = dv / np.where(near, 1.0, d)[:, None]
+    u = dv / np.where(near, 1.0, d)[..., None]
     u[near] = (0.0, 0.0, 1.0)
-    w = p - np.einsum("ij,ij->i", p, u)[:, None] * u
+    w = p - (p * u).sum(axis=-1)[..., None] * u  # summed in order, as `two_bone_mid` does
     wn = np.linalg.norm(w, axis=-1)
     flat = wn < 1e-12
     if flat.any():  # pole on the line: any perpendicular will do
         h = np.where((np.abs(u[flat, 0]) < 0.9)[:, None], (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
         w[flat] = np.cross(u[flat], h)
         wn[flat] = np.linalg.norm(w[flat], axis=-1)
-    w /= wn[:, None]
-    d_max, d_min = l1 + l2, abs(l1 - l2)
+    w /= wn[..., None]
+    d_max, d_min = l1 + l2, np.abs(l1 - l2)
     reached = (d >= d_min - 1e-12) & (d <= d_max + 1e-12)
-    dc = np.clip(d, max(d_min, 1e-12), d_max)
+    dc = np.clip(d, np.maximum(d_min, 1e-12), d_max)
     x = (l1 * l1 - l2 * l2 + dc * dc) / (2.0 * dc)
     y = np.sqrt(np.maximum(l1 * l1 - x * x, 0.0))
-    mid = a + x[:, None] * u + y[:, None] * w
-    end = np.where(reached[:, None], t, a + dc[:, None] * u)
+    mid = a + x[..., None] * u + y[..., None] * w
+    end = np.where(reached[..., None], t, a + dc[..., None] * u)
     return mid, end, reached

@@ -18,7 +18,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..ik.two_bone import two_bone_mid
+from ..ik.two_bone import two_bone_batch, two_bone_mid
 from .params import ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, ControlParams, param_bounds
 from .skeleton import Skeleton
 
@@ -831,27 +831,8 @@ class ParamModel:
             if far.any():  # as in `_solve_legs`: a hair short of straight
                 f = np.where(far, _REACH * l12 / np.where(far, reach, 1.0), 1.0)
                 t = a + f[..., None] * (t - a)
-        # Two-bone IK towards t with the rest-bend pole (`two_bone_mid`).
-        pole = b + l12[..., None] * self._bend_rest_arr
-        dv = t - a
-        dist = np.linalg.norm(dv, axis=-1)
-        u = dv / np.where(dist > 1e-12, dist, 1.0)[..., None]
-        pv = pole - a
-        wv = pv - (pv * u).sum(axis=-1)[..., None] * u
-        wn = np.linalg.norm(wv, axis=-1)
-        if (wn < 1e-12).any():  # pole on the line: a perpendicular, as `two_bone_mid` picks it
-            h = np.where((np.abs(u[..., 0]) < 0.9)[..., None], (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-            alt = np.cross(u, h)
-            wv = np.where((wn < 1e-12)[..., None], alt, wv)
-            wn = np.linalg.norm(wv, axis=-1)
-        wv = wv / wn[..., None]
-        d_max, d_min = l1 + l2, np.abs(l1 - l2)
-        reached = (d_min - 1e-12 <= dist) & (dist <= d_max + 1e-12)
-        dc = np.clip(dist, d_min, d_max)
-        x = (l1 * l1 - l2 * l2 + dc * dc) / (2.0 * dc)
-        y = np.sqrt(np.maximum(l1 * l1 - x * x, 0.0))
-        mid = a + x[..., None] * u + y[..., None] * wv
-        end = np.where(reached[..., None], t, a + dc[..., None] * u)
+        # Two-bone IK towards t with the rest-bend pole (as `_solve_legs`).
+        mid, end, _ = two_bone_batch(a, t, l1, l2, b + l12[..., None] * self._bend_rest_arr)
         X[:, U] = np.where(skip[..., None], b, mid)
         X[:, A] = np.where(skip[..., None], c, end)
 
