@@ -79,6 +79,9 @@ _LEG_ROOTS = ("hip", "shoulder")
 #: Leg joints: (fraction of the leg root's height, forward offset from the leg
 #: column's centre at that height, fraction of the body length).
 LEG_JOINTS = ("knee", "hock", "elbow", "wrist")
+#: `AutoConstants`' fields of (height, forward) pairs, with their joints; and its single numbers.
+_PAIR_FIELDS = (("torso", TORSO_JOINTS), ("leg", LEG_JOINTS))
+_NUMBER_FIELDS = ("head_arc", "neck_arc", "paw_lift")
 
 
 @dataclass(frozen=True)
@@ -118,7 +121,7 @@ class AutoConstants:
     paw_lift: float = 0.024
 
     def __post_init__(self):
-        for field, names in (("torso", TORSO_JOINTS), ("leg", LEG_JOINTS)):
+        for field, names in _PAIR_FIELDS:
             d = getattr(self, field)
             if not isinstance(d, dict) or set(d) != set(names):
                 raise ValueError(f"{field}: expected a dict with keys {list(names)}, got {d!r:.120}")
@@ -129,7 +132,7 @@ class AutoConstants:
                     ok = False
                 if not ok:
                     raise ValueError(f"{field}[{k!r}]: expected two finite numbers, got {v!r}")
-        for field in ("head_arc", "neck_arc", "paw_lift"):
+        for field in _NUMBER_FIELDS:
             v = getattr(self, field)
             if not (isinstance(v, (int, float)) and np.isfinite(v)):
                 raise ValueError(f"{field}: expected a finite number, got {v!r}")
@@ -638,8 +641,7 @@ def calibrate_constants(measurements, base: AutoConstants = DEFAULT_CONSTANTS) -
         for k, v in m.items():
             values.setdefault(k, []).append(float(v))
     med = {k: float(np.median(v)) for k, v in values.items() if len(v) >= MIN_RIGS}
-    known = {f"{g}.{n}.{i}" for g, names in (("torso", TORSO_JOINTS), ("leg", LEG_JOINTS)) for n in names
-             for i in (0, 1)} | {"head_arc", "neck_arc", "paw_lift"}
+    known = {f"{g}.{n}.{i}" for g, names in _PAIR_FIELDS for n in names for i in (0, 1)} | set(_NUMBER_FIELDS)
     bad = sorted(set(med) - known)
     if bad:
         raise ValueError(f"measurements: unknown key(s) {bad}; expected keys made by measure_constants")
@@ -648,9 +650,8 @@ def calibrate_constants(measurements, base: AutoConstants = DEFAULT_CONSTANTS) -
         old = getattr(base, group)
         return {n: tuple(med.get(f"{group}.{n}.{i}", old[n][i]) for i in (0, 1)) for n in names}
 
-    return AutoConstants(pairs("torso", TORSO_JOINTS), pairs("leg", LEG_JOINTS),
-                         med.get("head_arc", base.head_arc), med.get("neck_arc", base.neck_arc),
-                         med.get("paw_lift", base.paw_lift))
+    return AutoConstants(**{g: pairs(g, names) for g, names in _PAIR_FIELDS},
+                         **{f: med.get(f, getattr(base, f)) for f in _NUMBER_FIELDS})
 
 
 def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.ndarray, bool]:
