@@ -42,7 +42,7 @@ from scipy.spatial.transform import Rotation
 
 from ..skeleton import PARAM_NAMES, ControlParams, Skeleton, param_model
 from ..io.json_file import read_json
-from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
+from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS, _unchecked_params
 from .errors import JointErrors, joint_errors
 from .orient import Orientation
 
@@ -337,14 +337,9 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
 
 
 def _trusted_params(v: np.ndarray) -> ControlParams:
-    """ControlParams from a vector in `PARAM_NAMES` order that `decode` built inside the box.
-
-    The values are finite floats by construction, so the per-field checks of
-    ``ControlParams.__post_init__`` (≈ 20 µs, a fifth of an evaluation) are skipped.
-    """
-    p = object.__new__(ControlParams)
-    p.__dict__.update(zip(PARAM_NAMES, v.tolist()))
-    return p
+    """ControlParams from a vector in `PARAM_NAMES` order that `decode` built inside the
+    box: finite floats by construction, so the per-field checks are skipped."""
+    return _unchecked_params(zip(PARAM_NAMES, v.tolist()))
 
 
 def _positions(model, params: ControlParams) -> np.ndarray:

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..ik.two_bone import two_bone_batch, two_bone_mid
-from .params import ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, ControlParams, param_bounds
+from .params import ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, ControlParams, _unchecked_params, param_bounds
 from .skeleton import Skeleton
 
 __all__ = ["ParamModel", "apply_params", "param_model", "REQUIRED_JOINTS"]
@@ -100,15 +100,6 @@ def _lower_ratio(P: np.ndarray, root: int, mid: int, ankle: int, paw: int) -> fl
     a, b, c, d = (P[i].tolist() for i in (root, mid, ankle, paw))
     l3 = math.dist(c, d)
     return l3 / (math.dist(a, b) + math.dist(b, c) + l3)
-
-
-def _unchecked(params: ControlParams, name: str, value: float) -> ControlParams:
-    """``params`` with one value changed, without ``ControlParams``' per-field checks
-    (a finite-difference variant of a value that is already valid)."""
-    p = object.__new__(ControlParams)
-    p.__dict__.update(params.__dict__)
-    p.__dict__[name] = value
-    return p
 
 
 def _chain_length(P: np.ndarray, chain: list[int]) -> float:
@@ -705,7 +696,7 @@ class ParamModel:
         for i in plan.angle_ix:  # the rotation edits' angles
             n = names[i]
             X = P_ik.copy()
-            a = self._rotation_angles(_unchecked(params, n, getattr(params, n) + float(steps[i])))
+            a = self._rotation_angles(_unchecked_params({**params.__dict__, n: getattr(params, n) + float(steps[i])}))
             if a is not None:
                 self._rotate_subtrees(X, a, None)
             dP[i] = (X - P) / steps[i]

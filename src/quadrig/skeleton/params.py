@@ -239,6 +239,16 @@ class ControlParams:
         return [getattr(self, n) for n in (names or PARAM_NAMES)]
 
 
+def _unchecked_params(values) -> ControlParams:
+    """ControlParams from ``values`` (name → value pairs, every field, each a finite float
+    already in range) without the per-field checks of ``__post_init__`` (≈ 20 µs, a fifth
+    of a model evaluation): for the fitter's evaluations inside the box and the model's
+    finite-difference variants. The caller guarantees the values; nothing is checked."""
+    p = object.__new__(ControlParams)
+    p.__dict__.update(values)
+    return p
+
+
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(ControlParams))
 
 
