@@ -14,7 +14,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from quadrig.fit.auto import (
-    DEFAULT_CONSTANTS, AutoConstants, _arc_at, calibrate_constants, estimate_targets, fit_auto, measure_constants,
+    DEFAULT_CONSTANTS, AutoConstants, _arc_at, _arc_lengths, calibrate_constants, estimate_targets, fit_auto,
+    measure_constants,
 )
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
@@ -160,7 +161,7 @@ def test_calibrating_on_one_rig_reproduces_its_joints(models_dir):
     # Head and neck base: at the truth's own place along the head–neck centreline
     # (on the midline).
     line = own.head_line
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
+    arc = _arc_lengths(line)
     for n in ("head", "neck_base"):
         a = _arc_at(line, truth[n])
         np.testing.assert_allclose(own.targets[n], [0.0, np.interp(a, arc, line[:, 1]), np.interp(a, arc, line[:, 2])],
