@@ -184,6 +184,8 @@ def test_constants_errors(models_dir):
         calibrate_constants([])
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['bogus'\]"):
         calibrate_constants([{"bogus": 1.0}, {"bogus": 2.0}])
+    with pytest.raises(ValueError, match=r"unknown key\(s\) \['bogus'\]"):  # one rig's key is checked too
+        calibrate_constants([{"bogus": 1.0, "head_arc": 0.2}, {"head_arc": 0.3}])
     mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
     with pytest.raises(TypeError, match="constants: expected AutoConstants, got dict"):
         fit_auto(mesh, SK, constants={})

@@ -640,11 +640,11 @@ def calibrate_constants(measurements, base: AutoConstants = DEFAULT_CONSTANTS) -
     for m in measurements:
         for k, v in m.items():
             values.setdefault(k, []).append(float(v))
-    med = {k: float(np.median(v)) for k, v in values.items() if len(v) >= MIN_RIGS}
     known = {f"{g}.{n}.{i}" for g, names in _PAIR_FIELDS for n in names for i in (0, 1)} | set(_NUMBER_FIELDS)
-    bad = sorted(set(med) - known)
+    bad = sorted(set(values) - known)
     if bad:
         raise ValueError(f"measurements: unknown key(s) {bad}; expected keys made by measure_constants")
+    med = {k: float(np.median(v)) for k, v in values.items() if len(v) >= MIN_RIGS}
 
     def pairs(group, names):
         old = getattr(base, group)
