@@ -10,6 +10,11 @@ detected forward axis) and given in percent. Sections:
    landmarks, the best the control parameters can do on that rig.
 1b. Leave-one-out: `fit_auto`'s constants (`AutoConstants`) are medians measured on
    these same rigs; here each model is fitted with constants calibrated on the others.
+1c. Where the error comes from: the same fit with constants calibrated on the model's own
+   rig (its placement conventions known exactly: what the geometric measures can do)
+   and on the other rigs of its own series only (one artist's pack: Quaternius'
+   farm animals, Quaternius' animals; the Fox has no sibling and keeps 1b's). A
+   diagnostic of the benchmark, not something `fit_auto` can use on a new mesh.
 2. Landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints.
 3. The paper's failure case (a horse too long and narrow for the skeleton): fit to all
    landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
@@ -70,6 +75,36 @@ def _recovery(seeds: int) -> int:
         ok += all(abs(getattr(fit.params, n) - getattr(truth, n))
                   < 1e-6 * (truth.scale if n in LENGTH_PARAMS or n == "scale" else 1.0) for n in PARAM_NAMES)
     return ok
+
+
+def _series(name: str) -> str:
+    """The rig's series (one artist's pack), from its folder name: ``quaternius-farm``,
+    ``quaternius``, or the name itself for a rig of its own."""
+    return "quaternius-farm" if name.startswith("quaternius-farm-") else (
+        "quaternius" if name.startswith("quaternius-") else name)
+
+
+def _convention_diagnostic(sk, cases, loo) -> None:
+    """Section 1c: the automatic fit with each rig's own constants and with its series'."""
+    print("\n1c. where the error comes from: constants from the rig itself, from its series only (%)")
+    print(f"{'model':<24} {'own mean':>9} {'own max':>8} {'series mean':>12} {'series max':>11}  "
+          f"{'(all others: mean':>18} {'max)':>5}")
+    rows = []
+    for k, (name, mesh, truth, names, body, measured, _, _) in enumerate(cases):
+        own = calibrate_constants([measured, measured])  # MIN_RIGS = 2: the rig's own values
+        sib = [c[5] for i, c in enumerate(cases) if i != k and _series(c[0]) == _series(name)]
+        others = sib or [c[5] for i, c in enumerate(cases) if i != k]
+        e_own = _errors(fit_auto(mesh, sk, constants=own), truth, names, body)
+        e_sib = _errors(fit_auto(mesh, sk, constants=calibrate_constants(others)), truth, names, body)
+        rows.append([np.mean(list(e_own.values())), max(e_own.values()),
+                     np.mean(list(e_sib.values())), max(e_sib.values())])
+        print(f"{name:<24} {_pct(rows[-1][0]):>9} {_pct(rows[-1][1]):>8} {_pct(rows[-1][2]):>12} "
+              f"{_pct(rows[-1][3]):>11}  {_pct(loo[k][0]):>18} {_pct(loo[k][1]):>5}")
+    R = np.array(rows)
+    print(f"{'average':<24} {_pct(R[:, 0].mean()):>9} {_pct(R[:, 1].mean()):>8} {_pct(R[:, 2].mean()):>12} "
+          f"{_pct(R[:, 3].mean()):>11}  {_pct(loo[:, 0].mean()):>18} {_pct(loo[:, 1].mean()):>5}")
+    print(f"models with max ≤ 8 %: own constants {int((R[:, 1] <= 0.08).sum())}/{len(R)}, "
+          f"series {int((R[:, 3] <= 0.08).sum())}/{len(R)}, all others {int((loo[:, 1] <= 0.08).sum())}/{len(R)}")
 
 
 def main(argv=None) -> int:
@@ -151,6 +186,7 @@ def main(argv=None) -> int:
                 + [abs(a - b) for n in full.leg for a, b in zip(full.leg[n], DEFAULT_CONSTANTS.leg[n])]
                 + [abs(getattr(full, f) - getattr(DEFAULT_CONSTANTS, f)) for f in ("head_arc", "neck_arc", "paw_lift")])
     print(f"defaults vs a calibration on all {len(loo_cases)} rigs: largest difference {drift:.3f} (rounding)")
+    _convention_diagnostic(sk, loo_cases, Lo)
 
     print("\n2. landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints (%)")
     print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  worst")
