@@ -402,6 +402,10 @@ def _same_weights(V, F, heads, tails, **kw):
 
     sa, sb = BoneHeatSolver(V, F, accelerate=False, **kw), BoneHeatSolver(V, F, accelerate=True, **kw)
     assert sa._fast is None and sb._fast is not None
+    # The same rays for both: the kernels' float64 walk and embree's float32 casts
+    # disagree on a few rays in 10⁴ (test_ray_tree_agrees_with_embree).
+    assert set(sa._intersectors) == set(sb._intersectors)
+    sa._intersectors = sb._intersectors
     a, b = sa.solve(heads, tails), sb.solve(heads, tails)
     np.testing.assert_allclose(b.weights, a.weights, rtol=0, atol=1e-12)
     assert (b.fallback_vertices, b.components, b.blind_components) == (a.fallback_vertices, a.components,
@@ -419,6 +423,120 @@ def _same_weights(V, F, heads, tails, **kw):
     return b
 
 
+def _parts_scene():
+    """The capsule with an eye inside, a far sphere and a shell around it: (V, F)."""
+    V, F, _, _ = _capsule()
+    eye = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
+    SV, SF, _, _ = _capsule(radius=0.36)
+    parts = [(V, F), (np.asarray(eye.vertices) + [0, 0, 0.5], eye.faces),
+             (np.asarray(eye.vertices) * 3 + [5.0, 0, 0], eye.faces), (SV, SF)]
+    offs = np.cumsum([0] + [len(v) for v, _ in parts])
+    return (np.concatenate([v for v, _ in parts]),
+            np.concatenate([np.asarray(f) + o for (_, f), o in zip(parts, offs)]))
+
+
+def _both_visibilities(V, F, heads, tails):
+    """(c,) bool visibility of the nearest (vertex, bone) pairs by embree (numpy path)
+    and by the kernels' hierarchy (numba path)."""
+    import quadrig.skin.weights as W
+
+    sa, sb = BoneHeatSolver(V, F, accelerate=False), BoneHeatSolver(V, F, accelerate=True)
+    near = W._nearest_bones(sa._points, heads, tails)
+    return sa._visibility(near, heads, tails), sb._visibility(near, heads, tails)
+
+
+def _walk_reference(V, F, normals, starts, targets, span):
+    """`_Occluder.visible`'s walk against every triangle at once (float64, no hierarchy)."""
+    p0 = V[F[:, 0]]
+    e1, e2 = V[F[:, 1]] - p0, V[F[:, 2]] - p0
+    eps = 1e-5 * span
+    vis = np.ones(len(starts), dtype=bool)
+    for r in range(len(starts)):
+        d = targets[r] - starts[r]
+        dist = np.linalg.norm(d)
+        if not dist > 1e-9 * span:
+            continue
+        d = d / dist
+        o, left = starts[r] + eps * d, dist - 2 * eps
+        for _ in range(8):
+            if not left > 0:
+                break
+            P = np.cross(d, e2)
+            det = (e1 * P).sum(axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                S = o - p0
+                u = (S * P).sum(axis=1) / det
+                Q = np.cross(S, e1)
+                v = (Q @ d) / det
+                t = (Q * e2).sum(axis=1) / det
+            ok = np.flatnonzero((det != 0) & (u >= 0) & (u <= 1) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= left))
+            if not len(ok):
+                break
+            k = ok[np.argmin(t[ok])]
+            if normals[k] @ d < -1e-5:
+                vis[r] = False
+                break
+            o, left = o + (t[k] + eps) * d, left - (t[k] + eps)
+    return vis
+
+
+def test_ray_tree_walks_like_a_search_of_every_triangle():
+    pytest.importorskip("numba")
+    import quadrig.skin._fast as fast
+    import quadrig.skin.weights as W
+
+    # A torus (rays from it to points around cross its far side, front faces first)
+    # inside a shell around the capsule: each component is tested against itself only.
+    torus = trimesh.creation.torus(major_radius=0.25, minor_radius=0.08)
+    SV, SF, _, _ = _capsule(radius=0.36)
+    V = np.concatenate([np.asarray(torus.vertices), SV])
+    F = np.concatenate([np.asarray(torus.faces), SF + len(torus.vertices)])
+    solver = BoneHeatSolver(V, F, accelerate=True)
+    span = solver.span
+    assert solver.num_components == 2 and set(solver._intersectors) == {0, 1}
+    rng = np.random.default_rng(3)
+    c = solver.component[solver.index[0]]  # the torus (input vertex 0 is on it)
+    mine = np.flatnonzero(solver.component == c)
+    verts = rng.choice(mine, 400)
+    targets = rng.normal(size=(400, 3)) * 0.3
+    vis = solver._visible(verts, targets, int(c))
+    keep = solver.component[solver.F[:, 0]] == c
+    ref = _walk_reference(solver.V, solver.F[keep], solver._face_normals[keep], solver.V[verts], targets, span)
+    np.testing.assert_array_equal(vis, ref)
+    assert 0.1 < vis.mean() < 0.9
+    # Zero-length segments are visible; a hierarchy of one leaf walks alike.
+    assert solver._visible(verts[:3], solver.V[verts[:3]], int(c)).all()
+    tree = fast.bvh_build(solver.V, solver.F, np.where(keep, 0, -1), 10 ** 6)
+    assert len(tree[1]) == 1 and tree[1][0] == -1
+    one = W._TreeOccluder(fast, tree, solver._face_normals, 0)
+    np.testing.assert_array_equal(one.visible(solver.V[verts], targets, span), ref)
+
+
+def test_ray_tree_agrees_with_embree_on_synthetic_parts():
+    pytest.importorskip("numba")
+    V, F = _parts_scene()
+    torus = trimesh.creation.torus(major_radius=0.25, minor_radius=0.08)
+    V = np.concatenate([V, np.asarray(torus.vertices) + [0, 0.6, 0]])
+    F = np.concatenate([F, np.asarray(torus.faces) + len(V) - len(torus.vertices)])
+    heads = np.array([[0, 0, -1.0], [0, 0, 0.0], [0, 0.6, -0.05]])
+    tails = np.array([[0, 0, 0.0], [0, 0, 1.0], [0, 0.6, 0.05]])
+    a, b = _both_visibilities(V, F, heads, tails)
+    np.testing.assert_array_equal(a, b)
+    assert 0 < a.mean() < 1
+
+
+@pytest.mark.parametrize("path", _all_models(), ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_ray_tree_agrees_with_embree_on_every_model(path, models_dir):
+    """Embree works in float32, the kernels' hierarchy in float64: they differ only on
+    rays that pass within round-off of an edge (the mid-plane of a symmetric mesh is
+    full of them) or graze a face at their start, 0–3 rays in 10⁴ on these models."""
+    pytest.importorskip("numba")
+    mesh = load_mesh(path)
+    heads, tails = _box_bones(mesh.vertices)
+    a, b = _both_visibilities(mesh.vertices, mesh.faces, heads, tails)
+    assert np.count_nonzero(a != b) <= max(1, 1e-3 * len(a))
+
+
 def test_numba_kernels_give_the_same_weights_on_synthetic_meshes(monkeypatch):
     pytest.importorskip("numba")
     V, F, heads, tails = _capsule()
@@ -428,13 +546,7 @@ def test_numba_kernels_give_the_same_weights_on_synthetic_meshes(monkeypatch):
     _same_weights(V, F, heads, tails, laplacian="intrinsic")
     # Islands (inside, far, a shell), unwelded faces and a vertex in no face: SuperLU,
     # per-component visibility, a blind component, the nearest-bone fallback.
-    eye = trimesh.creation.icosphere(subdivisions=1, radius=0.05)
-    SV, SF, _, _ = _capsule(radius=0.36)
-    parts = [(V, F), (np.asarray(eye.vertices) + [0, 0, 0.5], eye.faces),
-             (np.asarray(eye.vertices) * 3 + [5.0, 0, 0], eye.faces), (SV, SF)]
-    offs = np.cumsum([0] + [len(v) for v, _ in parts])
-    V2 = np.concatenate([v for v, _ in parts])
-    F2 = np.concatenate([np.asarray(f) + o for (_, f), o in zip(parts, offs)])
+    V2, F2 = _parts_scene()
     V3 = np.vstack([V2[F2.ravel()], [[0.0, 3.0, 0.0]]])
     F3 = np.arange(3 * len(F2)).reshape(-1, 3)
     w = _same_weights(V3, F3, heads, tails)
@@ -505,7 +617,9 @@ def test_numba_kernels_match_the_numpy_stages():
     data = K.data.copy()
     data[K.diag] += h
     rhs = rng.random((K.n, 3))
-    np.testing.assert_allclose(band.solve_fast(fast, K, h, rhs), band.solve(data, rhs), rtol=0, atol=1e-12)
+    # (the kernel factorises by itself, LAPACK in blocks: round-off differs, and with
+    # h = 0.01 the system amplifies it to ~1e-12 of the solution's size)
+    np.testing.assert_allclose(band.solve_fast(fast, K, h, rhs), band.solve(data, rhs), rtol=1e-11, atol=0)
     assert band.solve_fast(fast, W._Stiffness(-K.data, K.indices, K.indptr, K.diag), -h, rhs) is None
 
 

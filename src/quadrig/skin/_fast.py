@@ -390,30 +390,85 @@ def band_order(indices, indptr, start):
 
 
 @nb.njit(cache=True)
-def band_matrix(data, indices, indptr, h, inv, w):
-    """The buffer `weights._Band.solve` factorises: w (w + 1) zeros, then the (n, w + 1)
-    row-major transpose of the lower band of K + diag(h) in the breadth-first numbering."""
-    n = indptr.shape[0] - 1
-    pad = w * (w + 1)
-    buf = np.zeros(pad + n * (w + 1))
+def band_solve(data, indices, indptr, h, order, inv, w, rhs):
+    """Solve (K + diag(h)) X = rhs by a banded Cholesky factorisation in the breadth-first
+    numbering (what `weights._Band.solve` does with LAPACK's dpbtrf and dtbtrs).
+
+    Only each column's envelope is worked on (from the diagonal to the last row that
+    has an entry in or left of that column; the factor fills nothing outside it),
+    which in the breadth-first numbering is 50–70 % of the band, and 30–50 % of its
+    factorisation's work. The triangular solves update a row of all k right-hand
+    sides at once.
+
+    Parameters
+    ----------
+    data, indices, indptr : K in canonical compressed form; h : (n,) added to its
+    diagonal; order, inv : (n,) the numbering (order[new] = old) and its inverse;
+    w : int, the bandwidth in that numbering; rhs : (n, k) in the original numbering.
+
+    Returns
+    -------
+    X : (n, k) float64 in the original numbering; ok : bool, False when the matrix is
+    not positive definite (X is then meaningless).
+    """
+    n, k = rhs.shape
+    L = np.zeros((n, w + 1))  # L[c, r] = factor entry (c + r, c): column c's band, row by row
+    last = np.zeros(n, np.int64)  # the last row whose first entry is in column c
     for v in range(n):
         c = inv[v]
+        first = c
         for p in range(indptr[v], indptr[v + 1]):
             r = inv[indices[p]]
+            first = min(first, r)
             if r >= c:
-                buf[pad + c * (w + 1) + r - c] = data[p] + (h[v] if indices[p] == v else 0.0)
-    return buf
-
-
-@nb.njit(cache=True)
-def permute_rows(X, order):
-    """X[order] as a Fortran-ordered (n, k) array (LAPACK's right-hand side)."""
-    n, k = X.shape
-    out = np.empty((k, n))
+                L[c, r - c] = data[p] + (h[v] if indices[p] == v else 0.0)
+        last[first] = max(last[first], c)
+    ext = np.empty(n, np.int64)  # column c's envelope: rows c .. c + ext[c]
+    reach = 0
+    for c in range(n):
+        reach = max(reach, last[c])
+        ext[c] = reach - c
+    for j in range(n):  # right-looking: column j scales, then updates the trailing band
+        d = L[j, 0]
+        if not d > 0:
+            return np.zeros((n, k)), False
+        d = np.sqrt(d)
+        L[j, 0] = d
+        m = ext[j]
+        for r in range(1, m + 1):
+            L[j, r] /= d
+        for r in range(1, m + 1):
+            a = L[j, r]
+            if a != 0.0:
+                for c in range(r, m + 1):
+                    L[j + r, c - r] -= a * L[j, c]
+    Y = np.empty((n, k))
     for i in range(n):
         for c in range(k):
-            out[c, i] = X[order[i], c]
-    return out.T
+            Y[i, c] = rhs[order[i], c]
+    for j in range(n):  # L y = b, column by column
+        d = L[j, 0]
+        for c in range(k):
+            Y[j, c] /= d
+        for r in range(1, ext[j] + 1):
+            a = L[j, r]
+            if a != 0.0:
+                for c in range(k):
+                    Y[j + r, c] -= a * Y[j, c]
+    for i in range(n - 1, -1, -1):  # Lᵀ x = y, row by row
+        for r in range(1, ext[i] + 1):
+            a = L[i, r]
+            if a != 0.0:
+                for c in range(k):
+                    Y[i, c] -= a * Y[i + r, c]
+        d = L[i, 0]
+        for c in range(k):
+            Y[i, c] /= d
+    X = np.empty((n, k))
+    for i in range(n):
+        for c in range(k):
+            X[order[i], c] = Y[i, c]
+    return X, True
 
 
 @nb.njit(cache=True)
@@ -473,3 +528,260 @@ def top_weights(W, K, slots, index, fade_end, fade_start):
         for p in range(slots):
             idx[v, p], w[v, p] = top[i, p], tw[i, p]
     return idx, w, fallback
+
+
+# -- ray casts: a bounding-volume hierarchy instead of embree's scene ------------------------
+# Building an embree scene through embreex copies the mesh one Python-level element at
+# a time and commits it on the first ray: 0.3–0.4 ms on a 600-face farm animal, more
+# than all the numba stages together. This hierarchy is built in 20–30 µs there.
+
+@nb.njit(cache=True)
+def _expand_bits(x):
+    """The 10 low bits of x spread to every third bit (for a 30-bit Morton code)."""
+    x &= 0x3FF
+    x = (x | (x << 16)) & 0x030000FF
+    x = (x | (x << 8)) & 0x0300F00F
+    x = (x | (x << 4)) & 0x030C30C3
+    x = (x | (x << 2)) & 0x09249249
+    return x
+
+
+@nb.njit(cache=True)
+def bvh_build(V, F, group, leaf):
+    """A bounding-volume hierarchy over the triangles, one subtree per group.
+
+    The triangles are sorted by (group, Morton code of their centroid), and every node
+    splits its range where the highest bit of that key changes (Karras 2012), at the
+    middle when the keys are all equal; ranges of at most ``leaf`` triangles are leaves. The
+    group is the key's top bits, so each group gets its own subtree.
+
+    Parameters
+    ----------
+    V : (n, 3) float64; F : (m, 3) int64; group : (m,) int64, ≥ 0, each triangle's group
+    (a mesh component), or -1 to leave the triangle out; leaf : int, triangles per leaf at most.
+
+    Returns
+    -------
+    box : (N, 6) float64, each node's box (lowest, then highest corner); child : (N,) int64, a node's first child
+        (the second is child + 1), or -1 for a leaf; start, count : (N,) int64, a leaf's
+        range of sorted triangles; tri : (m', 9) float64, per sorted triangle its first
+        corner p0 and the edges p1 − p0, p2 − p0; face : (m',) int64, its index in F;
+        root : (G,) int64, the subtree of each group (-1 for a group without triangles).
+    """
+    m = F.shape[0]
+    groups = 0
+    kept = 0
+    for f in range(m):
+        if group[f] >= 0:
+            kept += 1
+            groups = max(groups, group[f] + 1)
+    face = np.empty(kept, np.int64)
+    cen = np.empty((kept, 3))
+    k = 0
+    for f in range(m):
+        if group[f] >= 0:
+            face[k] = f
+            for c in range(3):
+                cen[k, c] = (V[F[f, 0], c] + V[F[f, 1], c] + V[F[f, 2], c]) / 3.0
+            k += 1
+    clo, chi = np.full(3, np.inf), np.full(3, -np.inf)
+    for k in range(kept):
+        for c in range(3):
+            clo[c] = min(clo[c], cen[k, c])
+            chi[c] = max(chi[c], cen[k, c])
+    key = np.empty(kept, np.int64)
+    for k in range(kept):
+        code = 0
+        for c in range(3):
+            ext = chi[c] - clo[c]
+            q = int((cen[k, c] - clo[c]) / ext * 1023.0) if ext > 0 else 0
+            code |= _expand_bits(q) << (2 - c)
+        key[k] = (group[face[k]] << 30) | code
+    order = np.argsort(key)
+    key, face = key[order], face[order]
+    tri = np.empty((kept, 9))
+    for k in range(kept):
+        f = face[k]
+        for c in range(3):
+            p0 = V[F[f, 0], c]
+            tri[k, c] = p0
+            tri[k, 3 + c] = V[F[f, 1], c] - p0
+            tri[k, 6 + c] = V[F[f, 2], c] - p0
+    cap = max(2 * kept, 1)
+    child = -np.ones(cap, np.int64)
+    start, count = np.zeros(cap, np.int64), np.zeros(cap, np.int64)
+    root = -np.ones(groups, np.int64)
+    stack_a, stack_b, stack_n = np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64)
+    nodes, top = 0, 0
+    # One top node per group (its range of sorted triangles), then split top-down.
+    a = 0
+    while a < kept:
+        b = a
+        while b < kept and key[b] >> 30 == key[a] >> 30:
+            b += 1
+        root[key[a] >> 30] = nodes
+        stack_a[top], stack_b[top], stack_n[top] = a, b, nodes
+        nodes += 1
+        top += 1
+        a = b
+    while top:
+        top -= 1
+        a, b, node = stack_a[top], stack_b[top], stack_n[top]
+        start[node], count[node] = a, b - a
+        if b - a <= leaf:
+            continue
+        diff = key[a] ^ key[b - 1]
+        if diff == 0:
+            split = (a + b) // 2
+        else:
+            bit = np.int64(1) << (63 - _leading_zeros(diff))
+            lo_i, hi_i = a, b - 1  # the first index whose key has ``bit`` set
+            while lo_i < hi_i:
+                mid = (lo_i + hi_i) // 2
+                if key[mid] & bit:
+                    hi_i = mid
+                else:
+                    lo_i = mid + 1
+            split = lo_i
+        child[node] = nodes
+        stack_a[top], stack_b[top], stack_n[top] = a, split, nodes
+        stack_a[top + 1], stack_b[top + 1], stack_n[top + 1] = split, b, nodes + 1
+        nodes += 2
+        top += 2
+    box = np.empty((nodes, 6))
+    for node in range(nodes - 1, -1, -1):  # children come after their parent
+        if child[node] < 0:
+            for c in range(3):
+                box[node, c], box[node, 3 + c] = np.inf, -np.inf
+            for k in range(start[node], start[node] + count[node]):
+                for c in range(3):
+                    p0 = tri[k, c]
+                    box[node, c] = min(box[node, c], p0, p0 + tri[k, 3 + c], p0 + tri[k, 6 + c])
+                    box[node, 3 + c] = max(box[node, 3 + c], p0, p0 + tri[k, 3 + c], p0 + tri[k, 6 + c])
+        else:
+            l, r = child[node], child[node] + 1
+            for c in range(3):
+                box[node, c] = min(box[l, c], box[r, c])
+                box[node, 3 + c] = max(box[l, 3 + c], box[r, 3 + c])
+    return box, child[:nodes].copy(), start[:nodes].copy(), count[:nodes].copy(), tri, face, root
+
+
+@nb.njit(cache=True)
+def _leading_zeros(x):
+    """Leading zero bits of a positive int64."""
+    n = 0
+    while not (x & (np.int64(1) << (63 - n))):
+        n += 1
+    return n
+
+
+@nb.njit(cache=True, inline="always")
+def _entry(box, node, o0, o1, o2, i0, i1, i2, limit):
+    """Where the ray o + t d (i = 1 / d componentwise, finite) enters the box of
+    ``node`` within [0, limit], or inf when it misses it."""
+    a, b = (box[node, 0] - o0) * i0, (box[node, 3] - o0) * i0
+    t0, t1 = max(0.0, min(a, b)), min(limit, max(a, b))
+    a, b = (box[node, 1] - o1) * i1, (box[node, 4] - o1) * i1
+    t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+    a, b = (box[node, 2] - o2) * i2, (box[node, 5] - o2) * i2
+    t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+    return t0 if t0 <= t1 else np.inf
+
+
+@nb.njit(cache=True)
+def _first_hit(box, child, start, count, tri, root, stack, o0, o1, o2, d0, d1, d2, limit):
+    """The nearest triangle hit by the ray o + t d, 0 ≤ t ≤ limit, under node ``root``:
+    (sorted triangle, t), or (-1, limit). Nearer children are visited first, so most
+    far boxes are skipped once a hit is known."""
+    # A zero direction component becomes 1e-300: its slab is then all or nothing, and
+    # (box − o) · 1e300 is never 0 · inf = NaN.
+    i0 = 1.0 / (d0 if d0 != 0 else 1e-300)
+    i1 = 1.0 / (d1 if d1 != 0 else 1e-300)
+    i2 = 1.0 / (d2 if d2 != 0 else 1e-300)
+    best, hit = limit, -1
+    stack[0] = root
+    top = 1
+    while top:
+        top -= 1
+        node = stack[top]
+        c = child[node]
+        if c >= 0:
+            tl = _entry(box, c, o0, o1, o2, i0, i1, i2, best)
+            tr = _entry(box, c + 1, o0, o1, o2, i0, i1, i2, best)
+            near, far = c, c + 1
+            if tl > tr:
+                near, far, tl, tr = far, near, tr, tl
+            if tr < np.inf:
+                stack[top] = far
+                top += 1
+            if tl < np.inf:
+                stack[top] = near
+                top += 1
+            continue
+        for k in range(start[node], start[node] + count[node]):
+            # Möller & Trumbore 1997
+            e10, e11, e12 = tri[k, 3], tri[k, 4], tri[k, 5]
+            e20, e21, e22 = tri[k, 6], tri[k, 7], tri[k, 8]
+            p0, p1, p2 = d1 * e22 - d2 * e21, d2 * e20 - d0 * e22, d0 * e21 - d1 * e20
+            det = e10 * p0 + e11 * p1 + e12 * p2
+            if det == 0:
+                continue
+            inv = 1.0 / det
+            s0, s1, s2 = o0 - tri[k, 0], o1 - tri[k, 1], o2 - tri[k, 2]
+            u = (s0 * p0 + s1 * p1 + s2 * p2) * inv
+            if u < 0 or u > 1:
+                continue
+            q0, q1, q2 = s1 * e12 - s2 * e11, s2 * e10 - s0 * e12, s0 * e11 - s1 * e10
+            v = (d0 * q0 + d1 * q1 + d2 * q2) * inv
+            if v < 0 or u + v > 1:
+                continue
+            t = (e20 * q0 + e21 * q1 + e22 * q2) * inv
+            if 0 <= t <= best:
+                best, hit = t, k
+    return hit, best
+
+
+@nb.njit(cache=True)
+def segments_visible(box, child, start, count, tri, face, root, normals, starts, targets, eps, tiny):
+    """Whether each segment start → target enters no front face of the subtree ``root``
+    (see `weights._Occluder.visible`, which does the same with embree).
+
+    The ray leaves the start ``eps`` along the segment and stops ``eps`` short of the
+    target; a first hit on a back face is passed (the ray goes on from ``eps`` beyond
+    it, at most 8 times), a front face (normal against the direction by more than
+    1e-5) blocks. Segments shorter than ``tiny`` are visible.
+
+    Parameters
+    ----------
+    box … root : the hierarchy of `bvh_build`; normals : (m, 3) unit face normals of F;
+    starts, targets : (k, 3); eps, tiny : float, mesh units.
+
+    Returns
+    -------
+    (k,) bool.
+    """
+    k = starts.shape[0]
+    vis = np.ones(k, np.bool_)
+    stack = np.empty(max(2 * child.shape[0], 2), np.int64)
+    for r in range(k):
+        d0, d1, d2 = targets[r, 0] - starts[r, 0], targets[r, 1] - starts[r, 1], targets[r, 2] - starts[r, 2]
+        dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        if not dist > tiny:
+            continue
+        d0, d1, d2 = d0 / dist, d1 / dist, d2 / dist
+        o0, o1, o2 = starts[r, 0] + eps * d0, starts[r, 1] + eps * d1, starts[r, 2] + eps * d2
+        left = dist - 2 * eps
+        for _ in range(8):
+            if not left > 0:
+                break
+            hit, t = _first_hit(box, child, start, count, tri, root, stack, o0, o1, o2, d0, d1, d2, left)
+            if hit < 0:
+                break
+            f = face[hit]
+            if normals[f, 0] * d0 + normals[f, 1] * d1 + normals[f, 2] * d2 < -1e-5:
+                vis[r] = False
+                break
+            step = t + eps
+            o0, o1, o2 = o0 + step * d0, o1 + step * d1, o2 + step * d2
+            left -= step
+    return vis

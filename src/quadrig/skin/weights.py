@@ -98,6 +98,8 @@ _WELD_TOL = 1e-7
 _DIST_FLOOR = 1e-4
 # The cotangent Laplacian's triangle-inequality margin, in mean edge lengths.
 _MOLLIFY = 1e-5
+# Triangles per leaf of the numba path's ray-cast hierarchy (`_fast.bvh_build`).
+_LEAF_FACES = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -715,9 +717,9 @@ class _Band:
         return self._factor_solve(buf, np.take(rhs.T, self.order, axis=1).T)  # (n, k), Fortran order
 
     def solve_fast(self, fast, K: "_Stiffness", h: np.ndarray, rhs: np.ndarray):
-        """`solve` for K + diag(h), the band filled and the rows permuted by numba ``fast``."""
-        return self._factor_solve(fast.band_matrix(K.data, K.indices, K.indptr, h, self.inv, self.w),
-                                  fast.permute_rows(rhs, self.order))
+        """`solve` for K + diag(h), by the numba kernel ``fast.band_solve``."""
+        X, ok = fast.band_solve(K.data, K.indices, K.indptr, h, self.order, self.inv, self.w, rhs)
+        return X if ok else None
 
     def _factor_solve(self, buf: np.ndarray, b: np.ndarray):
         """Factorise the padded band ``buf`` in place and solve for the permuted (n, k)
@@ -857,6 +859,43 @@ class _Occluder:
             self.scene = rtcore_scene.EmbreeScene(_embree_device())
             mesh_construction.TriangleMesh(self.scene, V32, F.astype(np.int32))
 
+    def visible(self, start: np.ndarray, targets: np.ndarray, span: float) -> np.ndarray:
+        """(k,) bool, True where the segment start → target ((k, 3) each, mesh units)
+        enters no surface: only front faces block (the ray passing into the surface
+        from outside); leaving through a back face, as a ray from a thin part to a bone
+        just outside it does, is allowed. This is Blender's test too. ``span`` is the
+        mesh's diagonal (the rays step 1e-5 of it off the surfaces they start on or pass).
+        """
+        vis = np.ones(len(start), dtype=bool)
+        d = targets - start
+        dist = np.sqrt(_dot3(d, d))
+        far = dist > 1e-9 * span
+        ok = None if far.all() else np.flatnonzero(far)
+        if ok is not None:
+            if not len(ok):
+                return vis
+            d, dist, start = d[ok], dist[ok], start[ok]
+        eps = 1e-5 * span
+        dirs = d / dist[:, None]
+        origins = start + eps * dirs  # step off the surface the ray starts on
+        left = dist - 2 * eps  # distance still to travel
+        live = np.flatnonzero(left > 0)
+        # First hits only; a ray whose first hit is a back face goes on from just past
+        # it (rare, so this costs far less than asking for every hit).
+        for _ in range(8):
+            if not len(live):
+                break
+            ray_i, front, hit = self.first_hits(np.take(origins, live, axis=0), np.take(dirs, live, axis=0), left[live])
+            r = live[ray_i]
+            vis[r[front] if ok is None else ok[r[front]]] = False
+            back = ~front
+            again = r[back]
+            step = hit[back] + eps
+            origins[again] += step[:, None] * dirs[again]
+            left[again] -= step
+            live = again[left[again] > 0]
+        return vis
+
     def first_hits(self, origins: np.ndarray, dirs: np.ndarray, limit: np.ndarray):
         """The first triangle each ray meets within ``limit``.
 
@@ -884,6 +923,26 @@ class _Occluder:
             tri, rays, dist = tri[inside], rays[inside], dist[inside]
         front = _dot3(np.take(self.normals, tri, axis=0), np.take(dirs, rays, axis=0)) < -1e-5
         return rays, front, dist
+
+
+class _TreeOccluder:
+    """`_Occluder.visible` with the numba kernels: one bounding-volume hierarchy
+    (`quadrig.skin._fast.bvh_build`) over the triangles of every component that
+    occludes itself, each component its own subtree, walked in float64.
+
+    Parameters
+    ----------
+    fast : the kernels module; tree : the tuple `bvh_build` returns; normals : (m, 3)
+    unit face normals of the mesh's faces; root : int, the component's subtree.
+    """
+
+    def __init__(self, fast, tree: tuple, normals: np.ndarray, root: int) -> None:
+        self.fast, self.tree, self.normals, self.root = fast, tree, normals, root
+
+    def visible(self, start: np.ndarray, targets: np.ndarray, span: float) -> np.ndarray:
+        box, child, first, count, tri, face, _ = self.tree
+        return self.fast.segments_visible(box, child, first, count, tri, face, self.root, self.normals, start,
+                                          np.ascontiguousarray(targets), 1e-5 * span, 1e-9 * span)
 
 
 class BoneHeatSolver:
@@ -1022,6 +1081,16 @@ class BoneHeatSolver:
         out = {}
         if not len(self.F):
             return out
+        if self._fast is not None:
+            # One hierarchy for all of them, built in one call (a scene per component
+            # would cost a kernel call each).
+            face_comp = (np.zeros(len(self.F), dtype=np.int64) if self.num_components == 1
+                         else np.take(self.component, self.F[:, 0]))
+            counts = np.bincount(face_comp, minlength=self.num_components)
+            group = np.where(np.take(counts, face_comp) >= _MIN_FACES_FOR_OCCLUSION, face_comp, -1)
+            tree = self._fast.bvh_build(self.V, self.F, group, _LEAF_FACES)
+            return {c: _TreeOccluder(self._fast, tree, self._face_normals, int(r))
+                    for c, r in enumerate(tree[-1]) if r >= 0}
         if self.num_components == 1:
             if len(self.F) >= _MIN_FACES_FOR_OCCLUSION:
                 out[0] = _Occluder(self.V, self.F, self._face_normals, self.span)
@@ -1051,45 +1120,12 @@ class BoneHeatSolver:
 
     # -- visibility --------------------------------------------------------------------
     def _visible(self, verts: np.ndarray, targets: np.ndarray, comp: int) -> np.ndarray:
-        """True where the segment vertex → target enters no surface of component ``comp``.
-
-        Only front faces block (the ray passing into the surface from outside); leaving
-        through a back face, as a ray from a thin part to a bone just outside it does,
-        is allowed. This is Blender's test too.
-        """
+        """True where the segment vertex → target enters no surface of component ``comp``
+        (see `_Occluder.visible`)."""
         entry = self._intersectors.get(comp)
-        vis = np.ones(len(verts), dtype=bool)
         if entry is None or len(verts) == 0:
-            return vis
-        start = np.take(self.V, verts, axis=0)
-        d = targets - start
-        dist = np.sqrt(_dot3(d, d))
-        far = dist > 1e-9 * self.span
-        ok = None if far.all() else np.flatnonzero(far)
-        if ok is not None:
-            if not len(ok):
-                return vis
-            d, dist, start = d[ok], dist[ok], start[ok]
-        eps = 1e-5 * self.span
-        dirs = d / dist[:, None]
-        origins = start + eps * dirs  # step off the surface the ray starts on
-        left = dist - 2 * eps  # distance still to travel
-        live = np.flatnonzero(left > 0)
-        # First hits only; a ray whose first hit is a back face goes on from just past
-        # it (rare, so this costs far less than asking for every hit).
-        for _ in range(8):
-            if not len(live):
-                break
-            ray_i, front, hit = entry.first_hits(np.take(origins, live, axis=0), np.take(dirs, live, axis=0), left[live])
-            r = live[ray_i]
-            vis[r[front] if ok is None else ok[r[front]]] = False
-            back = ~front
-            again = r[back]
-            step = hit[back] + eps
-            origins[again] += step[:, None] * dirs[again]
-            left[again] -= step
-            live = again[left[again] > 0]
-        return vis
+            return np.ones(len(verts), dtype=bool)
+        return entry.visible(np.take(self.V, verts, axis=0), targets, self.span)
 
     def _heat_sources(self, near: _Nearest, heads, tails):
         """Heat sources (Pinocchio): each vertex's nearest bones (ties share), kept when visible.
