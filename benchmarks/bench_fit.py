@@ -77,6 +77,33 @@ def _recovery(seeds: int) -> int:
     return ok
 
 
+def _drag(quick: bool) -> None:
+    """Landmark drag as the viewer runs it (`ViewerSession.fit_to_landmarks`: every
+    semantic joint a target, the scale held, each fit starting from the last): the
+    bundled husky fitted automatically, then one paw's handle dragged 12 % of the body
+    length forward and up in small steps, one fit per step."""
+    from quadrig.examples import example_path
+    from quadrig.viewer.session import ViewerSession
+
+    session = ViewerSession(load_mesh(example_path()), reference_skeleton())
+    session.auto_fit()
+    targets = session.landmark_targets()
+    start = targets["front_paw_l"].copy()
+    body = float(np.ptp(session.mesh.vertices @ session.orientation.forward))
+    steps = 15 if quick else 60
+    lift = session.orientation.up * 0.04 + session.orientation.forward * 0.11
+    times, miss = [], []
+    for k in range(1, steps + 1):
+        targets["front_paw_l"] = start + (k / steps) * body * lift
+        t0 = time.perf_counter()
+        fit = session.fit_to_landmarks(targets)
+        times.append(time.perf_counter() - t0)
+        miss.append(dict(zip(fit.errors.names, fit.errors.per_joint))["front_paw_l"] / body)
+    print(f"landmark drag in the viewer ({len(targets)} targets, scale held, warm start), {steps} steps of "
+          f"{100 * 0.12 / steps:.2f} % body length: median {1e3 * statistics.median(times):.2f} ms, "
+          f"p90 {1e3 * np.percentile(times, 90):.2f} ms; dragged paw off its handle by at most {_pct(max(miss)).strip()} %")
+
+
 def _series(name: str) -> str:
     """The rig's series (one artist's pack), from its folder name: ``quaternius-farm``,
     ``quaternius``, or the name itself for a rig of its own."""
@@ -234,6 +261,7 @@ def main(argv=None) -> int:
     print(f"landmark fit, all {len(model.rest_params().to_dict())} params + placement, 20 targets: "
           f"median {1e3 * statistics.median(times):.2f} ms, p90 {1e3 * np.percentile(times, 90):.2f} ms "
           f"(CPU median {1e3 * statistics.median(cpu):.2f} ms) over {reps} fits (goal ≤ 10 ms)")
+    _drag(args.quick)
     # The landmark fit's robustness: the unit test's synthetic recovery on many seeds.
     print(f"synthetic recovery (random valid params, every joint a target, random placement): "
           f"{_recovery(args.seeds)} of {args.seeds} seeds recover every parameter to 1e-6")

@@ -47,6 +47,8 @@ _SYMBOLS = {"pelvis_height": "h", "neck_bend": "θ", "ankle_angle": "φ", "scale
 #: The scale slider spans this factor either side of the starting scale; the
 #: model's own bounds (1e-4 .. 1e4) are far too wide to drag through.
 _SCALE_SPAN = 4.0
+#: `fit_landmarks`' tolerance for the live landmark fit (`ViewerSession.fit_to_landmarks`).
+LIVE_TOL = 1e-8
 
 
 @dataclass(frozen=True)
@@ -279,9 +281,12 @@ class ViewerSession:
 
     def fit_to_landmarks(self, targets: dict) -> FitResult:
         """Fit to target joint positions (file frame, `quadrig.fit.fit_landmarks`), from the current state.
-        The scale stays as it is (`SHAPE_PARAMS`): dragging a paw does not resize the ears."""
+        The scale stays as it is (`SHAPE_PARAMS`): dragging a paw does not resize the ears.
+        It runs on every drag event, so it stops at a relative cost decrease of `LIVE_TOL`
+        (on a drag of the husky's paw, `benchmarks/bench_fit.py`, the default 1e-10 took
+        twice as long and ended at the same residual to within 1e-4 of it)."""
         fit = fit_landmarks(self.rest, dict(targets), free=SHAPE_PARAMS, init=self.params,
-                            orientation=self.orientation)
+                            orientation=self.orientation, tol=LIVE_TOL)
         self.place(Placement.from_fit(fit))
         return fit
 
