@@ -506,7 +506,9 @@ def test_ray_tree_walks_like_a_search_of_every_triangle():
     assert 0.1 < vis.mean() < 0.9
     # Zero-length segments are visible; a hierarchy of one leaf walks alike.
     assert solver._visible(verts[:3], solver.V[verts[:3]], int(c)).all()
-    tree = fast.bvh_build(solver.V, solver.F, np.where(keep, 0, -1), 10 ** 6)
+    key, face = fast.bvh_keys(solver.V, solver.F, np.where(keep, 0, -1))
+    order = np.argsort(key)
+    tree = fast.bvh_build(solver.V, solver.F, key[order], face[order], 1, 10 ** 6)
     assert len(tree[1]) == 1 and tree[1][0] == -1
     one = W._TreeOccluder(fast, tree, solver._face_normals, 0)
     np.testing.assert_array_equal(one.visible(solver.V[verts], targets, span), ref)
@@ -579,12 +581,13 @@ def test_numba_kernels_match_the_numpy_stages():
     V3, F3 = V[F.ravel()], np.arange(3 * len(F)).reshape(-1, 3)  # unwelded
     Vw, Fw, index = W._weld(V3, F3, 1e-7)
     lo = V3.min(axis=0)
-    for mult in (W._HASH, np.zeros(3, dtype=np.int64)):  # real hash; every cell colliding
-        idx, first, faces, used = fast.weld(V3, F3, 1e-7, lo, mult)
+    key, h, order = W._weld_cells(V3, 1e-7, lo)
+    for hash_ in (h, np.zeros_like(h)):  # real hash; every cell colliding
+        idx, first, faces, used = fast.weld(key, hash_, np.argsort(hash_, kind="stable"), F3)
         assert used.all() and len(first) == len(Vw)
         np.testing.assert_array_equal(V3[first][idx], Vw[index])  # the same partition and positions
         np.testing.assert_array_equal(V3[first][faces], Vw[Fw])
-    np.testing.assert_array_equal(fast.weld(V3, F3, 1e-7, lo, W._HASH)[0], index)  # same numbering
+    np.testing.assert_array_equal(fast.weld(key, h, order, F3)[0], index)  # same numbering
     solver = BoneHeatSolver(V, F, accelerate=False)
     K = solver._K
     data, indices, indptr, diag, area, fn, normals = fast.cotan_parts(solver.V, solver.F, 1e-5)
@@ -608,19 +611,57 @@ def test_numba_kernels_match_the_numpy_stages():
     np.testing.assert_array_equal(closest, ref.closest)
     np.testing.assert_allclose(d_near, ref.d_near, rtol=1e-12)
     np.testing.assert_allclose(t, ref.t, atol=1e-12)
-    # The band: same numbering and width as the numpy build, same solve.
+    # The envelope: from vertex 0 the numbering and width of the numpy band, the same solve.
     band = W._Band.build(K, solver._graph, 0)
-    order, inv, w = fast.band_order(K.indices, K.indptr, 0)
-    np.testing.assert_array_equal(order, band.order)
-    assert w == band.w
+    env = W._Envelope.build(fast, K, np.arange(K.n))
+    np.testing.assert_array_equal(env.order, band.order)
+    assert env.w == band.w
+    _assert_envelope_holds(K, env)
     h = np.full(K.n, 0.01)
     data = K.data.copy()
     data[K.diag] += h
     rhs = rng.random((K.n, 3))
     # (the kernel factorises by itself, LAPACK in blocks: round-off differs, and with
     # h = 0.01 the system amplifies it to ~1e-12 of the solution's size)
-    np.testing.assert_allclose(band.solve_fast(fast, K, h, rhs), band.solve(data, rhs), rtol=1e-11, atol=0)
-    assert band.solve_fast(fast, W._Stiffness(-K.data, K.indices, K.indptr, K.diag), -h, rhs) is None
+    np.testing.assert_allclose(env.solve(fast, K, h, rhs), band.solve(data, rhs), rtol=1e-11, atol=0)
+    assert env.solve(fast, W._Stiffness(-K.data, K.indices, K.indptr, K.diag), -h, rhs) is None
+
+
+def _assert_envelope_holds(K, env) -> None:
+    """Every entry of K lies in its column's envelope, in the envelope's numbering."""
+    r = env.inv[K.indices]
+    c = np.repeat(env.inv, np.diff(K.indptr))
+    low = r >= c
+    assert (r[low] - c[low] <= env.ext[c[low]]).all()
+    assert env.w == env.ext.max() and (env.ext >= 0).all()
+    np.testing.assert_array_equal(np.sort(env.order), np.arange(K.n))
+    np.testing.assert_array_equal(env.order[env.inv], np.arange(K.n))
+
+
+def test_envelope_solver_on_several_parts():
+    pytest.importorskip("numba")
+    import scipy.sparse.linalg as spl
+
+    import quadrig.skin._fast as fast
+    import quadrig.skin.weights as W
+
+    V, F = _parts_scene()
+    solver = BoneHeatSolver(V, F, accelerate=True)
+    K = solver._K
+    key = solver.V[:, 2]
+    env = W._Envelope.build(fast, K, np.argsort(key, kind="stable"))
+    _assert_envelope_holds(K, env)
+    # Each part is numbered in one run, from its vertex of lowest key.
+    comp = solver.component[env.order]
+    assert np.count_nonzero(comp[1:] != comp[:-1]) == solver.num_components - 1
+    firsts = env.order[np.flatnonzero(np.concatenate([[True], comp[1:] != comp[:-1]]))]
+    for v in firsts:
+        assert key[v] == key[solver.component == solver.component[v]].min()
+    h = solver.mass * 100.0
+    rhs = np.random.default_rng(5).random((K.n, 4))
+    ref = spl.spsolve(K.matrix(K.plus_diagonal(h)).tocsc(), rhs)
+    np.testing.assert_allclose(env.solve(fast, K, h, rhs), ref, rtol=1e-9, atol=1e-12)
+    assert env.cost(4) < env.cost(40)
 
 
 def test_accelerate_choice(monkeypatch):

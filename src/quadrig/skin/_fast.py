@@ -29,17 +29,18 @@ import numpy as np
 
 
 @nb.njit(cache=True)
-def weld(V, F, tol, lo, mult):
-    """Merge vertices that fall in the same cell of a grid of step ``tol``.
+def weld(key, h, order, F):
+    """Merge the vertices that fall in the same grid cell (the rest of `weights._weld`).
 
-    The cells are ordered by a stable sort of the same 40-bit hash as the numpy
-    `_weld` (wrapping products with ``mult``), or lexicographically when two cells
-    share a hash, so both number the welded vertices alike.
+    numba's sorts are 5–10× slower than numpy's, so the cells come sorted: ``order``
+    is the stable order of their 40-bit hash (`weights._weld_cells`); when two cells
+    share a hash they are sorted lexicographically here, as the numpy code does, so
+    both number the welded vertices alike.
 
     Parameters
     ----------
-    V : (N, 3) float64; F : (M, 3) int64; tol : float; lo : (3,) float64, grid origin;
-    mult : (3,) int64, the hash multipliers.
+    key : (3, N) int64, each input vertex's cell; h : (N,) int64, the cells' hash;
+    order : (N,) int64, the stable order of h; F : (M, 3) int64.
 
     Returns
     -------
@@ -48,21 +49,13 @@ def weld(V, F, tol, lo, mult):
     faces : (M', 3) int64, faces over the cells, collapsed ones dropped.
     used : (C,) bool, whether a face uses the cell.
     """
-    N = V.shape[0]
-    key = np.empty((N, 3), np.int64)
-    h = np.empty(N, np.int64)
-    inv = 1.0 / tol
-    for i in range(N):
-        for c in range(3):
-            key[i, c] = np.int64((V[i, c] - lo[c]) * inv + 0.5)  # ≥ 0, so truncation is floor
-        h[i] = ((mult[0] * key[i, 0] + mult[1] * key[i, 1] + mult[2] * key[i, 2]) >> 24) + (1 << 39)
-    order = np.argsort(h, kind="mergesort")
-    for p in range(N - 1):  # a collision: sort by the cells themselves, as the numpy code does
+    N = key.shape[1]
+    for p in range(N - 1):  # a collision: sort by the cells themselves
         u, v = order[p], order[p + 1]
-        if h[u] == h[v] and (key[u, 0] != key[v, 0] or key[u, 1] != key[v, 1] or key[u, 2] != key[v, 2]):
+        if h[u] == h[v] and (key[0, u] != key[0, v] or key[1, u] != key[1, v] or key[2, u] != key[2, v]):
             order = np.arange(N)
             for c in range(2, -1, -1):  # stable sorts, last key first: lexicographic
-                order = order[np.argsort(key[order, c], kind="mergesort")]
+                order = order[np.argsort(key[c][order], kind="mergesort")]
             break
     # Equal cells are now adjacent, their lowest-numbered vertex first (stable sorts).
     index = np.empty(N, np.int64)
@@ -74,7 +67,7 @@ def weld(V, F, tol, lo, mult):
             new = True
         else:
             u = order[p - 1]
-            new = key[u, 0] != key[v, 0] or key[u, 1] != key[v, 1] or key[u, 2] != key[v, 2]
+            new = key[0, u] != key[0, v] or key[1, u] != key[1, v] or key[2, u] != key[2, v]
         if new:
             first[cells] = v
             cells += 1
@@ -367,44 +360,71 @@ def heat_terms(n, B, rows, bones, visible, d_near, mass, floor, heat_c, blind_ro
 
 
 @nb.njit(cache=True)
-def band_order(indices, indptr, start):
-    """Breadth-first numbering from ``start`` (see `weights._Band`): (order, inverse, bandwidth)."""
+def envelope_order(indices, indptr, seeds):
+    """Breadth-first numbering of every component of a symmetric pattern, each from its
+    first vertex in ``seeds`` (vertices sorted along the mesh's longest axis, so from
+    an end of it: a nose, a tail tip), and the envelope `band_solve` works on in that
+    numbering.
+
+    Parameters
+    ----------
+    indices, indptr : the pattern (CSR = CSC); seeds : (n,) int64, a permutation.
+
+    Returns
+    -------
+    order, inv : (n,) int64, the numbering (order[new] = old) and its inverse.
+    ext : (n,) int64, column c's envelope in the new numbering: rows c .. c + ext[c]
+        (up to the last row that has an entry in or left of column c; a Cholesky
+        factor fills nothing outside it).
+    w : int, the bandwidth (the largest ext).
+    """
     n = indptr.shape[0] - 1
     order = np.empty(n, np.int64)
     inv = -np.ones(n, np.int64)
-    order[0], inv[start] = start, 0
-    head, tail = 0, 1
-    while head < tail:
-        v = order[head]
-        head += 1
-        for p in range(indptr[v], indptr[v + 1]):
-            u = indices[p]
-            if inv[u] < 0:
-                inv[u], order[tail] = tail, u
-                tail += 1
-    w = 0
+    head, tail = 0, 0
+    for s in seeds:
+        if inv[s] >= 0:
+            continue
+        inv[s], order[tail] = tail, s
+        tail += 1
+        while head < tail:
+            v = order[head]
+            head += 1
+            for p in range(indptr[v], indptr[v + 1]):
+                u = indices[p]
+                if inv[u] < 0:
+                    inv[u], order[tail] = tail, u
+                    tail += 1
+    last = np.arange(n)  # the last row whose first entry is in column c
     for v in range(n):
+        c = first = inv[v]
         for p in range(indptr[v], indptr[v + 1]):
-            w = max(w, inv[v] - inv[indices[p]])
-    return order, inv, w
+            first = min(first, inv[indices[p]])
+        last[first] = max(last[first], c)
+    ext = np.empty(n, np.int64)
+    reach, w = 0, 0
+    for c in range(n):
+        reach = max(reach, last[c])
+        ext[c] = reach - c
+        w = max(w, ext[c])
+    return order, inv, ext, w
 
 
 @nb.njit(cache=True)
-def band_solve(data, indices, indptr, h, order, inv, w, rhs):
-    """Solve (K + diag(h)) X = rhs by a banded Cholesky factorisation in the breadth-first
-    numbering (what `weights._Band.solve` does with LAPACK's dpbtrf and dtbtrs).
+def band_solve(data, indices, indptr, h, order, inv, ext, w, rhs):
+    """Solve (K + diag(h)) X = rhs by a Cholesky factorisation of the envelope of
+    `envelope_order` (what `weights._Band.solve` does with LAPACK's band routines).
 
-    Only each column's envelope is worked on (from the diagonal to the last row that
-    has an entry in or left of that column; the factor fills nothing outside it),
-    which in the breadth-first numbering is 50–70 % of the band, and 30–50 % of its
-    factorisation's work. The triangular solves update a row of all k right-hand
-    sides at once.
+    Only each column's envelope is worked on, which in the breadth-first numbering is
+    50–70 % of the band (and 30–50 % of its factorisation's work), and every step of
+    the triangular solves updates a row of all k right-hand sides at once (LAPACK's
+    band solves take them one column at a time, a pass over the factor each).
 
     Parameters
     ----------
     data, indices, indptr : K in canonical compressed form; h : (n,) added to its
-    diagonal; order, inv : (n,) the numbering (order[new] = old) and its inverse;
-    w : int, the bandwidth in that numbering; rhs : (n, k) in the original numbering.
+    diagonal; order, inv, ext, w : from `envelope_order`; rhs : (n, k) in the original
+    numbering.
 
     Returns
     -------
@@ -412,22 +432,13 @@ def band_solve(data, indices, indptr, h, order, inv, w, rhs):
     not positive definite (X is then meaningless).
     """
     n, k = rhs.shape
-    L = np.zeros((n, w + 1))  # L[c, r] = factor entry (c + r, c): column c's band, row by row
-    last = np.zeros(n, np.int64)  # the last row whose first entry is in column c
+    L = np.zeros((n, w + 1))  # L[c, r] = factor entry (c + r, c): column c's envelope
     for v in range(n):
         c = inv[v]
-        first = c
         for p in range(indptr[v], indptr[v + 1]):
             r = inv[indices[p]]
-            first = min(first, r)
             if r >= c:
                 L[c, r - c] = data[p] + (h[v] if indices[p] == v else 0.0)
-        last[first] = max(last[first], c)
-    ext = np.empty(n, np.int64)  # column c's envelope: rows c .. c + ext[c]
-    reach = 0
-    for c in range(n):
-        reach = max(reach, last[c])
-        ext[c] = reach - c
     for j in range(n):  # right-looking: column j scales, then updates the trailing band
         d = L[j, 0]
         if not d > 0:
@@ -547,34 +558,24 @@ def _expand_bits(x):
 
 
 @nb.njit(cache=True)
-def bvh_build(V, F, group, leaf):
-    """A bounding-volume hierarchy over the triangles, one subtree per group.
-
-    The triangles are sorted by (group, Morton code of their centroid), and every node
-    splits its range where the highest bit of that key changes (Karras 2012), at the
-    middle when the keys are all equal; ranges of at most ``leaf`` triangles are leaves. The
-    group is the key's top bits, so each group gets its own subtree.
+def bvh_keys(V, F, group):
+    """The sort keys of `bvh_build`: (group, Morton code of the centroid) packed as
+    group · 2³⁰ + code, for the triangles with a group (≥ 0).
 
     Parameters
     ----------
-    V : (n, 3) float64; F : (m, 3) int64; group : (m,) int64, ≥ 0, each triangle's group
-    (a mesh component), or -1 to leave the triangle out; leaf : int, triangles per leaf at most.
+    V : (n, 3) float64; F : (m, 3) int64; group : (m,) int64, each triangle's group
+    (a mesh component), or -1 to leave the triangle out.
 
     Returns
     -------
-    box : (N, 6) float64, each node's box (lowest, then highest corner); child : (N,) int64, a node's first child
-        (the second is child + 1), or -1 for a leaf; start, count : (N,) int64, a leaf's
-        range of sorted triangles; tri : (m', 9) float64, per sorted triangle its first
-        corner p0 and the edges p1 − p0, p2 − p0; face : (m',) int64, its index in F;
-        root : (G,) int64, the subtree of each group (-1 for a group without triangles).
+    key : (m',) int64; face : (m',) int64, the triangles they belong to.
     """
     m = F.shape[0]
-    groups = 0
     kept = 0
     for f in range(m):
         if group[f] >= 0:
             kept += 1
-            groups = max(groups, group[f] + 1)
     face = np.empty(kept, np.int64)
     cen = np.empty((kept, 3))
     k = 0
@@ -597,8 +598,35 @@ def bvh_build(V, F, group, leaf):
             q = int((cen[k, c] - clo[c]) / ext * 1023.0) if ext > 0 else 0
             code |= _expand_bits(q) << (2 - c)
         key[k] = (group[face[k]] << 30) | code
-    order = np.argsort(key)
-    key, face = key[order], face[order]
+    return key, face
+
+
+@nb.njit(cache=True)
+def bvh_build(V, F, key, face, groups, leaf):
+    """A bounding-volume hierarchy over triangles, one subtree per group.
+
+    The triangles come sorted by their `bvh_keys` (group, then Morton code of their
+    centroid; numpy sorts faster than numba), and every node splits its range where the
+    highest bit of that key changes (Karras 2012), at the middle when the keys are all
+    equal; ranges of at most ``leaf`` triangles are leaves. The group is the key's top
+    bits, so each group gets its own subtree.
+
+    Parameters
+    ----------
+    V : (n, 3) float64; F : (m, 3) int64; key, face : (m',) int64, the sorted keys and
+    their triangles; groups : int, the number of groups; leaf : int, triangles per leaf
+    at most.
+
+    Returns
+    -------
+    box : (N, 6) float64, each node's box (lowest, then highest corner); child : (N,)
+        int64, a node's first child (the second is child + 1), or -1 for a leaf;
+        start, count : (N,) int64, a leaf's range of sorted triangles; tri : (m', 9)
+        float64, per sorted triangle its first corner p0 and the edges p1 − p0, p2 − p0;
+        face : (m',) int64, its index in F; root : (groups,) int64, the subtree of each
+        group (-1 for a group without triangles).
+    """
+    kept = key.shape[0]
     tri = np.empty((kept, 9))
     for k in range(kept):
         f = face[k]

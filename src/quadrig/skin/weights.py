@@ -456,6 +456,18 @@ _HASH = np.array([0x9E3779B97F4A7C15 - (1 << 64), 0x632BE59BD9B4E019, 0xC2B2AE3D
                  dtype=np.int64)
 
 
+def _weld_cells(V: np.ndarray, tol: float, lo=None):
+    """The grid cells of `_weld`: (3, N) int64 integer coordinates, their (N,) int64
+    40-bit hash and the (N,) stable order of that hash (both paths sort here: numpy
+    sorts 5–10× faster than numba)."""
+    VT = np.ascontiguousarray(V.T)
+    if lo is None:
+        lo = VT.min(axis=1)
+    key = ((VT - lo[:, None]) * (1.0 / tol) + 0.5).astype(np.int64)  # (3, N), ≥ 0: truncation is floor
+    h = ((_HASH @ key) >> 24) + (1 << 39)  # 40 bits, ≥ 0 (array products wrap silently)
+    return key, h, _sort_keys(h, 40)[1]
+
+
 def _weld(V: np.ndarray, F: np.ndarray, tol: float, lo=None):
     """Merge vertices that round to the same point of a grid of step ``tol`` (exact
     duplicates, as at UV and normal seams, always merge); returns (welded V, faces
@@ -466,12 +478,8 @@ def _weld(V: np.ndarray, F: np.ndarray, tol: float, lo=None):
     neighbours are then checked on the coordinates themselves, and a hash collision
     (never seen, but possible) falls back to sorting the coordinates.
     """
-    VT = np.ascontiguousarray(V.T)
-    if lo is None:
-        lo = VT.min(axis=1)
-    key = ((VT - lo[:, None]) * (1.0 / tol) + 0.5).astype(np.int64)  # (3, N), ≥ 0: truncation is floor
-    h = ((_HASH @ key) >> 24) + (1 << 39)  # 40 bits, ≥ 0 (array products wrap silently)
-    hs, order = _sort_keys(h, 40)
+    key, h, order = _weld_cells(V, tol, lo)
+    hs = np.take(h, order)
     same = hs[1:] == hs[:-1]
     ks = np.take(key, order, axis=1)
     pair = np.flatnonzero(same)
@@ -679,8 +687,7 @@ class _Band:
     ----------
     order, inv : (n,) int64, the new numbering (order[new] = old) and its inverse.
     src, dst : (e,) int64, positions in the matrix's data of its lower-triangle entries
-        and their flat positions in the (n, w + 1) row-major transpose of the band
-        (None when the numba kernels, which fill the band themselves, built it).
+        and their flat positions in the (n, w + 1) row-major transpose of the band.
     w : int, the bandwidth.
     """
 
@@ -716,11 +723,6 @@ class _Band:
         buf[pad:][self.dst] = data[self.src]
         return self._factor_solve(buf, np.take(rhs.T, self.order, axis=1).T)  # (n, k), Fortran order
 
-    def solve_fast(self, fast, K: "_Stiffness", h: np.ndarray, rhs: np.ndarray):
-        """`solve` for K + diag(h), by the numba kernel ``fast.band_solve``."""
-        X, ok = fast.band_solve(K.data, K.indices, K.indptr, h, self.order, self.inv, self.w, rhs)
-        return X if ok else None
-
     def _factor_solve(self, buf: np.ndarray, b: np.ndarray):
         """Factorise the padded band ``buf`` in place and solve for the permuted (n, k)
         Fortran-ordered ``b``; the solution in the original numbering, or None."""
@@ -740,6 +742,51 @@ class _Band:
         uT = np.lib.stride_tricks.as_strided(buf[w:], shape=(n, w + 1), strides=(8 * (w + 1), 8 * w), writeable=False)
         x, _ = lapack.dtbtrs(uT.T, y, uplo="U", overwrite_b=1)
         return np.take(x, self.inv, axis=0)
+
+
+# Rough cost (µs) of the numba path's envelope Cholesky: a + b · (its multiply-adds:
+# ½ Σ e² to factorise, 2 k Σ e to solve, for column envelopes e and k right-hand sides).
+_ENVELOPE_COST = (20.0, 4.5e-4)
+
+
+@dataclass(frozen=True, eq=False)
+class _Envelope:
+    """The numba path's direct solver for systems up to 20k vertices, any number of
+    parts (`quadrig.skin._fast.envelope_order` and ``band_solve``): a Cholesky
+    factorisation of each column's envelope in a breadth-first numbering.
+
+    Attributes
+    ----------
+    order, inv : (n,) int64, the numbering (order[new] = old) and its inverse.
+    ext : (n,) int64, each column's envelope below the diagonal; w : int, its largest.
+    work : float, the multiply-adds of a factorisation, ½ Σ ext².
+    profile : float, Σ ext (a solve for k right-hand sides takes 2 k Σ ext).
+    """
+
+    order: np.ndarray
+    inv: np.ndarray
+    ext: np.ndarray
+    w: int
+    work: float
+    profile: float
+
+    @classmethod
+    def build(cls, fast, K: "_Stiffness", seeds: np.ndarray) -> "_Envelope":
+        """The envelope of K numbered breadth-first from each part's first vertex in the
+        (n,) int64 permutation ``seeds``."""
+        order, inv, ext, w = fast.envelope_order(K.indices, K.indptr, seeds)
+        e = ext.astype(np.float64)
+        return cls(order, inv, ext, int(w), 0.5 * float(e @ e), float(e.sum()))
+
+    def cost(self, k: int) -> float:
+        """Rough µs of a solve for k right-hand sides (compare `_superlu_cost`)."""
+        return _ENVELOPE_COST[0] + _ENVELOPE_COST[1] * (self.work + 2 * k * self.profile)
+
+    def solve(self, fast, K: "_Stiffness", h: np.ndarray, rhs: np.ndarray):
+        """X with (K + diag(h)) X = rhs ((n, k) float64), or None when that matrix is
+        not positive definite."""
+        X, ok = fast.band_solve(K.data, K.indices, K.indptr, h, self.order, self.inv, self.ext, self.w, rhs)
+        return X if ok else None
 
 
 def _check_points(name: str, a, width: int) -> np.ndarray:
@@ -1005,7 +1052,7 @@ class BoneHeatSolver:
 
         fast = self._fast = _kernels(accelerate)
         if fast is not None:
-            index, first, Fw, used = fast.weld(V, F.astype(np.int64, copy=False), _WELD_TOL * self.span, lo, _HASH)
+            index, first, Fw, used = fast.weld(*_weld_cells(V, _WELD_TOL * self.span, lo), F.astype(np.int64, copy=False))
             Vw = np.take(V, first, axis=0)
         else:
             Vw, Fw, index = _weld(V, F.astype(np.int64, copy=False), _WELD_TOL * self.span, lo)
@@ -1055,7 +1102,7 @@ class BoneHeatSolver:
             self.mass, self._face_normals = np.zeros(0), np.zeros((0, 3))
             self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
             self._graph = None
-        self._band: _Band | None = None  # built on the first solve that wants it
+        self._band: _Band | _Envelope | None = None  # built on the first solve that wants it
         bar.step("laplacian")
         if not n:
             self.normals, self._points = np.zeros((0, 3)), None
@@ -1088,7 +1135,9 @@ class BoneHeatSolver:
                          else np.take(self.component, self.F[:, 0]))
             counts = np.bincount(face_comp, minlength=self.num_components)
             group = np.where(np.take(counts, face_comp) >= _MIN_FACES_FOR_OCCLUSION, face_comp, -1)
-            tree = self._fast.bvh_build(self.V, self.F, group, _LEAF_FACES)
+            key, face = self._fast.bvh_keys(self.V, self.F, group)
+            key, order = _sort_keys(key, 30 + self.num_components.bit_length())
+            tree = self._fast.bvh_build(self.V, self.F, key, face[order], self.num_components, _LEAF_FACES)
             return {c: _TreeOccluder(self._fast, tree, self._face_normals, int(r))
                     for c, r in enumerate(tree[-1]) if r >= 0}
         if self.num_components == 1:
@@ -1242,8 +1291,8 @@ class BoneHeatSolver:
         rhs, h = fast.heat_terms(n, B, rows, bones, vis, d_near, self.mass, _DIST_FLOOR * self.span, _HEAT_C,
                                  blind_rows, closest)
         bar.step("visibility")
-        band = self._banded(B)
-        Wc = band.solve_fast(fast, self._K, h, rhs) if band is not None else None
+        env = self._envelope(B)
+        Wc = env.solve(fast, self._K, h, rhs) if env is not None else None
         if Wc is None:
             Wc = _solve_spd(self._K.matrix(self._K.plus_diagonal(h)), rhs, bar)
         bar.step("solve")
@@ -1272,17 +1321,27 @@ class BoneHeatSolver:
         if self._band is None:
             if _band_cost(n, int(2.2 * np.sqrt(n)), k) > _superlu_cost(n, k):  # a typical bandwidth
                 return None
-            lo, hi = _bounds(self.V)
-            axis = int(np.argmax(hi - lo))
-            start = int(np.argmin(self.V[:, axis]))
-            if self._fast is not None:
-                order, inv, w = self._fast.band_order(self._K.indices, self._K.indptr, start)
-                self._band = _Band(order, inv, None, None, int(w))
-            else:
-                self._band = _Band.build(self._K, self._graph, start)
+            start = int(np.argmin(self.V[:, self._long_axis()]))
+            self._band = _Band.build(self._K, self._graph, start)
         if _band_cost(n, self._band.w, k) > _superlu_cost(n, k):
             return None
         return self._band
+
+    def _envelope(self, k: int) -> _Envelope | None:
+        """The numba path's envelope solver for k right-hand sides when it should beat
+        SuperLU (farm animals and the 1–5k-vertex models, one part or several), else None."""
+        n = len(self.V)
+        if n >= _CHOLMOD_MIN_SIZE:
+            return None
+        if self._band is None:
+            seeds = np.argsort(self.V[:, self._long_axis()], kind="stable")
+            self._band = _Envelope.build(self._fast, self._K, seeds)
+        return self._band if self._band.cost(k) <= _superlu_cost(n, k) else None
+
+    def _long_axis(self) -> int:
+        """The coordinate (0, 1, 2) along which the welded mesh is longest."""
+        lo, hi = _bounds(self.V)
+        return int(np.argmax(hi - lo))
 
     def _finish(self, Wc: np.ndarray, heads, tails, blind: int, t0: float) -> SkinWeights:
         """Fade small weights, keep the top 4 per input vertex, normalise; nearest bone
