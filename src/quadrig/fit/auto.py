@@ -13,8 +13,9 @@ reached through `detect_orientation`, and results are mapped back to the file fr
    the sole (the column's centre at 8 % of the mesh height), not at the middle of
    the contact patch, which the toes or hoof tip pull forward.
 2. **Torso.** Over each leg pair the back's top and the belly bound the body; the
-   pelvis, withers, neck base and tail base are placed at fractions of that depth,
-   the hips and shoulders at a fraction of the body length above the belly.
+   pelvis, withers and neck base are placed at fractions of that depth, the tail
+   base at a fraction of the back's height (it sits in the rump, whatever the belly
+   does), the hips and shoulders at a fraction of the body length above the belly.
 3. **Head, neck and tail**, from geodesic distances on the surface graph (parts
    are linked at their closest vertices). The nose is the most forward point above
    the front legs, the tail tip the rear vertex farthest from the torso; rings of
@@ -71,9 +72,11 @@ __all__ = ["fit_auto", "estimate_targets", "AutoTargets", "AutoConstants", "DEFA
 
 #: Torso joints, in order of the constants: (height, forward offset from the leg
 #: pair's top as a fraction of the body length). The spine joints' height is a
-#: fraction of the body depth between the belly (0) and the back (1); the leg roots'
-#: (hip, shoulder) is their height above the belly, fraction of the body length: a
-#: femur or humerus head sits just above the leg's top however deep the body is.
+#: fraction of the body depth between the belly (0) and the back (1), the tail base's
+#: a fraction of the back's height above the floor (leave-one-out over the rigs, its
+#: height error halves: 3.9 → 1.9 % of the body length); the leg roots' (hip,
+#: shoulder) is their height above the belly, fraction of the body length: a femur or
+#: humerus head sits just above the leg's top however deep the body is.
 TORSO_JOINTS = ("pelvis", "hip", "withers", "shoulder", "neck_base", "tail_base")
 _LEG_ROOTS = ("hip", "shoulder")
 #: Leg joints: (fraction of the leg root's height, forward offset from the leg
@@ -99,8 +102,8 @@ class AutoConstants:
     Attributes
     ----------
     torso : dict name (`TORSO_JOINTS`) → (height, forward offset / body length); the
-        height is a fraction of the body depth, for the leg roots (hip, shoulder) a
-        fraction of the body length above the belly.
+        height is a fraction of the body depth, for the tail base of the back's height,
+        for the leg roots (hip, shoulder) a fraction of the body length above the belly.
     leg : dict name (`LEG_JOINTS`) → (fraction of the leg root's height, forward offset
         from the leg column / body length).
     head_arc : float, the head joint's arc length behind the nose along the head–neck
@@ -113,7 +116,7 @@ class AutoConstants:
 
     torso: dict = dataclasses.field(default_factory=lambda: {
         "pelvis": (0.56, 0.061), "hip": (0.073, 0.047), "withers": (0.42, -0.028),
-        "shoulder": (0.069, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.74, 0.006)})
+        "shoulder": (0.069, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.91, 0.006)})
     leg: dict = dataclasses.field(default_factory=lambda: {
         "knee": (0.73, 0.107), "hock": (0.43, -0.027), "elbow": (0.53, 0.018), "wrist": (0.2, 0.0)})
     head_arc: float = 0.21
@@ -352,11 +355,14 @@ def _leg_column(est: "AutoTargets", base: str, side: str):
 def _torso_frame(body: dict, name: str, L: float) -> tuple[float, float, float]:
     """Where torso joint ``name``'s constants are measured from (`AutoConstants.torso`).
 
-    Returns (belly height, the height unit: the body depth for spine joints, the body
-    length ``L`` for the leg roots, z of the leg pair's top), mesh units.
+    Returns (the height measured from: the belly, or the floor (0) for the tail base;
+    the height unit: the body depth for spine joints, the back's height for the tail
+    base, the body length ``L`` for the leg roots; z of the leg pair's top), mesh units.
     """
     side = "front" if name in _FRONT_TORSO else "hind"
     belly = body[f"belly_{side}"]
+    if name == "tail_base":
+        return 0.0, body[f"back_{side}"], body[f"z_{side}"]
     return belly, (L if name in _LEG_ROOTS else body[f"back_{side}"] - belly), body[f"z_{side}"]
 
 
