@@ -170,7 +170,7 @@ def cotan_parts(V, F, mollify):
         norm = max(np.sqrt(normals[i, 0] ** 2 + normals[i, 1] ** 2 + normals[i, 2] ** 2), 1e-300)
         for c in range(3):
             normals[i, c] /= norm
-    # Raw entries row by row (the diagonal first), then each row sorted and summed.
+    # Raw entries row by row (the diagonal first), then each row summed and sorted.
     start = np.zeros(n + 1, np.int64)
     for i in range(n):
         start[i + 1] = start[i] + degree[i] + 1
@@ -192,29 +192,31 @@ def cotan_parts(V, F, mollify):
     indices = np.empty(start[n], np.int32)
     data = np.empty(start[n])
     diag_pos = np.empty(n, np.int64)
+    slot = -np.ones(n, np.int64)  # where column c sits in the row being summed
     o = 0
     for i in range(n):
-        a, b = start[i], fill[i]
-        for p in range(a + 1, b):  # insertion sort by column (rows are short)
-            c, v = col[p], val[p]
+        a = o
+        for p in range(start[i], fill[i]):  # sum duplicates (in the raw order, as numpy does)
+            c = col[p]
+            if slot[c] < 0:
+                slot[c] = o
+                indices[o], data[o] = c, val[p]
+                o += 1
+            else:
+                data[slot[c]] += val[p]
+        for p in range(a, o):
+            slot[indices[p]] = -1
+        for p in range(a + 1, o):  # insertion sort by column (7 or so per row)
+            c, v = indices[p], data[p]
             q = p - 1
-            while q >= a and col[q] > c:
-                col[q + 1], val[q + 1] = col[q], val[q]
+            while q >= a and indices[q] > c:
+                indices[q + 1], data[q + 1] = indices[q], data[q]
                 q -= 1
-            col[q + 1], val[q + 1] = c, v
-        p = a
-        while p < b:
-            c, s = col[p], val[p]
-            p += 1
-            while p < b and col[p] == c:
-                s += val[p]
-                p += 1
-            indices[o] = c
-            if c == i:
-                diag_pos[i] = o
-                s = diag[i]
-            data[o] = s
-            o += 1
+            indices[q + 1], data[q + 1] = c, v
+        for p in range(a, o):
+            if indices[p] == i:
+                diag_pos[i] = p
+                data[p] = diag[i]
         indptr[i + 1] = o
     return data[:o].copy(), indices[:o].copy(), indptr, diag_pos, area, face_normals, normals
 
