@@ -71,12 +71,14 @@ __all__ = ["fit_auto", "estimate_targets", "AutoTargets", "AutoConstants", "DEFA
            "measure_constants", "calibrate_constants"]
 
 #: Torso joints, in order of the constants: (height, forward offset from the leg
-#: pair's top as a fraction of the body length). The spine joints' height is a
-#: fraction of the body depth between the belly (0) and the back (1), the tail base's
-#: a fraction of the back's height above the floor (leave-one-out over the rigs, its
-#: height error halves: 3.9 → 1.9 % of the body length); the leg roots' (hip,
-#: shoulder) is their height above the belly, fraction of the body length: a femur or
-#: humerus head sits just above the leg's top however deep the body is.
+#: pair's top as a fraction of the trunk length, the distance between the leg pairs).
+#: Heights (see `_torso_frame`): the pelvis's, withers' and neck base's a fraction of
+#: the body depth between the belly (0) and the back (1); the tail base's a fraction
+#: of the back's height above the floor (it sits in the rump, whatever the belly
+#: does); the leg roots' (hip, shoulder) their height above the belly in body
+#: lengths: a femur or humerus head sits just above the leg's top however deep the
+#: body is. Forward offsets scale with the trunk rather than the whole body, whose
+#: length a long neck, head or tail adds to.
 TORSO_JOINTS = ("pelvis", "hip", "withers", "shoulder", "neck_base", "tail_base")
 _LEG_ROOTS = ("hip", "shoulder")
 #: Leg joints: (fraction of the leg root's height, forward offset from the leg
@@ -101,9 +103,10 @@ class AutoConstants:
 
     Attributes
     ----------
-    torso : dict name (`TORSO_JOINTS`) → (height, forward offset / body length); the
-        height is a fraction of the body depth, for the tail base of the back's height,
-        for the leg roots (hip, shoulder) a fraction of the body length above the belly.
+    torso : dict name (`TORSO_JOINTS`) → (height, forward offset / trunk length); the
+        height as `TORSO_JOINTS` says (a fraction of the body depth above the belly,
+        of the back's height for the tail base, of the body length above the belly for
+        the hip and shoulder).
     leg : dict name (`LEG_JOINTS`) → (fraction of the leg root's height, forward offset
         from the leg column / body length).
     head_arc : float, the head joint's arc length behind the nose along the head–neck
@@ -115,8 +118,8 @@ class AutoConstants:
     """
 
     torso: dict = dataclasses.field(default_factory=lambda: {
-        "pelvis": (0.56, 0.061), "hip": (0.073, 0.047), "withers": (0.42, -0.028),
-        "shoulder": (0.069, 0.0), "neck_base": (0.63, 0.068), "tail_base": (0.91, 0.006)})
+        "pelvis": (0.56, 0.146), "hip": (0.073, 0.099), "withers": (0.42, -0.056),
+        "shoulder": (0.069, 0.0), "neck_base": (0.63, 0.139), "tail_base": (0.91, 0.013)})
     leg: dict = dataclasses.field(default_factory=lambda: {
         "knee": (0.73, 0.107), "hock": (0.43, -0.027), "elbow": (0.53, 0.018), "wrist": (0.2, 0.0)})
     head_arc: float = 0.21
@@ -352,18 +355,30 @@ def _leg_column(est: "AutoTargets", base: str, side: str):
     return None
 
 
-def _torso_frame(body: dict, name: str, L: float) -> tuple[float, float, float]:
+def _trunk(body: dict, L: float) -> float:
+    """The trunk length: from the hind legs' top to the front legs' (mesh units; the
+    body length ``L`` should the legs' order be reversed)."""
+    span = body["z_front"] - body["z_hind"]
+    return span if span > 0 else L
+
+
+def _torso_frame(body: dict, name: str, L: float) -> tuple[float, float, float, float]:
     """Where torso joint ``name``'s constants are measured from (`AutoConstants.torso`).
 
-    Returns (the height measured from: the belly, or the floor (0) for the tail base;
-    the height unit: the body depth for spine joints, the back's height for the tail
-    base, the body length ``L`` for the leg roots; z of the leg pair's top), mesh units.
+    Returns (height the constant starts from, its unit, z of the leg pair's top, the
+    forward unit `_trunk`), mesh units: the belly and the body depth for the pelvis,
+    withers and neck base, the floor (0) and the back's height for the tail base, the
+    belly and the body length ``L`` for the leg roots.
     """
     side = "front" if name in _FRONT_TORSO else "hind"
-    belly = body[f"belly_{side}"]
+    belly, back = body[f"belly_{side}"], body[f"back_{side}"]
     if name == "tail_base":
-        return 0.0, body[f"back_{side}"], body[f"z_{side}"]
-    return belly, (L if name in _LEG_ROOTS else body[f"back_{side}"] - belly), body[f"z_{side}"]
+        base, unit = 0.0, back
+    elif name in _LEG_ROOTS:
+        base, unit = belly, L
+    else:
+        base, unit = belly, back - belly
+    return base, unit, body[f"z_{side}"], _trunk(body, L)
 
 
 def _neck_anchor(body: dict) -> np.ndarray:
@@ -461,9 +476,9 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     t = {}
 
     def torso(name):
-        belly, unit, z = _torso_frame(body, name, L)
+        base, unit, z, trunk = _torso_frame(body, name, L)
         fy, fz = constants.torso[name]
-        return belly + fy * unit, z + fz * L
+        return base + fy * unit, z + fz * trunk
 
     for name in ("pelvis", "withers", "neck_base", "tail_base"):
         y, z = torso(name)
@@ -598,9 +613,9 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
     out = {}
     for n in TORSO_JOINTS:
         if n in T:
-            belly, unit, z = _torso_frame(b, n, L)
-            out[f"torso.{n}.0"] = (T[n][1] - belly) / unit
-            out[f"torso.{n}.1"] = (T[n][2] - z) / L
+            base, unit, z, trunk = _torso_frame(b, n, L)
+            out[f"torso.{n}.0"] = (T[n][1] - base) / unit
+            out[f"torso.{n}.1"] = (T[n][2] - z) / trunk
     for n in LEG_JOINTS:
         root = "shoulder" if n in _FRONT_LEG else "hip"
         if n in T and root in T and T[root][1] > 0:
