@@ -7,7 +7,7 @@ skeleton* (its joints that carry weight in the file):
 
 - quadrig: `BoneHeatSolver` on the file as it comes (seconds include all setup);
   both on the same bone segments (`ArtistRig.bones`: Blender's importer's segments
-  for rigs that keep bones on +Y, which is every Quaternius rig); best of 5 runs each;
+  for rigs that keep bones on +Y, which is every Quaternius rig); best of 15 runs each;
 - Blender (bpy, ``parent_set(type="ARMATURE_AUTO")``) on the file as it comes, and again
   after the usual workarounds (apply transforms, merge by distance).
 
@@ -19,9 +19,11 @@ horizontal extent of the bind-pose mesh). Blender's weights are used in full (al
 influences, normalised, as its Armature modifier does); unweighted vertices stay at
 rest, as they do in Blender.
 
-Timing is single-threaded on both sides (see the top of the file), best of 5 runs of
+Timing is single-threaded on both sides (see the top of the file), best of 15 runs of
 each model (3 for the koala sizes), in milliseconds for the models: both tools take
-2–60 ms there, and on a shared machine single runs scatter by ±30 %.
+1–60 ms there, and on a shared 2-core machine single runs scatter by ±30 % (with 5
+runs the best still moved by 0.5 ms from one benchmark run to the next on the 1 ms
+farm animals; 15 runs cost either tool under a second per model).
 
 "ours" runs the numba kernels (quadrig.skin._fast, ``accelerate=True``) when numba is
 installed, and the pure-numpy path is timed beside it in the same run. The kernels'
@@ -41,7 +43,7 @@ from __future__ import annotations
 import os
 
 # Runs per model for both tools (the best counts).
-MODEL_REPEATS = 5
+MODEL_REPEATS = 15
 
 # Both sides single-threaded: Blender's bone heat runs on one thread, and on a small
 # busy machine BLAS/OpenMP threads only fight each other. QUADRIG_BENCH_THREADS=N

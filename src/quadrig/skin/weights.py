@@ -1319,10 +1319,13 @@ class BoneHeatSolver:
         if self.num_components != 1 or n > _BAND_MAX_SIZE:
             return None
         if self._band is None:
-            if _band_cost(n, int(2.2 * np.sqrt(n)), k) > _superlu_cost(n, k):  # a typical bandwidth
+            if _band_cost(n, int(1.8 * np.sqrt(n)), k) > _superlu_cost(n, k):  # a narrow bandwidth for n
                 return None
-            start = int(np.argmin(self.V[:, self._long_axis()]))
-            self._band = _Band.build(self._K, self._graph, start)
+            # From either end of the longest axis, whichever gives the narrower band
+            # (on the artist models often the head: w 82 → 60 on the husky).
+            x = self.V[:, self._long_axis()]
+            both = [_Band.build(self._K, self._graph, int(end(x))) for end in (np.argmin, np.argmax)]
+            self._band = min(both, key=lambda b: b.w)
         if _band_cost(n, self._band.w, k) > _superlu_cost(n, k):
             return None
         return self._band
