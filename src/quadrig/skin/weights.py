@@ -1321,11 +1321,13 @@ class BoneHeatSolver:
         if self._band is None:
             if _band_cost(n, int(1.8 * np.sqrt(n)), k) > _superlu_cost(n, k):  # a narrow bandwidth for n
                 return None
-            # From either end of the longest axis, whichever gives the narrower band
-            # (on the artist models often the head: w 82 → 60 on the husky).
+            # From the far end of the longest axis (in quadrig's frame, +Z forward, the
+            # head: on 8 of the 11 one-part artist models a narrower band than from the
+            # tail, w 82 → 60 on the husky), else from the near end.
             x = self.V[:, self._long_axis()]
-            both = [_Band.build(self._K, self._graph, int(end(x))) for end in (np.argmin, np.argmax)]
-            self._band = min(both, key=lambda b: b.w)
+            self._band = _Band.build(self._K, self._graph, int(np.argmax(x)))
+            if _band_cost(n, self._band.w, k) > _superlu_cost(n, k):
+                self._band = min(self._band, _Band.build(self._K, self._graph, int(np.argmin(x))), key=lambda b: b.w)
         if _band_cost(n, self._band.w, k) > _superlu_cost(n, k):
             return None
         return self._band
