@@ -2,15 +2,20 @@
 
 Why: on the 1–5k-vertex artist models the pure-numpy solver spends most of its time
 in about 250 numpy calls of 2–10 µs each (weld, Laplacian assembly, normals, nearest
-bones, heat sources, band fill, top 4), not in arithmetic. Each kernel here does one of
-those stages in a single compiled loop; embree's ray casts and LAPACK / SuperLU stay
-as they are. Same weights as the numpy path (to ~1e-13: only summation orders
-differ), same numbering of the welded vertices.
+bones, heat sources, top 4), in embree's scene (filled one Python-level element at a
+time, committed on the first ray) and in LAPACK's band solves, which take one bone at
+a time. Each kernel here does one of those stages in a single compiled loop, the ray
+casts through a bounding-volume hierarchy of its own (`bvh_build`,
+`segments_visible`) and the small direct solves by an envelope Cholesky
+(`envelope_order`, `band_solve`); SuperLU and CHOLMOD stay for the larger systems.
+The same weights as the numpy path (to ~1e-13: only summation orders differ) for the
+same visibility, the same numbering of the welded vertices. numba's own sorts are
+5–10× slower than numpy's, so the kernels take sorted orders from numpy instead.
 
-Speed (benchmarks/bench_skin.py, both paths in the same run, best of 5): fox 2.2 →
-1.3 ms, the 12 artist models together 49 → 37 ms (3.5× Blender's automatic weights
-instead of 2.65×), the 50k koala 0.63 → 0.59 s, 200k vertices 3.1 → 2.8 s (there
-CHOLMOD and embree dominate).
+Speed (benchmarks/bench_skin.py, both paths in the same run): the farm animals
+0.8–1.3 ms instead of 2–2.8, the 12 artist models together 24 ms instead of 46 (Blender's
+automatic weights: 139 ms), the 50k koala about the same (0.6 s; there SuperLU and
+the rays dominate).
 
 Cost: importing numba and loading these kernels from numba's on-disk cache takes
 0.35–0.45 s once per process, and the very first run after installing (or after numba

@@ -43,22 +43,36 @@ above. BLAS runs on one thread for the small systems (threadpoolctl): OpenBLAS's
 threads only fight each other there, and on a busy 2-core machine they doubled the
 husky's time.
 
-Speed (benchmarks/bench_skin.py, one thread): 2–10 ms on the 1–5k-vertex artist
+Speed (benchmarks/bench_skin.py, one thread): 2–9 ms on the 1–5k-vertex artist
 models, 0.7 s for 50k vertices and 40 bones, 3.5–3.7 s for 200k; the sparse
 factorisation is the one part that grows faster than the vertex count. On small
 meshes the time is fixed per-call cost, in about 250 numpy calls of 2–10 µs, the
 linear solve (0.3–0.5 ms for 300–400 welded vertices) and embree (its scene
-build, which embreex fills one Python-level element at a time, and the ray casts,
-0.4 ms). So the code avoids what is slow in numpy at these sizes: reductions along
-short axes (coordinates are kept as (3, n) rows, row sums are matrix products),
-argsort where a sort of packed integers does, and full (vertex, bone) matrices where
-a bound leaves two candidates per vertex.
+build, which embreex fills one Python-level element at a time and commits on the
+first ray, and the ray casts: 0.5–0.6 ms of the farm animals' 2–2.5 ms). So the
+code avoids what is slow in numpy at these sizes: reductions along short axes
+(coordinates are kept as (3, n) rows, row sums are matrix products), argsort where
+a sort of packed integers does, and full (vertex, bone) matrices where a bound
+leaves two candidates per vertex.
 
 With numba installed (``pip install 'quadrig[fast]'``), ``accelerate=True`` runs those
-per-mesh stages as compiled loops instead (`quadrig.skin._fast`): the same weights
-to 1e-12, fox 2.2 → 1.3 ms, the 12 artist models 49 → 37 ms together, the 50k koala
-0.63 → 0.59 s; embree and the linear solvers stay the same. Loading the kernels costs
-0.35–0.45 s once per process, so they are used only when asked for (or once loaded).
+per-mesh stages as compiled loops instead (`quadrig.skin._fast`), and replaces the
+two parts that are fixed costs in Python:
+
+- the rays go through the kernels' own bounding-volume hierarchy (float64, one
+  subtree per component, built in one call: 40–70 µs on a farm animal where embree's
+  scene takes 0.3 ms);
+- the direct solve of meshes up to 2,000 vertices, one part or several, is a Cholesky
+  factorisation of each column's envelope, numbered breadth-first from the end of the
+  longest axis that gives the smaller envelope, with all bones solved per row of the
+  factor (2× faster than LAPACK's band routines, which take one bone at a time).
+
+Same weights as the numpy path to 1e-12 for the same visibility; embree's float32
+casts and the float64 hierarchy disagree on 0–3 rays in 10⁴ (rays within round-off
+of an edge or grazing a face at their start). The farm animals take 0.8–1.3 ms
+instead of 2–2.8, the 12 artist models 24 ms together instead of 46, the 50k koala
+about the same (0.6 s). Loading the kernels costs 0.4 s once per process, so they
+are used only when asked for (or once loaded).
 """
 
 from __future__ import annotations
@@ -661,7 +675,8 @@ def _solve_spd(A, rhs: np.ndarray, bar=None) -> np.ndarray:
 # bandwidth w. Their ratio is what matters, not the machine.
 _SUPERLU_COST = (170.0, 0.045)
 _BAND_COST = (40.0, 1.2e-4, 5.6e-4)
-# Meshes up to this many (welded) vertices are tried with the banded solver.
+# Meshes up to this many (welded) vertices are tried with the banded (numpy path) or
+# envelope (numba path) solver; above, SuperLU's fill-reducing order wins.
 _BAND_MAX_SIZE = 2_000
 
 
@@ -751,7 +766,7 @@ _ENVELOPE_COST = (20.0, 4.5e-4)
 
 @dataclass(frozen=True, eq=False)
 class _Envelope:
-    """The numba path's direct solver for systems up to 20k vertices, any number of
+    """The numba path's direct solver for small systems (up to 2,000 vertices), any number of
     parts (`quadrig.skin._fast.envelope_order` and ``band_solve``): a Cholesky
     factorisation of each column's envelope in a breadth-first numbering.
 
@@ -1005,13 +1020,13 @@ class BoneHeatSolver:
     laplacian : {"cotan", "intrinsic"}, the mesh's cotangent Laplacian (default) or
         robust-laplacian's intrinsic Delaunay one (see the module docstring).
     accelerate : bool or None, run the per-mesh stages as numba kernels
-        (`quadrig.skin._fast`, ``pip install 'quadrig[fast]'``; same weights to 1e-12).
-        True loads them (numba required), False never uses them, None (default) uses
-        them only once a solver in this process has loaded them. Loading costs
-        0.35–0.45 s once per process (6.5–7 s the first time, when numba compiles
-        them), while they save about 0.8 ms on a 1–5k-vertex mesh, 0.07 s at 50k
-        vertices and 0.4 s at 200k: worth it for many meshes in one process (batch
-        runs, an interactive session), not for one.
+        (`quadrig.skin._fast`, ``pip install 'quadrig[fast]'``; same weights to 1e-12
+        but for a few rays in 10⁴, see the module docstring). True loads them (numba
+        required), False never uses them, None (default) uses them only once a solver
+        in this process has loaded them. Loading costs about 0.4 s once per process
+        (7–8 s the first time, when numba compiles them), while they save 1–2 ms on a
+        1–5k-vertex mesh: worth it for many meshes in one process (batch runs, an
+        interactive session), not for one.
 
     Examples
     --------
@@ -1336,7 +1351,7 @@ class BoneHeatSolver:
         """The numba path's envelope solver for k right-hand sides when it should beat
         SuperLU (farm animals and the 1–5k-vertex models, one part or several), else None."""
         n = len(self.V)
-        if n >= _CHOLMOD_MIN_SIZE:
+        if n > _BAND_MAX_SIZE:
             return None
         if self._band is None:
             # From either end of the longest axis, whichever gives the smaller envelope
