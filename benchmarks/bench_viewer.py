@@ -10,17 +10,20 @@
    and the end of the next animation frame. Target: median ≤ 16 ms (one 60 Hz
    frame).
 
+   The "next animation frame" row is the start of the frame after delivery, in
+   which viser's message drain applies the new transforms to the three.js
+   objects (then it draws them).
+
    Where the time goes. The page is quadrig's patched viser client
-   (``quadrig/viewer/client``), which sends a click's value at once; viser's
-   stock page sends it only in the next animation frame (its slider is Mantine's,
-   whose ``useMove`` defers the change with ``requestAnimationFrame``: about 15 ms).
-   A key press changes the value at once in both. From the new value to the bones
-   in the worker is the
-   websocket round trip plus the server's work (about 1.3 ms for the slider
-   callback with a skinned mesh). Delivery to the main thread then waits for
-   the frame it is drawing: with software WebGL it spends most of its time
-   drawing, so those rows depend on the viewport size (``--width``/``--height``)
-   far more than on quadrig.
+   (``quadrig/viewer/client``). It sends a slider change at once, leaves the DOM
+   untouched until the server's answer is queued (any DOM change makes Chromium
+   draw a frame first, and only then deliver the worker's message), and does
+   not start an idle "settle" frame while the answer is awaited (with software
+   WebGL one frame blocks the main thread for 50-100 ms). viser's stock page
+   re-renders the slider on the press and sends the value only in the next
+   animation frame (Mantine's ``useMove``). From the new value to the bones in
+   the worker is the websocket round trip plus the server's work (about 1.3 ms
+   for the slider callback with a skinned mesh). See docs/viewer.md, "Speed".
 2. Animation streaming: the koala (49,999 vertices) is skinned from the page, a
    walk is played, and the page counts the batches of bone transforms
    (``/skinned``) it receives per second. Target: ≥ 60 updates/s; the server
@@ -183,7 +186,7 @@ def main(argv=None) -> int:
                     ("send", "input → the page sends the new value"),
                     ("socket", "input → bones arrived in the page's websocket worker"),
                     ("batch", "input → bones delivered to the page's main thread"),
-                    ("frame", "input → next frame drawn"),
+                    ("frame", "input → the next animation frame (applies them)"),
                     ("value_socket", "new value in the page → bones in its worker"),
                     ("value_batch", "new value in the page → bones on its main thread"))
             for key, text in rows:

@@ -541,6 +541,39 @@ def test_a_click_on_the_slider_track_sets_the_value_the_slider_shows(viewer_page
     _wait(lambda: s.params == s.base, what="reset")
 
 
+def test_quick_key_presses_and_a_track_drag_all_reach_the_server(viewer_page):
+    # The patched slider shows a change only with the server's answer, and steps its keys from
+    # the value last sent, so presses quicker than the round trip add up; it also takes over the
+    # mouse drag on the track from Mantine.
+    app, page = viewer_page
+    page.page.get_by_role("tab", name="Fit").click()
+    s = app.session
+    h = app.sliders["pelvis_height"]
+    thumb = page.slider_thumb("pelvis height")
+    shown = lambda: float(thumb.get_attribute("aria-valuenow"))  # noqa: E731
+    thumb.focus()
+    thumb.press("Home")
+    _wait(lambda: h.value == pytest.approx(h.min) and shown() == pytest.approx(h.min), what="Home")
+    for _ in range(3):
+        page.page.keyboard.press("ArrowRight")
+    target = h.min + 3 * h.step
+    _wait(lambda: h.value == pytest.approx(target) and shown() == pytest.approx(target), what="three steps")
+    box = page.slider_track("pelvis height").bounding_box()
+    y = box["y"] + 0.5 * box["height"]
+    page.page.mouse.move(box["x"] + 0.2 * box["width"], y)
+    page.page.mouse.down()
+    page.page.mouse.move(box["x"] + 0.5 * box["width"], y, steps=5)
+    page.page.mouse.move(box["x"] + 0.8 * box["width"], y, steps=5)
+    page.page.mouse.up()
+    px = (h.max - h.min) / box["width"]
+    end = h.min + 0.8 * (h.max - h.min)
+    _wait(lambda: abs(s.params.pelvis_height - end) <= px + h.step, what="the drag's end on the server")
+    page.page.wait_for_timeout(300)
+    assert shown() == pytest.approx(h.value, abs=1e-6)
+    page.page.get_by_role("button", name="Reset parameters").click()
+    _wait(lambda: s.params == s.base, what="reset")
+
+
 def test_removing_a_skinned_mesh_keeps_the_page_alive(viewer_page):
     # viser 1.1.1's stock page throws in the skinned mesh's unmount cleanup and tears
     # its whole React tree down; the patch checks the node reference for null.
