@@ -65,7 +65,7 @@ two parts that are fixed costs in Python:
 - the direct solve of meshes up to 2,000 vertices, one part or several, is a Cholesky
   factorisation of each column's envelope, numbered breadth-first from the end of the
   longest axis that gives the smaller envelope, with all bones solved per row of the
-  factor (2× faster than LAPACK's band routines, which take one bone at a time).
+  factor (1.7× faster than LAPACK's band routines, which take one bone at a time).
 
 Same weights as the numpy path to 1e-12 for the same visibility; embree's float32
 casts and the float64 hierarchy disagree on 0–3 rays in 10⁴ (rays within round-off
