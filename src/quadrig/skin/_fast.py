@@ -12,14 +12,14 @@ The same weights as the numpy path (to ~1e-13: only summation orders differ) for
 same visibility, the same numbering of the welded vertices. numba's own sorts are
 5–10× slower than numpy's, so the kernels take sorted orders from numpy instead.
 
-Speed (benchmarks/bench_skin.py, both paths in the same run): the farm animals
-0.8–1.3 ms instead of 2–2.8, the 12 artist models together 24 ms instead of 46 (Blender's
-automatic weights: 139 ms), the 50k koala about the same (0.6 s; there SuperLU and
-the rays dominate).
+Speed (benchmarks/bench_skin.py, both paths in the same run, best of 15): the farm
+animals 0.9–1.3 ms instead of 2.0–2.8, the 12 artist models together 27 ms instead of
+48 (4.8× Blender's automatic weights instead of 2.7×), the 50k koala 0.54 s instead of
+0.73, 200k vertices 3.2 s instead of 3.5 (there CHOLMOD dominates).
 
 Cost: importing numba and loading these kernels from numba's on-disk cache takes
 0.35–0.45 s once per process, and the very first run after installing (or after numba
-or this file changes) compiles them, 6.5–7 s. That is more than they save on one
+or this file changes) compiles them, 9–10 s. That is more than they save on one
 mesh, so `BoneHeatSolver` uses them only when asked (``accelerate=True``) or once
 they are loaded.
 

@@ -69,10 +69,11 @@ two parts that are fixed costs in Python:
 
 Same weights as the numpy path to 1e-12 for the same visibility; embree's float32
 casts and the float64 hierarchy disagree on 0–3 rays in 10⁴ (rays within round-off
-of an edge or grazing a face at their start). The farm animals take 0.8–1.3 ms
-instead of 2–2.8, the 12 artist models 24 ms together instead of 46, the 50k koala
-about the same (0.6 s). Loading the kernels costs 0.4 s once per process, so they
-are used only when asked for (or once loaded).
+of an edge or grazing a face at their start). The farm animals take 0.9–1.3 ms
+instead of 2.0–2.8, the 12 artist models 27 ms together instead of 48 (Blender's
+automatic weights: 129 ms), the 50k koala 0.54 s instead of 0.73. Loading the
+kernels costs 0.4 s once per process, so they are used only when asked for (or
+once loaded).
 """
 
 from __future__ import annotations
@@ -1024,7 +1025,7 @@ class BoneHeatSolver:
         but for a few rays in 10⁴, see the module docstring). True loads them (numba
         required), False never uses them, None (default) uses them only once a solver
         in this process has loaded them. Loading costs about 0.4 s once per process
-        (7–8 s the first time, when numba compiles them), while they save 1–2 ms on a
+        (9–10 s the first time, when numba compiles them), while they save 1–2 ms on a
         1–5k-vertex mesh: worth it for many meshes in one process (batch runs, an
         interactive session), not for one.
 
@@ -1334,15 +1335,11 @@ class BoneHeatSolver:
         if self.num_components != 1 or n > _BAND_MAX_SIZE:
             return None
         if self._band is None:
-            if _band_cost(n, int(1.8 * np.sqrt(n)), k) > _superlu_cost(n, k):  # a narrow bandwidth for n
+            if _band_cost(n, int(2.2 * np.sqrt(n)), k) > _superlu_cost(n, k):  # a typical bandwidth
                 return None
-            # From the far end of the longest axis (in quadrig's frame, +Z forward, the
-            # head: on 8 of the 11 one-part artist models a narrower band than from the
-            # tail, w 82 → 60 on the husky), else from the near end.
-            x = self.V[:, self._long_axis()]
-            self._band = _Band.build(self._K, self._graph, int(np.argmax(x)))
-            if _band_cost(n, self._band.w, k) > _superlu_cost(n, k):
-                self._band = min(self._band, _Band.build(self._K, self._graph, int(np.argmin(x))), key=lambda b: b.w)
+            # (Starting from the other end, or from the end with the narrower band, as the
+            # numba path's envelope does, measured the same here: ± 0.1 ms.)
+            self._band = _Band.build(self._K, self._graph, int(np.argmin(self.V[:, self._long_axis()])))
         if _band_cost(n, self._band.w, k) > _superlu_cost(n, k):
             return None
         return self._band
