@@ -567,7 +567,9 @@ def top_weights(W, K, slots, index, fade_end, fade_start):
 # -- ray casts: a bounding-volume hierarchy instead of embree's scene ------------------------
 # Building an embree scene through embreex copies the mesh one Python-level element at
 # a time and commits it on the first ray: 0.3–0.4 ms on a 600-face farm animal, more
-# than all the numba stages together. This hierarchy is built in 20–30 µs there.
+# than all the other numba stages together. This hierarchy is built in about 50 µs
+# there; its walk is 2× slower than embree's SIMD one (about 0.6 µs a ray), which
+# evens out at 400k faces.
 
 @nb.njit(cache=True)
 def _expand_bits(x):
