@@ -278,7 +278,8 @@ def test_embree_and_trimesh_rays_agree(monkeypatch):
     V, F, heads, tails = _capsule()
     SV, SF, _, _ = _capsule(radius=0.36)  # a shell: rays from it cross the body's back faces
     V2, F2 = np.concatenate([V, SV]), np.concatenate([F, SF + len(V)])
-    a = skin_weights(V2, F2, heads, tails)
+    # (the numpy path: the numba path casts its rays through its own hierarchy)
+    a = skin_weights(V2, F2, heads, tails, accelerate=False)
     real_import = builtins.__import__
 
     def no_embreex(name, *args, **kwargs):
@@ -287,7 +288,7 @@ def test_embree_and_trimesh_rays_agree(monkeypatch):
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", no_embreex)
-    b = skin_weights(V2, F2, heads, tails)
+    b = skin_weights(V2, F2, heads, tails, accelerate=False)
     np.testing.assert_allclose(a.dense(), b.dense(), atol=1e-9)
 
 
@@ -403,7 +404,7 @@ def _same_weights(V, F, heads, tails, **kw):
     sa, sb = BoneHeatSolver(V, F, accelerate=False, **kw), BoneHeatSolver(V, F, accelerate=True, **kw)
     assert sa._fast is None and sb._fast is not None
     # The same rays for both: the kernels' float64 walk and embree's float32 casts
-    # disagree on a few rays in 10⁴ (test_ray_tree_agrees_with_embree).
+    # disagree on a few rays in 10⁴ (test_ray_tree_agrees_with_embree_on_every_model).
     assert set(sa._intersectors) == set(sb._intersectors)
     sa._intersectors = sb._intersectors
     a, b = sa.solve(heads, tails), sb.solve(heads, tails)
