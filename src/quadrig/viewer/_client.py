@@ -8,8 +8,12 @@ applied (``tools/build_viewer_client.sh`` makes it; the result is committed as
 - sends a `SceneNodeHoverMessage` when the pointer enters or leaves a scene node
   that has a click handler (stock viser sends clicks only), so the viewer can
   name joints on hover;
-- sends a slider's value as soon as its track is pressed, instead of at the next
-  animation frame (Mantine's ``useMove`` defers it by up to a frame, ~15 ms);
+- sends a slider change (mouse press or drag on the track, thumb keys) at once,
+  and changes the slider's DOM only when the server's answer is queued, so the
+  answer's bone transforms reach the page's main thread in one frame (a DOM
+  change made Chromium draw a frame before delivering it); while the answer is
+  awaited it also drops a pending idle "settle" frame (software WebGL frames
+  block the main thread for 50-100 ms) — see docs/viewer.md;
 - fixes the skinned-mesh cleanup that crashes the page when a skinned mesh is
   removed (it tested a React ref for ``undefined`` while React sets it to null).
 
