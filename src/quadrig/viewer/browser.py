@@ -156,8 +156,9 @@ class UpdateTiming:
         (the new slider value; viser sends it as soon as the value changes).
     to_socket_ms : input → the new bone transforms arrive in the page's websocket
         worker (NaN when the worker could not be probed).
-    to_batch_ms : key press → the decoded batch reaches the page's main thread.
-    to_frame_ms : key press → the end of the next animation frame after that batch.
+    to_batch_ms : input → the decoded batch reaches the page's main thread.
+    to_frame_ms : input → the first animation frame callback after that batch: the start
+        of the frame in which viser applies the batch to the three.js objects, then draws.
     """
 
     to_raf_ms: float
