@@ -471,8 +471,10 @@ class ViewerApp:
                 spec = self.session.slider(name)
                 unit = {"°": "degrees", "u": "mesh units", "ratio": "a ratio (no unit)"}.get(spec.unit,
                                                                                     "times the reference size")
+                # The range's ends labelled to 3 significant digits (viser prints them in full).
+                ends = tuple((v, f"{v:.3g}") for v in (spec.lo, spec.hi))
                 h = gui.add_slider(spec.label, min=spec.lo, max=spec.hi, step=spec.step, initial_value=spec.value,
-                                   hint=f"{name}, in {unit}")
+                                   marks=ends, hint=f"{name}, in {unit}")
                 h.on_update(self._guard_async(functools.partial(self._on_slider, name)))
                 self.sliders[name] = h
             self.gui_reset = gui.add_button("Reset parameters")
