@@ -15,6 +15,16 @@ from quadrig.skin import BoneHeatSolver, SkinWeights, joint_bones, skin_weights
 from conftest import MODELS
 
 
+@pytest.fixture(autouse=True)
+def _default_path_is_numpy(monkeypatch):
+    """Whatever an earlier test loaded, ``accelerate=None`` means numpy in each test here
+    (its path is the test's own choice, not the run order's); the kernels load again,
+    from the imported module, where a test asks for them."""
+    import quadrig.skin.weights as W
+
+    monkeypatch.setattr(W, "_LOADED_KERNELS", None)
+
+
 def _capsule(height=2.0, radius=0.3):
     """Capsule along z from -height/2 to height/2 (cylinder part), with its two bones."""
     m = trimesh.creation.capsule(height=height, radius=radius, count=[16, 16])
