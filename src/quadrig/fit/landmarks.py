@@ -274,7 +274,7 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
             Jf, gf = J[:, free], g[free]
         else:
             free, Jf, gf = None, J, g
-        if np.max(np.abs(gf)) <= tol * max(cost, 1e-300) ** 0.5 * 1e-3:
+        if np.abs(gf).max() <= tol * max(cost, 1e-300) ** 0.5 * 1e-3:
             break
         if measured and _optimality(Jf, f) <= _GTOL:
             break
@@ -293,9 +293,10 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
         else:
             step = np.zeros_like(x)
             step[free] = s
-        x_new = np.clip(x + step, lo, hi)
+        x_try = x + step
+        x_new = np.minimum(np.maximum(x_try, lo), hi)  # np.clip's values, without its dispatch
         dx = x_new - x
-        if np.linalg.norm(dx) <= tol * (np.linalg.norm(x) + tol):
+        if math.sqrt(dx @ dx) <= tol * (math.sqrt(x @ x) + tol):  # np.linalg.norm's arithmetic
             break
         Jdx = J @ dx
         r = f + Jdx
@@ -304,7 +305,7 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
             lam, nu = min(lam * nu, 1e12), nu * 2.0
             continue
         if (measured and predicted <= (stall_drop if stalled else tol) * cost
-                and np.array_equal(x_new, x + step)):
+                and not (x_new != x_try).any()):
             break  # a measured model sees (almost) nothing left to gain (the box did not cut the step)
         f_new = fun(x_new)
         nfev += 1
@@ -429,7 +430,7 @@ class _Problem:
         u = self._u.copy()
         u[self._free_ix] = x[:k]
         # u is kept a hair inside [0, 1] so rounding never leaves the validated range.
-        np.clip(u, 1e-13, 1.0 - 1e-13, out=u)
+        np.minimum(np.maximum(u, 1e-13, out=u), 1.0 - 1e-13, out=u)
         scale = self.s0 * math.exp(x[self._scale_pos]) if self._scale_pos is not None else self.s0
         v = self._lo + u * self._span
         v[self._len_ix] *= scale
