@@ -133,6 +133,20 @@ def test_auto_fit_and_landmark_fit_go_through_the_fit_module(husky_session):
     assert fit2.params.scale == fit.params.scale  # a drag reshapes, it does not resize
 
 
+def test_mirror_point_maps_left_joints_onto_right_ones(husky_session):
+    s = husky_session
+    s.auto_fit()  # a placement with a yaw and a translation
+    P = s.joint_positions()
+    size = np.ptp(P, axis=0).max()
+    for n in ("front_paw_l", "hip_l", "ear_l"):
+        m = n[:-2] + "_r"
+        np.testing.assert_allclose(s.mirror_point(P[s.skeleton.index(n)]), P[s.skeleton.index(m)], atol=1e-12 * size)
+    p = np.array([0.3, -1.2, 2.5])
+    np.testing.assert_allclose(s.mirror_point(s.mirror_point(p)), p, atol=1e-12)
+    pelvis = P[s.skeleton.index("pelvis")]  # on the midline plane: its own image
+    np.testing.assert_allclose(s.mirror_point(pelvis), pelvis, atol=1e-12 * size)
+
+
 def test_weights_follow_the_skeleton_and_export_rigged_animated_glb(husky_session, tmp_path, gltf_validator):
     s = husky_session
     s.auto_fit()
@@ -740,6 +754,23 @@ def test_landmark_handle_drag_runs_the_landmark_fit(viewer_page):
     assert np.allclose(app.handles["withers"].position, p0 + up)
     w = app.session.skeleton.index("withers")
     assert app.session.joint_positions()[w, 1] > p0[1] + 0.05
+    # A paw: its mirror handle follows, so the symmetric fit can meet both.
+    paw, twin = "front_paw_l", "front_paw_r"
+    far = {}
+    for mirror in (False, True):
+        app._on_auto_fit(None)
+        app.gui_mirror.value = mirror
+        p0 = np.array(app.handles[paw].position)
+        q0 = np.array(app.handles[twin].position)
+        fwd = app.session.to_mesh_frame(np.array([[0.0, 0.0, 0.3]]))[0] - app.session.to_mesh_frame(np.zeros((1, 3)))[0]
+        for phase, end in (("start", p0), ("end", p0 + fwd)):
+            app._on_handle_drag(paw, SimpleNamespace(phase=phase, end_position=tuple(end)))
+        if mirror:
+            np.testing.assert_allclose(app.handles[twin].position, app.session.mirror_point(p0 + fwd), atol=1e-9)
+        else:
+            assert np.array_equal(app.handles[twin].position, q0)
+        far[mirror] = np.linalg.norm(app.session.joint_positions()[app.session.skeleton.index(paw)] - (p0 + fwd))
+    assert far[True] < 0.25 * far[False], far  # alone, the paw meets its handle only part of the way
     app.gui_landmark_mode.value = False
     app._on_landmark_mode(None)
     app._on_auto_fit(None)

@@ -40,6 +40,8 @@ _BONE_COLOR = (20, 50, 210)
 _JOINT_COLOR = (255, 170, 0)
 _SEMANTIC_COLOR = (230, 40, 60)
 _HANDLE_COLOR = (40, 200, 90)
+#: A sided joint's name suffix → its mirror joint's (for mirrored handle drags).
+_MIRROR = {"_l": "_r", "_r": "_l"}
 _SEE_THROUGH_OPACITY = 0.4
 #: Animation streaming rate (updates per second sent to the page), also the rate clips are
 #: baked at, so every update is a new pose. A little above a 60 Hz display's rate: on a
@@ -465,6 +467,10 @@ class ViewerApp:
             "Landmark mode", initial_value=False,
             hint="drag the green handles (semantic joint targets); the landmark fit runs while you drag")
         self.gui_landmark_mode.on_update(self._guard(self._on_landmark_mode))
+        self.gui_mirror = gui.add_checkbox(
+            "Mirror drags", initial_value=True,
+            hint="a left or right handle moves its mirror handle too: the parameters are left-right "
+                 "symmetric, so a paw dragged alone would meet its handle only halfway")
         self.sliders = {}
         with gui.add_folder("Control parameters"):
             for name in PARAM_NAMES:
@@ -556,8 +562,13 @@ class ViewerApp:
             if event.phase == "end":
                 self._drag.pop(name, None)
             t0 = time.perf_counter()
-            self.handles[name].position = tuple(p)
-            self._targets[name] = p
+            moved = {name: p}
+            twin = _MIRROR.get(name[-2:])
+            if twin and self.gui_mirror.value and name[:-2] + twin in self.handles:
+                moved[name[:-2] + twin] = self.session.mirror_point(p)
+            for n, q in moved.items():
+                self.handles[n].position = tuple(q)
+                self._targets[n] = q
             fit = self.session.fit_to_landmarks(self._targets)
             self._push_skeleton()
             self._sync_sliders()

@@ -296,6 +296,13 @@ class ViewerSession:
         T = self.T_mesh_skel
         return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
 
+    def mirror_point(self, point) -> np.ndarray:
+        """(3,) mesh-frame point → its mirror image across the skeleton's midline plane
+        (canonical x = 0, the plane its left and right sides mirror in), mesh frame."""
+        T = self.T_mesh_skel
+        q = np.linalg.solve(T[:3, :3], np.asarray(point, dtype=np.float64) - T[:3, 3])
+        return self.to_mesh_frame(q * [-1.0, 1.0, 1.0])
+
     def placed_skeleton(self, skeleton: Skeleton | None = None) -> Skeleton:
         """The current (or given canonical) skeleton placed in the mesh file frame."""
         return place_skeleton(skeleton or self.skeleton, self.T_mesh_skel)
