@@ -79,7 +79,8 @@ def _recovery(seeds: int) -> int:
 
 def _drag(quick: bool) -> None:
     """Landmark drag as the viewer runs it (`ViewerSession.fit_to_landmarks`: every
-    semantic joint a target, the scale held, each fit starting from the last): the
+    semantic joint a target, the scale held, each fit starting from the last, the
+    mirror handle moved with the dragged one as the viewer's "Mirror drags" does): the
     bundled husky fitted automatically, then one paw's handle dragged 12 % of the body
     length forward and up in small steps, one fit per step."""
     from quadrig.examples import example_path
@@ -95,11 +96,12 @@ def _drag(quick: bool) -> None:
     times, miss = [], []
     for k in range(1, steps + 1):
         targets["front_paw_l"] = start + (k / steps) * body * lift
+        targets["front_paw_r"] = session.mirror_point(targets["front_paw_l"])
         t0 = time.perf_counter()
         fit = session.fit_to_landmarks(targets)
         times.append(time.perf_counter() - t0)
         miss.append(dict(zip(fit.errors.names, fit.errors.per_joint))["front_paw_l"] / body)
-    print(f"landmark drag in the viewer ({len(targets)} targets, scale held, warm start), {steps} steps of "
+    print(f"landmark drag in the viewer ({len(targets)} targets, scale held, warm start, mirrored), {steps} steps of "
           f"{100 * 0.12 / steps:.2f} % body length: median {1e3 * statistics.median(times):.2f} ms, "
           f"p90 {1e3 * np.percentile(times, 90):.2f} ms; dragged paw off its handle by at most {_pct(max(miss)).strip()} %")
 
