@@ -141,6 +141,21 @@ def test_head_and_tail_targets_lie_on_the_midline(models_dir, fits):
     assert abs(o.to_canonical(fit.skeleton.position("pelvis"))[0]) < 0.005 * body
 
 
+def test_a_sitting_dog_gets_its_tail_off_the_floor(fits):
+    """The shiba sits, its rump on the floor and its tail curled up behind: the tail tip
+    is the rear point farthest along the surface from the body, but not one on the
+    floor (there the sitting rump is farther than the tail)."""
+    mesh, fit = fits["shiba-zixisun02/scene.gltf"]
+    o = fit.orientation
+    H = o.to_canonical(mesh.vertices)[:, 1].max()
+    tip = o.to_canonical(fit.targets["tail_tip"])
+    hind = [o.to_canonical(fit.skeleton.position(n)) for n in ("hip_l", "knee_l", "hock_l", "hind_paw_l")]
+    assert tip[1] > 0.2 * H
+    assert tip[2] < min(p[2] for p in hind) - 0.1 * H  # behind the hind legs
+    fitted = o.to_canonical(fit.skeleton.position("tail_tip"))
+    assert fitted[1] > 0.2 * H and fitted[2] < min(p[2] for p in hind)
+
+
 def test_calibrating_on_one_rig_reproduces_its_joints(models_dir):
     """measure_constants inverts estimate_targets: constants from one rig put its torso joints on its own."""
     mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")

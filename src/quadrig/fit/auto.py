@@ -18,8 +18,9 @@ reached through `detect_orientation`, and results are mapped back to the file fr
    does), the hips and shoulders at a fraction of the body length above the belly.
 3. **Head, neck and tail**, from geodesic distances on the surface graph (parts
    are linked at their closest vertices). The nose is the most forward point above
-   the front legs, the tail tip the rear vertex farthest from the torso; rings of
-   equal geodesic distance from each tip have centroids that trace the head–neck
+   the front legs, the tail tip the rear vertex farthest from the torso and off the
+   floor (a sitting animal's rump lies farther than its tail); rings of equal geodesic
+   distance from each tip have centroids that trace the head–neck
    and tail centrelines (a curve skeleton, which follows a raised neck or a curled
    tail where slicing would not). Head and neck base sit at arc lengths along it.
    Nose and tail targets are projected onto the midline plane, the only plane the
@@ -525,7 +526,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
         nose_v = int(cand[np.lexsort((-V[cand, 1], np.abs(V[cand, 0])))[0]])
     else:
         nose_v = tip((V[:, 2] > z_f) & (V[:, 1] > 0.5 * B_f))
-    tail_v = tip((V[:, 2] < z_h) & (V[:, 1] > 0.3 * B_h))
+    tail_v = tip((V[:, 2] < z_h) & (V[:, 1] > max(0.3 * B_h, 0.05 * H)))
     step = 0.025 * L
 
     def line_from(v0):
