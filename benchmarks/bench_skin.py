@@ -364,7 +364,12 @@ def print_tables(models: list[dict], scaling: list[dict], first: list, timeout: 
     if len(grow) >= 2:
         n = np.log([r["vertices"] for r in grow])
         t = np.log([r["ours_s"] for r in grow])
-        print(f"growth exponent of our time (log-log slope, 1 = linear): {np.polyfit(n, t, 1)[0]:.2f}")
+        line = f"growth exponent of our time (log-log slope, 1 = linear): {np.polyfit(n, t, 1)[0]:.2f}"
+        done = [r for r in grow if r["blender_s"] is not None]
+        if len(done) >= 2:  # Blender's over the sizes it finished
+            nb, tb = np.log([r["vertices"] for r in done]), np.log([r["blender_s"] for r in done])
+            line += f"; Blender's {np.polyfit(nb, tb, 1)[0]:.2f} (up to {done[-1]['vertices']} vertices)"
+        print(line)
 
 
 def main() -> int:
