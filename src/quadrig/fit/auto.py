@@ -172,6 +172,8 @@ _LOCAL = {
     "nose": ("head_length", "neck_bend", "neck_pitch"), "head": ("neck_length", "head_length", "neck_bend", "neck_pitch"),
     "tail_base": _TAIL + ("tail_drop", "tail_back"), "tail_2": _TAIL, "tail_tip": _TAIL,
 }
+#: Semantic joints on a centreline (see `_joint_line`), and which one.
+_ON_CENTRELINE = {"nose": "head", "head": "head", "neck_base": "head", "tail_base": "tail", "tail_tip": "tail"}
 _WEIGHTS = {
     "pelvis": 1.0, "withers": 1.0, "head": 1.0, "neck_base": 0.5, "nose": 0.5,
     "tail_base": 0.5, "tail_2": 0.3, "tail_tip": 0.3,
@@ -676,6 +678,14 @@ def calibrate_constants(measurements, base: AutoConstants = DEFAULT_CONSTANTS) -
                          **{f: med.get(f, getattr(base, f)) for f in _NUMBER_FIELDS})
 
 
+def _joint_line(est: AutoTargets, base: str) -> np.ndarray | None:
+    """The centreline (K, 3) that joint ``base`` (unsided name) sits on: the head–neck
+    line for the nose, head and neck base, the tail line for the tail base and tip;
+    None for the other joints."""
+    part = _ON_CENTRELINE.get(base)
+    return None if part is None else est.head_line if part == "head" else est.tail_line
+
+
 def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.ndarray, bool]:
     """A point on the axis of the limb that joint ``name`` belongs to, near ``p`` (canonical).
 
@@ -689,8 +699,7 @@ def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.nda
     if rows is not None:
         xz = _at_height(rows, p[1])
         return np.array([xz[0], p[1], xz[1]]), True
-    line = {"nose": est.head_line, "head": est.head_line, "neck_upper": est.head_line,
-            "tail_2": est.tail_line, "tail_tip": est.tail_line}.get(base)
+    line = _joint_line(est, base)
     if line is not None and len(line):
         return line[int(np.argmin(np.linalg.norm(line - p, axis=1)))], True
     return np.array([0.0, p[1], p[2]]), False
@@ -711,12 +720,11 @@ def _nearest_axis_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets,
     for n in names:
         base, side = _side(n)
         rows = _leg_column(est, base, side)
+        line = _joint_line(est, base)
         if rows is not None:
             c = rows[:, [1, 0, 2]]
-        elif base in ("nose", "head", "neck_base"):
-            c = est.head_line * [0.0, 1.0, 1.0]
-        elif base in ("tail_base", "tail_2", "tail_tip"):
-            c = est.tail_line * [0.0, 1.0, 1.0]
+        elif line is not None:
+            c = line * [0.0, 1.0, 1.0]
         else:
             c = spine
         cands.append(c if len(c) else spine)
