@@ -584,7 +584,7 @@ class ParamModel:
         """
         e1, e2, C, parent = self._planar
         # In the plane, as complex numbers q = q·e1 + i q·e2: a turn by ψ is e^{iψ} q.
-        z = np.exp(1j * np.append(C[:-1] @ angles, 0.0))  # slot n: no edited ancestor
+        z = np.exp(1j * (C @ angles))  # slot n (C's zero row): no edited ancestor
         e = self._planar_e
         t = C @ ((z[parent] - z[:-1]) * (P[self._edit_idx] @ e))
         g, J = self._pos_group, self._pos_joints
@@ -746,7 +746,7 @@ class ParamModel:
                 self._rotate_subtrees(X, angles, None)
             return out
         e1, e2, C, parent = self._planar
-        psi = np.append(C[:-1] @ angles, 0.0)
+        psi = C @ angles  # slot n (C's zero row): 0
         psi_par, psi_k = psi[parent], psi[:-1]
         piv = D[:, self._edit_idx]
         py, pz = piv @ e1, piv @ e2
