@@ -139,6 +139,7 @@ class ParamModel:
             in_leg[sub] = True
             legs.append(_Leg(ix(root), ix(upper), ix(ankle), ix(paw), pname, sub, rname, lname, sname))
         self._legs = legs
+        self._in_leg = in_leg  # the joints of the four legs
         # Each leg's rest horizontal direction paw → ankle: ankle angles are measured from it.
         self._ankle_back = []
         for leg in legs:
@@ -163,6 +164,7 @@ class ParamModel:
                           for k in range(len(legs))]
         # The same per-leg data as arrays, for `_solve_legs_batch`.
         self._leg_ix = np.array([leg[:4] for leg in legs]).T  # (4 joints, 4 legs): root, upper, ankle, paw
+        self._leg_rows = self._leg_ix.T.ravel().tolist()  # leg by leg, for `_solve_legs`
         self._ankle_back_arr = np.array(self._ankle_back)
         self._bend_rest_arr = np.array(self._bend_rest)
         spine = sk.chain("pelvis", "withers")[1:-1]
@@ -342,7 +344,6 @@ class ParamModel:
                     q = edit_parent[q]
             self._planar = (e1, e2, C, np.array(edit_parent))
             self._planar_e = e1 + 1j * e2
-        self._leg_rows = [i for leg in legs for i in leg[:4]]
 
     # -- parameters ---------------------------------------------------------------------
     def rest_params(self, scale: float = 1.0) -> ControlParams:
@@ -839,11 +840,8 @@ class ParamModel:
         c = self.__dict__.get("_stage_classes_cache")
         if c is not None:
             return c
-        leg = np.zeros(self.skeleton.num_joints, dtype=bool)
-        ik = []
-        for l in self._legs:
-            leg[l.sub] = True
-            ik += [l.upper, l.ankle]
+        leg = self._in_leg
+        ik = self._leg_ix[1:3].T.ravel()  # each leg's upper and ankle joints, as `_solve_legs` writes them
         b1 = self.bounds(1.0)
         # A probe point with every angle off zero, so the rotation edits are active.
         probe = self.rest_params(1.0).replace(
@@ -868,7 +866,7 @@ class ParamModel:
             moved = (self._linear_positions(p) != L0).any(axis=1)
             if not moved[leg].any() and (legs_rotate or moved[~leg].any()):
                 no_legs.add(n)
-        c = (frozenset(no_legs), np.array(ik))
+        c = (frozenset(no_legs), ik)
         self.__dict__["_stage_classes_cache"] = c
         return c
 
