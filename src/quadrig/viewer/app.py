@@ -26,6 +26,7 @@ import numpy as np
 
 from ..anim.gait import GAITS
 from ..examples import example_path
+from ..fit.auto import _mirror
 from ..io.mesh import load_mesh
 from ..skeleton import PARAM_NAMES, SEMANTIC_JOINTS, reference_skeleton
 from ._deps import require_viser
@@ -40,8 +41,6 @@ _BONE_COLOR = (20, 50, 210)
 _JOINT_COLOR = (255, 170, 0)
 _SEMANTIC_COLOR = (230, 40, 60)
 _HANDLE_COLOR = (40, 200, 90)
-#: A sided joint's name suffix → its mirror joint's (for mirrored handle drags).
-_MIRROR = {"_l": "_r", "_r": "_l"}
 _SEE_THROUGH_OPACITY = 0.4
 #: Animation streaming rate (updates per second sent to the page), also the rate clips are
 #: baked at, so every update is a new pose. A little above a 60 Hz display's rate: on a
@@ -563,9 +562,9 @@ class ViewerApp:
                 self._drag.pop(name, None)
             t0 = time.perf_counter()
             moved = {name: p}
-            twin = _MIRROR.get(name[-2:])
-            if twin and self.gui_mirror.value and name[:-2] + twin in self.handles:
-                moved[name[:-2] + twin] = self.session.mirror_point(p)
+            twin = _mirror(name)  # the other side's joint; a midline joint's is itself
+            if twin != name and self.gui_mirror.value and twin in self.handles:
+                moved[twin] = self.session.mirror_point(p)
             for n, q in moved.items():
                 self.handles[n].position = tuple(q)
                 self._targets[n] = q
