@@ -102,6 +102,17 @@ def _lower_ratio(P: np.ndarray, root: int, mid: int, ankle: int, paw: int) -> fl
     return l3 / (math.dist(a, b) + math.dist(b, c) + l3)
 
 
+def _leg_lengths(l1, l2, l3, ratio, lower, stretch):
+    """A leg's bone lengths once its parameters are set, from its current ones l1, l2,
+    l3 (root → upper → ankle → paw): the total times ``stretch``, the lower bone
+    ``lower`` of it, the upper bone ``ratio`` of the rest. Returns (l1, l2, l3, l1 + l2);
+    floats or arrays alike (`_solve_legs`, `_solve_legs_batch`, `ankle_reach`)."""
+    total = stretch * (l1 + l2 + l3)
+    l3 = lower * total
+    l12 = total - l3
+    return ratio * l12, (1.0 - ratio) * l12, l3, l12
+
+
 def _chain_length(P: np.ndarray, chain: list[int]) -> float:
     return float(np.linalg.norm(np.diff(P[chain], axis=0), axis=1).sum())
 
@@ -395,9 +406,9 @@ class ParamModel:
             if self.skeleton.names[leg_k.root] == leg:
                 a, b, c, d = (P[i].tolist() for i in leg_k[:4])
                 bx, bz, _ = self._ankle_direction(k, c, d)
-                total = getattr(params, leg_k.stretch) * (math.dist(a, b) + math.dist(b, c) + math.dist(c, d))
-                l3 = getattr(params, leg_k.lower_ratio) * total
-                return self._reach_interval(a, d, bx, bz, total - l3, l3)[:2]
+                _, _, l3, l12 = _leg_lengths(math.dist(a, b), math.dist(b, c), math.dist(c, d),
+                                             *(getattr(params, n) for n in leg_k.params[1:]))
+                return self._reach_interval(a, d, bx, bz, l12, l3)[:2]
         raise ValueError(f"leg: expected one of {[self.skeleton.names[l.root] for l in self._legs]}, got {leg!r}")
 
     # -- evaluation ---------------------------------------------------------------------
@@ -493,10 +504,7 @@ class ParamModel:
             if stretch == 1.0 and phi_now == phi and l1 / (l1 + l2) == ratio and l3 / (l1 + l2 + l3) == lower:
                 continue
             # Split the leg's total length: lower leg, then the upper bone's share of the rest.
-            total = stretch * (l1 + l2 + l3)
-            l3 = lower * total
-            l12 = total - l3
-            l1, l2 = ratio * l12, (1.0 - ratio) * l12
+            l1, l2, l3, l12 = _leg_lengths(l1, l2, l3, ratio, lower, stretch)
             tx, ty, tz = d[0] + l3 * math.cos(phi) * bx, d[1] + l3 * math.sin(phi), d[2] + l3 * math.cos(phi) * bz
             reach = math.dist(a, (tx, ty, tz))
             if reach > l12 * (1.0 - 1e-12) or reach < abs(l1 - l2) * (1.0 + 1e-12):
@@ -783,10 +791,7 @@ class ParamModel:
         bx, bz, horiz = np.where(flip, -bx, bx), np.where(flip, -bz, bz), np.where(flip, -horiz, horiz)
         phi_now = np.where(flat, np.copysign(math.pi / 2, v[..., 1]), np.arctan2(v[..., 1], horiz))
         skip = (phi_now == phi) & (l1 / (l1 + l2) == ratio) & (l3 / (l1 + l2 + l3) == lower) & (stretch == 1.0)
-        total = stretch * (l1 + l2 + l3)
-        l3 = lower * total
-        l12 = total - l3
-        l1, l2 = ratio * l12, (1.0 - ratio) * l12
+        l1, l2, l3, l12 = _leg_lengths(l1, l2, l3, ratio, lower, stretch)
 
         def ankle_at(phi):
             cp = np.cos(phi)
