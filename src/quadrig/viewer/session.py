@@ -292,7 +292,7 @@ class ViewerSession:
 
     # -- geometry for display (mesh file frame) -----------------------------------------------
     def to_mesh_frame(self, points: np.ndarray) -> np.ndarray:
-        """(N, 3) canonical-frame points → (N, 3) mesh file frame."""
+        """(..., 3) canonical-frame points → (..., 3) float64, mesh file frame."""
         T = self.T_mesh_skel
         return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
 
@@ -400,7 +400,7 @@ class ViewerSession:
         times = np.arange(int(round(clip.duration * fps)) + 1) / fps
         R, P = poses_world(self.skeleton, clip.sample(self.skeleton, times))
         R = np.einsum("ij,tkjl->tkil", self.T_mesh_skel[:3, :3], R)
-        P = P @ self.T_mesh_skel[:3, :3].T + self.T_mesh_skel[:3, 3]
+        P = self.to_mesh_frame(P)
         wxyz = _wxyz(R.reshape(-1, 3, 3)).reshape(len(times), -1, 4)
         self.playback = Playback(clip, fps, wxyz.astype(np.float32), P.astype(np.float32))
         self._clip_state = (self.params, self.T_mesh_skel.copy())
