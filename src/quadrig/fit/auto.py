@@ -787,8 +787,11 @@ def _local_refit(kw: dict, fit: FitResult, joints) -> dict:
                 root_fixed={"x": float(tr[0]), "y": float(tr[1]), "z": float(tr[2]), "yaw": float(fit.yaw)})
 
 
-def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, est, orient, kw, local=False):
+def _inside_rounds(fit, fit_out, outside, propose, mirror, skeleton, targets, weights, est, orient, kw,
+                   local=False):
     """Refit so that fewer joints end outside the mesh; returns (fit, joints outside).
+
+    ``fit_out`` is ``outside(fit)``, which the caller has already (a containment query).
 
     Each round gives every joint still outside the target ``propose({name: p})[name]``
     (p its canonical position; a missing name leaves it) and multiplies its weight by
@@ -799,7 +802,7 @@ def _inside_rounds(fit, outside, propose, mirror, skeleton, targets, weights, es
     rounds (a target proposed again gets a heavier weight); the fit with the fewest
     joints outside wins.
     """
-    best, best_out = fit, outside(fit)
+    best, best_out = fit, fit_out
     trial, out = fit, best_out
     targets_0 = targets
     for _ in range(_INSIDE_ROUNDS):
@@ -903,7 +906,8 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     for propose, mirror, local in rules:
         if not best_out:
             break
-        f, out = _inside_rounds(best, outside, propose, mirror, skeleton, targets, weights, est, orient, kw, local)
+        f, out = _inside_rounds(best, best_out, outside, propose, mirror, skeleton, targets, weights, est, orient,
+                                kw, local)
         if len(out) < len(best_out):
             best, best_out = f, out
     fit = best
