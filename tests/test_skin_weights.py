@@ -675,6 +675,23 @@ def test_envelope_solver_on_several_parts():
     assert env.cost(4) < env.cost(40)
 
 
+@pytest.mark.parametrize("accelerate", [False, True])
+def test_a_solve_does_not_depend_on_earlier_solves(accelerate):
+    """The small-system solver's numbering is chosen per solve (for its number of bones),
+    so a solver reused for other bones gives what a fresh one gives, bit for bit."""
+    if accelerate:
+        pytest.importorskip("numba")
+    V, F = _parts_scene()
+    heads = np.array([[0, 0, -1.0], [0, 0, 0.0], [5.0, 0, 0], [0, 0, 0.4]])
+    tails = np.array([[0, 0, 0.0], [0, 0, 1.0], [5.0, 0.2, 0], [0, 0.1, 0.6]])
+    used = BoneHeatSolver(V, F, accelerate=accelerate)
+    used.solve(heads[:1], tails[:1])
+    a = used.solve(heads, tails)
+    b = BoneHeatSolver(V, F, accelerate=accelerate).solve(heads, tails)
+    np.testing.assert_array_equal(a.indices, b.indices)
+    np.testing.assert_array_equal(a.weights, b.weights)
+
+
 def test_accelerate_choice(monkeypatch):
     import sys
 

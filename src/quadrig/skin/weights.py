@@ -1118,7 +1118,10 @@ class BoneHeatSolver:
             self.mass, self._face_normals = np.zeros(0), np.zeros((0, 3))
             self.num_components, self.component = 0, np.zeros(0, dtype=np.int64)
             self._graph = None
-        self._band: _Band | _Envelope | None = None  # built on the first solve that wants it
+        # The small-system solvers' numberings, built on the first solve that wants them:
+        # the numpy path's band, the numba path's envelopes from both ends of the long axis.
+        self._band: _Band | None = None
+        self._envelopes: tuple[_Envelope, ...] | None = None
         bar.step("laplacian")
         if not n:
             self.normals, self._points = np.zeros((0, 3)), None
@@ -1350,13 +1353,14 @@ class BoneHeatSolver:
         n = len(self.V)
         if n > _BAND_MAX_SIZE:
             return None
-        if self._band is None:
-            # From either end of the longest axis, whichever gives the smaller envelope
-            # (on the artist models the head end: 10–35 % less work than from the tail).
+        if self._envelopes is None:
             x = self.V[:, self._long_axis()]
-            both = [_Envelope.build(self._fast, self._K, np.argsort(sign * x, kind="stable")) for sign in (1.0, -1.0)]
-            self._band = min(both, key=lambda e: e.cost(k))
-        return self._band if self._band.cost(k) <= _superlu_cost(n, k) else None
+            self._envelopes = tuple(_Envelope.build(self._fast, self._K, np.argsort(sign * x, kind="stable"))
+                                    for sign in (1.0, -1.0))
+        # From either end of the longest axis, whichever costs less for these k bones
+        # (on the artist models the head end: 10–35 % less work than from the tail).
+        env = min(self._envelopes, key=lambda e: e.cost(k))
+        return env if env.cost(k) <= _superlu_cost(n, k) else None
 
     def _long_axis(self) -> int:
         """The coordinate (0, 1, 2) along which the welded mesh is longest."""
