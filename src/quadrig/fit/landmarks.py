@@ -495,11 +495,11 @@ class _Problem:
         self.nfev += 1
         return self._assemble(dP, P_all[self.idx], yaw), 1
 
-    def rest_jacobian(self, x, yaw0):
+    def rest_jacobian(self, x, yaw0, P):
         """The Jacobian at the rest parameters (``init`` = rest), from the model's cached
         derivatives at scale 1: the model is scale-equivariant, so at scale s every
-        derivative is s times the one at scale 1, and that of log-scale is P itself."""
-        P = _positions(self.model, self.init)[self.idx]
+        derivative is s times the one at scale 1, and that of log-scale is P itself
+        (the targeted joints (N, 3) at ``init``, which the caller has)."""
         dP = self.s0 * _rest_derivatives(self.model)[self._free_ix][:, self.idx]
         if self._scale_pos is not None:
             dP[self._scale_pos] = P
@@ -714,7 +714,8 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                              f"and not in root_free {list(root_free)}")
     yaw0 = float(root_fixed.get("yaw", yaw0))
     # Translation that puts the (scaled, yawed) rest centroid on the target centroid.
-    tr0 = qc - _yaw_matrix(yaw0) @ (model.world_positions(init)[idx].T @ (w / w.sum()))
+    P_init = model.world_positions(init)[idx]
+    tr0 = qc - _yaw_matrix(yaw0) @ (P_init.T @ (w / w.sum()))
     for i, dof in enumerate("xyz"):
         if dof in root_fixed:
             tr0[i] = float(root_fixed[dof])
@@ -733,7 +734,7 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
             def jac(x, f):
                 return prob.jacobian(x, f, yaw0, tr0, hi)
 
-            J0 = prob.rest_jacobian(x0, yaw0) if at_rest else None
+            J0 = prob.rest_jacobian(x0, yaw0, P_init) if at_rest else None
             # Exact targets are met to rounding: stop there (1e-13 of the size, per target).
             floor = (1e-13 * prob.s0) ** 2 * len(names)
             cap = max_nfev or 200 * (len(x0) + 1)
