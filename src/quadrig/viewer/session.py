@@ -201,6 +201,12 @@ class ViewerSession:
         self.faces = np.asarray(mesh.faces, dtype=np.int64)
         self.rest = rest
         self.model = param_model(rest)
+        # The drawn bones' (S,) parent and child joints (see `segments`): the parameters never
+        # change the joints' parents, so this is worked out once, not for every pose shown.
+        par = np.array(rest.parents)
+        m = par >= 0
+        m[m] = par[par[m]] >= 0
+        self._segment_joints = (par[m], np.flatnonzero(m))
         self.weights: SkinWeights | None = None
         self.bind_skeleton: Skeleton | None = None
         self.playback: Playback | None = None
@@ -317,10 +323,8 @@ class ViewerSession:
         Segments from a root joint are left out: quadrig's ``root`` is a placement joint
         on the floor, not a bone of the animal.
         """
-        par = np.array(self.skeleton.parents)
-        m = par >= 0
-        m[m] = par[par[m]] >= 0
-        return np.stack([P[par[m]], P[m]], axis=1).astype(np.float32)
+        parent, child = self._segment_joints
+        return np.stack([P[parent], P[child]], axis=1).astype(np.float32)
 
     def bone_segments(self, skeleton: Skeleton | None = None) -> np.ndarray:
         """(S, 2, 3) float32 parent → child segments (see `segments`), mesh frame, for drawing."""
