@@ -1200,20 +1200,13 @@ class BoneHeatSolver:
 
         Returns
         -------
-        share : (n, B) float, p_i(j), the source share of bone i at vertex j (rows sum
-            to 1 where the vertex is a source, 0 elsewhere).
+        rows, bones : (s,) int64, the (vertex, bone) pairs where bone i is a source at
+            vertex j (p_i(j) = 1 / k_j there, 0 elsewhere).
         k : (n,) int, the number of bones vertex j is a source for (tied and visible).
         """
-        n, B = len(self.V), len(heads)
-        rows, bones = near.rows, near.bones
         vis = self._visibility(near, heads, tails)
-        share = np.zeros(n * B)
-        share[(rows * B + bones)[vis]] = 1.0
-        share = share.reshape(n, B)
-        k = np.bincount(rows[vis], minlength=n)
-        if len(rows) > n:
-            share /= np.maximum(k, 1)[:, None]
-        return share, k
+        rows, bones = near.rows[vis], near.bones[vis]
+        return rows, bones, np.bincount(rows, minlength=len(self.V))
 
     def _visibility(self, near: _Nearest, heads, tails) -> np.ndarray:
         """(c,) bool, whether the vertex of each pair of ``near`` sees its bone."""
@@ -1270,22 +1263,24 @@ class BoneHeatSolver:
             return self._solve_heat_fast(heads, tails, bar)
         B = len(heads)
         near = _nearest_bones(self._points, heads, tails)
-        share, k = self._heat_sources(near, heads, tails)
-        d_near, closest = near.d_near, near.closest
+        rows, bones, k = self._heat_sources(near, heads, tails)
         src = k > 0
         blind, m = self._blind_vertices(src)
-        if blind:
-            share[m, closest[m]] = 1.0
+        if blind:  # (their vertices had no source pair)
+            rows, bones = np.concatenate([rows, m]), np.concatenate([bones, np.take(near.closest, m)])
             src[m] = True
             k[m] = 1
         bar.step("visibility")
-        d2 = np.maximum(d_near, _DIST_FLOOR * self.span) ** 2
+        d2 = np.maximum(near.d_near, _DIST_FLOOR * self.span) ** 2
         h = _HEAT_C * k * self.mass / d2  # Pinocchio: H grows with the number of tied bones
         # Vertices of zero lumped area would leave rows empty; give them a tiny source.
         low = src & (h <= 0)
         if low.any():
             h[low] = 1e-12 * h.max(initial=1.0)
-        data, rhs = self._K.plus_diagonal(h), share * h[:, None]
+        # M H p_i: each source pair's share h_j / k_j, written once (as `_fast.heat_terms`).
+        rhs = np.zeros((len(self.V), B))
+        rhs.ravel()[rows * B + bones] = np.take(h / np.maximum(k, 1), rows)
+        data = self._K.plus_diagonal(h)
         band = self._banded(B)
         Wc = band.solve(data, rhs) if band is not None else None
         if Wc is None:
