@@ -262,7 +262,6 @@ class ViewerApp:
         scene = self.server.scene
         lo, hi = s.vertices.min(axis=0), s.vertices.max(axis=0)
         size = float(np.max(hi - lo))
-        self._size = size
         scene.set_up_direction("+y")
         # No shadows and no environment map: each costs more than the rest of the
         # frame, and software renderers (headless CI) fall far below 60 Hz with them.
@@ -286,7 +285,6 @@ class ViewerApp:
         colors = np.where(semantic[:, None], _SEMANTIC_COLOR, _JOINT_COLOR).astype(np.uint8)
         self._radius = radius = 0.016 * size
         sv, sf = _sphere()
-        self._sphere_mesh = (sv, sf)
         P = s.joint_positions().astype(np.float32)
         self.joints = scene.add_batched_meshes_simple(
             "/skeleton/joints", sv, sf, batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(names), 1)),
