@@ -215,6 +215,21 @@ def test_small_solves_run_blas_on_one_thread():
     assert any(lib.num_threads > 1 for lib in controller.select(user_api="blas").lib_controllers)
 
 
+def test_blas_threads_are_looked_at_on_each_solve():
+    """A first solve inside the caller's one-thread limit does not stop later solves, out
+    of it, from limiting BLAS themselves."""
+    import quadrig.skin.weights as W
+
+    if W._blas_controller() is None:
+        pytest.skip("every BLAS already runs one thread (or threadpoolctl is missing)")
+    from threadpoolctl import threadpool_limits
+
+    W._blas_libraries.cache_clear()
+    with threadpool_limits(limits=1, user_api="blas"):
+        assert W._blas_controller() is None  # nothing to limit
+    assert W._blas_controller() is not None
+
+
 def test_weld_survives_hash_collisions(monkeypatch):
     import quadrig.skin.weights as W
 

@@ -840,16 +840,22 @@ class _Progress:
 
 
 @functools.lru_cache(maxsize=1)
-def _blas_controller():
+def _blas_libraries():
     """threadpoolctl's handle on the loaded BLAS libraries (made once, ~2 ms), or None
-    without threadpoolctl or when every BLAS already runs one thread (as with
-    OPENBLAS_NUM_THREADS=1)."""
+    without threadpoolctl."""
     try:
         from threadpoolctl import ThreadpoolController
     except ImportError:
         return None
-    c = ThreadpoolController().select(user_api="blas")
-    return c if any(lib.num_threads > 1 for lib in c.lib_controllers) else None
+    return ThreadpoolController().select(user_api="blas")
+
+
+def _blas_controller():
+    """`_blas_libraries`, or None when every BLAS runs one thread at the moment (as with
+    OPENBLAS_NUM_THREADS=1, or inside a caller's ``threadpool_limits``): asked on each
+    call (< 1 µs), since the caller's limits may change between solves."""
+    c = _blas_libraries()
+    return c if c is not None and any(lib.num_threads > 1 for lib in c.lib_controllers) else None
 
 
 def _one_blas_thread():
