@@ -298,6 +298,30 @@ def test_error_table_refresh_does_not_wait_for_a_busy_lock():
         app.stop()
 
 
+def test_streaming_leaves_the_error_table_alone():
+    # An animation frame leaves the skeleton, and so the error table, as it is: the stream
+    # counts its poses in the readout but does not recompute the table; a slider update does.
+    from quadrig.viewer.app import READOUT_INTERVAL, ViewerApp
+
+    app = ViewerApp(port=0, auto_fit=False)
+    try:
+        shown, frames = [], []
+        app._show_table = lambda: shown.append(time.monotonic())
+        app._landmarks = {}
+        show_frame = app._show_frame
+        app._show_frame = lambda pb, k: (frames.append(k), show_frame(pb, k))
+        app._on_generate(None)
+        app.play()
+        _wait(lambda: len(frames) > 40, what="40 streamed poses")  # more than two readout intervals
+        app.pause()
+        time.sleep(2 * READOUT_INTERVAL)  # any trailing refresh has run by now
+        assert shown == [] and app._rate.current(time.perf_counter()) > 0
+        app._after_update(time.perf_counter())  # as after a slider change
+        _wait(lambda: len(shown) == 1, timeout=5.0, what="the table after a skeleton change")
+    finally:
+        app.stop()
+
+
 def test_pinned_names_go_where_the_joints_are_drawn():
     # With an animation frame shown, a click (or "All joint names") pins the names at
     # the joints as drawn, as the hover label and every later pose place them.

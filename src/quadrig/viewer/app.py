@@ -425,13 +425,15 @@ class ViewerApp:
                 label.position = tuple(P[j])
                 label.visible = self.gui_names.value
 
-    def _after_update(self, t0: float) -> None:
+    def _after_update(self, t0: float, skeleton_changed: bool = True) -> None:
+        """Count an update begun at ``t0`` (perf_counter) in the readout; refresh the error
+        table too when the skeleton changed (an animation frame leaves it as it is)."""
         now = time.perf_counter()
         self.last_latency_ms = (now - t0) * 1e3
         self._rate.tick(now)
         self._clear_error()
         self._readout()
-        if self._landmarks is not None:
+        if skeleton_changed and self._landmarks is not None:
             self._table()
 
     def _show_readout(self) -> None:
@@ -441,10 +443,10 @@ class ViewerApp:
     def _refresh_table(self) -> None:
         """Show the error table, or ask again in `READOUT_INTERVAL` while `_lock` is busy.
 
-        It may run on viser's event loop from the animation stream, which holds
-        `_scene_lock`: waiting there for `_lock` (held for seconds by "Compute
-        weights", which then takes `_scene_lock`) would stall the page and
-        deadlock the two.
+        It never waits for `_lock` (held for seconds by "Compute weights"): a caller
+        on viser's event loop would stall the page, and one holding `_scene_lock`
+        (which the re-skin takes next) would deadlock with it. The animation stream
+        does not ask for it at all (its frames leave the skeleton as it is).
         """
         if not self._lock.acquire(blocking=False):
             self._table()  # the trailing call, once the interval has passed
@@ -744,7 +746,7 @@ class ViewerApp:
                     if t0 - last_gui > READOUT_INTERVAL:  # the scrub slider at 4 Hz, not 60
                         self.gui_time.value = round(self._play_t, 4)
                         last_gui = t0
-                    self._after_update(t0)
+                    self._after_update(t0, skeleton_changed=False)
                 except Exception as e:  # streaming must not die silently
                     self._playing = False
                     self._report_error(f"animation: {e}")
