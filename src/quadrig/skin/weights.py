@@ -1219,13 +1219,16 @@ class BoneHeatSolver:
         rows, bones = near.rows, near.bones
         target = np.take(heads, bones, axis=0) + near.t[:, None] * np.take(tails - heads, bones, axis=0)
         if self.num_components == 1:
-            vis = self._visible(rows, target, 0)
-        else:
-            vis = np.ones(len(rows), dtype=bool)
-            comp = np.take(self.component, rows)
-            for c in np.unique(comp):
-                m = np.flatnonzero(comp == c)
-                vis[m] = self._visible(rows[m], target[m], int(c))
+            return self._visible(rows, target, 0)
+        vis = np.ones(len(rows), dtype=bool)
+        # The pairs grouped by component with one sort (a mask per component is a pass over
+        # every pair each: 9 ms of a 12k-vertex mesh with 600 fur cards).
+        comp, order = _sort_keys(np.take(self.component, rows), int(self.num_components - 1).bit_length())
+        cuts = np.concatenate([[0], np.flatnonzero(comp[1:] != comp[:-1]) + 1, [len(comp)]])
+        for a, b in zip(cuts[:-1].tolist(), cuts[1:].tolist()):
+            if b > a:
+                m = order[a:b]
+                vis[m] = self._visible(rows[m], target[m], int(comp[a]))
         return vis
 
     # -- solve -------------------------------------------------------------------------
