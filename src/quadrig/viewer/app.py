@@ -504,10 +504,16 @@ class ViewerApp:
         self._after_update(t0)
 
     def _sync_sliders(self) -> None:
-        """Set every slider's range and value from the session (no callbacks act on it)."""
+        """Set every slider's range and value from the session (no callbacks act on it).
+
+        A range is assigned only when it changed (it follows the scale, which a landmark
+        drag holds): viser casts every assigned prop before it finds it unchanged, and
+        three props on each of 32 sliders took a millisecond of every drag update.
+        """
         for name, h in self.sliders.items():
             spec = self.session.slider(name)
-            h.min, h.max, h.step = spec.lo, spec.hi, spec.step
+            if (h.min, h.max, h.step) != (spec.lo, spec.hi, spec.step):
+                h.min, h.max, h.step = spec.lo, spec.hi, spec.step
             h.value = spec.value
 
     def _on_reset(self, event) -> None:
