@@ -795,19 +795,21 @@ def _first_hit(box, child, start, count, tri, root, stack, o0, o1, o2, d0, d1, d
 
 
 @nb.njit(cache=True)
-def segments_visible(box, child, start, count, tri, face, root, normals, starts, targets, eps, tiny):
+def segments_visible(box, child, start, count, tri, face, root, normals, starts, targets, eps, tiny, front, passes):
     """Whether each segment start → target enters no front face of the subtree ``root``
     (see `weights._Occluder.visible`, which does the same with embree).
 
     The ray leaves the start ``eps`` along the segment and stops ``eps`` short of the
     target; a first hit on a back face is passed (the ray goes on from ``eps`` beyond
-    it, at most 8 times), a front face (normal against the direction by more than
-    1e-5) blocks. Segments shorter than ``tiny`` are visible.
+    it, at most ``passes`` times), a front face (the cosine between its normal and the
+    direction below -``front``) blocks. Segments shorter than ``tiny`` are visible.
 
     Parameters
     ----------
     box … root : the hierarchy of `bvh_build`; normals : (m, 3) unit face normals of F;
-    starts, targets : (k, 3); eps, tiny : float, mesh units.
+    starts, targets : (k, 3); eps, tiny : float, mesh units; front : float, a cosine;
+    passes : int (the solver's constants, passed: numba freezes globals into its cached
+    machine code).
 
     Returns
     -------
@@ -824,14 +826,14 @@ def segments_visible(box, child, start, count, tri, face, root, normals, starts,
         d0, d1, d2 = d0 / dist, d1 / dist, d2 / dist
         o0, o1, o2 = starts[r, 0] + eps * d0, starts[r, 1] + eps * d1, starts[r, 2] + eps * d2
         left = dist - 2 * eps
-        for _ in range(8):
+        for _ in range(passes):
             if not left > 0:
                 break
             hit, t = _first_hit(box, child, start, count, tri, root, stack, o0, o1, o2, d0, d1, d2, left)
             if hit < 0:
                 break
             f = face[hit]
-            if normals[f, 0] * d0 + normals[f, 1] * d1 + normals[f, 2] * d2 < -1e-5:
+            if normals[f, 0] * d0 + normals[f, 1] * d1 + normals[f, 2] * d2 < -front:
                 vis[r] = False
                 break
             step = t + eps

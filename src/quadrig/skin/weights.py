@@ -115,6 +115,14 @@ _DIST_FLOOR = 1e-4
 _MOLLIFY = 1e-5
 # Triangles per leaf of the numba path's ray-cast hierarchy (`_fast.bvh_build`).
 _LEAF_FACES = 4
+# The visibility rays (both paths): they leave their start and stop short of their target
+# by _RAY_STEP mesh diagonals and go on _RAY_STEP past a back face they hit (at most
+# _RAY_PASSES times); segments shorter than _RAY_MIN diagonals are visible; a face blocks
+# a ray when the cosine between its normal and the ray is below -_FRONT_COS.
+_RAY_STEP = 1e-5
+_RAY_PASSES = 8
+_RAY_MIN = 1e-9
+_FRONT_COS = 1e-5
 
 
 @dataclass(frozen=True, eq=False)
@@ -933,25 +941,26 @@ class _Occluder:
         enters no surface: only front faces block (the ray passing into the surface
         from outside); leaving through a back face, as a ray from a thin part to a bone
         just outside it does, is allowed. This is Blender's test too. ``span`` is the
-        mesh's diagonal (the rays step 1e-5 of it off the surfaces they start on or pass).
+        mesh's diagonal (the rays step `_RAY_STEP` of it off the surfaces they start on or
+        pass).
         """
         vis = np.ones(len(start), dtype=bool)
         d = targets - start
         dist = np.sqrt(_dot3(d, d))
-        far = dist > 1e-9 * span
+        far = dist > _RAY_MIN * span
         ok = None if far.all() else np.flatnonzero(far)
         if ok is not None:
             if not len(ok):
                 return vis
             d, dist, start = d[ok], dist[ok], start[ok]
-        eps = 1e-5 * span
+        eps = _RAY_STEP * span
         dirs = d / dist[:, None]
         origins = start + eps * dirs  # step off the surface the ray starts on
         left = dist - 2 * eps  # distance still to travel
         live = np.flatnonzero(left > 0)
         # First hits only; a ray whose first hit is a back face goes on from just past
         # it (rare, so this costs far less than asking for every hit).
-        for _ in range(8):
+        for _ in range(_RAY_PASSES):
             if not len(live):
                 break
             ray_i, front, hit = self.first_hits(np.take(origins, live, axis=0), np.take(dirs, live, axis=0), left[live])
@@ -990,7 +999,7 @@ class _Occluder:
             dist = np.einsum("ij,ij->i", loc - origins[rays], dirs[rays])
             inside = dist < limit[rays]
             tri, rays, dist = tri[inside], rays[inside], dist[inside]
-        front = _dot3(np.take(self.normals, tri, axis=0), np.take(dirs, rays, axis=0)) < -1e-5
+        front = _dot3(np.take(self.normals, tri, axis=0), np.take(dirs, rays, axis=0)) < -_FRONT_COS
         return rays, front, dist
 
 
@@ -1011,7 +1020,8 @@ class _TreeOccluder:
     def visible(self, start: np.ndarray, targets: np.ndarray, span: float) -> np.ndarray:
         box, child, first, count, tri, face, _ = self.tree
         return self.fast.segments_visible(box, child, first, count, tri, face, self.root, self.normals, start,
-                                          np.ascontiguousarray(targets), 1e-5 * span, 1e-9 * span)
+                                          np.ascontiguousarray(targets), _RAY_STEP * span, _RAY_MIN * span,
+                                          _FRONT_COS, _RAY_PASSES)
 
 
 class BoneHeatSolver:
