@@ -696,11 +696,13 @@ def test_a_solve_does_not_depend_on_earlier_solves(accelerate):
     so a solver reused for other bones gives what a fresh one gives, bit for bit."""
     if accelerate:
         pytest.importorskip("numba")
-    V, F = _parts_scene()
-    heads = np.array([[0, 0, -1.0], [0, 0, 0.0], [5.0, 0, 0], [0, 0, 0.4]])
-    tails = np.array([[0, 0, 0.0], [0, 0, 1.0], [5.0, 0.2, 0], [0, 0.1, 0.6]])
+    sphere = trimesh.creation.icosphere(subdivisions=2)  # 162 vertices: the small solvers
+    V, F = np.asarray(sphere.vertices) * [1.0, 0.6, 2.0], np.asarray(sphere.faces)
+    heads = np.array([[0, 0, -1.5], [0, 0, -0.5], [0, 0, 0.5], [0, 0.2, 0.8]])
+    tails = np.array([[0, 0, -0.5], [0, 0, 0.5], [0, 0, 1.5], [0, 0.4, 1.2]])
     used = BoneHeatSolver(V, F, accelerate=accelerate)
     used.solve(heads[:1], tails[:1])
+    assert (used._banded(4) if not accelerate else used._envelope(4)) is not None
     a = used.solve(heads, tails)
     b = BoneHeatSolver(V, F, accelerate=accelerate).solve(heads, tails)
     np.testing.assert_array_equal(a.indices, b.indices)
