@@ -133,6 +133,19 @@ def test_auto_fit_and_landmark_fit_go_through_the_fit_module(husky_session):
     assert fit2.params.scale == fit.params.scale  # a drag reshapes, it does not resize
 
 
+def test_a_fit_placed_in_the_session_is_its_params_skeleton_bit_for_bit(husky_session):
+    # The session takes a fit's canonical skeleton rather than making it again; it is the
+    # skeleton its parameters give, as `set_params` makes it.
+    from quadrig.skeleton import apply_params
+
+    s = husky_session
+    for fit in (s.auto_fit(), s.fit_to_landmarks(s.landmark_targets())):
+        assert s.params == fit.params and s.skeleton == apply_params(s.rest, fit.params)
+        assert np.array_equal(s.joint_positions(), s.joint_positions(apply_params(s.rest, fit.params)))
+    s.reset()
+    assert s.skeleton == apply_params(s.rest, s.base)
+
+
 def test_mirror_point_maps_left_joints_onto_right_ones(husky_session):
     s = husky_session
     s.auto_fit()  # a placement with a yaw and a translation

@@ -213,13 +213,21 @@ class ViewerSession:
         self.place(placement or initial_placement(self.vertices, rest))
 
     # -- parameters -------------------------------------------------------------------------
-    def place(self, placement: Placement) -> None:
-        """Start from ``placement``: it becomes what `reset` returns to."""
+    def place(self, placement: Placement, skeleton: Skeleton | None = None) -> None:
+        """Start from ``placement``: it becomes what `reset` returns to.
+
+        ``skeleton``, when given, is ``apply_params(rest, placement.params)`` made already
+        (a fit's ``skeleton_canonical``, bit for bit the same: `apply_params` is pure), so
+        it is not made again on every landmark drag update.
+        """
         self.model.validate(placement.params)
         self.base = placement.params
         self.T_mesh_skel = np.array(placement.T_mesh_skel, dtype=np.float64)
         self.orientation = placement.orientation or identity_orientation()
-        self.set_params(placement.params)
+        if skeleton is None:
+            self.set_params(placement.params)
+        else:
+            self.skeleton, self.params = skeleton, placement.params
 
     def set_params(self, params: ControlParams) -> Skeleton:
         """Make ``params`` current (validated); returns the new skeleton, canonical frame."""
@@ -277,7 +285,7 @@ class ViewerSession:
         from ..fit.auto import fit_auto
 
         fit = fit_auto(self.mesh, self.rest)
-        self.place(Placement.from_fit(fit))
+        self.place(Placement.from_fit(fit), fit.skeleton_canonical)
         return fit
 
     def landmark_targets(self) -> dict[str, np.ndarray]:
@@ -293,7 +301,7 @@ class ViewerSession:
         twice as long and ended at the same residual to within 1e-4 of it)."""
         fit = fit_landmarks(self.rest, dict(targets), free=SHAPE_PARAMS, init=self.params,
                             orientation=self.orientation, tol=LIVE_TOL)
-        self.place(Placement.from_fit(fit))
+        self.place(Placement.from_fit(fit), fit.skeleton_canonical)
         return fit
 
     # -- geometry for display (mesh file frame) -----------------------------------------------
