@@ -107,3 +107,13 @@ def test_reference_skeleton_contract():
 def test_reference_is_cached_and_immutable():
     assert reference_skeleton() is reference_skeleton()
     assert not reference_skeleton().world_positions().flags.writeable
+
+
+def test_mirror_name_swaps_sides_and_keeps_midline_names():
+    from quadrig.skeleton import SEMANTIC_JOINTS, mirror_name
+
+    assert mirror_name("elbow_l") == "elbow_r" and mirror_name("hind_paw_r") == "hind_paw_l"
+    assert mirror_name("pelvis") == "pelvis" and mirror_name("tail_tip") == "tail_tip"
+    sided = [n for n in SEMANTIC_JOINTS if n.endswith(("_l", "_r"))]
+    assert {mirror_name(n) for n in sided} == set(sided)
+    assert all(mirror_name(mirror_name(n)) == n for n in SEMANTIC_JOINTS)

@@ -64,7 +64,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..io.mesh import Mesh
-from ..skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
+from ..skeleton import SEMANTIC_JOINTS, Skeleton, mirror_name, reference_skeleton
 from .landmarks import SHAPE_PARAMS, FitResult, fit_landmarks
 from .orient import Orientation, detect_orientation, surface_samples
 
@@ -340,12 +340,6 @@ _FRONT_LEG, _HIND_LEG = ("elbow", "wrist", "front_paw"), ("knee", "hock", "hind_
 def _side(name: str) -> tuple[str, str]:
     """(base name, side ``"l"``/``"r"``, or ``""`` for a midline joint) of a joint name."""
     return (name[:-2], name[-1]) if name.endswith(("_l", "_r")) else (name, "")
-
-
-def _mirror(name: str) -> str:
-    """The other side's joint name (``elbow_l`` → ``elbow_r``); a midline name itself."""
-    base, side = _side(name)
-    return f"{base}_{'r' if side == 'l' else 'l'}" if side else name
 
 
 def _leg_column(est: "AutoTargets", base: str, side: str):
@@ -819,7 +813,7 @@ def _inside_rounds(fit, fit_out, outside, propose, mirror, skeleton, targets, we
                 q = q * [0.0, 1.0, 1.0]
             pairs = [(n, q)]
             if mirror and sided:
-                pairs.append((_mirror(n), q * [-1.0, 1.0, 1.0]))
+                pairs.append((mirror_name(n), q * [-1.0, 1.0, 1.0]))
             for m, qm in pairs:
                 if skeleton.has(m):
                     t2[m] = orient.to_file(qm)

@@ -16,7 +16,7 @@ from importlib import resources
 
 from .skeleton import Skeleton
 
-__all__ = ["reference_skeleton", "SEMANTIC_JOINTS", "load_skeleton_json"]
+__all__ = ["reference_skeleton", "SEMANTIC_JOINTS", "load_skeleton_json", "mirror_name"]
 
 #: The semantic joint names of DESIGN.md that every quadrig skeleton carries.
 SEMANTIC_JOINTS: tuple[str, ...] = (
@@ -26,6 +26,16 @@ SEMANTIC_JOINTS: tuple[str, ...] = (
     "hip_l", "knee_l", "hock_l", "hind_paw_l",
     "hip_r", "knee_r", "hock_r", "hind_paw_r",
 )
+
+
+def mirror_name(name: str) -> str:
+    """The other side's joint name (``elbow_l`` → ``elbow_r``, DESIGN.md's ``_l``/``_r``
+    suffixes); a midline joint's name itself."""
+    if name.endswith("_l"):
+        return name[:-2] + "_r"
+    if name.endswith("_r"):
+        return name[:-2] + "_l"
+    return name
 
 
 def load_skeleton_json(doc: dict) -> Skeleton:

@@ -26,9 +26,8 @@ import numpy as np
 
 from ..anim.gait import GAITS
 from ..examples import example_path
-from ..fit.auto import _mirror
 from ..io.mesh import load_mesh
-from ..skeleton import PARAM_NAMES, SEMANTIC_JOINTS, reference_skeleton
+from ..skeleton import PARAM_NAMES, SEMANTIC_JOINTS, mirror_name, reference_skeleton
 from ._deps import require_viser
 from .session import ViewerSession, read_landmarks
 
@@ -568,7 +567,7 @@ class ViewerApp:
                 self._drag.pop(name, None)
             t0 = time.perf_counter()
             moved = {name: p}
-            twin = _mirror(name)  # the other side's joint; a midline joint's is itself
+            twin = mirror_name(name)  # the other side's joint; a midline joint's is itself
             if twin != name and self.gui_mirror.value and twin in self.handles:
                 moved[twin] = self.session.mirror_point(p)
             for n, q in moved.items():
