@@ -1,4 +1,4 @@
-"""Mesh loading: formats, flattening, bind pose, welding, inside tests and clear errors.
+"""Mesh loading: formats, flattening, bind pose, welding and clear errors.
 
 Real models from ../shared/models (Quaternius, CC0; Fox: mesh CC0, rig CC BY 4.0 by
 PixelMannen / tomkranis / The Khronos Group; shiba by zixisun02, CC BY 4.0).
@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from quadrig.io.mesh import Mesh, load_mesh, mesh_from_arrays, parse_axis, winding_number
+from quadrig.geometry import Mesh, mesh_from_arrays, parse_axis
+from quadrig.io.mesh import load_mesh
 
 
 def _box(tmp_path, suffix):
@@ -65,37 +66,6 @@ def test_skinned_meshes_load_in_bind_pose(models_dir, folder, name):
     P = np.array([j["bind_position"] for j in doc["joints"] if j["deforming"]])
     inside = m.winding_number(P) > 0.5
     assert inside.mean() >= 0.95, f"{inside.mean():.2f} of the bind joints inside"
-
-
-def test_winding_number_box_with_and_without_a_hole():
-    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
-    q = np.array([[0.0, 0.0, 0.0], [0.5, -0.5, 0.2], [3.0, 0.0, 0.0], [0.0, 1.5, 0.0]])
-    np.testing.assert_allclose(winding_number(box.vertices, box.faces, q), [1, 1, 0, 0], atol=1e-9)
-    holed = mesh_from_arrays(box.vertices, box.faces[1:])  # one triangle missing
-    assert not holed.trimesh().is_watertight
-    np.testing.assert_array_equal(holed.contains(q), [True, True, False, False])
-    closed = mesh_from_arrays(box.vertices, box.faces)
-    np.testing.assert_array_equal(closed.contains(q), [True, True, False, False])
-
-
-def test_contains_on_a_large_open_mesh_agrees_with_the_exact_winding_number(models_dir, monkeypatch):
-    """The clustered far field that `contains` uses on big open meshes classifies points
-    (random in the box, and near the skin) as the exact winding number does.
-    Koala by Yahoo Japan (CC BY 3.0)."""
-    import quadrig.io.mesh as mesh_module
-
-    m = load_mesh(models_dir / "koala-yahoojapan-thingiverse" / "koala_low_resolution.obj")
-    w = m.welded()
-    holed = mesh_from_arrays(w.vertices, w.faces[5:])
-    assert not holed.trimesh().is_watertight
-    rng = np.random.default_rng(2)
-    lo, hi = holed.bounds
-    near = w.vertices[rng.integers(0, len(w.vertices), 150)] + rng.normal(0.0, 0.01, (150, 3)) * (hi - lo)
-    q = np.vstack([lo + rng.random((150, 3)) * (hi - lo), near])
-    exact = winding_number(w.vertices, w.faces[5:], q)
-    clear = np.abs(exact - 0.5) > 0.05  # points right on the skin may go either way
-    monkeypatch.setattr(mesh_module, "_EXACT_WINDING_WORK", 0)
-    np.testing.assert_array_equal(holed.contains(q)[clear], (exact > 0.5)[clear])
 
 
 def test_parse_axis():

@@ -8,7 +8,8 @@ from .anim import Clip, Track, generate_gait, motion_metrics
 from .fit.auto import fit_auto
 from .fit.errors import JointErrors, joint_errors
 from .fit.landmarks import FitResult, fit_landmarks
-from .io.mesh import Mesh, load_mesh
+from .geometry import Mesh
+from .io.mesh import load_mesh
 from .skeleton import (
     PARAM_NAMES,
     SEMANTIC_JOINTS,

@@ -63,7 +63,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from ..io.mesh import Mesh
+from ..geometry import Mesh
 from ..skeleton import SEMANTIC_JOINTS, Skeleton, mirror_name, reference_skeleton
 from .landmarks import SHAPE_PARAMS, FitResult, fit_landmarks
 from .orient import Orientation, detect_orientation, surface_samples

@@ -25,7 +25,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, QhullError
 
-from ..io.mesh import Mesh, parse_axis
+from ..geometry import Mesh, parse_axis
 
 __all__ = ["Orientation", "detect_orientation", "surface_samples", "axis_name"]
 

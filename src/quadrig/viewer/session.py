@@ -31,7 +31,7 @@ from ..fit.landmarks import (SHAPE_PARAMS, FitResult, fit_landmarks, identity_or
                              place_skeleton)
 from ..io.gltf import GlbBuilder
 from ..io.gltf_anim import add_clips
-from ..io.mesh import Mesh
+from ..geometry import Mesh
 from ..skeleton import (
     ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, RATIO_PARAMS, SEMANTIC_JOINTS, ControlParams, Skeleton, apply_params, param_model,
 )
