@@ -18,7 +18,7 @@ import numpy as np
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from quadrig import PARAM_NAMES, ControlParams, Skeleton, apply_params, param_model, reference_skeleton  # noqa: E402
+from quadrig import PARAM_NAMES, ControlParams, Skeleton, apply_params, param_model, reference_skeleton, rest_params  # noqa: E402
 
 
 def rate(fn, items, repeat=3):
@@ -34,7 +34,7 @@ def rate(fn, items, repeat=3):
 def main() -> None:
     sk = reference_skeleton()
     model = param_model(sk)
-    rest = ControlParams.rest(sk)
+    rest = rest_params(sk)
     rng = np.random.default_rng(0)
     b = model.bounds(1.0)
     n = 5000

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from quadrig import ControlParams, apply_params, reference_skeleton
+from quadrig import apply_params, reference_skeleton, rest_params
 from quadrig.anim.gait import generate_gait
 from quadrig.io.bvh import bvh_text, parse_bvh, read_bvh, write_bvh
 
@@ -50,7 +50,7 @@ def test_bvh_reparses_with_joint_and_frame_counts(tmp_path):
 
 def test_bvh_fitted_skeleton_with_rest_rotations_and_scale():
     rest = reference_skeleton()
-    sk = apply_params(rest, ControlParams.rest(rest, 1.3).replace(neck_bend=0.3, tail_curl=-0.5))
+    sk = apply_params(rest, rest_params(rest, 1.3).replace(neck_bend=0.3, tail_curl=-0.5))
     res = generate_gait(sk, "walk", 0.9, 1.0)
     _check(parse_bvh(bvh_text(res.clip, sk, scale=100.0)), res.clip, sk, scale=100.0)
 

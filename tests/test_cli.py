@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from quadrig import ControlParams, load_params, reference_skeleton, save_params
+from quadrig import load_params, reference_skeleton, rest_params, save_params
 
 
 def run(*args, cwd=None):
@@ -15,7 +15,7 @@ def run(*args, cwd=None):
 
 def test_skeleton_json_and_glb(tmp_path, gltf_validator):
     rest = reference_skeleton()
-    p = ControlParams.rest(rest).replace(pelvis_height=0.6, neck_bend=0.2)
+    p = rest_params(rest).replace(pelvis_height=0.6, neck_bend=0.2)
     save_params(tmp_path / "p.json", p)
     out = run("skeleton", "--params", str(tmp_path / "p.json"), "-o", str(tmp_path / "s.glb"), "--json")
     assert out.returncode == 0, out.stderr
@@ -33,12 +33,12 @@ def test_skeleton_json_and_glb(tmp_path, gltf_validator):
 
 def test_params_file_roundtrip(tmp_path):
     rest = reference_skeleton()
-    p = ControlParams.rest(rest, scale=3.0).replace(tail_curl=0.4)
+    p = rest_params(rest, scale=3.0).replace(tail_curl=0.4)
     save_params(tmp_path / "p.json", p)
     assert load_params(tmp_path / "p.json", rest) == p
     # Missing keys take the rest value at the file's scale.
     (tmp_path / "q.json").write_text(json.dumps({"format_version": 1, "params": {"scale": 2.0}}))
-    assert load_params(tmp_path / "q.json", rest) == ControlParams.rest(rest, scale=2.0)
+    assert load_params(tmp_path / "q.json", rest) == rest_params(rest, scale=2.0)
 
 
 @pytest.mark.parametrize(
@@ -75,7 +75,7 @@ def test_missing_params_file(tmp_path):
 
 def test_output_must_not_overwrite_input(tmp_path):
     f = tmp_path / "p.json"
-    save_params(f, ControlParams.rest(reference_skeleton()))
+    save_params(f, rest_params(reference_skeleton()))
     before = f.read_bytes()
     out = run("skeleton", "--params", str(f), "-o", str(f))
     assert out.returncode == 2 and "also an input" in out.stderr

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from quadrig import ControlParams, apply_params, reference_skeleton
+from quadrig import apply_params, reference_skeleton, rest_params
 from quadrig.anim.clip import Clip, Track, bake_clip
 from quadrig.anim.frame import canonical_frame, clip_to_file, to_canonical
 from quadrig.anim.gait import generate_gait
@@ -92,7 +92,7 @@ def test_bake_clip_tracks_and_checks():
 
 def test_batched_fk_matches_the_skeleton_and_inverts():
     rest = reference_skeleton()
-    sk = apply_params(rest, ControlParams.rest(rest, 0.7).replace(neck_bend=0.3, tail_curl=1.0))
+    sk = apply_params(rest, rest_params(rest, 0.7).replace(neck_bend=0.3, tail_curl=1.0))
     T = 7
     R_loc = rest_local_matrices(sk, T)
     R_loc[:, 5:12] = Rotation.from_rotvec(RNG.normal(scale=0.3, size=(T * 7, 3))).as_matrix().reshape(T, 7, 3, 3)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from quadrig import ControlParams, apply_params, reference_skeleton
+from quadrig import apply_params, reference_skeleton, rest_params
 from quadrig.anim.clip import Clip
 from quadrig.anim.gait import (
     GAITS, choose_gait, duty_from_froude, frequency_from_froude, froude, gait_params, gait_speeds, generate_gait,
@@ -186,7 +186,7 @@ def test_heightfield_mesh_terrain(tmp_path):
 
 def test_fitted_skeleton_with_rest_rotations():
     rest = reference_skeleton()
-    params = ControlParams.rest(rest, scale=1.6).replace(neck_bend=0.25, tail_curl=0.8, ankle_angle=1.0)
+    params = rest_params(rest, scale=1.6).replace(neck_bend=0.25, tail_curl=0.8, ankle_angle=1.0)
     sk = apply_params(rest, params)
     assert np.abs(sk.rotations[:, :3]).max() > 0.05  # rest rotations on neck / tail joints
     res = generate_gait(sk, "trot", 2.0, 3.0)
@@ -207,7 +207,7 @@ def test_legs_straight_at_rest_still_plant_their_paws(gait):
     """A fit can leave legs (nearly) straight at rest; heave and pitch would then lift a
     planted paw off its foothold. The body comes down instead, smoothly."""
     rest = reference_skeleton()
-    params = ControlParams.rest(rest).replace(front_leg_stretch=0.8, hind_leg_stretch=0.8, pelvis_height=0.9)
+    params = rest_params(rest).replace(front_leg_stretch=0.8, hind_leg_stretch=0.8, pelvis_height=0.9)
     sk = apply_params(rest, params)
     P0 = sk.world_positions()
     legs = [[sk.index(n) for n in v] for v in LEGS.values()]

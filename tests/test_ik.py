@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from quadrig import ControlParams, apply_params, reference_skeleton
+from quadrig import apply_params, reference_skeleton, rest_params
 from quadrig.ik import IKResult, fabrik, leg_chain, leg_chains, look_at, solve_leg, solve_two_bone, two_bone_batch
 
 RNG = np.random.default_rng(5)
@@ -102,7 +102,7 @@ def test_leg_keeps_phi_on_reachable_targets(key):
 
 def test_leg_keeps_a_fitted_phi():
     rest = reference_skeleton()
-    sk = apply_params(rest, ControlParams.rest(rest).replace(ankle_angle=0.9))
+    sk = apply_params(rest, rest_params(rest).replace(ankle_angle=0.9))
     ch = leg_chain(sk, "LH")
     assert ch.phi_rest == pytest.approx(0.9, abs=1e-9)
     P = sk.world_positions()[list(ch.joints)]

@@ -147,9 +147,9 @@ def test_cli_keys(tmp_path, capsys):
 
 
 def test_tail_keys_pull_the_tip_with_fabrik():
-    from quadrig import ControlParams, apply_params
+    from quadrig import apply_params, rest_params
 
-    tips = [apply_params(SK, ControlParams.rest(SK).replace(tail_curl=c)).position("tail_tip") for c in (1.0, 0.3, -0.6)]
+    tips = [apply_params(SK, rest_params(SK).replace(tail_curl=c)).position("tail_tip") for c in (1.0, 0.3, -0.6)]
     doc = {"fps": 20, "tail": [{"time": 0.5 * k, "position": [float(v) for v in p]} for k, p in enumerate(tips)]}
     res = bake_keys(SK, keys_from_json(doc))
     assert res.tail_reached is not None and res.tail_reached[[0, 10, 20]].all()

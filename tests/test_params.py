@@ -8,11 +8,11 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from quadrig import PARAM_NAMES, ControlParams, apply_params, param_model, reference_skeleton
+from quadrig import PARAM_NAMES, ControlParams, apply_params, param_model, reference_skeleton, rest_params
 
 SK = reference_skeleton()
 MODEL = param_model(SK)
-REST = ControlParams.rest(SK)
+REST = rest_params(SK)
 P_REST = SK.world_positions()
 IX = SK.index
 LEGS = {
@@ -67,7 +67,7 @@ def test_rest_values_are_measured():
     assert REST.neck_bend == 0.0 and REST.tail_curl == 0.0
     assert REST.ankle_angle == pytest.approx(angle_to_floor(P_REST, "hock_l", "hind_paw_l"))
     assert 1.0 < REST.ankle_angle < 1.45  # digitigrade dog
-    scaled = ControlParams.rest(SK, scale=2.0)
+    scaled = rest_params(SK, scale=2.0)
     np.testing.assert_allclose(apply_params(SK, scaled).world_positions(), 2.0 * P_REST, atol=1e-14)
 
 
@@ -316,8 +316,33 @@ def test_missing_joint_is_named():
     sk = type(SK).from_world_positions([SK.names[i] for i in keep],
                                        [remap.get(SK.parents[i], -1) for i in keep], P_REST[keep])
     with pytest.raises(ValueError, match=r"missing joint\(s\) \['tail_base', 'tail_tip'\]"):
-        ControlParams.rest(sk)
+        rest_params(sk)
 
+
+
+def test_rest_params_rejects_a_non_skeleton():
+    with pytest.raises(TypeError, match="skeleton: expected Skeleton, got dict"):
+        rest_params({})
+
+
+@SETTINGS
+@given(valid_params())
+def test_vector_entry_point_matches_the_checked_one(p):
+    v = np.array(p.to_vector())
+    assert ControlParams.from_vector(v) == p
+    assert np.array_equal(MODEL.positions_from_vector(v), MODEL.world_positions(p))
+    names = ("pelvis_height", "neck_bend", "ankle_angle", "tail_curl", "femur_ratio")
+    steps = np.full(len(names), -1e-7)
+    P_a, D_a = MODEL.derivatives(p, names, steps)
+    P_b, D_b = MODEL.derivatives(v, names, steps)
+    assert np.array_equal(P_a, P_b) and np.array_equal(D_a, D_b)
+
+
+def test_from_vector_checks_its_input():
+    with pytest.raises(ValueError, match=f"values: expected {len(PARAM_NAMES)} numbers in PARAM_NAMES order, got 3"):
+        ControlParams.from_vector([1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="ControlParams.scale: expected a finite number, got nan"):
+        ControlParams.from_vector([float("nan")] + REST.to_vector()[1:])
 
 HIND = set(LEGS["hind_l"] + LEGS["hind_r"])
 FRONT = set(LEGS["front_l"] + LEGS["front_r"])

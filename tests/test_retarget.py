@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadrig import ControlParams, apply_params, reference_skeleton
+from quadrig import apply_params, reference_skeleton, rest_params
 from quadrig.anim.gait import generate_gait, hip_height
 from quadrig.anim.metrics import motion_metrics
 from quadrig.anim.pose import poses_world
@@ -18,7 +18,7 @@ REST = reference_skeleton()
 
 
 def _fitted():
-    p = ControlParams.rest(REST, scale=1.4).replace(neck_bend=0.2, tail_curl=0.6, ankle_angle=1.1,
+    p = rest_params(REST, scale=1.4).replace(neck_bend=0.2, tail_curl=0.6, ankle_angle=1.1,
                                                      body_length=0.5, hind_stance_width=0.22)
     return apply_params(REST, p)
 

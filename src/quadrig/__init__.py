@@ -20,6 +20,7 @@ from .skeleton import (
     param_bounds,
     param_model,
     reference_skeleton,
+    rest_params,
 )
 from .skeleton.params_io import load_params, save_params
 from .skin import BoneHeatSolver, SkinWeights, deform_dqs, deform_lbs, skin_weights
@@ -32,5 +33,5 @@ __all__ = [
     "Clip", "Track", "generate_gait", "motion_metrics",
     "BoneHeatSolver", "SkinWeights", "deform_dqs", "deform_lbs", "skin_weights",
     "apply_params", "joint_errors", "load_params", "param_bounds", "param_model", "reference_skeleton",
-    "save_params",
+    "rest_params", "save_params",
 ]

@@ -21,7 +21,7 @@ import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .io.atomic import atomic_write_text
+from .files.atomic import atomic_write_text
 
 __all__ = ["BatchItem", "BatchResult", "run_batch", "output_names", "DEFAULT_JOB"]
 

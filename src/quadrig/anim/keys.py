@@ -40,7 +40,7 @@ from scipy.spatial.transform import Rotation
 
 from ..ik.chain import fabrik
 from ..ik.leg import LEGS
-from ..io.json_file import read_json
+from ..files.json_file import read_json
 from .clip import Clip, bake_clip
 from .pose import (
     LegPoser, Poses, aim_chain, forward_kinematics, local_from_world, look_at_frames, matrices_to_quats,

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..ik.leg import LEGS, leg_chains
-from ..io.atomic import atomic_path
+from ..files.atomic import atomic_path
 from .clip import Clip
 from .gait import hip_height
 from .pose import poses_world

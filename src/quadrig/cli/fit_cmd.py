@@ -15,7 +15,7 @@ from ..fit.auto import fit_auto
 from ..fit.landmarks import fit_landmarks, load_landmarks
 from ..fit.orient import detect_orientation
 from ..fit.report import truth_table, write_report
-from ..io.atomic import atomic_write_text
+from ..files.atomic import atomic_write_text
 from ..io.gltf import write_skeleton_glb
 from ..io.mesh import load_mesh
 from ..skeleton import reference_skeleton

@@ -6,7 +6,7 @@ import json
 import sys
 
 from ..io.gltf import write_skeleton_glb
-from ..skeleton import ControlParams, apply_params, reference_skeleton
+from ..skeleton import apply_params, reference_skeleton, rest_params
 from ..skeleton.params_io import load_params
 
 
@@ -20,7 +20,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     rest = reference_skeleton()
-    params = load_params(args.params, rest) if args.params else ControlParams.rest(rest)
+    params = load_params(args.params, rest) if args.params else rest_params(rest)
     skel = apply_params(rest, params)
     if args.out:
         write_skeleton_glb(args.out, skel, inputs=[args.params] if args.params else ())

@@ -41,8 +41,8 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from ..skeleton import PARAM_NAMES, ControlParams, Skeleton, param_model
-from ..io.json_file import read_json
-from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS, _unchecked_params
+from ..files.json_file import read_json
+from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
 from .errors import JointErrors, joint_errors
 from .orient import Orientation
 
@@ -337,16 +337,10 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
     return x, f, J
 
 
-def _trusted_params(v: np.ndarray) -> ControlParams:
-    """ControlParams from a vector in `PARAM_NAMES` order that `decode` built inside the
-    box: finite floats by construction, so the per-field checks are skipped."""
-    return _unchecked_params(zip(PARAM_NAMES, v.tolist()))
-
-
 def _positions(model, params: ControlParams) -> np.ndarray:
-    """``model.world_positions(params)`` without the range check (``decode`` keeps every
+    """``model.world_positions(params)`` without the range check (the caller keeps every
     value inside its bounds)."""
-    return model.world_positions(params, validate=False)
+    return model.positions_from_vector(params.to_vector())
 
 
 class _Problem:
@@ -425,7 +419,8 @@ class _Problem:
         return x
 
     def decode(self, x, yaw0, tr0):
-        """Normalised variables → (ControlParams, yaw, canonical translation)."""
+        """Normalised variables → (parameter vector in `PARAM_NAMES` order, yaw, canonical
+        translation); the vector is inside the box, as `ParamModel.positions_from_vector` needs."""
         k = self._k
         u = self._u.copy()
         u[self._free_ix] = x[:k]
@@ -436,16 +431,15 @@ class _Problem:
         v[self._len_ix] *= scale
         v[self._fixed_ang_ix] = self._fixed_ang_val
         v[self._si] = scale
-        params = _trusted_params(v)
         yaw = x[self._yaw_pos] if self._yaw_pos is not None else yaw0
         tr = np.array(tr0, dtype=np.float64)
         tr[self._tr_ix] = x[self._tr_pos] * self.s0
-        return params, yaw, tr
+        return v, yaw, tr
 
     def residuals(self, x, yaw0, tr0):
         self.nfev += 1
-        params, yaw, tr = self.decode(x, yaw0, tr0)
-        P = _positions(self.model, params)[self.idx]
+        v, yaw, tr = self.decode(x, yaw0, tr0)
+        P = self.model.positions_from_vector(v)[self.idx]
         r = ((P @ _yaw_matrix(yaw).T + tr - self.Q) * self.sw).ravel()
         if self.reg > 0:
             # The pull towards init: u − u₀ for each free parameter, log-scale itself.
@@ -486,7 +480,7 @@ class _Problem:
         h = 1.49e-8 * np.maximum(1.0, np.abs(x[:k]))
         h = np.where(x[:k] + h > hi[:k], -h, h)
         others = self._not_scale
-        by_scale = np.where(self._other_len, base.scale, 1.0)
+        by_scale = np.where(self._other_len, base[0], 1.0)
         P_all, D = self.model.derivatives(base, self._other_names, h[others] * self._other_span * by_scale)
         dP = np.empty((k, len(self.idx), 3))
         dP[others] = D[:, self.idx] * (self._other_span * by_scale)[:, None, None]
@@ -576,7 +570,7 @@ def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: n
         if tail > _TAIL_WORSE * other + (1e-8 * prob.s0) ** 2:
             related = {prob.free.index(n) for n in _TAIL_PARAMS if n in prob.free}
             starts += [(prob.with_values(x, {"tail_curl": c, "tail_pitch": 0.0}), related) for c in _CURL_STARTS]
-    params = prob.decode(x, yaw0, tr0)[0]
+    params = ControlParams.from_vector(prob.decode(x, yaw0, tr0)[0])
     moved = {}
     for name, leg, shape in _LEG_RESTARTS:
         if name not in prob.free:
@@ -759,8 +753,8 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                               ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev).x
     else:
         x = x0
-    params, yaw, tr = prob.decode(x, yaw0, tr0)
-    return _result(skeleton, params, yaw, tr, orientation, targets, names, prob.nfev, t_start)
+    v, yaw, tr = prob.decode(x, yaw0, tr0)
+    return _result(skeleton, ControlParams.from_vector(v), yaw, tr, orientation, targets, names, prob.nfev, t_start)
 
 
 def _result(skeleton, params, yaw, tr, orientation, targets, names, nfev, t_start) -> FitResult:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.atomic import atomic_write_bytes, atomic_write_text
+from ..files.atomic import atomic_write_bytes, atomic_write_text
 from .errors import joint_errors
 from .landmarks import FitResult
 

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from ..anim.clip import Clip
-from .atomic import atomic_write_text
+from ..files.atomic import atomic_write_text
 
 __all__ = ["BvhData", "bvh_text", "parse_bvh", "read_bvh", "write_bvh"]
 

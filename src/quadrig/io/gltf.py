@@ -11,7 +11,7 @@ import struct
 import numpy as np
 import pygltflib
 
-from .atomic import atomic_write_bytes
+from ..files.atomic import atomic_write_bytes
 
 __all__ = ["GlbBuilder", "write_rigged_glb", "write_skeleton_glb"]
 

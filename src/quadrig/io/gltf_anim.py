@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from ..anim.clip import Clip
 from ..skeleton.skeleton import Skeleton
-from .atomic import atomic_write_bytes
+from ..files.atomic import atomic_write_bytes
 
 __all__ = ["GlbSkeleton", "add_clips", "add_clips_to_glb", "read_glb_skeleton"]
 

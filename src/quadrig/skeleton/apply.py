@@ -18,11 +18,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..ik.two_bone import two_bone_batch, two_bone_mid
-from .params import ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, ControlParams, _unchecked_params, param_bounds
+from .two_bone import two_bone_batch, two_bone_mid
+from .params import ANGLE_PARAMS, LENGTH_PARAMS, PARAM_NAMES, ControlParams, param_bounds
 from .skeleton import Skeleton
 
-__all__ = ["ParamModel", "apply_params", "param_model", "REQUIRED_JOINTS"]
+__all__ = ["ParamModel", "apply_params", "param_model", "rest_params", "REQUIRED_JOINTS"]
+
+#: Position of each parameter in a parameter vector (`PARAM_NAMES` order).
+_IX = {n: i for i, n in enumerate(PARAM_NAMES)}
+_NP = len(PARAM_NAMES)
+_ROTATION_IX = np.array([_IX[n] for n in ("neck_bend", "tail_curl", "tail_pitch", "neck_pitch")])
 
 _LEGS = (  # (root, upper, ankle, paw, ankle-angle, upper-bone ratio, lower-leg ratio and stretch parameters)
     ("shoulder_l", "elbow_l", "wrist_l", "front_paw_l", "front_ankle_angle", "humerus_ratio", "metacarpus_ratio",
@@ -111,6 +116,11 @@ def _leg_lengths(l1, l2, l3, ratio, lower, stretch):
     l3 = lower * total
     l12 = total - l3
     return ratio * l12, (1.0 - ratio) * l12, l3, l12
+
+
+def _vector(params: ControlParams) -> np.ndarray:
+    """(len(PARAM_NAMES),) float64: ``params`` in `PARAM_NAMES` order."""
+    return np.fromiter(vars(params).values(), dtype=np.float64, count=_NP)
 
 
 def _chain_length(P: np.ndarray, chain: list[int]) -> float:
@@ -292,7 +302,7 @@ class ParamModel:
         self._lin_about = np.array([n in _SCALED_ABOUT for n in _LINEAR])
         self._lin_div = np.where(self._lin_about, self._lin_rest, 1.0)  # the others' rest may be 0
         self._lin_pos = {n: k for k, n in enumerate(_LINEAR)}
-        self._leg_value_names = [list(names) for names in zip(*(leg.params for leg in legs))]
+        self._leg_value_ix = [[_IX[n] for n in names] for names in zip(*(leg.params for leg in legs))]
         self._ik_params = frozenset(n for leg in legs for n in leg.params)
         b1 = param_bounds(self._rest1, 1.0)
         self._lo1 = np.array([b1[n][0] for n in PARAM_NAMES])
@@ -401,7 +411,7 @@ class ParamModel:
         reach with these params. When the two upper bones differ a lot in length, a window
         of angles where the ankle would come too close to the root is also out of reach."""
         self.validate(params)
-        P = self._linear_positions(params)
+        P = self._linear_positions(_vector(params))
         for k, leg_k in enumerate(self._legs):
             if self.skeleton.names[leg_k.root] == leg:
                 a, b, c, d = (P[i].tolist() for i in leg_k[:4])
@@ -412,11 +422,11 @@ class ParamModel:
         raise ValueError(f"leg: expected one of {[self.skeleton.names[l.root] for l in self._legs]}, got {leg!r}")
 
     # -- evaluation ---------------------------------------------------------------------
-    def _linear_positions(self, p: ControlParams) -> np.ndarray:
+    def _linear_positions(self, v: np.ndarray) -> np.ndarray:
         # Offsets move by (value − scaled rest value); lengths scaled about an anchor move
         # their offsets by (k − 1)·s with k = value / (s · rest), that is value / rest − s.
-        s = p.scale
-        v = np.fromiter(vars(p).values(), dtype=np.float64, count=len(PARAM_NAMES))[self._lin_idx]
+        s = float(v[0])
+        v = v[self._lin_idx]
         c = np.where(self._lin_about, v / self._lin_div - s, v - s * self._lin_rest)
         P0 = self._P0 if s == 1.0 else self._P0 * s
         if not c.any():
@@ -478,7 +488,7 @@ class ParamModel:
             phi = g0 if phi - g0 <= g1 - phi else g1
         return phi
 
-    def _solve_legs(self, P: np.ndarray, p: ControlParams) -> None:
+    def _solve_legs(self, P: np.ndarray, v: np.ndarray) -> None:
         """Set each leg's ankle angle, upper-bone ratio, lower-leg share and stretch in
         place (eqs. 8–11): paw and root fixed, the leg's bone length kept (times its
         stretch). The two-bone pole is the mid joint pushed along the leg's rest bend
@@ -486,6 +496,7 @@ class ParamModel:
         rows = P[self._leg_rows].tolist()
         idx, vals = [], []
         left = None  # the previous (left) leg's rows and solution, for its mirror image
+        values = v.tolist()
         for k, (_, upper, ankle, _, pname, _, rname, lname, sname) in enumerate(self._legs):
             leg_rows = rows[4 * k: 4 * k + 4]
             if self._mirrored[k] and left is not None and leg_rows == [[-q[0], q[1], q[2]] for q in left[0]]:
@@ -497,7 +508,7 @@ class ParamModel:
                 left = None
                 continue
             left = (leg_rows, None)
-            phi, ratio, lower, stretch = getattr(p, pname), getattr(p, rname), getattr(p, lname), getattr(p, sname)
+            phi, ratio, lower, stretch = (values[_IX[n]] for n in (pname, rname, lname, sname))
             a, b, c, d = leg_rows
             l1, l2, l3 = math.dist(a, b), math.dist(b, c), math.dist(c, d)
             bx, bz, phi_now = self._ankle_direction(k, c, d)
@@ -526,21 +537,22 @@ class ParamModel:
         if idx:
             P[idx] = vals
 
-    def _rotation_angles(self, p: ControlParams) -> np.ndarray | None:
+    def _rotation_angles(self, v: np.ndarray) -> np.ndarray | None:
         """Angle (radians) about the local x axis of each rotation-edit joint, or None if all 0."""
-        if p.neck_bend == 0.0 and p.tail_curl == 0.0 and p.tail_pitch == 0.0 and p.neck_pitch == 0.0:
+        neck_bend, tail_curl, tail_pitch, neck_pitch = v[_ROTATION_IX].tolist()
+        if neck_bend == 0.0 and tail_curl == 0.0 and tail_pitch == 0.0 and neck_pitch == 0.0:
             return None
         ang = self._edit_angles_template.copy()
         nb = len(self._bend_idx)
-        ang[:nb] = p.neck_bend
+        ang[:nb] = neck_bend
         # A positive turn about +X bends a forward-pointing neck down: the pitch lifts
         # the whole neck at the withers (the first bend joint) by turning it the other way.
-        ang[0] -= p.neck_pitch
+        ang[0] -= neck_pitch
         # A positive rotation about +X lifts a tail that points backwards (-Z); the
         # pitch turns the whole tail at its base, the curl is spread along it.
         if len(self._curl_idx):
-            ang[nb:] = p.tail_curl / len(self._curl_idx)
-            ang[nb] += p.tail_pitch
+            ang[nb:] = tail_curl / len(self._curl_idx)
+            ang[nb] += tail_pitch
         return ang
 
     def _locals(self, P: np.ndarray, s: float) -> np.ndarray:
@@ -602,13 +614,13 @@ class ParamModel:
         dq = (z[g] - 1.0) * q + t[g]
         P[J] = Q + dq.real[:, None] * e1 + dq.imag[:, None] * e2  # np.outer's arithmetic, without its overhead
 
-    def _evaluate(self, params: ControlParams, with_rotations: bool, validate: bool = True):
-        if validate:
-            self.validate(params)
-        P = self._linear_positions(params)
-        self._solve_legs(P, params)
-        angles = self._rotation_angles(params)
-        t = self._locals(P, params.scale) if with_rotations else None
+    def _evaluate(self, v: np.ndarray, with_rotations: bool):
+        """Joint positions (and local translations, edit angles, world rotations when
+        ``with_rotations``) for the parameter vector ``v`` (unchecked)."""
+        P = self._linear_positions(v)
+        self._solve_legs(P, v)
+        angles = self._rotation_angles(v)
+        t = self._locals(P, float(v[0])) if with_rotations else None
         Rw = None
         if angles is not None:
             Rw = self._Rw0.copy() if with_rotations else None
@@ -617,7 +629,8 @@ class ParamModel:
 
     def apply(self, params: ControlParams) -> Skeleton:
         """The fitted skeleton for ``params`` (validated), same topology as the rest."""
-        P, t, angles, Rw = self._evaluate(params, with_rotations=True)
+        self.validate(params)
+        P, t, angles, Rw = self._evaluate(_vector(params), with_rotations=True)
         q = self._q0
         if angles is not None:
             q = q.copy()
@@ -638,15 +651,22 @@ class ParamModel:
         out.__dict__["_fk"] = (Rw, P)
         return out
 
-    def world_positions(self, params: ControlParams, validate: bool = True) -> np.ndarray:
-        """World joint positions (J, 3) for ``params``; the same as ``apply(params).world_positions()``.
+    def world_positions(self, params: ControlParams) -> np.ndarray:
+        """World joint positions (J, 3) for ``params`` (validated); the same as
+        ``apply(params).world_positions()``."""
+        self.validate(params)
+        return self._evaluate(_vector(params), with_rotations=False)[0]
 
-        ``validate=False`` skips the range check, for callers (an optimiser working in
-        the parameters' box) that guarantee every value is in range.
+    def positions_from_vector(self, v) -> np.ndarray:
+        """World joint positions (J, 3) for the parameter vector ``v``.
+
+        The vector entry point, for optimisers that work in the parameters' box: ``v`` is
+        a (len(PARAM_NAMES),) float64 array in `PARAM_NAMES` order, every value finite and
+        in range, which the caller guarantees (nothing is checked here).
         """
-        return self._evaluate(params, with_rotations=False, validate=validate)[0]
+        return self._evaluate(np.asarray(v, dtype=np.float64), with_rotations=False)[0]
 
-    def derivatives(self, params: ControlParams, names, steps) -> tuple[np.ndarray, np.ndarray]:
+    def derivatives(self, params, names, steps) -> tuple[np.ndarray, np.ndarray]:
         """World joint positions of ``params`` and their derivatives with respect to the
         parameters ``names``, for a fitter's Jacobian (no range check: the caller keeps
         ``params`` and ``params + steps`` in range).
@@ -660,7 +680,7 @@ class ParamModel:
 
         Parameters
         ----------
-        params : ControlParams.
+        params : ControlParams, or a parameter vector as `positions_from_vector` takes.
         names : sequence of k parameter names (not ``"scale"``: it changes every length).
         steps : (k,) forward-difference steps, in each parameter's units (radians,
             output units, fractions); negative steps difference backwards.
@@ -673,12 +693,13 @@ class ParamModel:
         """
         if "scale" in names:
             raise ValueError("names: 'scale' changes every length; difference whole evaluations for it")
+        v = _vector(params) if isinstance(params, ControlParams) else np.asarray(params, dtype=np.float64)
         plan = self._derivative_plan(tuple(names))
         lin, ik_lin, ik_par, rows, ik_rows = plan.lin, plan.ik_lin, plan.ik_par, plan.ik_variants, plan.ik_rows
-        P_lin = self._linear_positions(params)
+        P_lin = self._linear_positions(v)
         P_ik = P_lin.copy()
-        self._solve_legs(P_ik, params)
-        angles = self._rotation_angles(params)
+        self._solve_legs(P_ik, v)
+        angles = self._rotation_angles(v)
         P = P_ik.copy()
         if angles is not None:
             self._rotate_subtrees(P, angles, None)
@@ -693,7 +714,7 @@ class ParamModel:
             n_lin = len(ik_lin)
             X = np.broadcast_to(P_lin, (1 + n_lin + len(ik_par), J, 3)).copy()
             X[1:1 + n_lin] += steps[ik_lin, None, None] * plan.D_ik
-            vals = self._leg_values(params, len(X))
+            vals = self._leg_values(v, len(X))
             for r, (i, field, legs) in enumerate(zip(ik_par, plan.ik_fields, plan.ik_legs), start=1 + n_lin):
                 vals[field][r, legs] += steps[i]
             self._solve_legs_batch(X, *vals)
@@ -703,9 +724,10 @@ class ParamModel:
         if angles is not None and len(moved):
             dP[moved] = self._rotate_fields(dP[moved], angles)
         for i in plan.angle_ix:  # the rotation edits' angles
-            n = names[i]
             X = P_ik.copy()
-            a = self._rotation_angles(_unchecked_params({**params.__dict__, n: getattr(params, n) + float(steps[i])}))
+            w = v.copy()
+            w[_IX[names[i]]] += float(steps[i])
+            a = self._rotation_angles(w)
             if a is not None:
                 self._rotate_subtrees(X, a, None)
             dP[i] = (X - P) / steps[i]
@@ -739,11 +761,10 @@ class ParamModel:
             cache[names] = plan
         return plan
 
-    def _leg_values(self, params: ControlParams, k: int) -> list:
+    def _leg_values(self, v: np.ndarray, k: int) -> list:
         """The (k, 4) values, per leg, of the parameters the leg IK reads, in the order
         of `_solve_legs_batch`: ankle angle, upper-bone ratio, lower ratio, stretch."""
-        names = self._leg_value_names
-        return [np.tile([getattr(params, n) for n in row], (k, 1)) for row in names]
+        return [np.tile(v[row], (k, 1)) for row in self._leg_value_ix]
 
     def _rotate_fields(self, D: np.ndarray, angles: np.ndarray) -> np.ndarray:
         """The rotation edits applied to k displacement fields D (k, J, 3) at once: they
@@ -851,11 +872,12 @@ class ParamModel:
         # A probe point with every angle off zero, so the rotation edits are active.
         probe = self.rest_params(1.0).replace(
             **{n: lo + 0.6 * (hi - lo) for n, (lo, hi) in b1.items() if n in ANGLE_PARAMS})
-        L0 = self._linear_positions(probe)
+        v0 = _vector(probe)
+        L0 = self._linear_positions(v0)
         P = L0.copy()
-        self._solve_legs(P, probe)
+        self._solve_legs(P, v0)
         R = P.copy()
-        a0 = self._rotation_angles(probe)
+        a0 = self._rotation_angles(v0)
         if a0 is not None:
             self._rotate_subtrees(R, a0, None)
         legs_rotate = not np.array_equal(R[leg], P[leg])
@@ -864,7 +886,7 @@ class ParamModel:
             if n == "scale" or n in self._ik_params:
                 continue
             v = getattr(probe, n)
-            p = probe.replace(**{n: v + 0.05 * (hi - lo) * (1 if v < hi else -1)})
+            p = _vector(probe.replace(**{n: v + 0.05 * (hi - lo) * (1 if v < hi else -1)}))
             a = self._rotation_angles(p)
             if (a is None) != (a0 is None) or (a is not None and not np.array_equal(a, a0)):
                 continue  # turns a rotation edit
@@ -883,6 +905,14 @@ def param_model(skeleton: Skeleton) -> ParamModel:
         m = ParamModel(skeleton)
         skeleton.__dict__["_param_model"] = m
     return m
+
+
+def rest_params(skeleton: Skeleton, scale: float = 1.0) -> ControlParams:
+    """The parameters measured on ``skeleton`` scaled by ``scale``: they reproduce it exactly
+    (``apply_params(skeleton, rest_params(skeleton, s))`` is ``skeleton`` scaled by s)."""
+    if not isinstance(skeleton, Skeleton):
+        raise TypeError(f"skeleton: expected Skeleton, got {type(skeleton).__name__}")
+    return param_model(skeleton).rest_params(scale)
 
 
 def apply_params(skeleton: Skeleton, params: ControlParams) -> Skeleton:

@@ -2,7 +2,7 @@
 
 Units. Lengths are in the *output* skeleton's units, that is after `scale` has been
 applied (metres times ``scale``; for a fitted mesh, mesh units). Angles are radians.
-Each field defaults to the rest skeleton's own value (`ControlParams.rest`).
+Each field defaults to the rest skeleton's own value (`rest_params`).
 
 Semantics (DESIGN.md, paper eqs. 1–11), applied in this order by `apply_params`:
 
@@ -157,7 +157,7 @@ class ControlParams:
     """Control parameters of the quadruped skeleton (see the module docstring).
 
     All fields are floats. Lengths are in output units (after ``scale``), angles in
-    radians. Use `ControlParams.rest` for the values that reproduce a skeleton.
+    radians. `rest_params(skeleton, scale)` gives the values that reproduce a skeleton.
     """
 
     scale: float
@@ -203,13 +203,6 @@ class ControlParams:
                 raise ValueError(f"ControlParams.{f.name}: expected a finite number, got {v}")
             object.__setattr__(self, f.name, v)
 
-    @classmethod
-    def rest(cls, skeleton, scale: float = 1.0) -> "ControlParams":
-        """The values measured on ``skeleton`` (scaled by ``scale``): they reproduce it exactly."""
-        from .apply import param_model
-
-        return param_model(skeleton).rest_params(scale)
-
     def replace(self, **changes: float) -> "ControlParams":
         """A copy with some fields changed; an unknown name raises ``TypeError``."""
         unknown = set(changes) - set(PARAM_NAMES)
@@ -236,17 +229,17 @@ class ControlParams:
         return base.replace(**values)
 
     def to_vector(self, names=None) -> list[float]:
+        """The values of ``names`` (default `PARAM_NAMES`), in that order."""
         return [getattr(self, n) for n in (names or PARAM_NAMES)]
 
-
-def _unchecked_params(values) -> ControlParams:
-    """ControlParams from ``values`` (name → value pairs, every field, each a finite float
-    already in range) without the per-field checks of ``__post_init__`` (≈ 20 µs, a fifth
-    of a model evaluation): for the fitter's evaluations inside the box and the model's
-    finite-difference variants. The caller guarantees the values; nothing is checked."""
-    p = object.__new__(ControlParams)
-    p.__dict__.update(values)
-    return p
+    @classmethod
+    def from_vector(cls, values) -> "ControlParams":
+        """From a sequence of ``len(PARAM_NAMES)`` numbers in `PARAM_NAMES` order (checked
+        as the constructor checks them)."""
+        values = list(values.tolist() if hasattr(values, "tolist") else values)
+        if len(values) != len(PARAM_NAMES):
+            raise ValueError(f"values: expected {len(PARAM_NAMES)} numbers in PARAM_NAMES order, got {len(values)}")
+        return cls(**dict(zip(PARAM_NAMES, values)))
 
 
 PARAM_NAMES: tuple[str, ...] = tuple(f.name for f in fields(ControlParams))
@@ -257,7 +250,7 @@ def param_bounds(rest: ControlParams, scale: float) -> dict[str, tuple[float, fl
 
     Parameters
     ----------
-    rest : ControlParams at scale 1 (``ControlParams.rest(skeleton)``).
+    rest : ControlParams at scale 1 (``rest_params(skeleton)``).
     scale : float, the scale the length ranges refer to.
 
     Returns

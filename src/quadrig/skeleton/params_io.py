@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from ..io.atomic import atomic_write_text
-from ..io.json_file import read_json
+from ..files.atomic import atomic_write_text
+from ..files.json_file import read_json
 from .apply import param_model
 from .params import PARAM_NAMES, ControlParams
 
