@@ -31,7 +31,9 @@ node_modules/.installed: package.json package-lock.json
 test-deps: install $(BLENDER_VENV)/.installed node_modules/.installed
 	./scripts/system-deps.sh
 
+# The import layers first (pyproject.toml's [tool.importlinter]), then the tests.
 test: test-deps
+	$(VENV)/bin/lint-imports --no-cache
 	$(PY) -m pytest -q
 
 # Every benchmark runs even if one fails; the target fails at the end if any did.
