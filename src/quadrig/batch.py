@@ -13,17 +13,19 @@ Ray is an optional extra (``pip install quadrig[cluster]``), imported lazily.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import json
 import os
 import time
 import traceback
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from .files.atomic import atomic_write_text
+from .files.atomic import OutputPlan, atomic_write_text
 
-__all__ = ["BatchItem", "BatchResult", "run_batch", "output_names", "DEFAULT_JOB"]
+__all__ = ["BatchItem", "BatchResult", "run_batch", "output_names", "item_key", "DEFAULT_JOB"]
 
 DEFAULT_JOB = "quadrig.pipeline:process_mesh"
 # One task per core: keep each worker's numeric libraries single-threaded, or the
@@ -111,7 +113,31 @@ def _resolve_job(job: str):
     return getattr(importlib.import_module(mod), fn)
 
 
-def _run_one(job: str, input_path: str, out_dir: str, options: dict) -> dict:
+def item_key(input_path, job: str, options: dict) -> str:
+    """What makes an item's outputs: the SHA-256 of the input file's bytes, the job and its options."""
+    h = hashlib.sha256()
+    with open(input_path, "rb") as f:
+        h.update(hashlib.file_digest(f, "sha256").digest())
+    h.update(json.dumps([job, options], sort_keys=True, default=str).encode("utf-8"))
+    return h.hexdigest()
+
+
+def _finished(marker: Path, key: str):
+    """The outputs an earlier run recorded in ``marker`` for this ``key``, or None (warning if unreadable)."""
+    if not marker.is_file():
+        return None
+    try:
+        prev = json.loads(marker.read_text(encoding="utf-8"))
+        if not isinstance(prev, dict):
+            raise ValueError(f"expected a JSON object, got {type(prev).__name__}")
+    except (OSError, ValueError, RecursionError) as e:
+        warnings.warn(f"batch: finished-marker {str(marker)!r} is unreadable ({type(e).__name__}: {e}); "
+                      "redoing that item", stacklevel=3)
+        return None
+    return prev.get("outputs", {}) if prev.get("key") == key else None
+
+
+def _run_one(job: str, input_path: str, out_dir: str, options: dict, key: str = "") -> dict:
     """Run one job; user errors come back as data, not exceptions (so Ray does not retry them)."""
     t = time.perf_counter()
     Path(out_dir).mkdir(parents=True, exist_ok=True)
@@ -127,7 +153,8 @@ def _run_one(job: str, input_path: str, out_dir: str, options: dict) -> dict:
                 f"(at {Path(last.filename).name}:{last.lineno})".replace("\n", " "),
                 "seconds": time.perf_counter() - t}
     seconds = time.perf_counter() - t
-    atomic_write_text(Path(out_dir) / _DONE, json.dumps({"input": input_path, "outputs": outputs}, default=str))
+    atomic_write_text(Path(out_dir) / _DONE, json.dumps({"input": input_path, "key": key, "outputs": outputs},
+                                                        default=str))
     return {"status": "ok", "outputs": outputs, "seconds": seconds}
 
 
@@ -143,9 +170,13 @@ def run_batch(inputs, out_dir, options: dict | None = None, job: str = DEFAULT_J
     options : keyword arguments for the job (for `quadrig.pipeline.process_mesh`:
         gaits, speed, fps, …).
     job : ``"module:function"`` with signature ``(input_path, out_dir, **options) -> dict``.
+        If the function has a ``check_options`` attribute, it is called with the
+        options once, before Ray starts, so a bad option fails the batch at once.
     address : Ray cluster address (``"auto"`` to join a running cluster); None starts
         a local Ray with ``num_cpus`` workers.
-    resume : skip inputs whose folder holds a finished-marker from an earlier run.
+    resume : skip inputs whose folder holds a finished-marker from an earlier run of
+        the same input bytes, job and options (`item_key`); an unreadable marker is
+        warned about (``warnings.warn``) and its item redone.
     max_retries : Ray retries of a task whose worker died.
     progress : optional callable(BatchItem) called as each item finishes.
 
@@ -158,9 +189,12 @@ def run_batch(inputs, out_dir, options: dict | None = None, job: str = DEFAULT_J
         raise ValueError("inputs: expected at least one mesh path, got none")
     missing = [p for p in inputs if not Path(p).is_file()]
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     options = dict(options or {})
-    _resolve_job(job)  # fail fast on a bad job name, before starting Ray
+    fn = _resolve_job(job)  # fail fast on a bad job name or options, before starting Ray
+    if hasattr(fn, "check_options"):
+        fn.check_options(**options)
+    OutputPlan(dirs={"out_dir": out}).check()
+    out.mkdir(exist_ok=True)
     names = output_names(inputs)
     items: dict[int, BatchItem] = {}
     todo = []
@@ -168,12 +202,19 @@ def run_batch(inputs, out_dir, options: dict | None = None, job: str = DEFAULT_J
         d = out / name
         if src in missing:
             items[i] = BatchItem(src, str(d), "failed", error=f"FileNotFoundError: no such file {src!r}")
-        elif resume and (d / _DONE).is_file():
-            prev = json.loads((d / _DONE).read_text())
-            items[i] = BatchItem(src, str(d), "skipped", outputs=prev.get("outputs", {}))
+            continue
+        try:
+            key = item_key(src, job, options)
+        except OSError as e:
+            items[i] = BatchItem(src, str(d), "failed", error=f"{type(e).__name__}: cannot read {src!r} ({e.strerror})")
+            continue
+        prev = _finished(d / _DONE, key) if resume else None
+        if prev is not None:
+            items[i] = BatchItem(src, str(d), "skipped", outputs=prev)
         else:
-            todo.append((i, src, str(d)))
-        if i in items and progress is not None:
+            todo.append((i, src, str(d), key))
+    if progress is not None:
+        for i in sorted(items):
             progress(items[i])
 
     t0 = time.perf_counter()
@@ -192,7 +233,7 @@ def run_batch(inputs, out_dir, options: dict | None = None, job: str = DEFAULT_J
         try:
             workers = int(ray.cluster_resources().get("CPU", 1))
             remote = ray.remote(num_cpus=1, max_retries=max_retries)(_run_one)
-            pending = {remote.remote(job, src, d, options): (i, src, d) for i, src, d in todo}
+            pending = {remote.remote(job, src, d, options, key): (i, src, d) for i, src, d, key in todo}
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)
                 i, src, d = pending.pop(done[0])

@@ -23,7 +23,8 @@ import numpy as np
 from .skeleton import ControlParams, Skeleton, apply_params, reference_skeleton
 from .skin import BoneHeatSolver, SkinWeights
 
-__all__ = ["ClipSummary", "RigResult", "animate_glb", "place_params", "process_mesh", "rig_mesh", "DEFAULT_GAITS"]
+__all__ = ["ClipSummary", "RigResult", "animate_glb", "check_landmarks", "check_mesh_size", "place_params",
+           "process_mesh", "rig_mesh", "DEFAULT_GAITS"]
 
 DEFAULT_GAITS = ("walk", "trot", "gallop")
 # A Froude number in the middle of each gait's natural range (Alexander & Jayes 1983's
@@ -53,6 +54,57 @@ class RigResult:
     weight_seconds: float
     fit: object = None
     params: ControlParams | None = None
+
+
+def check_mesh_size(mesh, label: str = "mesh") -> float:
+    """The mesh's size (largest bounding-box side, mesh units), if the skeleton can be fitted to it.
+
+    Raises ValueError when the mesh is a point or would need a skeleton scale outside
+    the range the control parameters allow (`quadrig.skeleton.param_bounds`): a fit
+    there would be clamped to the range and silently wrong.
+    """
+    from .skeleton import param_model
+
+    V = np.asarray(mesh.vertices, dtype=np.float64)
+    where = f"{label} {str(mesh.path)!r}" if getattr(mesh, "path", None) else label
+    if V.size == 0 or not np.isfinite(V).all():
+        raise ValueError(f"{where}: expected finite vertex positions")
+    size = float(np.ptp(V, axis=0).max())
+    rest = reference_skeleton()
+    ref = float(np.ptp(rest.world_positions(), axis=0).max())
+    lo, hi = param_model(rest).bounds(1.0)["scale"]
+    if not size > 0:
+        raise ValueError(f"{where}: all vertices are at one point; nothing to fit")
+    if not lo <= size / ref <= hi:
+        raise ValueError(f"{where}: {size:.3g} units across, which needs a skeleton scale of {size / ref:.3g}, "
+                         f"outside the supported [{lo:g}, {hi:g}]; rescale the mesh")
+    return size
+
+
+def check_landmarks(marks: dict, mesh, label: str = "landmarks") -> None:
+    """Refuse landmarks that cannot place the skeleton on ``mesh`` (ValueError naming them).
+
+    At least three at distinct points are needed to fix the size and the heading,
+    and each must lie within ten mesh sizes of the mesh's bounding box.
+    """
+    names = list(marks)
+    P = np.array([np.asarray(marks[n], dtype=np.float64) for n in names]).reshape(-1, 3)
+    if len(names) < 3:
+        raise ValueError(f"{label}: {len(names)} landmark(s) ({', '.join(map(repr, names))}); at least 3 at "
+                         "distinct points are needed to fix the skeleton's size and heading")
+    size = check_mesh_size(mesh)
+    lo, hi = np.min(mesh.vertices, axis=0), np.max(mesh.vertices, axis=0)
+    gap = np.max(np.maximum(lo - P, 0) + np.maximum(P - hi, 0), axis=1) / size
+    far = int(np.argmax(gap))
+    if gap[far] > 10:
+        raise ValueError(f"{label}: landmark {names[far]!r} at {P[far].tolist()} is {gap[far]:.3g} mesh sizes "
+                         f"away from the mesh ({size:.3g} units across)")
+    d = np.linalg.norm(P[:, None] - P[None], axis=2)
+    i, j = np.triu_indices(len(names), 1)
+    k = int(np.argmin(d[i, j]))
+    if d[i[k], j[k]] <= 1e-9 * size:
+        raise ValueError(f"{label}: landmarks {names[i[k]]!r} and {names[j[k]]!r} are at the same point "
+                         f"{P[i[k]].tolist()}")
 
 
 def place_params(mesh, params_path, up, forward) -> tuple[Skeleton, ControlParams]:
@@ -108,6 +160,7 @@ def rig_mesh(mesh, mode: str = "auto", landmarks=None, params=None, up=None, for
             if landmarks is None:
                 raise ValueError("landmarks: mode 'landmarks' needs a landmarks JSON path, got None")
             targets = load_landmarks(landmarks)
+            check_landmarks(targets, mesh, f"landmarks file {str(landmarks)!r}")
             fit = fit_landmarks(reference_skeleton(), targets, orientation=detect_orientation(mesh, up, forward))
             skeleton, params = fit.skeleton, fit.params
         elif mode == "params":
@@ -118,13 +171,16 @@ def rig_mesh(mesh, mode: str = "auto", landmarks=None, params=None, up=None, for
         elif mode == "auto":
             from .fit.auto import fit_auto
 
+            check_mesh_size(mesh)
             fit = fit_auto(mesh, up=up, forward=forward)
             skeleton, params = fit.skeleton, fit.params
         else:
             raise ValueError(f"mode: expected 'auto', 'landmarks', 'params' or 'keep-skeleton', got {mode!r}")
         joint_index, heads, tails = skeleton.bone_segments()
     t1 = time.perf_counter()
-    w = BoneHeatSolver(mesh.vertices, mesh.faces, progress=progress).solve(heads, tails)
+    # Weights are unitless: solve at a size near 1 (a power of two, so exactly) whatever the mesh's units.
+    k = 2.0 ** -round(np.log2(check_mesh_size(mesh)))
+    w = BoneHeatSolver(mesh.vertices * k, mesh.faces, progress=progress).solve(heads * k, tails * k)
     w = w.to_joints(joint_index, skeleton.num_joints)
     return RigResult(skeleton, w, mode, t1 - t0, time.perf_counter() - t1, fit, params)
 
@@ -201,8 +257,36 @@ def animate_glb(rigged, out, gaits=DEFAULT_GAITS, duration: float = 3.0, fps: fl
         clips.append(clip_to_file(res.clip, frame, root))
     add_clips_to_glb(rigged, clips, out)
     if bvh is not None:
-        write_bvh(bvh, clips[0], glb.skeleton, inputs=inputs)
+        write_bvh(bvh, clips[0], glb.skeleton, inputs=[rigged, *inputs])
     return summaries
+
+
+def check_process_options(*, gaits=DEFAULT_GAITS, fps: float = 30.0, duration: float = 3.0,
+                          hip_height_m: float = 0.5, up=None, forward=None, landmarks=None, name: str | None = None,
+                          report: bool = True) -> None:
+    """Check `process_mesh`'s options without a mesh (ValueError naming the option).
+
+    ``quadrig batch`` runs it once before starting any task.
+    """
+    from .anim.gait import resolve_gait
+    from .io.mesh import parse_axis
+
+    if isinstance(gaits, str) or not all(isinstance(g, str) for g in gaits):
+        raise TypeError(f"gaits: expected a sequence of gait names, got {gaits!r}")
+    for g in gaits:
+        resolve_gait(g)
+    for label, v, lo, hi in (("fps", fps, 1.0, 1000.0), ("duration", duration, 1e-9, np.inf),
+                             ("hip_height_m", hip_height_m, 1e-9, np.inf)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= v <= hi and np.isfinite(v)):
+            raise ValueError(f"{label}: expected a number in [{lo:g}, {hi:g}], got {v!r}")
+    parse_axis(up, "up")
+    parse_axis(forward, "forward")
+    if landmarks is not None and not Path(landmarks).is_file():
+        raise ValueError(f"landmarks: no such file {str(landmarks)!r}")
+    if name is not None and (not isinstance(name, str) or not name or "/" in name or name.startswith(".")):
+        raise ValueError(f"name: expected a plain file stem, got {name!r}")
+    if not isinstance(report, bool):
+        raise TypeError(f"report: expected True or False, got {report!r}")
 
 
 def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0, duration: float = 3.0,
@@ -227,43 +311,51 @@ def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0,
     (mean/max target error in mesh units) and "clips" (per-gait summaries), ready
     for JSON.
     """
+    from .files.atomic import OutputPlan, reading, staged_path
     from .io.gltf import write_rigged_glb, write_skeleton_glb
     from .io.mesh import load_mesh
     from .skeleton.params_io import save_params
 
+    check_process_options(gaits=gaits, fps=fps, duration=duration, hip_height_m=hip_height_m, up=up,
+                          forward=forward, landmarks=landmarks, name=name, report=report)
     src = Path(input_path)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     stem = name or src.stem
-    seconds: dict[str, float] = {}
-    t = time.perf_counter()
-    mesh = load_mesh(src, up=up, forward=forward)
-    seconds["load"] = time.perf_counter() - t
-
-    rig = rig_mesh(mesh, "auto" if landmarks is None else "landmarks", landmarks=landmarks, up=up, forward=forward)
-    fit = rig.fit
-    seconds["fit"], seconds["skin"] = rig.fit_seconds, rig.weight_seconds
-    t = time.perf_counter()
+    gaits = tuple(gaits)
     outputs = {"params": str(out / f"{stem}.params.json"), "skeleton": str(out / f"{stem}.skeleton.glb"),
                "rigged": str(out / f"{stem}.rigged.glb")}
-    save_params(outputs["params"], fit.params)
-    write_skeleton_glb(outputs["skeleton"], fit.skeleton, inputs=[src])
-    write_rigged_glb(outputs["rigged"], mesh, rig.skeleton, rig.weights, inputs=[src])
-    if report:
-        from .fit.report import write_report
-
-        written = write_report(out, mesh, fit, name=stem)
-        outputs["fit_table"], outputs["fit_views"] = str(written["table"]), str(written["image"])
-    seconds["export"] = time.perf_counter() - t
-
-    clips: list[ClipSummary] = []
     if gaits:
-        t = time.perf_counter()
         outputs["animated"] = str(out / f"{stem}.animated.glb")
-        outputs["bvh"] = str(out / f"{stem}.{tuple(gaits)[0]}.bvh")
-        clips = animate_glb(outputs["rigged"], outputs["animated"], gaits, duration=duration, fps=fps,
-                            hip_height_m=hip_height_m, bvh=outputs["bvh"], inputs=[src])
-        seconds["animate"] = time.perf_counter() - t
+        outputs["bvh"] = str(out / f"{stem}.{gaits[0]}.bvh")
+    seconds: dict[str, float] = {}
+    clips: list[ClipSummary] = []
+    with OutputPlan(outputs, {"input": src, "landmarks": landmarks}, dirs={"out_dir": out}):
+        t = time.perf_counter()
+        with reading("input", src):
+            mesh = load_mesh(src, up=up, forward=forward)
+        seconds["load"] = time.perf_counter() - t
+
+        with reading("landmarks", landmarks):
+            rig = rig_mesh(mesh, "auto" if landmarks is None else "landmarks", landmarks=landmarks, up=up,
+                           forward=forward)
+        fit = rig.fit
+        seconds["fit"], seconds["skin"] = rig.fit_seconds, rig.weight_seconds
+        t = time.perf_counter()
+        save_params(outputs["params"], fit.params)
+        write_skeleton_glb(outputs["skeleton"], fit.skeleton)
+        write_rigged_glb(outputs["rigged"], mesh, rig.skeleton, rig.weights)
+        if report:
+            from .fit.report import write_report
+
+            written = write_report(out, mesh, fit, name=stem)
+            outputs["fit_table"], outputs["fit_views"] = str(written["table"]), str(written["image"])
+        seconds["export"] = time.perf_counter() - t
+
+        if gaits:
+            t = time.perf_counter()
+            clips = animate_glb(staged_path(outputs["rigged"]), outputs["animated"], gaits, duration=duration,
+                                fps=fps, hip_height_m=hip_height_m, bvh=outputs["bvh"])
+            seconds["animate"] = time.perf_counter() - t
     return {
         "input": str(src),
         "vertices": int(mesh.vertices.shape[0]),
@@ -274,3 +366,6 @@ def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0,
         "clips": [c.__dict__ for c in clips],
         "seconds": {k: round(v, 4) for k, v in seconds.items()},
     }
+
+
+process_mesh.check_options = check_process_options

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .. import limits
 from ..ik.leg import LEGS
 from ..skeleton.skeleton import quat_to_matrix
 from .clip import Clip, bake_clip
@@ -437,8 +438,9 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     v0, v1 = float(vfun(0.0)), float(vfun(duration))
     g0 = fixed or choose_gait(float(froude(v0, body.hip_h, body.upm)))
     p0 = body.params(g0, v0)
-    n_frames = int(round(duration * fps)) + 1
+    n_frames = limits.check("frames", round(duration * fps) + 1, f"clip: {duration:g} s at {fps:g} fps")
     if in_place:
+        limits.check("frames", duration * p0.frequency * fps, f"in-place clip: {duration:g} s of strides at {fps:g} fps")
         strides = max(1, int(round(duration * p0.frequency)))
         n_frames = max(2, int(round(strides / p0.frequency * fps))) + 1
         duration = (n_frames - 1) / fps
@@ -447,6 +449,8 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     f_end = body.params(fixed or choose_gait(float(froude(v1, body.hip_h, body.upm))), v1).frequency
     pre, post = 3.0 / p0.frequency, 3.0 / f_end
     dtg = min(1.0 / (4 * fps), 1.0 / 480)
+    limits.check("samples", (duration + pre + post) / dtg,
+                 f"gait time grid: {duration:g} s plus {pre + post:g} s of run-up at {1 / dtg:g} samples/s")
     tg = np.arange(-pre, duration + post + dtg, dtg)
     vg = vfun(np.clip(tg, 0.0, duration))
     names = list(GAITS)
@@ -514,6 +518,8 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     phase = np.concatenate([[0.0], np.cumsum(0.5 * (freq[1:] + freq[:-1]) * np.diff(tg))])
     phase -= np.interp(0.0, tg, phase)
     psi = phase[:, None] - off  # leg i touches down when psi_i crosses an integer
+    limits.check("samples", float(np.max(psi[-1] - psi[0])),
+                 f"gait: footfalls per leg at speed {max(v0, v1):g} over {duration:g} s")
     if (np.diff(psi, axis=0) <= 0).any():
         raise ValueError("gait: the phase schedule is not monotonic; raise blend_strides")
     tds, los = [], []

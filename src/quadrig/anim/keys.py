@@ -38,6 +38,7 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.spatial.transform import Rotation
 
+from .. import limits
 from ..ik.chain import fabrik
 from ..ik.leg import LEGS
 from ..files.json_file import read_json
@@ -241,7 +242,8 @@ def bake_keys(skeleton, spec: KeySpec, fps: float | None = None) -> KeysResult:
     if not isinstance(spec, KeySpec):
         raise TypeError(f"spec: expected a KeySpec, got {type(spec).__name__}")
     rate = spec.fps if fps is None else _num(fps, "fps", positive=True)
-    n = int(math.floor(spec.duration * rate + 1e-9)) + 1
+    n = limits.check("frames", math.floor(spec.duration * rate + 1e-9) + 1,
+                     f"keys: {spec.duration:g} s at {rate:g} fps")
     t = np.arange(n) / rate
     smooth = spec.interpolation == "smooth"
     poser = LegPoser(skeleton)

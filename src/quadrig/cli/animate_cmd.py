@@ -26,7 +26,9 @@ from ..anim.metrics import footfall_diagram, motion_metrics
 from ..anim.path import parse_path
 from ..anim.terrain import load_terrain
 from ..io.bvh import write_bvh
+from ..files.atomic import OutputPlan, reading
 from ..io.gltf_anim import add_clips_to_glb, read_glb_skeleton
+from ._common import add_limit_options, limits_from
 
 __all__ = ["add_parser", "run", "parse_speed"]
 
@@ -57,6 +59,7 @@ def add_parser(sub) -> None:
     p.add_argument("--bvh", metavar="OUT.bvh", help="also write the clip as BVH")
     p.add_argument("--footfall", metavar="OUT.png", help="also draw the footfall (Hildebrand) diagram")
     p.add_argument("--json", action="store_true", help="print the motion metrics as JSON")
+    add_limit_options(p)
     p.set_defaults(run=run)
 
 
@@ -73,17 +76,57 @@ def parse_speed(text: str):
     return v
 
 
-def run(args) -> int:
-    glb = read_glb_skeleton(args.rigged)
-    try:
-        skel, frame = to_canonical(glb.skeleton)
-    except ValueError as e:
-        raise ValueError(f"RIGGED.glb {args.rigged!r}: {e}") from None
-    root = skel.names[[j for j, p in enumerate(skel.parents) if p < 0][0]]
-    terrain = terrain_to_canonical(load_terrain(args.terrain), frame) if args.terrain else None
-    inputs = [args.rigged] + ([args.keys] if args.keys else []) + ([args.terrain] if args.terrain else [])
+def _options(args):
+    """Check every option before any file is read; return (speed, look_at or None)."""
+    if args.fps is not None and not (1 <= args.fps <= 1000):
+        raise ValueError(f"--fps: expected frames per second in [1, 1000], got {args.fps:g}")
+    if not (args.units_per_metre > 0 and np.isfinite(args.units_per_metre)):
+        raise ValueError(f"--units-per-metre: expected a number > 0, got {args.units_per_metre:g}")
     if args.keys:
-        spec = keys_to_canonical(load_keys(args.keys), frame)  # positions are given in the file's frame
+        return None, None
+    v = parse_speed(args.speed)
+    if not (args.duration > 0 and np.isfinite(args.duration)):
+        raise ValueError(f"--duration: expected seconds > 0, got {args.duration:g}")
+    speed = [(0.0, v[0]), (args.duration, v[1])] if isinstance(v, tuple) else v
+    look = None
+    if args.look_at:
+        try:
+            look = np.array([float(c) for c in args.look_at.split(",")])
+        except ValueError:
+            raise ValueError(f"--look-at: expected X,Y,Z numbers, got {args.look_at!r}") from None
+        if look.shape != (3,) or not np.isfinite(look).all():
+            raise ValueError(f"--look-at: expected three finite numbers X,Y,Z, got {args.look_at!r}")
+    return speed, look
+
+
+def run(args) -> int:
+    speed, look = _options(args)
+    inputs = {"RIGGED.glb": args.rigged, "--keys": args.keys, "--terrain": args.terrain}
+    outputs = {"-o": args.out, "--bvh": args.bvh, "--footfall": args.footfall}
+    with limits_from(args), OutputPlan(outputs, inputs):
+        doc = _animate(args, speed, look)
+    if args.json:  # after the outputs are in place
+        json.dump(doc, sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    return 0
+
+
+def _animate(args, speed, look) -> dict:
+    """Make the clip and write every output (staged in the active plan); the JSON summary."""
+    with reading("RIGGED.glb", args.rigged):
+        glb = read_glb_skeleton(args.rigged)
+        try:
+            skel, frame = to_canonical(glb.skeleton)
+        except ValueError as e:
+            raise ValueError(f"RIGGED.glb {args.rigged!r}: {e}") from None
+    root = skel.names[[j for j, p in enumerate(skel.parents) if p < 0][0]]
+    terrain = None
+    if args.terrain:
+        with reading("--terrain", args.terrain):
+            terrain = terrain_to_canonical(load_terrain(args.terrain), frame)
+    if args.keys:
+        with reading("--keys", args.keys):
+            spec = keys_to_canonical(load_keys(args.keys), frame)  # positions are given in the file's frame
         res = bake_keys(skel, spec, fps=args.fps)
         clip, targets, info = res.clip, res.paw_targets, {"source": "keys", "spec": args.keys}
         if args.name:
@@ -91,21 +134,10 @@ def run(args) -> int:
 
             clip = Clip(args.name, clip.duration, clip.tracks, clip.ground_velocity, clip.loop)
     else:
-        v = parse_speed(args.speed)
-        if not (args.duration > 0):
-            raise ValueError(f"--duration: expected seconds > 0, got {args.duration}")
-        speed = [(0.0, v[0]), (args.duration, v[1])] if isinstance(v, tuple) else v
-        look = None
-        if args.look_at:
-            try:
-                look = np.array([float(c) for c in args.look_at.split(",")])
-            except ValueError:
-                raise ValueError(f"--look-at: expected X,Y,Z numbers, got {args.look_at!r}") from None
-            if look.shape != (3,):
-                raise ValueError(f"--look-at: expected three numbers X,Y,Z, got {args.look_at!r}")
+        if look is not None:
             look = frame.R_file_canon.T @ (look - frame.origin)  # into the canonical frame
-        res = generate_gait(skel, args.gait, speed, args.duration, fps=args.fps or 60.0, path=parse_path(args.path),
-                            terrain=terrain, in_place=args.in_place, name=args.name,
+        res = generate_gait(skel, args.gait, speed, args.duration, fps=60.0 if args.fps is None else args.fps,
+                            path=parse_path(args.path), terrain=terrain, in_place=args.in_place, name=args.name,
                             units_per_metre=args.units_per_metre, look_at=look)
         clip, targets = res.clip, res.paw_targets
         p = res.params
@@ -117,12 +149,8 @@ def run(args) -> int:
     file_clip = clip_to_file(clip, frame, root)
     add_clips_to_glb(args.rigged, [file_clip], args.out)
     if args.bvh:
-        write_bvh(args.bvh, file_clip, glb.skeleton, inputs=inputs)
+        write_bvh(args.bvh, file_clip, glb.skeleton)
     if args.footfall:
         footfall_diagram(metrics, args.footfall, title=f"{clip.name}: footfalls (LH, LF, RH, RF)")
-    if args.json:
-        doc = {"clip": clip.name, "duration": clip.duration, "frames": metrics.frames, "out": args.out, **info,
-               "metrics": metrics.to_dict()}
-        json.dump(doc, sys.stdout, indent=1)
-        sys.stdout.write("\n")
-    return 0
+    return {"clip": clip.name, "duration": clip.duration, "frames": metrics.frames, "out": args.out, **info,
+            "metrics": metrics.to_dict()}

@@ -31,7 +31,11 @@ def expand_inputs(specs) -> list[str]:
             lst = Path(spec[1:])
             if not lst.is_file():
                 raise ValueError(f"input list {spec[1:]!r} does not exist")
-            out += [ln.strip() for ln in lst.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
+            try:
+                text = lst.read_text(encoding="utf-8")
+            except (OSError, UnicodeDecodeError) as e:
+                raise ValueError(f"input list {spec[1:]!r}: cannot read it as UTF-8 text ({e})") from None
+            out += [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
         elif Path(spec).is_dir():
             out += sorted(str(p) for p in Path(spec).rglob("*") if p.suffix.lower() in MESH_SUFFIXES)
         else:
@@ -41,21 +45,37 @@ def expand_inputs(specs) -> list[str]:
 
 
 def run(args) -> int:
-    from ..batch import run_batch
+    import warnings
 
-    inputs = expand_inputs(args.inputs)
-    if not inputs:
-        raise ValueError("no mesh files found in the inputs")
+    from ..batch import run_batch
+    from ..files.atomic import OutputPlan
+    from ..pipeline import check_process_options
+
     if args.workers is not None and args.workers < 1:
         raise ValueError(f"--workers: expected ≥ 1, got {args.workers}")
     gaits = tuple(g.strip() for g in args.gaits.split(",") if g.strip())
+    if not gaits:
+        raise ValueError(f"--gaits: expected comma-separated gait names, got {args.gaits!r}")
+    for opt, kw in (("--gaits", {"gaits": gaits}), ("--fps", {"fps": args.fps})):
+        try:
+            check_process_options(**kw)
+        except ValueError as e:
+            raise ValueError(f"{opt}: {e}") from None
+    OutputPlan(dirs={"-o": args.out}).check()
+    inputs = expand_inputs(args.inputs)
+    if not inputs:
+        raise ValueError("no mesh files found in the inputs")
 
     def progress(item):
         tail = f" ({item.error})" if item.error else ""
         print(f"{item.status:>7}  {item.seconds:7.2f} s  {item.input}{tail}", file=sys.stderr)
 
-    result = run_batch(inputs, args.out, options={"gaits": gaits, "fps": args.fps}, address=args.address,
-                       num_cpus=args.workers, resume=not args.no_resume, progress=progress)
+    with warnings.catch_warnings(record=True) as notes:
+        warnings.simplefilter("always")
+        result = run_batch(inputs, args.out, options={"gaits": gaits, "fps": args.fps}, address=args.address,
+                           num_cpus=args.workers, resume=not args.no_resume, progress=progress)
+    for n in notes:
+        print(str(n.message), file=sys.stderr)
     if args.json:
         json.dump(result.summary(), sys.stdout, indent=1, default=str)
         sys.stdout.write("\n")

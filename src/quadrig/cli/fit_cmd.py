@@ -15,9 +15,10 @@ from ..fit.auto import fit_auto
 from ..fit.landmarks import fit_landmarks, load_landmarks
 from ..fit.orient import detect_orientation
 from ..fit.report import truth_table, write_report
-from ..files.atomic import atomic_write_text
+from ..files.atomic import OutputPlan, atomic_write_text, reading
 from ..io.gltf import write_skeleton_glb
 from ..io.mesh import load_mesh
+from ..pipeline import check_landmarks, check_mesh_size
 from ..skeleton import reference_skeleton
 from ..skeleton.params_io import params_document
 
@@ -41,25 +42,30 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     if args.out and Path(args.out).suffix.lower() not in _OUT_SUFFIXES:
         raise ValueError(f"-o: expected a .json (params) or .glb (skeleton) path, got {args.out!r}")
-    truth = load_landmarks(args.truth) if args.truth else None
-    marks = load_landmarks(args.landmarks) if args.landmarks else None
-    mesh = load_mesh(args.mesh, up=args.up, forward=args.forward)
-    rest = reference_skeleton()
-    if marks is not None:
-        fit = fit_landmarks(rest, marks, orientation=detect_orientation(mesh), regularization=1e-3)
-    else:
-        fit = fit_auto(mesh, rest)
-    table = truth_table(fit, truth) if truth is not None else None
-    if args.out:
-        inputs = [p for p in (args.mesh, args.landmarks, args.truth) if p]
-        if Path(args.out).suffix.lower() == ".glb":
-            write_skeleton_glb(args.out, fit.skeleton, inputs=inputs)
+    inputs = {"MESH": args.mesh, "--landmarks": args.landmarks, "--truth": args.truth}
+    with OutputPlan({"-o": args.out}, inputs, dirs={"--report": args.report}):
+        with reading("--truth", args.truth):
+            truth = load_landmarks(args.truth) if args.truth else None
+        with reading("--landmarks", args.landmarks):
+            marks = load_landmarks(args.landmarks) if args.landmarks else None
+        with reading("MESH", args.mesh):
+            mesh = load_mesh(args.mesh, up=args.up, forward=args.forward)
+        rest = reference_skeleton()
+        if marks is not None:
+            check_landmarks(marks, mesh, f"--landmarks {args.landmarks!r}")
+            fit = fit_landmarks(rest, marks, orientation=detect_orientation(mesh), regularization=1e-3)
         else:
+            check_mesh_size(mesh, "MESH")
+            fit = fit_auto(mesh, rest)
+        table = truth_table(fit, truth) if truth is not None else None
+        if args.out and Path(args.out).suffix.lower() == ".glb":
+            write_skeleton_glb(args.out, fit.skeleton)
+        elif args.out:
             doc = params_document(fit.params)
             doc["units"] = "mesh units"
-            atomic_write_text(args.out, json.dumps(doc, indent=2) + "\n", inputs=inputs)
-    if args.report:
-        write_report(args.report, mesh, fit, truth)
+            atomic_write_text(args.out, json.dumps(doc, indent=2) + "\n")
+        if args.report:
+            write_report(args.report, mesh, fit, truth)
     if args.json:
         json.dump(fit.to_json(), sys.stdout, indent=1)
         sys.stdout.write("\n")
@@ -70,4 +76,3 @@ def run(args) -> int:
         if table is not None:
             print(table)
     return 0
-

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files.atomic import OutputPlan, reading
 from ..io.gltf import write_rigged_glb
 from ..io.mesh import load_mesh
 from ..pipeline import rig_mesh
@@ -44,13 +45,18 @@ def run(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() != ".glb":
         raise ValueError(f"--out: expected a .glb file name, got {str(out)!r}")
-    mesh = load_mesh(src, up=args.up, forward=args.forward)
-    mode = ("keep-skeleton" if args.keep_skeleton else "landmarks" if args.landmarks
-            else "params" if args.params else "auto")
-    res = rig_mesh(mesh, mode, landmarks=args.landmarks, params=args.params, up=args.up, forward=args.forward)
-    t = time.perf_counter()
-    write_rigged_glb(out, mesh, res.skeleton, res.weights, inputs=[src])
-    write_seconds = time.perf_counter() - t
+    inputs = {"MESH": src, "--landmarks": args.landmarks, "--params": args.params}
+    with OutputPlan({"-o": out}, inputs):
+        with reading("MESH", src):
+            mesh = load_mesh(src, up=args.up, forward=args.forward)
+        mode = ("keep-skeleton" if args.keep_skeleton else "landmarks" if args.landmarks
+                else "params" if args.params else "auto")
+        with reading("--landmarks" if args.landmarks else "--params", args.landmarks or args.params):
+            res = rig_mesh(mesh, mode, landmarks=args.landmarks, params=args.params, up=args.up,
+                           forward=args.forward)
+        t = time.perf_counter()
+        write_rigged_glb(out, mesh, res.skeleton, res.weights)
+        write_seconds = time.perf_counter() - t
     summary = {
         "mesh": str(src), "out": str(out), "mode": mode,
         "vertices": mesh.num_vertices, "faces": int(len(mesh.faces)), "joints": res.skeleton.num_joints,

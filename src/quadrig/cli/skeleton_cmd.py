@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
+from ..files.atomic import OutputPlan, reading
 from ..io.gltf import write_skeleton_glb
 from ..skeleton import apply_params, reference_skeleton, rest_params
 from ..skeleton.params_io import load_params
@@ -20,10 +21,12 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     rest = reference_skeleton()
-    params = load_params(args.params, rest) if args.params else rest_params(rest)
-    skel = apply_params(rest, params)
-    if args.out:
-        write_skeleton_glb(args.out, skel, inputs=[args.params] if args.params else ())
+    with OutputPlan({"-o": args.out}, {"--params": args.params}):
+        with reading("--params", args.params):
+            params = load_params(args.params, rest) if args.params else rest_params(rest)
+        skel = apply_params(rest, params)
+        if args.out:
+            write_skeleton_glb(args.out, skel)
     if args.json:
         json.dump({"params": params.to_dict(), "joints": skel.joint_dict()}, sys.stdout, indent=1)
         sys.stdout.write("\n")

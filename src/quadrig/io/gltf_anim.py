@@ -129,6 +129,9 @@ def _load_glb(path) -> pygltflib.GLTF2:
         magic = f.read(4)
     if magic != b"glTF":
         raise ValueError(f"GLB file {str(path)!r}: not a binary glTF (.glb) file")
+    from .gltf_read import check_glb
+
+    check_glb(path)
     try:
         return pygltflib.GLTF2.load_binary(str(path))
     except Exception as e:  # pygltflib raises assorted types on corrupt files

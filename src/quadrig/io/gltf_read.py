@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from ..skin.weights import MAX_INFLUENCES, SkinWeights
 
-__all__ = ["ArtistRig", "RigClip", "read_rig", "skeleton_from_rig"]
+__all__ = ["ArtistRig", "RigClip", "check_glb", "read_rig", "skeleton_from_rig"]
 
 _NP_COMPONENT = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
@@ -130,10 +130,60 @@ class ArtistRig:
 
 
 # -- low-level glTF access -----------------------------------------------------------------
+def check_glb(path) -> None:
+    """Refuse a GLB whose container is malformed, as the Khronos glTF-Validator does.
+
+    Checks the 12-byte header (magic ``glTF``, version 2, a total length equal to the
+    file's size) and the chunk table (8-byte chunk headers, lengths that are multiples
+    of 4 and inside the file, a JSON chunk first, at most one BIN chunk after it).
+    Raises ValueError naming the file and the problem (the validator's issue code).
+    """
+    import struct
+
+    path = Path(path)
+    with open(path, "rb") as f:
+        data = f.read(12)
+        size = path.stat().st_size
+
+        def bad(code, text):
+            return ValueError(f"GLB file {str(path)!r}: cannot read it as GLB: {text} ({code})")
+
+        if len(data) < 12:
+            raise bad("GLB_LENGTH_TOO_SMALL", f"{size} bytes, shorter than the 12-byte GLB header")
+        magic, version, length = struct.unpack("<4sII", data)
+        if magic != b"glTF":
+            raise bad("GLB_INVALID_MAGIC", f"starts with {magic!r}, not b'glTF'")
+        if version != 2:
+            raise bad("GLB_INVALID_VERSION", f"GLB version {version}, expected 2")
+        if length != size:
+            raise bad("GLB_LENGTH_MISMATCH", f"header says {length} bytes but the file has {size} "
+                                             f"({'truncated' if length > size else 'trailing bytes'})")
+        pos, kinds = 12, []
+        while pos < size:
+            head = f.read(8)
+            if len(head) < 8:
+                raise bad("GLB_UNEXPECTED_END_OF_CHUNK_HEADER", f"chunk header at byte {pos} is cut short")
+            n, kind = struct.unpack("<I4s", head)
+            if n % 4:
+                raise bad("GLB_CHUNK_LENGTH_UNALIGNED", f"chunk at byte {pos} has length {n}, not a multiple of 4")
+            if pos + 8 + n > size:
+                raise bad("GLB_CHUNK_TOO_BIG", f"chunk at byte {pos} runs {pos + 8 + n - size} bytes past the end")
+            kinds.append(kind)
+            f.seek(n, 1)
+            pos += 8 + n
+        if not kinds or kinds[0] != b"JSON":
+            raise bad("GLB_UNEXPECTED_FIRST_CHUNK", f"first chunk is {kinds[0] if kinds else 'missing'}, "
+                                                    "expected JSON")
+        if kinds.count(b"BIN\x00") > 1 or kinds.count(b"JSON") > 1:
+            raise bad("GLB_DUPLICATE_CHUNK", "more than one JSON or BIN chunk")
+
+
 class _Doc:
     def __init__(self, path: Path) -> None:
         import pygltflib
 
+        if Path(path).suffix.lower() == ".glb":
+            check_glb(path)
         try:
             self.g = pygltflib.GLTF2().load(str(path))
         except Exception as e:  # pygltflib raises many types on corrupt files

@@ -62,6 +62,10 @@ def load_mesh(path, up=None, forward=None) -> Mesh:
     if suffix not in MESH_SUFFIXES:
         raise ValueError(f"mesh file {str(p)!r}: unsupported format {suffix or '(no suffix)'!r}; "
                          f"expected one of {', '.join(MESH_SUFFIXES)}")
+    if suffix == ".glb":
+        from .gltf_read import check_glb
+
+        check_glb(p)
     try:
         scene = trimesh.load(str(p), force="scene", process=False)
     except Exception as e:  # trimesh raises many types for corrupt files; report them as one

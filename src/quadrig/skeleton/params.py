@@ -149,7 +149,7 @@ _FIXED_RANGES: dict[str, tuple[float, float]] = {
     "front_leg_stretch": (0.8, 1.4),
     "hind_leg_stretch": (0.8, 1.4),
 }
-_SCALE_RANGE = (1e-4, 1e4)
+_SCALE_RANGE = (1e-12, 1e12)  # mesh units per metre: any unit from picometres to terametres
 
 
 @dataclass(frozen=True)
