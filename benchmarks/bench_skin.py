@@ -25,14 +25,12 @@ each model (3 for the koala sizes), in milliseconds for the models: both tools t
 runs the best still moved by 0.5 ms from one benchmark run to the next on the 1 ms
 farm animals; 15 runs cost either tool under a second per model).
 
-"ours" runs the numba kernels (quadrig.skin._fast, ``accelerate=True``) when numba is
-installed, and the pure-numpy path is timed beside it in the same run. The kernels'
-one-time cost is measured in fresh processes (first call on the fox: numpy, numba
-with its on-disk cache, numba compiling from an empty cache) and printed first.
-
 Then scaling: the koala (Yahoo Japan, CC BY 3.0) at 3.5k, 14k, 50k and 200k vertices
 (midpoint subdivision), weighted on quadrig's automatically fitted skeleton, with
-Blender's time beside ours where it finishes within the timeout.
+Blender's time beside ours where it finishes within the timeout, and the 50k koala with
+40 bones. At each size the same heat system is also solved by SuperLU and by CHOLMOD
+(cholespy), which is how `quadrig.skin.sparse_solve.CHOLMOD_MIN_SIZE` is chosen.
+The load average is printed before and after (the machine may be shared).
 
 Models: Quaternius (CC0), Fox (mesh CC0 PixelMannen, rig CC BY 4.0 @tomkranis), koala
 (CC BY 3.0, Yahoo Japan / Thingiverse); see ../shared/models/*/SOURCE.txt.
@@ -52,7 +50,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, os.environ.get("QUADRIG_BENCH_THREADS", "1"))
 
 import argparse  # noqa: E402
-import importlib.util  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -72,13 +69,9 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from quadrig.io.gltf import write_rigged_glb  # noqa: E402
 from quadrig.io.gltf_read import read_rig  # noqa: E402
-from quadrig.io.mesh import load_mesh, mesh_from_arrays  # noqa: E402
+from quadrig.geometry import mesh_from_arrays  # noqa: E402
+from quadrig.io.mesh import load_mesh  # noqa: E402
 from quadrig.skin import BoneHeatSolver, deform_lbs  # noqa: E402
-
-# Our timed path: numba kernels when numba is installed (the numpy path is timed beside it).
-FAST = importlib.util.find_spec("numba") is not None
-PATH = "numba kernels (quadrig.skin._fast)" if FAST else "numpy (numba not installed)"
-
 
 def blender(args, timeout: float) -> dict | None:
     """Run the Blender driver; None when it times out."""
@@ -92,56 +85,58 @@ def blender(args, timeout: float) -> dict | None:
     return json.loads(out.stdout.split("@@JSON@@", 1)[1])
 
 
-def ours(vertices, faces, heads, tails, repeats: int = 3, accelerate: bool = FAST):
+def ours(vertices, faces, heads, tails, repeats: int = 3):
     """Best-of-``repeats`` wall time (setup + solve) and the weights."""
     best, w = np.inf, None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        w = BoneHeatSolver(vertices, faces, progress=False, accelerate=accelerate).solve(heads, tails)
+        w = BoneHeatSolver(vertices, faces, progress=False).solve(heads, tails)
         best = min(best, time.perf_counter() - t0)
     return best, w
 
 
-def ours_numpy(vertices, faces, heads, tails, t_ours: float, repeats: int = 3) -> float:
-    """Best-of-``repeats`` wall time of the pure-numpy path, timed beside ``t_ours``
-    (which already is that path's time when numba is not installed)."""
-    return ours(vertices, faces, heads, tails, repeats=repeats, accelerate=False)[0] if FAST else t_ours
+def solver_times(vertices, faces, heads, tails, repeats: int) -> dict:
+    """Seconds of SuperLU and of CHOLMOD (best of ``repeats``) on the heat system that
+    `BoneHeatSolver` builds for these bones, and their largest disagreement."""
+    import scipy.sparse.linalg as spl
+    from cholespy import CholeskySolverD, MatrixType
 
+    import quadrig.skin.solver as solver_module
 
-_FIRST_CALL = """
-import sys, time
-sys.path.insert(0, {src!r})
-from quadrig.io.gltf_read import read_rig
-from quadrig.io.mesh import load_mesh
-from quadrig.skin import BoneHeatSolver
-mesh = load_mesh({path!r})
-bones = read_rig({path!r}, mesh, fps=30).bones()
-times = []
-for _ in range(3):
-    t0 = time.perf_counter()
-    BoneHeatSolver(mesh.vertices, mesh.faces, progress=False, accelerate={accelerate}).solve(bones.heads, bones.tails)
-    times.append(time.perf_counter() - t0)
-print(times[0], min(times[1:]))
-"""
+    seen = {}
+    real = solver_module.solve_spd
 
+    def capture(A, rhs):
+        seen["A"], seen["rhs"] = A.tocsc(), rhs
+        return real(A, rhs)
 
-def first_call_costs(path: Path) -> list[tuple[str, float, float]]:
-    """(label, first call s, later calls s) of a fresh process weighting ``path``: numpy,
-    and with numba both from its cache and compiling (an empty NUMBA_CACHE_DIR)."""
-    cases = [("numpy", False, None)]
-    if FAST:
-        cases += [("numba, kernels in numba's cache", True, None), ("numba, compiling (empty cache)", True, "empty")]
-    out = []
-    with tempfile.TemporaryDirectory() as empty:
-        for label, accelerate, cache in cases:
-            env = dict(os.environ)
-            if cache:
-                env["NUMBA_CACHE_DIR"] = empty
-            code = _FIRST_CALL.format(src=str(ROOT / "src"), path=str(path), accelerate=accelerate)
-            res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
-            first, later = map(float, res.stdout.split())
-            out.append((label, first, later))
-    return out
+    solver_module.solve_spd = capture
+    try:
+        BoneHeatSolver(vertices, faces, progress=False).solve(heads, tails)
+    finally:
+        solver_module.solve_spd = real
+    A, rhs = seen["A"], seen["rhs"]
+    A.sort_indices()
+
+    def superlu():
+        return spl.splu(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.0)).solve(rhs)
+
+    def cholmod():
+        out = np.zeros_like(rhs)
+        CholeskySolverD(A.shape[0], A.indptr.astype(np.int32), A.indices.astype(np.int32), A.data,
+                        MatrixType.CSC).solve(rhs, out)
+        return out
+
+    res = {}
+    for name, fn in (("superlu", superlu), ("cholmod", cholmod)):
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            X = fn()
+            best = min(best, time.perf_counter() - t0)
+        res[name] = (best, X)
+    return {"superlu_s": res["superlu"][0], "cholmod_s": res["cholmod"][0],
+            "solver_diff": float(np.abs(res["superlu"][1] - res["cholmod"][1]).max())}
 
 
 def blender_dense(doc: dict, vertices: np.ndarray, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -197,7 +192,6 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
         bones = rig.bones()  # Blender's importer's bone segments: the same bones for both
         names = list(rig.names)
         t_ours, w = ours(mesh.vertices, mesh.faces, bones.heads, bones.tails, repeats=MODEL_REPEATS)
-        t_numpy = ours_numpy(mesh.vertices, mesh.faces, bones.heads, bones.tails, t_ours, repeats=MODEL_REPEATS)
         W_ours = w.to_joints(bones.joint_index, rig.num_joints).dense()
         with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
             json.dump([names[j] for j in np.flatnonzero(deforming)], f)
@@ -212,7 +206,7 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
         row = {
             "model": f"{path.parent.name}/{path.name}", "vertices": mesh.num_vertices, "bones": len(bones.heads),
             "frames": int(sum(len(c.times) for c in rig.clips)), "clips": len(rig.clips),
-            "ours_s": t_ours, "ours_numpy_s": t_numpy, "ours_unweighted": int((w.weights.sum(axis=1) <= 0).sum()),
+            "ours_s": t_ours, "ours_unweighted": int((w.weights.sum(axis=1) <= 0).sum()),
             "ours_fallback": w.fallback_vertices,
         }
         for key, doc in (("blender", raw), ("blender_fixed", fixed)):
@@ -264,20 +258,20 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
             m = sub(m0, k) if k else m0
             reps = 2 if m.num_vertices > 100_000 else 3
             t_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=reps)
-            t_numpy = ours_numpy(m.vertices, m.faces, heads, tails, t_ours, repeats=reps)
+            solve = solver_times(m.vertices, m.faces, heads, tails, reps)
             glb = Path(tmp) / f"koala_{m.num_vertices}.glb"
             write_rigged_glb(glb, m, skel, w.to_joints(ji, skel.num_joints))
             doc = blender(["autoweights", glb, "--no-positions", "--repeats", 1 if m.num_vertices > 100_000 else 3],
                           timeout)
-            rows.append({"vertices": m.num_vertices, "bones": len(heads), "ours_s": t_ours, "ours_numpy_s": t_numpy,
+            rows.append({"vertices": m.num_vertices, "bones": len(heads), "ours_s": t_ours, **solve,
                          "ours_fallback": w.fallback_vertices,
                          "blender_s": None if doc is None else doc["seconds"],
                          "blender_failed": None if doc is None else doc["failed_to_find_solution"],
                          "blender_unweighted": None if doc is None else doc["unweighted"]})
             print(f"  koala {m.num_vertices}: ours {t_ours:.2f} s, Blender {rows[-1]['blender_s']}", file=sys.stderr)
         t40, w40 = ours(base.vertices, base.faces, heads40, tails40)
-        t40_numpy = ours_numpy(base.vertices, base.faces, heads40, tails40, t40)
-        rows.append({"vertices": base.num_vertices, "bones": len(heads40), "ours_s": t40, "ours_numpy_s": t40_numpy,
+        solve = solver_times(base.vertices, base.faces, heads40, tails40, 3)
+        rows.append({"vertices": base.num_vertices, "bones": len(heads40), "ours_s": t40, **solve,
                      "ours_fallback": w40.fallback_vertices, "blender_s": None, "blender_failed": None,
                      "blender_unweighted": None, "extra": True})
     return rows
@@ -291,15 +285,10 @@ def _ms(seconds):
     return "—" if seconds is None else f"{1e3 * seconds:.2f}"
 
 
-def print_tables(models: list[dict], scaling: list[dict], first: list, timeout: float) -> None:
-    print(f"\nour path: {PATH}; 'numpy ms' is the pure-numpy path in the same run")
-    if first:
-        print("first call in a fresh process (fox; import and load costs included):")
-        for label, t_first, t_later in first:
-            print(f"  {label:34} first {1e3 * t_first:9.1f} ms, later calls {1e3 * t_later:6.2f} ms")
+def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> None:
     print("\n(a) seconds, (b) failures, (c) deformation error / body length vs the artist's weights, all clips")
     print("Blender as-is = the file as it comes; Blender fixed = after apply transforms + merge by distance.\n")
-    hdr = (f"{'model':34} {'verts':>6} {'bones':>5} {'frames':>6} | {'ours ms':>7} {'numpy ms':>8} {'B as-is ms':>10}"
+    hdr = (f"{'model':34} {'verts':>6} {'bones':>5} {'frames':>6} | {'ours ms':>7} {'B as-is ms':>10}"
            f" {'B fixed ms':>10}"
            f" {'speed-up':>8} | {'ours unw':>8} {'B as-is unw (fail)':>18} {'B fixed unw (fail)':>18} |"
            f" {'ours mean':>9} {'B fix mean':>10} {'ratio':>5} {'ours max':>8} {'B fix max':>9}")
@@ -315,7 +304,7 @@ def print_tables(models: list[dict], scaling: list[dict], first: list, timeout: 
             return f"{r[f'{k}_unweighted']} ({'yes' if r[f'{k}_failed'] else 'no'})"
 
         print(f"{r['model']:34} {r['vertices']:>6} {r['bones']:>5} {r['frames']:>6} | {1e3 * r['ours_s']:>7.2f}"
-              f" {1e3 * r['ours_numpy_s']:>8.2f} {_ms(r.get('blender_s')):>10} {_ms(r.get('blender_fixed_s')):>10} {_f(sp, '{:.1f}x'):>8} |"
+              f" {_ms(r.get('blender_s')):>10} {_ms(r.get('blender_fixed_s')):>10} {_f(sp, '{:.1f}x'):>8} |"
               f" {r['ours_unweighted']:>8} {fails('blender'):>18} {fails('blender_fixed'):>18} |"
               f" {r['ours_err_mean']:>9.5f} {_f(r.get('blender_fixed_err_mean'), '{:.5f}'):>10}"
               f" {_f(ratio, '{:.2f}'):>5} {r['ours_err_max']:>8.4f} {_f(r.get('blender_fixed_err_max'), '{:.4f}'):>9}")
@@ -323,7 +312,6 @@ def print_tables(models: list[dict], scaling: list[dict], first: list, timeout: 
     fixed = [r for r in models if r.get("blender_fixed_s") is not None]
     t_b = sum(r["blender_fixed_s"] for r in fixed)
     t_o_same = sum(r["ours_s"] for r in fixed)
-    t_np_same = sum(r["ours_numpy_s"] for r in fixed)
     n_fail = sum(bool(r.get("blender_failed")) for r in models)
     n_fail_fixed = sum(bool(r.get("blender_fixed_failed")) for r in models)
     m_o = np.mean([r["ours_err_mean"] for r in fixed]) if fixed else float("nan")
@@ -331,15 +319,11 @@ def print_tables(models: list[dict], scaling: list[dict], first: list, timeout: 
     m_raw = np.mean([r["blender_err_mean"] for r in models if r.get("blender_err_mean") is not None] or [np.nan])
     print("-" * len(hdr))
     print(f"totals: ours {t_o:.3f} s on {len(models)} models, {sum(r['ours_unweighted'] for r in models)} "
-          f"unweighted vertices; Blender fixed {t_b:.3f} s (speed-up {t_b / max(t_o_same, 1e-12):.2f}x on the same models;"
-          f" numpy path {t_np_same:.3f} s, {t_b / max(t_np_same, 1e-12):.2f}x)")
+          f"unweighted vertices; Blender fixed {t_b:.3f} s (speed-up {t_b / max(t_o_same, 1e-12):.2f}x on the same models)")
     if fixed:
         per = sorted((r["blender_fixed_s"] / r["ours_s"], r["model"]) for r in fixed)
         print(f"per-model speed-up: lowest {per[0][0]:.1f}x ({per[0][1]}), median {np.median([x for x, _ in per]):.1f}x, "
               f"highest {per[-1][0]:.1f}x; {sum(x >= 3 for x, _ in per)}/{len(per)} models at 3x or more")
-        per_np = [r["blender_fixed_s"] / r["ours_numpy_s"] for r in fixed]
-        print(f"numpy path: lowest {min(per_np):.1f}x, median {np.median(per_np):.1f}x, "
-              f"{sum(x >= 3 for x in per_np)}/{len(per_np)} models at 3x or more")
     print(f"Blender 'failed to find solution': {n_fail}/{len(models)} files as they come, "
           f"{n_fail_fixed}/{len(models)} after workarounds")
     print(f"mean deformation error (average over models): ours {m_o:.5f}, Blender fixed {m_b:.5f} "
@@ -349,17 +333,19 @@ def print_tables(models: list[dict], scaling: list[dict], first: list, timeout: 
         print(f"per-model ratio ours / Blender fixed: median {np.median(ratios):.2f}, geometric mean "
               f"{np.exp(np.mean(np.log(ratios))):.2f}, ours better on {sum(x < 1 for x in ratios)}/{len(ratios)} models")
     print(f"\nscaling on the subdivided koala (quadrig's fitted skeleton; Blender capped at {timeout:.0f} s):\n")
-    print(f"{'vertices':>9} {'bones':>5} {'ours s':>8} {'numpy s':>8} {'us/vertex':>9} {'Blender s':>10} {'speed-up':>8}"
-          f" {'B unweighted':>12}")
+    print(f"{'vertices':>9} {'bones':>5} {'ours s':>8} {'us/vertex':>9} {'Blender s':>10} {'speed-up':>8}"
+          f" {'B unweighted':>12} | {'SuperLU s':>9} {'CHOLMOD s':>9} {'|diff|':>8}")
+    solvers = "{superlu_s:>9.3f} {cholmod_s:>9.3f} {solver_diff:>8.1e}"
     for r in scaling:
         sp = None if r["blender_s"] is None else r["blender_s"] / r["ours_s"]
         if r.get("extra"):
-            print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {r['ours_numpy_s']:>8.3f}"
-                  f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {'(not run)':>10}   (the 50k koala with 40 bones: 11 bones split in halves)")
+            print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f}"
+                  f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {'(not run)':>10} {'':>8} {'':>12} | "
+                  + solvers.format(**r) + "   (40 bones: 11 of the 29 split in halves)")
             continue
-        print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f} {r['ours_numpy_s']:>8.3f}"
+        print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f}"
               f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {_f(r['blender_s']) if r['blender_s'] is not None else 'timeout':>10} {_f(sp, '{:.1f}x'):>8}"
-              f" {_f(r['blender_unweighted'], '{}'):>12}")
+              f" {_f(r['blender_unweighted'], '{}'):>12} | " + solvers.format(**r))
     grow = [r for r in scaling if not r.get("extra")]
     if len(grow) >= 2:
         n = np.log([r["vertices"] for r in grow])
@@ -384,13 +370,16 @@ def main() -> int:
     if not BLENDER_PY.exists():
         print(f"bench_skin: {BLENDER_PY} is missing; run `make .venv-blender/.installed`", file=sys.stderr)
         return 2
-    first = first_call_costs(MODELS / "fox" / "Fox.glb") if (MODELS / "fox" / "Fox.glb").exists() else []
+    load_before = os.getloadavg()
     models = bench_models(args.blender_timeout, args.quick)
     scaling = bench_scaling(args.blender_timeout, args.quick)
-    print_tables(models, scaling, first, args.blender_timeout)
+    load_after = os.getloadavg()
+    print_tables(models, scaling, args.blender_timeout)
+    print(f"\nload average (1, 5, 15 min): before {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f}, "
+          f"after {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f} on {os.cpu_count()} cores")
     if args.json:
-        Path(args.json).write_text(json.dumps({"path": PATH, "first_call": first, "models": models,
-                                               "scaling": scaling}, indent=1))
+        Path(args.json).write_text(json.dumps({"models": models, "scaling": scaling, "load_before": load_before,
+                                               "load_after": load_after}, indent=1))
     return 0
 
 

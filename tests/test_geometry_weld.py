@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
 import pytest
 import trimesh
@@ -51,3 +53,35 @@ def test_bad_input():
         weld(np.zeros((3, 2)), [[0, 1, 2]])
     with pytest.raises(ValueError, match="tol: expected a positive"):
         weld(np.zeros((3, 3)), [[0, 1, 2]], tol=0.0)
+
+
+def test_hash_collisions_fall_back_to_the_coordinates(monkeypatch):
+    W = importlib.import_module("quadrig.geometry.weld")  # (the package exports the function by that name)
+
+    rng = np.random.default_rng(0)
+    V = rng.random((300, 3))
+    V3 = np.vstack([V, V])[rng.permutation(600)]
+    F = rng.integers(0, 600, (100, 3))
+    a = weld(V3, F)
+    monkeypatch.setattr(W, "_HASH", np.zeros(3, dtype=np.int64))  # every cell collides
+    b = weld(V3, F)
+    assert len(a.vertices) == len(b.vertices) == 300
+    np.testing.assert_array_equal(a.index, b.index)
+    np.testing.assert_array_equal(a.vertices, b.vertices)
+
+
+def test_hash_separates_every_coordinate(monkeypatch):
+    """Cells that differ in one coordinate only get different hashes: no fallback sort."""
+    def no_fallback(*args, **kwargs):
+        raise AssertionError("the weld fell back to sorting coordinates: a hash collision")
+
+    t = np.linspace(0.0, 1.0, 500)
+    for axis in range(3):
+        V = np.zeros((500, 3))
+        V[:, axis] = t
+        V[:, (axis + 1) % 3] = 0.25
+        F = np.stack([np.arange(498), np.arange(1, 499), np.arange(2, 500)], axis=1)
+        monkeypatch.setattr(np, "lexsort", no_fallback)
+        w = weld(V, F)
+        monkeypatch.undo()
+        assert len(w.vertices) == 500 and np.array_equal(w.vertices[w.index], V)

@@ -1,9 +1,16 @@
 """Geometry on triangle meshes: one public function per module, shapes in the docstrings."""
 
+from .cotangent_laplacian import CotangentLaplacian, cotangent_laplacian
+from .face_normals import face_normals
 from .mesh import Mesh, MeshPart, mesh_from_arrays
 from .parse_axis import parse_axis
+from .point_segment_distance import PointSegmentDistance, point_segment_distance
+from .vertex_normals import vertex_normals
 from .weld import WeldedMesh, weld
 from .winding_number import WindingNumberTree, winding_number
 
-__all__ = ["Mesh", "MeshPart", "WeldedMesh", "mesh_from_arrays", "parse_axis", "weld", "winding_number",
-           "WindingNumberTree"]
+__all__ = [
+    "CotangentLaplacian", "Mesh", "MeshPart", "PointSegmentDistance", "WeldedMesh", "WindingNumberTree",
+    "cotangent_laplacian", "face_normals", "mesh_from_arrays", "parse_axis", "point_segment_distance",
+    "vertex_normals", "weld", "winding_number",
+]

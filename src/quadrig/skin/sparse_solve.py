@@ -1,0 +1,40 @@
+"""Sparse symmetric positive definite solves: SuperLU for small systems, CHOLMOD for large."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spl
+
+__all__ = ["solve_spd", "CHOLMOD_MIN_SIZE"]
+
+#: Systems at least this large are factorised by CHOLMOD (cholespy), smaller ones by SuperLU.
+CHOLMOD_MIN_SIZE = 20_000
+
+
+def solve_spd(A, rhs: np.ndarray) -> np.ndarray:
+    """X with A X = rhs, one factorisation for all columns.
+
+    Parameters
+    ----------
+    A : (n, n) scipy.sparse, symmetric positive definite.
+    rhs : (n, k) float64.
+
+    Returns
+    -------
+    (n, k) float64.
+    """
+    A = sp.csc_matrix(A)
+    rhs = np.ascontiguousarray(rhs, dtype=np.float64)
+    if A.shape[0] >= CHOLMOD_MIN_SIZE:
+        from cholespy import CholeskySolverD, MatrixType
+
+        A.sort_indices()
+        solver = CholeskySolverD(A.shape[0], A.indptr.astype(np.int32), A.indices.astype(np.int32),
+                                 A.data.astype(np.float64), MatrixType.CSC)
+        out = np.zeros_like(rhs)
+        solver.solve(rhs, out)
+        return out
+    # A symmetric ordering and no pivoting: A is SPD.
+    lu = spl.splu(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.0))
+    return lu.solve(rhs)
