@@ -15,7 +15,8 @@ detected forward axis) and given in percent. Sections:
    and on the other rigs of its own series only (one artist's pack: Quaternius'
    farm animals, Quaternius' animals; the Fox has no sibling and keeps 1b's). A
    diagnostic of the benchmark, not something `fit_auto` can use on a new mesh.
-2. Landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints.
+2. Six landmarks (4 paws, head, pelvis) added to the automatic fit (`fit_auto(...,
+   landmarks=)`), error on the other joints; beside it the same six fitted alone.
 3. The paper's failure case (a horse too long and narrow for the skeleton): fit to all
    landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
 4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), synthetic
@@ -25,6 +26,11 @@ detected forward axis) and given in percent. Sections:
    of the automatic fit (also leave-one-out), and of the floor; so one sees whether
    error comes from the estimate (geometry against rig convention), from the solve
    (the fit cannot meet its targets together) or from what the parameters can express.
+6. Anatomy against the rigs: where a rig's landmark breaks the convention of
+   docs/anatomy.md (outside the mesh, off its limb's axis, a paw above its ground
+   contact, a pelvis on the tail base, a withers or pelvis below the trunk's middle).
+7. Profile: the automatic fit's top stages (cumulative time) on the largest shared
+   file, the 50k-vertex koala.
 
 Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0 PixelMannen/tomkranis/Khronos),
 koala by Yahoo Japan (CC BY 3.0).
@@ -41,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from quadrig.fit.auto import DEFAULT_CONSTANTS, calibrate_constants, estimate_targets, fit_auto, measure_constants
+from quadrig.fit.estimate import _leg_column, _at_height
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
@@ -147,7 +154,7 @@ def main(argv=None) -> int:
     sk = reference_skeleton()
     rigged = sorted(MODELS.glob("*/*.landmarks.json"))
     per_joint = {n: {"target": [], "auto": [], "loo": [], "floor": []} for n in SEMANTIC_JOINTS}
-    rows, six_rows, loo_cases = [], [], []
+    rows, six_rows, loo_cases, anatomy_rows = [], [], [], []
     print("1. automatic fit vs artist landmarks (error / body length, %)")
     print(f"{'model':<24} {'verts':>6} {'sec':>6} {'mean':>6} {'max':>6}  {'worst joint':<16}"
           f"{'floor mean':>11} {'floor max':>10}")
@@ -176,18 +183,20 @@ def main(argv=None) -> int:
         for n in names:
             per_joint[n]["auto"].append(ea[n])
             per_joint[n]["floor"].append(ef[n])
-            est = fit.targets.get(n)
-            per_joint[n]["target"].append(np.nan if est is None else np.linalg.norm(est - truth[n]) / body)
+            q = fit.targets.get(n)
+            per_joint[n]["target"].append(np.nan if q is None else np.linalg.norm(q - truth[n]) / body)
         worst = max(ea, key=ea.get)
         rows.append((np.mean(list(ea.values())), max(ea.values()), np.mean(list(ef.values())), max(ef.values()), sec))
         print(f"{name:<24} {len(mesh.vertices):>6} {sec:6.3f} {_pct(rows[-1][0]):>6} {_pct(rows[-1][1]):>6}  "
               f"{worst + ' ' + _pct(ea[worst]).strip():<16}{_pct(rows[-1][2]):>11} {_pct(rows[-1][3]):>10}")
         # 2. six landmarks only.
         six = {n: truth[n] for n in SIX if n in truth}
-        fit6 = fit_landmarks(sk, six, orientation=orient, regularization=1e-2)
         rest = [n for n in names if n not in six]
-        e6 = _errors(fit6, truth, rest, body)
-        six_rows.append((name, len(six), np.mean(list(e6.values())), max(e6.values()), max(e6, key=e6.get)))
+        e6 = _errors(fit_auto(mesh, sk, landmarks=six), truth, rest, body)
+        alone = _errors(fit_landmarks(sk, six, orientation=orient, regularization=1e-2), truth, rest, body)
+        six_rows.append((name, len(six), np.mean(list(e6.values())), max(e6.values()), max(e6, key=e6.get),
+                         np.mean(list(alone.values())), max(alone.values())))
+        anatomy_rows.append((name, _anatomy_flags(mesh, orient, est, truth)))
     R = np.array(rows)
     print(f"{'average over ' + str(len(R)) + ' models':<38} {_pct(R[:, 0].mean()):>6} {_pct(R[:, 1].mean()):>6}  "
           f"{'(worst ' + _pct(R[:, 1].max()).strip() + ')':<16}{_pct(R[:, 2].mean()):>11} {_pct(R[:, 3].mean()):>10}")
@@ -217,12 +226,13 @@ def main(argv=None) -> int:
     print(f"defaults vs a calibration on all {len(loo_cases)} rigs: largest difference {drift:.3f} (rounding)")
     _convention_diagnostic(sk, loo_cases, Lo)
 
-    print("\n2. landmark fit from 6 landmarks (4 paws, head, pelvis): error on the other joints (%)")
-    print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  worst")
-    for name, k, mean, mx, worst in six_rows:
-        print(f"{name:<24} {k:>5} {_pct(mean):>6} {_pct(mx):>6}  {worst}")
+    print("\n2. 6 landmarks (4 paws, head, pelvis) added to the automatic fit: error on the other joints (%)")
+    print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  {'worst':<12} {'(landmarks alone: mean':>23} {'max)':>5}")
+    for name, k, mean, mx, worst, a_mean, a_max in six_rows:
+        print(f"{name:<24} {k:>5} {_pct(mean):>6} {_pct(mx):>6}  {worst:<12} {_pct(a_mean):>23} {_pct(a_max):>5}")
     print(f"{'average':<24} {'':>5} {_pct(np.mean([r[2] for r in six_rows])):>6} "
-          f"{_pct(np.mean([r[3] for r in six_rows])):>6}")
+          f"{_pct(np.mean([r[3] for r in six_rows])):>6}  {'':<12} {_pct(np.mean([r[5] for r in six_rows])):>23} "
+          f"{_pct(np.mean([r[6] for r in six_rows])):>5}")
 
     print("\n3. the paper's failure case: fit to all landmarks, paper's 3 params vs all params (%)")
     print(f"{'model':<24} {'params':<8} {'mean':>6} {'max':>6} {'Σe':>8} {'E':>8}")
@@ -295,7 +305,79 @@ def main(argv=None) -> int:
         parts = sorted([(100 * t, "estimate"), (100 * (a - t), "solve"), (100 * f, "parameters")], reverse=True)
         why = ", ".join(f"{name} {v:+.1f}" if name == "solve" else f"{name} {v:.1f}" for v, name in parts)
         print(f"{n:<14} {len(d['auto']):>6} {_pct(t):>7} {_pct(a):>6} {_pct(lo):>6} {_pct(f):>6}   {why}")
+
+    print("\n6. anatomy (docs/anatomy.md) against the rigs: landmarks that break the convention")
+    for name, flags in anatomy_rows:
+        print(f"{name:<24} " + ("; ".join(flags) if flags else "none"))
+    _profile(sk, koala if koala.exists() else max((lm.with_name(lm.name.replace(".landmarks.json", ".glb"))
+                                                   for lm in rigged), key=lambda p: p.stat().st_size))
     return 0
+
+
+def _anatomy_flags(mesh, orient, est, truth) -> list[str]:
+    """Where the rig's landmarks (file frame) break docs/anatomy.md's convention, as
+    short phrases; measured against the mesh and the estimate's limb axes."""
+    L, H, b = est.body_length, est.height, est.body
+    T = {n: orient.to_canonical(p) for n, p in truth.items()}
+    names = list(T)
+    flags = []
+    inside = mesh.contains(np.array([truth[n] for n in names]))
+    out = [n for n, ok in zip(names, inside) if not ok]
+    if out:
+        flags.append("outside the mesh: " + ", ".join(out))
+    off = []
+    for n, p in T.items():
+        base, side = (n[:-2], n[-1]) if n.endswith(("_l", "_r")) else (n, "")
+        rows = _leg_column(est, base, side) if side else None
+        if rows is None or base.endswith("paw"):
+            continue
+        xz = _at_height(rows, p[1])
+        r = float(np.interp(p[1], rows[:, 0], rows[:, 3]))
+        d = float(np.hypot(p[0] - xz[0], p[2] - xz[1]))
+        if p[1] <= rows[-1, 0] and d > 0.6 * max(r, 1e-12):
+            off.append(f"{n} {d / L * 100:.1f}%")
+    if off:
+        flags.append("off its leg's axis: " + ", ".join(off))
+    high = [f"{n} at {T[n][1] / H * 100:.0f}% of the height" for n in names
+            if n.endswith(("paw_l", "paw_r")) and T[n][1] > 0.05 * H]
+    if high:
+        flags.append("paw above its ground contact: " + ", ".join(high))
+    if "pelvis" in T and "tail_base" in T and np.linalg.norm(T["pelvis"] - T["tail_base"]) < 0.01 * L:
+        flags.append("pelvis on the tail base (two joints apart in the animal)")
+    for n, side in (("withers", "front"), ("pelvis", "hind")):
+        if n in T:
+            mid = 0.5 * (b[f"belly_{side}"] + b[f"back_{side}"])
+            if T[n][1] < mid:
+                flags.append(f"{n} below the trunk's middle ({(T[n][1] - b[f'belly_{side}']) / max(b[f'back_{side}'] - b[f'belly_{side}'], 1e-12) * 100:.0f}% of its depth; the convention: upper third)")
+    if "neck_base" in T and len(est.head_line) >= 2:
+        d = float(np.min(np.linalg.norm(est.head_line * [0.0, 1.0, 1.0] - T["neck_base"], axis=1)))
+        if d > 0.05 * L:
+            flags.append(f"neck_base {d / L * 100:.1f}% off the neck's centreline")
+    return flags
+
+
+def _profile(sk, path) -> None:
+    """Section 7: cProfile of one automatic fit, its top quadrig stages by cumulative time."""
+    import cProfile
+    import pstats
+
+    mesh = load_mesh(path)
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    fit_auto(mesh, sk)
+    prof.disable()
+    total = time.perf_counter() - t0
+    st = pstats.Stats(prof)
+    rows = []
+    for (file, line, fn), (_, _, _, cum, _) in st.stats.items():
+        if "quadrig" in file and fn not in ("fit_auto", "<module>"):
+            rows.append((cum, f"{Path(file).parent.name}/{Path(file).name}:{fn}"))
+    rows.sort(reverse=True)
+    print(f"\n7. profile of fit_auto on {path.name} ({len(mesh.vertices)} vertices): {total:.3f} s under cProfile; "
+          f"top stages (cumulative s, nested stages overlap)")
+    for cum, name in rows[:8]:
+        print(f"   {cum:7.3f}  {name}")
 
 
 if __name__ == "__main__":

@@ -14,9 +14,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from quadrig.fit.auto import (
-    DEFAULT_CONSTANTS, AutoConstants, _arc_at, _arc_lengths, calibrate_constants, estimate_targets, fit_auto,
+    DEFAULT_CONSTANTS, AutoConstants, calibrate_constants, estimate_targets, fit_auto,
     measure_constants,
 )
+from quadrig.fit.estimate import _arc_at, _arc_lengths
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
 from quadrig.io.mesh import load_mesh, mesh_from_arrays

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from ..fit.auto import fit_auto
-from ..fit.landmarks import fit_landmarks, load_landmarks
+from ..fit.landmarks import fit_landmarks, load_landmark_weights, load_landmarks
 from ..fit.orient import detect_orientation
 from ..fit.report import truth_table, write_report
 from ..files.atomic import OutputPlan, atomic_write_text, reading
@@ -28,7 +28,10 @@ _OUT_SUFFIXES = (".json", ".glb")
 def add_parser(sub) -> None:
     p = sub.add_parser("fit", help="fit the skeleton to a mesh (automatic, or from landmarks)")
     p.add_argument("mesh", metavar="MESH", help="mesh file: .glb, .gltf, .obj, .ply, .stl or .off")
-    p.add_argument("--landmarks", metavar="L.json", help="fit to these landmarks instead of automatically")
+    p.add_argument("--landmarks", metavar="L.json",
+                   help="add these landmarks (and their optional \"weights\") to the automatic estimate")
+    p.add_argument("--landmarks-only", action="store_true",
+                   help="with --landmarks: fit the landmarks alone, without the mesh's estimate")
     p.add_argument("--up", metavar="AXIS", help="up axis of the file, e.g. +y or -z (default: detected)")
     p.add_argument("--forward", metavar="AXIS", help="forward (head) axis, e.g. +z or -x (default: detected)")
     p.add_argument("-o", "--out", metavar="OUT.json|OUT.glb", help="write the params (.json) or the skeleton (.glb)")
@@ -42,18 +45,25 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     if args.out and Path(args.out).suffix.lower() not in _OUT_SUFFIXES:
         raise ValueError(f"-o: expected a .json (params) or .glb (skeleton) path, got {args.out!r}")
+    if args.landmarks_only and not args.landmarks:
+        raise ValueError("--landmarks-only: expected --landmarks L.json too")
     inputs = {"MESH": args.mesh, "--landmarks": args.landmarks, "--truth": args.truth}
     with OutputPlan({"-o": args.out}, inputs, dirs={"--report": args.report}):
         with reading("--truth", args.truth):
             truth = load_landmarks(args.truth) if args.truth else None
         with reading("--landmarks", args.landmarks):
             marks = load_landmarks(args.landmarks) if args.landmarks else None
+            mark_w = load_landmark_weights(args.landmarks) if args.landmarks else None
         with reading("MESH", args.mesh):
             mesh = load_mesh(args.mesh, up=args.up, forward=args.forward)
         rest = reference_skeleton()
         if marks is not None:
             check_landmarks(marks, mesh, f"--landmarks {args.landmarks!r}")
-            fit = fit_landmarks(rest, marks, orientation=detect_orientation(mesh), regularization=1e-3)
+            if args.landmarks_only:
+                fit = fit_landmarks(rest, marks, orientation=detect_orientation(mesh), regularization=1e-3)
+            else:
+                check_mesh_size(mesh, "MESH")
+                fit = fit_auto(mesh, rest, landmarks=marks, landmark_weights=mark_w)
         else:
             check_mesh_size(mesh, "MESH")
             fit = fit_auto(mesh, rest)

@@ -46,7 +46,8 @@ from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
 from .errors import JointErrors, joint_errors
 from .orient import Orientation
 
-__all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "ROOT_DOFS", "SHAPE_PARAMS",
+__all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "load_landmark_weights",
+           "landmark_weights_from_json", "ROOT_DOFS", "SHAPE_PARAMS",
            "place_skeleton", "identity_orientation"]
 
 #: Every control parameter but the scale: what a fit to the semantic joints alone solves
@@ -130,6 +131,32 @@ def landmarks_from_json(doc, label: str = "landmarks") -> dict[str, np.ndarray]:
             raise ValueError(f"{label}: landmark {name!r} must be [x, y, z] of finite numbers, got {v!r}")
         out[str(name)] = np.array(v, dtype=np.float64)
     return out
+
+
+def landmark_weights_from_json(doc, label: str = "landmarks") -> dict[str, float]:
+    """The optional ``{"weights": {name: w}}`` of a landmark document ({} without one).
+
+    Raises
+    ------
+    ValueError for weights that are not finite numbers ≥ 0, or name no landmark.
+    """
+    marks = landmarks_from_json(doc, label)
+    w = doc.get("weights", {})
+    if not isinstance(w, dict):
+        raise ValueError(f"{label}: expected 'weights' to be an object of name → weight, got {type(w).__name__}")
+    out = {}
+    for name, v in w.items():
+        if name not in marks:
+            raise ValueError(f"{label}: weight for {name!r}, which is not among the landmarks {list(marks)}")
+        if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"{label}: weight of {name!r} must be a finite number ≥ 0, got {v!r}")
+        out[str(name)] = float(v)
+    return out
+
+
+def load_landmark_weights(path) -> dict[str, float]:
+    """Read the optional per-landmark weights of a landmark JSON file (see `landmark_weights_from_json`)."""
+    return landmark_weights_from_json(read_json(path, "landmarks file"), f"landmarks file {str(Path(path))!r}")
 
 
 def load_landmarks(path) -> dict[str, np.ndarray]:

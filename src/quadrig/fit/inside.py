@@ -1,0 +1,199 @@
+"""Refits that bring joints found outside the mesh back inside, centred in their limb.
+
+A semantic joint that ends outside the mesh gets a new target inside, with a weight
+that grows every round (`_inside_rounds`). The rules, in `fit_auto`'s order: the
+middle of the chord from the joint through its limb's axis (leg column, head or tail
+centreline, torso midline), with only the parameters local to that joint free and
+then with all free; the centroid of the surface around the joint; the nearest point
+of its limb's axis that is inside.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..geometry import Mesh
+from ..skeleton import mirror_name
+from .estimate import AutoTargets, _at_height, _leg_column, _mid_depth, _side
+from .landmarks import FitResult, fit_landmarks
+from .orient import Orientation
+
+#: Refits that pull joints found outside the mesh back in: at most this many rounds
+#: per rule, the new targets with this weight factor; the second rule targets the
+#: centroid of the surface within this fraction of the body length.
+_INSIDE_ROUNDS, _INSIDE_WEIGHT, _CENTRE_RADIUS = 5, 3.0, 0.06
+#: Points tested along each chord of the first rule.
+_CHORD_SAMPLES = 21
+#: Parameters that move a joint without moving the joints around it much (the paw
+#: and the leg root stay when an ankle angle or a bone share changes): the first
+#: inside rule frees only these. Spine joints have none (every parameter is free).
+_FRONT_LOWER = ("front_ankle_angle", "metacarpus_ratio", "humerus_ratio")
+_HIND_LOWER = ("ankle_angle", "metatarsus_ratio", "femur_ratio")
+_TAIL = ("tail_length", "tail_curl", "tail_pitch")
+_LOCAL = {
+    "elbow": _FRONT_LOWER, "wrist": _FRONT_LOWER, "knee": _HIND_LOWER, "hock": _HIND_LOWER,
+    "front_paw": _FRONT_LOWER + ("front_reach", "front_stance_width", "front_splay"),
+    "hind_paw": _HIND_LOWER + ("hind_reach", "hind_stance_width", "hind_splay"),
+    "shoulder": ("shoulder_drop", "shoulder_forward", "front_splay"),
+    "hip": ("hip_drop", "hip_forward", "hind_splay"),
+    "nose": ("head_length", "neck_bend", "neck_pitch"), "head": ("neck_length", "head_length", "neck_bend", "neck_pitch"),
+    "tail_base": _TAIL + ("tail_drop", "tail_back"), "tail_2": _TAIL, "tail_tip": _TAIL,
+}
+#: Semantic joints on a centreline (see `_joint_line`), and which one.
+_ON_CENTRELINE = {"nose": "head", "head": "head", "neck_base": "head", "tail_base": "tail", "tail_tip": "tail"}
+
+
+def _joint_line(est: AutoTargets, base: str) -> np.ndarray | None:
+    """The centreline (K, 3) that joint ``base`` (unsided name) sits on: the head–neck
+    line for the nose, head and neck base, the tail line for the tail base and tip;
+    None for the other joints."""
+    part = _ON_CENTRELINE.get(base)
+    return None if part is None else est.head_line if part == "head" else est.tail_line
+
+
+def _limb_axis_point(est: AutoTargets, name: str, p: np.ndarray) -> tuple[np.ndarray, bool]:
+    """A point on the axis of the limb that joint ``name`` belongs to, near ``p`` (canonical).
+
+    Leg joints: the leg column's centre at p's height. Head, neck and tail joints: the
+    nearest point of their centreline. Leg roots and the torso: the midline (x = 0)
+    at p's height and z. The flag says whether the axis runs through the limb's
+    middle (a chord through it is centred there) or is the torso's midline.
+    """
+    base, side = _side(name)
+    rows = _leg_column(est, base, side)
+    if rows is not None:
+        xz = _at_height(rows, p[1])
+        return np.array([xz[0], p[1], xz[1]]), True
+    line = _joint_line(est, base)
+    if line is not None and len(line):
+        return line[int(np.argmin(np.linalg.norm(line - p, axis=1)))], True
+    return np.array([0.0, p[1], p[2]]), False
+
+
+def _nearest_axis_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, joints: dict) -> dict:
+    """For each joint (name → canonical p), the nearest point of its limb's axis that is inside.
+
+    The axis: the leg column's centres (leg joints), the head–neck or tail centreline
+    (on the midline), or for the spine the midline points at the torso's mid-depth.
+    Used when a chord through p never enters the mesh (a nose fitted above a lowered
+    head). Joints whose axis has no point inside are left out.
+    """
+    names, cands = list(joints), []
+    b = est.body
+    mid_y = _mid_depth(b)
+    spine = np.column_stack([np.zeros(9), np.full(9, mid_y), np.linspace(b["z_hind"], b["z_front"], 9)])
+    for n in names:
+        base, side = _side(n)
+        rows = _leg_column(est, base, side)
+        line = _joint_line(est, base)
+        if rows is not None:
+            c = rows[:, [1, 0, 2]]
+        elif line is not None:
+            c = line * [0.0, 1.0, 1.0]
+        else:
+            c = spine
+        cands.append(c if len(c) else spine)
+    if not names:
+        return {}
+    ok = mesh.contains(orientation.to_file(np.concatenate(cands)))
+    out, k = {}, 0
+    for n, c in zip(names, cands):
+        inside = c[ok[k:k + len(c)]]
+        k += len(c)
+        if len(inside):
+            out[n] = inside[int(np.argmin(np.linalg.norm(inside - joints[n], axis=1)))]
+    return out
+
+
+def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, joints: dict) -> dict:
+    """Targets for joints found outside the mesh, ``joints`` name → canonical position p.
+
+    For each: the middle of the first inside stretch of the line from p through its
+    limb's axis and as far again beyond (a chord across the limb, so the point is
+    centred in it); for the torso, of the line from p to the midline (halfway
+    between skin and midline). Joints whose line never enters the mesh are left out.
+    One containment query for all of them (the winding number costs points × faces).
+    """
+    names, lines = list(joints), []
+    f = np.linspace(0.0, 1.0, _CHORD_SAMPLES)
+    for n in names:
+        axis, through = _limb_axis_point(est, n, joints[n])
+        p = joints[n]
+        lines.append(p + (2.0 if through else 1.0) * f[:, None] * (axis - p))
+    if not names:
+        return {}
+    ok = mesh.contains(orientation.to_file(np.concatenate(lines))).reshape(len(names), -1)
+    out = {}
+    for n, line, row in zip(names, lines, ok):
+        hit = np.flatnonzero(row)
+        if len(hit):
+            k0 = k1 = hit[0]
+            while k1 + 1 < len(row) and row[k1 + 1]:
+                k1 += 1
+            out[n] = line[(k0 + k1) // 2]
+    return out
+
+
+def _local_refit(kw: dict, fit: FitResult, joints) -> dict:
+    """Solver options that move only the parameters local to ``joints`` (see `_LOCAL`).
+
+    The placement stays where ``fit`` put it and only the union of the joints' local
+    parameters is free, so pulling a wrist or a tail tip back inside does not shift
+    the rest of the skeleton. A joint without a local set (the spine) frees them all.
+    """
+    free = set()
+    for n in joints:
+        local = _LOCAL.get(_side(n)[0])
+        if local is None:
+            return kw
+        free.update(local)
+    tr = fit.translation
+    return dict(kw, free=tuple(sorted(free)), root_free=(),
+                root_fixed={"x": float(tr[0]), "y": float(tr[1]), "z": float(tr[2]), "yaw": float(fit.yaw)})
+
+
+def _inside_rounds(fit, fit_out, outside, propose, mirror, skeleton, targets, weights, est, orient, kw,
+                   local=False):
+    """Refit so that fewer joints end outside the mesh; returns (fit, joints outside).
+
+    ``fit_out`` is ``outside(fit)``, which the caller has already (a containment query).
+
+    Each round gives every joint still outside the target ``propose({name: p})[name]``
+    (p its canonical position; a missing name leaves it) and multiplies its weight by
+    `_INSIDE_WEIGHT`;
+    with ``mirror`` its mirror joint gets the mirrored target, so the fit stays
+    symmetric. With ``local`` only the parameters local to the joints outside move
+    (`_local_refit`). Targets and weights accumulate over at most `_INSIDE_ROUNDS`
+    rounds (a target proposed again gets a heavier weight); the fit with the fewest
+    joints outside wins.
+    """
+    best, best_out = fit, fit_out
+    trial, out = fit, best_out
+    targets_0 = targets
+    for _ in range(_INSIDE_ROUNDS):
+        if not out:
+            break
+        t2, w2 = dict(targets), dict(weights)
+        P = orient.to_canonical(np.array([trial.skeleton.position(n) for n in out]))
+        proposed = propose(dict(zip(out, P)))
+        if not proposed:
+            break
+        for n, q in proposed.items():
+            sided = bool(_side(n)[1])
+            if not sided:  # the spine, head and tail bend in the midline plane only
+                q = q * [0.0, 1.0, 1.0]
+            pairs = [(n, q)]
+            if mirror and sided:
+                pairs.append((mirror_name(n), q * [-1.0, 1.0, 1.0]))
+            for m, qm in pairs:
+                if skeleton.has(m):
+                    t2[m] = orient.to_file(qm)
+                    w2[m] = max(w2.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
+        targets, weights = t2, w2
+        moved = [n for n in t2 if n not in targets_0 or not np.array_equal(t2[n], targets_0[n])]
+        trial = fit_landmarks(skeleton, targets, weights, init=trial.params,
+                              **(_local_refit(kw, trial, moved) if local else kw))
+        out = outside(trial)
+        if len(out) < len(best_out):
+            best, best_out = trial, out
+    return best, best_out

@@ -1,0 +1,392 @@
+"""Limbs from the mesh's structure: a Reeb graph of geodesic distance from the torso.
+
+The surface is sampled by area, and each sample gets the geodesic distance from the
+torso's centre (Dijkstra on the welded edge graph, parts linked at their closest
+vertices, interpolated inside each triangle). Cutting that distance into bands of
+equal width and splitting each band into its connected pieces gives the nodes of a
+curve skeleton (a Reeb graph): every piece is a ring around a limb or the trunk, its
+centroid lies on the limb's axis. Pieces of neighbouring bands that share a mesh
+vertex are linked. The leaves are the limbs' tips; the path from a tip down to the
+torso, through the larger piece at each step, is that limb's centreline.
+
+Matching to the template (`find_limbs`): the four legs are the four long branches
+whose tips lie lowest, paired left/right by the side of their tip and front/hind by
+where they leave the trunk; the head–neck is the long branch that leaves the trunk
+forward of the front legs, the tail the one behind the hind legs. Every other branch
+(ears, antlers, horns, a mane's strands, fur cards) is an extra and is ignored; so is
+the snout's competition: among the branches that end on the head, the nose is the
+thickest near its tip (antlers and ears are thin).
+
+Frames: everything here is quadrig's canonical frame (+Y up, +Z forward, floor y = 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+from trimesh.remesh import subdivide_to_size
+
+from .orient import surface_samples
+
+__all__ = ["Limb", "Limbs", "find_limbs", "surface_graph", "LIMB_CONSTANTS"]
+
+#: Every constant of the structural analysis, in one place (fractions of the body
+#: length L unless said otherwise; none is fitted to a particular model).
+LIMB_CONSTANTS = {
+    # Band width of the geodesic distance: fine enough to resolve a paw, coarse
+    # enough that a band around a thin tail still holds a few samples.
+    "band": 0.02,
+    # Surface samples per band-width squared of area is what resolves thin limbs;
+    # the count is clipped to this range.
+    "samples_min": 12000, "samples_max": 30000,
+    # A branch shorter than this (tip to junction) is a bump, not a limb.
+    "min_branch": 0.06,
+    # Legs: tips in the lowest part of the animal (fraction of the height H) come first.
+    "leg_tip_height": 0.35,
+    # Pieces with fewer samples are noise and are dropped.
+    "min_piece": 2,
+}
+
+
+@dataclass(frozen=True)
+class Limb:
+    """One branch of the curve skeleton, canonical frame, mesh units.
+
+    Attributes
+    ----------
+    line : (K, 3) float64, ring centroids from the tip (row 0) to the torso centre.
+    radius : (K,) float64, RMS distance of each ring's samples from its centroid.
+    free : int, rows from the tip to the junction with another limb or the trunk
+        (``line[:free]`` is the free part of the limb).
+    tip : (3,) float64, the tip's surface point (the farthest samples' centroid).
+    pieces : (K,) int, the Reeb graph pieces of ``line`` (None for a mirrored limb).
+    axis : (J, 3) float64 or None, the limb's axis traced from its tip alone (`_trace`):
+        centroids of the rings of equal geodesic distance from the tip, each ring the
+        piece that continues the last, so it runs centred up the limb into the trunk,
+        whatever branches (ears, antlers) leave it; ``axis_radius`` (J,) their radii.
+    """
+
+    line: np.ndarray
+    radius: np.ndarray
+    free: int
+    tip: np.ndarray
+    pieces: np.ndarray | None = None
+    axis: np.ndarray | None = None
+    axis_radius: np.ndarray | None = None
+
+    @property
+    def free_line(self) -> np.ndarray:
+        """(free, 3) float64, the free part's centreline from the tip."""
+        return self.line[:max(self.free, 1)]
+
+
+@dataclass(frozen=True)
+class Limbs:
+    """The template's limbs found on a mesh (canonical frame, mesh units).
+
+    Attributes
+    ----------
+    legs : dict "front_l", "front_r", "hind_l", "hind_r" → Limb (a missing leg is
+        mirrored from its pair).
+    head : Limb or None, the head–neck branch from the nose.
+    tail : Limb or None, from the tail tip.
+    extras : tuple of Limb, branches matched to nothing (ears, antlers, horns, …).
+    centre : (3,) float64, the torso point the geodesic distance starts from.
+    samples : (n, 3) float64 surface samples; ``distance`` (n,) their geodesic distance
+        from ``centre``; ``node`` (n,) the index of their ring (-1 for dropped noise).
+    band : float, the band width (mesh units).
+    """
+
+    legs: dict
+    head: Limb | None
+    tail: Limb | None
+    extras: tuple
+    centre: np.ndarray
+    samples: np.ndarray
+    distance: np.ndarray
+    node: np.ndarray
+    band: float
+
+
+def surface_graph(V: np.ndarray, F: np.ndarray):
+    """Sparse (n, n) CSR matrix of edge lengths of the triangle mesh (V, F), with every
+    separate part linked to the rest at its closest vertex pair (eyes, horns, a
+    separate tail or a multi-part scan become one graph)."""
+    n = len(V)
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    key = np.unique(e[:, 0] * n + e[:, 1])  # one int64 per undirected edge: fast to dedupe
+    e = np.column_stack([key // n, key % n])
+    w = np.maximum(np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1), 1e-12)
+    G = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    ncomp, lab = connected_components(G, directed=False)
+    if ncomp > 1:
+        used = np.zeros(n, dtype=bool)
+        used[F.ravel()] = True
+        sizes = np.bincount(lab[used], minlength=ncomp)
+        main = int(np.argmax(sizes))
+        linked = (lab == main) & used
+        ei, ej, ew = [], [], []
+        for c in np.argsort(-sizes):
+            if c == main or sizes[c] == 0:
+                continue
+            mine = np.flatnonzero((lab == c) & used)
+            others = np.flatnonzero(linked)
+            d, k = cKDTree(V[others]).query(V[mine])
+            a = int(np.argmin(d))
+            ei.append(mine[a])
+            ej.append(others[k[a]])
+            ew.append(max(float(d[a]), 1e-12))
+            linked |= lab == c
+        G = G + coo_matrix((ew, (ei, ej)), shape=(n, n)).tocsr()
+    return G
+
+
+def _subdivide(V: np.ndarray, F: np.ndarray, edge: float):
+    """(V, F) split until no edge is longer than ``edge``, with the split points shared
+    between neighbouring triangles (trimesh returns a triangle soup)."""
+    e = np.linalg.norm(V[F[:, [1, 2, 0]]] - V[F], axis=2)
+    if e.max() <= edge:
+        return V, F
+    Vs, Fs = subdivide_to_size(V, F, edge, max_iter=8)
+    # Midpoints of one edge are computed from the same two ends: equal to rounding.
+    q = np.round(Vs / (1e-9 * float(np.ptp(Vs, axis=0).max()) + 1e-300)).astype(np.int64)
+    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    return Vs[first], inv.reshape(-1)[Fs]
+
+
+def _pieces(bands: np.ndarray, corners: np.ndarray, nv: int):
+    """Connected pieces of each band: samples sharing a mesh vertex (a triangle corner)
+    in the same band are connected. Returns (piece index per sample, links between
+    pieces of neighbouring bands as (P, 2) int array)."""
+    m = len(bands)
+    keys = (bands[:, None].astype(np.int64) * nv + corners).ravel()
+    uk, inv = np.unique(keys, return_inverse=True)
+    rows = np.repeat(np.arange(m), corners.shape[1])
+    A = coo_matrix((np.ones(len(rows)), (rows, m + inv)), shape=(m + len(uk), m + len(uk)))
+    _, lab = connected_components(A, directed=False)
+    piece_of_key = lab[m:]
+    links = []
+    for step in (1, 2):  # a band a big triangle skips is bridged by the next one
+        nxt = np.searchsorted(uk, uk + step * nv)
+        ok = nxt < len(uk)
+        ok[ok] = uk[nxt[ok]] == uk[ok] + step * nv
+        links.append(np.column_stack([piece_of_key[ok], piece_of_key[nxt[ok]]]))
+    _, piece = np.unique(lab[:m], return_inverse=True)
+    remap = np.full(lab.max() + 1, -1)
+    remap[lab[:m]] = piece
+    L = np.concatenate(links)
+    L = remap[L]
+    L = L[(L >= 0).all(axis=1) & (L[:, 0] != L[:, 1])]
+    return piece, np.unique(L, axis=0)
+
+
+def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS) -> Limbs:
+    """Find the legs, head–neck and tail of a quadruped mesh (see the module docstring).
+
+    Parameters
+    ----------
+    V : (n, 3) float64 vertices in the canonical frame; F : (m, 3) int faces.
+    constants : dict like `LIMB_CONSTANTS`.
+
+    Returns
+    -------
+    Limbs.
+    """
+    c = constants
+    L = float(np.ptp(V[:, 2]))
+    H = float(V[:, 1].max())
+    h = c["band"] * L
+    # Edges no longer than a band: samples that share a vertex are then near each other,
+    # so a band's pieces follow the surface (a low-poly chest triangle would join two legs).
+    V, F = _subdivide(V, F, h)
+    area = float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()) / 2
+    n_s = int(np.clip(40 * area / (h * h), c["samples_min"], c["samples_max"]))
+    S, fi, bary = surface_samples(V, F, n_s, seed=1, with_faces=True)
+    G = surface_graph(V, F)
+    # The distance starts from a belt around the trunk: the vertices in a thin slice
+    # across the body at the samples' median z (the trunk carries most of the surface).
+    # A wavefront that starts as a ring reaches every limb as a ring; from a single
+    # point it would wrap round the trunk and leave false tips where it closes.
+    zm = float(np.median(S[:, 2]))
+    used = np.unique(F)
+    belt = used[np.abs(V[used, 2] - zm) < 0.5 * h]
+    if len(belt) == 0:
+        belt = used[[int(np.argmin(np.abs(V[used, 2] - zm)))]]
+    d = dijkstra(G, directed=False, indices=belt, min_only=True)
+    d[~np.isfinite(d)] = 0.0
+    root = int(belt[np.argmin(np.abs(V[belt, 1] - np.median(V[belt, 1])))])
+    ds = (bary * d[F[fi]]).sum(axis=1)
+    bands = np.floor(ds / h).astype(np.int64)
+    piece, links = _pieces(bands, F[fi], len(V))
+    npc = int(piece.max()) + 1
+    count = np.bincount(piece, minlength=npc)
+    cent = np.stack([np.bincount(piece, S[:, k], minlength=npc) for k in range(3)], axis=1) / count[:, None]
+    pband = np.zeros(npc, dtype=np.int64)
+    pband[piece] = bands
+    r2 = np.bincount(piece, ((S - cent[piece]) ** 2).sum(axis=1), minlength=npc) / count
+    rad = np.sqrt(r2)
+    keep = count >= c["min_piece"]
+    # Links oriented outwards (lower band → higher band).
+    a, b = links[:, 0], links[:, 1]
+    swap = pband[a] > pband[b]
+    a, b = np.where(swap, b, a), np.where(swap, a, b)
+    ok = keep[a] & keep[b] & (pband[a] != pband[b])
+    a, b = a[ok], b[ok]
+    down = {}  # piece → its inner neighbours
+    up_count = np.zeros(npc, dtype=np.int64)
+    for i, j in zip(a.tolist(), b.tolist()):
+        down.setdefault(j, []).append(i)
+        up_count[i] += 1
+    leaves = np.flatnonzero(keep & (up_count == 0) & (pband > 0))
+
+    def path(p):
+        out = [p]
+        seen = {p}
+        while p in down:
+            nxt = max(down[p], key=lambda q: count[q])
+            if nxt in seen:
+                break
+            seen.add(nxt)
+            out.append(nxt)
+            p = nxt
+        return out
+
+    # Farthest tips first, each claiming its path down to the centre; a branch's free
+    # part runs from its tip to the first piece a farther branch claimed. A branch
+    # shorter than `min_branch` is a bump and claims nothing (so the snout, cut short
+    # by its ears' paths, is not lost with them).
+    claimed = np.zeros(npc, dtype=bool)
+    kept = []
+    for leaf in sorted(leaves.tolist(), key=lambda q: (-pband[q], q)):
+        p = path(leaf)
+        free = next((k for k, q in enumerate(p) if claimed[q]), len(p))
+        length = (pband[leaf] - pband[p[min(free, len(p) - 1)]]) * h
+        if length >= c["min_branch"] * L:
+            claimed[p] = True
+            kept.append(p)
+
+    def limb(p, others):
+        use = np.zeros(npc, dtype=bool)
+        for o in others:
+            if o[0] != p[0]:  # another branch (a branch is named by its tip piece)
+                use[o] = True
+        free = next((k for k, q in enumerate(p) if use[q]), len(p))
+        return Limb(cent[p], rad[p], max(free, 1), S[piece == p[0]].mean(axis=0), np.array(p))
+
+    cands = [limb(p, kept) for p in kept]
+    legs, head, tail, extras = _match(cands, S, H, L, c)
+    # The main limbs' free parts again, among themselves only: the head–neck runs down
+    # to where it meets the legs' paths, whatever ears or antlers join it on the way.
+    main = [lb for lb in [*legs.values(), head, tail] if lb is not None and lb.pieces is not None]
+    paths_main = [list(lb.pieces) for lb in main]
+    redo = {id(lb): limb(list(lb.pieces), paths_main) for lb in main}
+    legs = {k: redo.get(id(v), v) for k, v in legs.items()}
+    head = redo[id(head)] if head is not None else None
+    tail = redo[id(tail)] if tail is not None else None
+    # Each main limb's axis, traced from its own tip.
+    far = float(ds.max())
+
+    def traced(lb):
+        if lb is None:
+            return None
+        tv = _tip_vertex(lb, S, F, fi, piece, ds, V)
+        ax, ar = _trace(G, F, S, fi, bary, tv, h, far, c)
+        return Limb(lb.line, lb.radius, lb.free, lb.tip, lb.pieces, ax, ar)
+
+    legs = {k: traced(v) if v.pieces is not None else v for k, v in legs.items()}
+    for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
+        if legs[key].axis is None and legs[pair].axis is not None:
+            m = np.array([-1.0, 1.0, 1.0])
+            o = legs[pair]
+            legs[key] = Limb(legs[key].line, legs[key].radius, legs[key].free, legs[key].tip, None,
+                             o.axis * m, o.axis_radius)
+    head, tail = traced(head), traced(tail)
+    node = np.where(keep[piece], piece, -1)
+    return Limbs(legs, head, tail, tuple(extras), V[root].copy(), S, ds, node, h)
+
+
+def _tip_vertex(lb: Limb, S, F, fi, piece, ds, V) -> int:
+    """The mesh vertex at a limb's tip: the corner nearest the tip piece's farthest sample."""
+    sel = np.flatnonzero(piece == lb.pieces[0])
+    s = sel[int(np.argmax(ds[sel]))]
+    corners = F[fi[s]]
+    return int(corners[np.argmin(np.linalg.norm(V[corners] - S[s], axis=1))])
+
+
+def _trace(G, F, S, fi, bary, tip: int, h: float, stop: float, c: dict):
+    """Centroids (J, 3) and radii (J,) of the rings of geodesic distance from ``tip``,
+    out to ``stop``: at each band the piece linked to the last one with the most
+    samples (the limb's continuation, not an ear or an antler leaving it)."""
+    d = dijkstra(G, directed=False, indices=tip, limit=stop)
+    dS = (bary * d[F[fi]]).sum(axis=1)
+    sel = np.flatnonzero(np.isfinite(dS))
+    if len(sel) < 4:
+        return S[[0]].copy(), np.zeros(1)
+    bands = np.floor(dS[sel] / h).astype(np.int64)
+    piece, links = _pieces(bands, F[fi[sel]], int(F.max()) + 1)
+    npc = int(piece.max()) + 1
+    count = np.bincount(piece, minlength=npc)
+    P = S[sel]
+    cent = np.stack([np.bincount(piece, P[:, k], minlength=npc) for k in range(3)], axis=1) / count[:, None]
+    rad = np.sqrt(np.bincount(piece, ((P - cent[piece]) ** 2).sum(axis=1), minlength=npc) / count)
+    pb = np.zeros(npc, dtype=np.int64)
+    pb[piece] = bands
+    upn = {}
+    for a, b in links.tolist():
+        if pb[a] > pb[b]:
+            a, b = b, a
+        if pb[a] < pb[b] and count[b] >= c["min_piece"]:
+            upn.setdefault(a, []).append(b)
+    p = int(piece[int(np.argmin(dS[sel]))])
+    out = [p]
+    while p in upn:
+        p = max(upn[p], key=lambda q: (count[q], -q))
+        out.append(p)
+    return cent[out], rad[out]
+
+
+def _junction(limb: Limb) -> np.ndarray:
+    """(3,) the free part's last centroid, where the limb meets the trunk or another limb."""
+    return limb.line[limb.free - 1]
+
+
+def _match(cands, S, H, L, c):
+    """Assign candidate branches to legs, head, tail and extras (see the module docstring)."""
+    low = sorted((lb for lb in cands if lb.tip[1] < c["leg_tip_height"] * H), key=lambda lb: lb.tip[1])[:4]
+    # Front and hind by where each leg leaves the trunk, left and right within a pair
+    # by the side of the tip (a leg crossing under the body keeps its pair).
+    low.sort(key=lambda lb: -_junction(lb)[2])
+    legs = {}
+    for end, pair in (("front", low[:2]), ("hind", low[2:4])):
+        pair = sorted(pair, key=lambda lb: -lb.tip[0])
+        if len(pair) == 2:
+            legs[f"{end}_l"], legs[f"{end}_r"] = pair
+        elif len(pair) == 1:
+            legs[f"{end}_{'l' if pair[0].tip[0] > 0 else 'r'}"] = pair[0]
+    z_mid = float(np.median(S[:, 2]))
+    rest = [lb for lb in cands if all(lb is not v for v in legs.values())]
+    zf = [legs[k].line[legs[k].free - 1][2] for k in ("front_l", "front_r") if k in legs]
+    zh = [legs[k].line[legs[k].free - 1][2] for k in ("hind_l", "hind_r") if k in legs]
+    z_front = float(np.mean(zf)) if zf else z_mid
+    z_hind = float(np.mean(zh)) if zh else z_mid
+    front = [lb for lb in rest if lb.tip[2] > z_front]
+    back = [lb for lb in rest if lb.tip[2] < z_hind]
+    head = None
+    if front:
+        # The snout leads: it is the most forward tip; ears, antlers and horns rise from
+        # the skull behind it.
+        head = max(front, key=lambda lb: (lb.tip[2], -abs(lb.tip[0])))
+    tail = None
+    if back:
+        tail = max(back, key=lambda lb: (z_hind - lb.tip[2]) + 0.5 * np.linalg.norm(lb.tip - _junction(lb)))
+    extras = [lb for lb in rest if lb is not head and lb is not tail]
+    for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
+        if key not in legs and pair in legs:
+            m = np.array([-1.0, 1.0, 1.0])
+            o = legs[pair]
+            legs[key] = Limb(o.line * m, o.radius, o.free, o.tip * m, None)
+    return legs, head, tail, extras
