@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 
+import igl
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -18,6 +19,7 @@ from quadrig.fit.auto import (
     measure_constants,
 )
 from quadrig.fit.estimate import _arc_at, _arc_lengths
+from quadrig.fit.limbs import find_limbs
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
@@ -286,6 +288,16 @@ def test_cli_fit_json_params_glb_report(models_dir, tmp_path, capsys):
     assert "landmarks fit" in out and "E = rss(e)" in out
     assert (tmp_path / "s.glb").stat().st_size > 0
     assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == ["Husky.fit.png", "Husky.fit.txt"]
+    # --landmarks adds them to the mesh's estimate; --landmarks-only fits them alone.
+    head = {"landmarks": {"head": json.loads(open(marks).read())["landmarks"]["head"]}}
+    (tmp_path / "head.json").write_text(json.dumps(head))
+    added = json.loads(_cli(capsys, "fit", mesh, "--landmarks", str(tmp_path / "head.json"), "--json")[1])
+    alone = json.loads(_cli(capsys, "fit", mesh, "--landmarks", str(tmp_path / "head.json"), "--landmarks-only",
+                            "--json")[1])
+    auto = doc["joints"]
+    paw = "front_paw_l"
+    assert np.linalg.norm(np.subtract(added["joints"][paw], auto[paw])) < np.linalg.norm(
+        np.subtract(alone["joints"][paw], auto[paw]))  # the paw still comes from the mesh
 
 
 @pytest.mark.parametrize("args,match", [
@@ -295,6 +307,7 @@ def test_cli_fit_json_params_glb_report(models_dir, tmp_path, capsys):
     (["fit", "{mesh}", "-o", "out.txt"], "-o: expected a .json"),
     (["fit", "{mesh}", "--landmarks", "{bad}"], "not valid JSON"),
     (["fit", "{mesh}", "--truth", "{nomarks}"], "expected a 'landmarks' object"),
+    (["fit", "{mesh}", "--landmarks-only"], "--landmarks-only: expected --landmarks"),
 ])
 def test_cli_errors_exit_2_with_one_line(models_dir, tmp_path, capsys, args, match):
     (tmp_path / "bad.json").write_text("{")
@@ -304,3 +317,79 @@ def test_cli_errors_exit_2_with_one_line(models_dir, tmp_path, capsys, args, mat
     code, out, err = _cli(capsys, *[a.format(**fill) for a in args])
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and err.startswith("quadrig fit: error:") and match in err
+
+
+# -- structure: a capsule animal ------------------------------------------------------------
+def _capsule_sdf(P, a, b, r):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    t = np.clip(((P - a) @ (b - a)) / ((b - a) @ (b - a)), 0.0, 1.0)
+    return np.linalg.norm(P - (a + t[:, None] * (b - a)), axis=1) - r
+
+
+def capsule_animal(raise_front_left=False, antlers=False, n=48):
+    """(V, F) of a union of capsules (trunk, neck, head with its snout forward, tail,
+    four legs; optionally antlers, or the front left leg raised forward), canonical
+    frame (+Y up, +Z forward, +X left), by marching cubes."""
+    caps = [((0, 1.0, -0.9), (0, 1.0, 0.9), 0.35), ((0, 1.1, 0.9), (0, 1.7, 1.3), 0.16),
+            ((0, 1.75, 1.3), (0, 1.6, 1.8), 0.16), ((0, 1.05, -1.0), (0, 0.7, -1.8), 0.07)]
+    for x in (0.2, -0.2):
+        for z in (0.7, -0.7):
+            foot = (x, 0.45, z + 0.35) if raise_front_left and x > 0 and z > 0 else (x, 0.06, z)
+            caps.append(((x, 0.9, z), foot, 0.08))
+    if antlers:
+        caps += [((0.06, 1.85, 1.35), (0.35, 2.3, 1.2), 0.03), ((-0.06, 1.85, 1.35), (-0.35, 2.3, 1.2), 0.03)]
+    lo, hi = np.array([-0.7, -0.05, -2.0]), np.array([0.7, 2.5, 2.1])
+    gx, gy, gz = (np.linspace(lo[i], hi[i], n if i != 2 else 2 * n) for i in range(3))
+    Z, Y, X = np.meshgrid(gz, gy, gx, indexing="ij")
+    GV = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    S = np.min([_capsule_sdf(GV, a, b, r) for a, b, r in caps], axis=0)
+    V, F, _ = igl.marching_cubes(S, GV, n, n, 2 * n, 0.0)
+    return V - [0.0, V[:, 1].min(), 0.0], F
+
+
+@pytest.mark.parametrize("antlers", [False, True])
+def test_find_limbs_matches_legs_head_and_tail_and_leaves_antlers_out(antlers):
+    V, F = capsule_animal(antlers=antlers)
+    limbs = find_limbs(V, F)
+    for key, (x, z) in {"front_l": (0.2, 0.7), "front_r": (-0.2, 0.7), "hind_l": (0.2, -0.7),
+                        "hind_r": (-0.2, -0.7)}.items():
+        tip = limbs.legs[key].tip
+        assert abs(tip[0] - x) < 0.06 and abs(tip[2] - z) < 0.1 and tip[1] < 0.1, (key, tip)
+    assert limbs.head.tip[2] > 1.85 and abs(limbs.head.tip[1] - 1.6) < 0.15  # the snout, not an antler
+    assert limbs.tail.tip[2] < -1.8
+    tips = sorted(tuple(e.tip.round(1)) for e in limbs.extras if e.tip[1] > 2.0)
+    assert len(tips) == (2 if antlers else 0)
+    # Every leg's axis runs up the leg's middle: centred within a quarter of its radius.
+    for key, lb in limbs.legs.items():
+        low = lb.axis[(lb.axis[:, 1] > 0.2) & (lb.axis[:, 1] < 0.6)]
+        assert len(low) >= 3
+        assert np.abs(np.abs(low[:, 0]) - 0.2).max() < 0.02, key
+
+
+def test_a_raised_paw_is_found_by_the_structure_and_the_mesh_still_fits():
+    V, F = capsule_animal(raise_front_left=True)
+    mesh = mesh_from_arrays(V, F)
+    orient = detect_orientation(mesh)
+    assert orient.describe() == "up +y, forward +z"
+    est = estimate_targets(mesh, orient)
+    paw = est.targets["front_paw_l"]
+    # At the raised foot (its sole at y 0.37-0.53, z 0.95-1.15), not mirrored from the
+    # other one (y 0, z 0.7); the paw sits on the leg's column just above the sole.
+    assert paw[1] > 0.4 and paw[2] > 0.85
+    assert est.targets["front_paw_r"][1] < 0.1
+    fit = fit_auto(mesh, SK)  # not refused
+    param_model(SK).validate(fit.params)
+
+
+def test_several_parts_and_open_and_non_manifold_meshes_fit(models_dir):
+    """The shapes that stop Pinocchio: a mesh in separate parts (legs not joined to the
+    body), one with holes, one with a non-manifold fin; each fits with valid params."""
+    V, F = capsule_animal()
+    parts = mesh_from_arrays(np.concatenate([V, V + [0.0, 0.0, 0.0]]), np.concatenate([F, F[:50] + len(V)]))
+    holed = mesh_from_arrays(V, F[40:])
+    fin = mesh_from_arrays(np.concatenate([V, [[0, 1.35, 0], [0, 1.6, 0], [0, 1.35, 0.3]]]),
+                           np.concatenate([F, [[len(V), len(V) + 1, len(V) + 2], [len(V), len(V) + 2, len(V) + 1]]]))
+    for mesh in (parts, holed, fin):
+        fit = fit_auto(mesh, SK)
+        param_model(SK).validate(fit.params)
+        assert np.isfinite(fit.skeleton.world_positions()).all()

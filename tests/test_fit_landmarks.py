@@ -227,3 +227,79 @@ def test_staged_jacobian_equals_plain_differences():
     f = fun(x)
     J, _ = prob.jacobian(x, f, 0.3, np.zeros(3), hi)
     np.testing.assert_allclose(J, lm._forward_differences(fun, x, f, hi), rtol=1e-6, atol=1e-6)
+
+
+# -- landmarks added to the automatic estimate -------------------------------------------------
+SIX = ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "head", "pelvis")
+# Mean error of the joints the six landmarks do not name, % of body length, as reached
+# (benchmarks/bench_fit.py section 2); the fit to the six alone is beside it there.
+SIX_REACHED = {"fox/Fox": 3.5, "quaternius-cow/Cow": 3.5, "quaternius-deer/Deer": 4.8,
+               "quaternius-farm-cow/Cow": 2.0, "quaternius-farm-horse/Horse": 3.4,
+               "quaternius-farm-llama/Llama": 6.0, "quaternius-farm-pig/Pig": 4.5,
+               "quaternius-farm-pug/Pug": 4.1, "quaternius-farm-sheep/Sheep": 5.5,
+               "quaternius-farm-zebra/Zebra": 3.7, "quaternius-horse/Horse": 3.5, "quaternius-husky/Husky": 4.0}
+
+
+@pytest.mark.parametrize("rel", sorted(SIX_REACHED))
+def test_six_landmarks_add_to_the_mesh_estimate(models_dir, rel):
+    from quadrig.fit.auto import fit_auto
+
+    mesh = load_mesh(models_dir / f"{rel}.glb")
+    truth = load_landmarks(models_dir / f"{rel}.landmarks.json")
+    orient = detect_orientation(mesh)
+    body = float(np.ptp(mesh.vertices @ orient.forward))
+    six = {n: truth[n] for n in SIX if n in truth}
+    others = [n for n in truth if SK.has(n) and n not in six]
+    fit = fit_auto(mesh, SK, landmarks=six)
+
+    def err(f, names):
+        return np.array([np.linalg.norm(f.skeleton.position(n) - truth[n]) for n in names]) / body
+
+    assert err(fit, list(six)).max() < 0.025  # the landmarks are met
+    assert 100 * err(fit, others).mean() <= SIX_REACHED[rel]
+
+
+def test_a_landmark_weight_says_how_closely_it_is_met(models_dir):
+    from quadrig.fit.auto import fit_auto
+
+    mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    base = fit_auto(mesh, SK)
+    target = base.skeleton.position("head") + [0.0, 0.0, 0.15]
+    miss = {w: np.linalg.norm(fit_auto(mesh, SK, landmarks={"head": target}, landmark_weights={"head": w})
+                              .skeleton.position("head") - target) for w in (0.0, 1.0, 100.0)}
+    assert miss[100.0] < miss[1.0] < miss[0.0]
+    assert miss[100.0] < 0.01 * 0.15 * 10
+
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    (dict(landmarks={"tail_99": [0, 0, 0]}), ValueError, r"landmarks: unknown joint name\(s\) \['tail_99'\]"),
+    (dict(landmarks={"head": [0, np.nan, 0]}), ValueError, r"landmarks\['head'\]: expected a finite \(3,\)"),
+    (dict(landmarks={"head": [0, 1]}), ValueError, r"landmarks\['head'\]: expected a finite \(3,\)"),
+    (dict(landmarks={}), ValueError, "landmarks: expected a non-empty dict"),
+    (dict(landmarks={"head": [0, 1, 2]}, landmark_weights={"head": -1.0}), ValueError,
+     r"landmark_weights\['head'\]: expected a finite weight ≥ 0, got -1.0"),
+    (dict(landmarks={"head": [0, 1, 2]}, landmark_weights={"nose": 1.0}), ValueError,
+     r"landmark_weights: name\(s\) \['nose'\] are not among the landmarks \['head'\]"),
+    (dict(landmarks={"head": [0, 1, 2]}, landmark_weights=[1.0]), TypeError, "landmark_weights: expected a dict"),
+])
+def test_landmark_argument_errors(models_dir, kwargs, exc, match):
+    from quadrig.fit.auto import fit_auto
+
+    mesh = load_mesh(models_dir / "quaternius-farm-pig" / "Pig.glb")
+    with pytest.raises(exc, match=match):
+        fit_auto(mesh, SK, **kwargs)
+
+
+def test_landmark_weights_in_a_file(tmp_path):
+    from quadrig.fit.landmarks import landmark_weights_from_json, load_landmark_weights
+
+    p = tmp_path / "l.json"
+    p.write_text(json.dumps({"landmarks": {"head": [0, 1, 2], "nose": [0, 1, 3]}, "weights": {"head": 4}}))
+    assert load_landmark_weights(p) == {"head": 4.0}
+    assert landmark_weights_from_json({"landmarks": {"head": [0, 1, 2]}}) == {}
+    with pytest.raises(ValueError, match="weight of 'head' must be a finite number ≥ 0, got -2"):
+        landmark_weights_from_json({"landmarks": {"head": [0, 1, 2]}, "weights": {"head": -2}})
+    with pytest.raises(ValueError, match="weight for 'tail_tip', which is not among the landmarks"):
+        landmark_weights_from_json({"landmarks": {"head": [0, 1, 2]}, "weights": {"tail_tip": 1}})
+    with pytest.raises(ValueError, match="expected 'weights' to be an object"):
+        landmark_weights_from_json({"landmarks": {"head": [0, 1, 2]}, "weights": [1]})

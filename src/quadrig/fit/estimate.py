@@ -172,25 +172,23 @@ def _split_gap(z: np.ndarray, L: float) -> float:
 
 
 def _slab_paws(slab: np.ndarray, L: float) -> dict | None:
-    """Paws from the floor contacts ``slab`` (k, 3): leg key → ((x, z), radius), and
-    "z_split" (front/hind); None when a leg pair has no contact on either side."""
+    """Paws from the floor contacts ``slab`` (k, 3): leg key → ((x, z), radius, sole height 0), and
+    "z_split" (front/hind); None when a paw has no contact (a leg raised or off the floor)."""
     z_split = _split_gap(slab[:, 2], L)
     out = {"z_split": z_split}
     for part, front, left in _LEGS:
         end = (slab[:, 2] > z_split) if front else (slab[:, 2] <= z_split)
         pts = slab[end & ((slab[:, 0] > 0) if left else (slab[:, 0] < 0))]
-        if len(pts) < 3:  # one paw missing or on the midline: mirror the other side
-            mirror = slab[end & ((slab[:, 0] < 0) if left else (slab[:, 0] > 0))]
-            if len(mirror) < 3:
-                return None
-            pts = mirror * np.array([-1.0, 1.0, 1.0])
+        if len(pts) < 3:  # a paw off the floor (a raised leg): the structure knows where it is
+            return None
         paw = np.array([np.median(pts[:, 0]), np.median(pts[:, 2])])
-        out[f"{part}_{'l' if left else 'r'}"] = (paw, float(np.sqrt(((pts[:, [0, 2]] - paw) ** 2).sum(axis=1).mean())))
+        r0 = float(np.sqrt(((pts[:, [0, 2]] - paw) ** 2).sum(axis=1).mean()))
+        out[f"{part}_{'l' if left else 'r'}"] = (paw, r0, 0.0)
     return out
 
 
 def _structure_paws(V: np.ndarray, F: np.ndarray, W: float, L: float, H: float) -> dict:
-    """Paws from the legs `find_limbs` matches (leg key → ((x, z), radius), "z_split");
+    """Paws from the legs `find_limbs` matches (leg key → ((x, z), radius, sole height), "z_split");
     with no legs in the structure either (a blob), the template's footprint: the
     quarter points of the bounding box, so every mesh that loads gets a fit."""
     limbs = find_limbs(V, F)
@@ -199,9 +197,10 @@ def _structure_paws(V: np.ndarray, F: np.ndarray, W: float, L: float, H: float) 
         key = f"{part}_{'l' if left else 'r'}"
         lb = limbs.legs.get(key)
         if lb is not None and lb.axis is not None:
-            out[key] = (lb.axis[0, [0, 2]].copy(), float(lb.axis_radius[min(1, len(lb.axis_radius) - 1)]))
+            out[key] = (lb.axis[0, [0, 2]].copy(), float(lb.axis_radius[min(1, len(lb.axis_radius) - 1)]),
+                        max(float(lb.tip[1]), 0.0))
         else:
-            out[key] = (np.array([(0.25 if left else -0.25) * W, (0.3 if front else -0.3) * L]), 0.02 * H)
+            out[key] = (np.array([(0.25 if left else -0.25) * W, (0.3 if front else -0.3) * L]), 0.02 * H, 0.0)
     zf = np.mean([out[k][0][1] for k in ("front_l", "front_r")])
     zh = np.mean([out[k][0][1] for k in ("hind_l", "hind_r")])
     out["z_split"] = float(0.5 * (zf + zh))
@@ -392,10 +391,10 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     if paws is None:  # a paw off the floor: the paws from the mesh's structure
         paws = _structure_paws(V, F, W, L, H)
     z_split = paws.pop("z_split")
-    legs = {}
+    legs, paw_y = {}, {}  # paw_y: the sole's height (0 on the floor, more for a raised paw)
     for part, front, left in _LEGS:
         key = f"{part}_{'l' if left else 'r'}"
-        paw, r0 = paws[key]
+        paw, r0, paw_y[key] = paws[key]
         legs[key] = (paw,) + _trace_leg(S, H, W, paw, r0, front, left, z_split)
 
     def pair_top(part):
@@ -433,8 +432,9 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
             f, fz = constants.leg[name]
             xz = _at_height(rows, f * root_y)
             t[f"{name}_{s}"] = np.array([xz[0], f * root_y, xz[1] + fz * L])
-        pz = _at_height(rows, _PAW_AXIS * H)[1]
-        t[f"{names[3]}_{s}"] = np.array([paw[0], constants.paw_lift * H, pz])
+        y0 = paw_y[f"{part}_{s}"]
+        pz = _at_height(rows, y0 + _PAW_AXIS * H)[1]
+        t[f"{names[3]}_{s}"] = np.array([paw[0], y0 + constants.paw_lift * H, pz])
 
     # 3. Head, neck and tail along geodesic centrelines.
     G = surface_graph(V, F)

@@ -47,6 +47,8 @@ LIMB_CONSTANTS = {
     "min_branch": 0.06,
     # Legs: tips in the lowest part of the animal (fraction of the height H) come first.
     "leg_tip_height": 0.35,
+    # Leg tips closer than this are one foot's (a sole split in two by the bands).
+    "same_leg": 0.08,
     # Pieces with fewer samples are noise and are dropped.
     "min_piece": 2,
 }
@@ -356,7 +358,13 @@ def _junction(limb: Limb) -> np.ndarray:
 
 def _match(cands, S, H, L, c):
     """Assign candidate branches to legs, head, tail and extras (see the module docstring)."""
-    low = sorted((lb for lb in cands if lb.tip[1] < c["leg_tip_height"] * H), key=lambda lb: lb.tip[1])[:4]
+    low = []
+    for lb in sorted((lb for lb in cands if lb.tip[1] < c["leg_tip_height"] * H), key=lambda lb: lb.tip[1]):
+        # Two tips in one foot (a split sole) are one leg.
+        if all(np.linalg.norm(lb.tip - o.tip) > c["same_leg"] * L for o in low):
+            low.append(lb)
+        if len(low) == 4:
+            break
     # Front and hind by where each leg leaves the trunk, left and right within a pair
     # by the side of the tip (a leg crossing under the body keeps its pair).
     low.sort(key=lambda lb: -_junction(lb)[2])
