@@ -289,7 +289,8 @@ def test_cli_fit_json_params_glb_report(models_dir, tmp_path, capsys):
     assert (tmp_path / "s.glb").stat().st_size > 0
     assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == ["Husky.fit.png", "Husky.fit.txt"]
     # --landmarks adds them to the mesh's estimate; --landmarks-only fits them alone.
-    head = {"landmarks": {"head": json.loads(open(marks).read())["landmarks"]["head"]}}
+    given = json.loads(open(marks).read())["landmarks"]
+    head = {"landmarks": {n: given[n] for n in ("head", "pelvis", "withers")}}
     (tmp_path / "head.json").write_text(json.dumps(head))
     added = json.loads(_cli(capsys, "fit", mesh, "--landmarks", str(tmp_path / "head.json"), "--json")[1])
     alone = json.loads(_cli(capsys, "fit", mesh, "--landmarks", str(tmp_path / "head.json"), "--landmarks-only",

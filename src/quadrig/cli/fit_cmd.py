@@ -58,8 +58,8 @@ def run(args) -> int:
             mesh = load_mesh(args.mesh, up=args.up, forward=args.forward)
         rest = reference_skeleton()
         if marks is not None:
-            check_landmarks(marks, mesh, f"--landmarks {args.landmarks!r}")
-            if args.landmarks_only:
+            if args.landmarks_only:  # alone, they must fix the size and heading themselves
+                check_landmarks(marks, mesh, f"--landmarks {args.landmarks!r}")
                 fit = fit_landmarks(rest, marks, orientation=detect_orientation(mesh), regularization=1e-3)
             else:
                 check_mesh_size(mesh, "MESH")
