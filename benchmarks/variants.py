@@ -320,11 +320,11 @@ def tail_elevation(rig: Rig) -> float:
     return float(np.degrees(np.arctan2(d @ rig.up, -(d @ rig.forward))))
 
 
-def bushy_tail(rig: Rig, raised: bool, thickness: float = 0.45) -> Variant | None:
+def bushy_tail(rig: Rig, raised: bool, thickness: float = 0.25) -> Variant | None:
     """The tail posed straight back (or raised 45° above that) and thickened: each vertex
     moves away from the nearest point of the tail's bone chain by ``1 + gain · w`` (w its
     tail weight), the gain making the fully tail-weighted vertices' largest distance
-    ``thickness`` × the pelvis' height above the floor (a tail as thick as a fox's brush).
+    ``thickness`` × the pelvis' height above the floor (a fox's brush is about 0.2).
     None for a rig without a mapped tail."""
     tail = tail_joints(rig)
     if tail is None:
