@@ -42,15 +42,30 @@ def test_two_bone_unreachable_is_flagged_not_raised():
     assert not near.reached and near.residual == pytest.approx(0.15)
 
 
-def test_two_bone_batch_matches_scalar_solver():
+def test_one_chain_is_a_batch_of_one():
     n = 64
     root, target, pole = RNG.normal(size=(n, 3)), RNG.normal(size=(n, 3)), RNG.normal(size=(n, 3))
-    mid, end, reached = two_bone_batch(root, target, 0.8, 0.7, pole)
+    target[:3] = root[:3]  # target at the root
+    pole[3] = root[3]  # pole at the root
+    b = two_bone_batch(root, target, 0.8, 0.7, pole)
+    assert b.mid.shape == b.end.shape == (n, 3) and b.reached.shape == b.residual.shape == (n,)
     for k in range(n):
         r = solve_two_bone(root[k], target[k], 0.8, 0.7, pole[k])
-        np.testing.assert_allclose(mid[k], r.mid, atol=1e-12)
-        np.testing.assert_allclose(end[k], r.end, atol=1e-12)
-        assert reached[k] == r.reached
+        assert np.array_equal(b.mid[k], r.mid) and np.array_equal(b.end[k], r.end)
+        assert b.reached[k] == r.reached and b.residual[k] == r.residual
+        assert isinstance(r.reached, bool) and isinstance(r.residual, float)
+
+
+@pytest.mark.parametrize("l1, l2", [(1.0, 1.0), (1.0, 0.5), (2.0, 1.0), (0.5, 1.0)])
+def test_target_at_the_root_folds_along_the_pole(l1, l2):
+    # The batched solver once ignored the pole here and folded along +Z.
+    r = solve_two_bone([0, 0, 0], [0, 0, 0], l1, l2, [1, 0, 0])
+    np.testing.assert_allclose(r.mid, [l1, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(r.end, [l1 - l2, 0, 0], atol=1e-12)
+    assert r.reached == (l1 == l2)
+    assert r.residual == pytest.approx(abs(l1 - l2))
+    b = two_bone_batch(np.zeros((2, 3)), np.zeros((2, 3)), l1, l2, [[1, 0, 0], [0, 0, 0]])
+    np.testing.assert_allclose(b.mid, [[l1, 0, 0], [0, 0, l1]], atol=1e-12)  # pole at the root too: +Z
 
 
 def test_two_bone_rejects_bad_input():

@@ -195,7 +195,8 @@ def solve_leg(chain: LegChain, root, target, *, heading=None, phi=None, hinge=No
     ankle_goal = t + l3 * (cphi[:, None] * b + sphi[:, None] * _UP)
     if pole is None:  # bend towards (ankle − root) × hinge
         p = a + np.cross(ankle_goal - a, hg)
-    mid, ankle, reached = two_bone_batch(a, ankle_goal, l1, l2, p)
+    tb = two_bone_batch(a, ankle_goal, l1, l2, p)
+    mid, ankle, reached = tb.mid, tb.end, tb.reached
     paw = ankle + (t - ankle_goal)
     residual = np.linalg.norm(paw - t, axis=1)
     reached = reached & (residual <= 1e-9 * max(chain.length, 1.0))

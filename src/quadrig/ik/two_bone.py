@@ -1,33 +1,18 @@
-"""Analytic two-bone IK with a pole vector, at the level of joint positions."""
+"""Analytic two-bone IK with a pole vector, at the level of joint positions.
+
+The batched solver lives in the skeleton layer (`quadrig.skeleton.two_bone`), which the
+parameter model's ankle edits use too; this module adds the checked single-chain call.
+"""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
-from ..skeleton.two_bone import two_bone_batch, two_bone_mid
+from ..skeleton.two_bone import TwoBoneResult, two_bone_batch
 
 __all__ = ["TwoBoneResult", "solve_two_bone", "two_bone_batch"]
-
-
-@dataclass(frozen=True)
-class TwoBoneResult:
-    """Joint positions of a solved root → mid → end chain (model space, skeleton units).
-
-    Attributes
-    ----------
-    mid : (3,) float64, the middle joint (knee / elbow).
-    end : (3,) float64, the chain end; equals the target when ``reached``.
-    reached : bool, whether the target lies within reach.
-    residual : float, distance from ``end`` to the target (0 when reached).
-    """
-
-    mid: np.ndarray
-    end: np.ndarray
-    reached: bool
-    residual: float
 
 
 def solve_two_bone(root, target, len_upper: float, len_lower: float, pole) -> TwoBoneResult:
@@ -43,8 +28,9 @@ def solve_two_bone(root, target, len_upper: float, len_lower: float, pole) -> Tw
 
     Returns
     -------
-    TwoBoneResult. An unreachable target (too far or too near) is not an error: the
-    chain reaches as far as it can along the root → target line and ``reached`` is False.
+    TwoBoneResult of one chain: mid and end (3,), reached a bool, residual a float. An
+    unreachable target (too far or too near) is not an error: the chain reaches as far
+    as it can along the root → target line and ``reached`` is False.
     """
     l1, l2 = float(len_upper), float(len_lower)
     if not (l1 > 0 and l2 > 0 and math.isfinite(l1) and math.isfinite(l2)):
@@ -53,7 +39,4 @@ def solve_two_bone(root, target, len_upper: float, len_lower: float, pole) -> Tw
     for v, label in zip(vecs, ("root", "target", "pole")):
         if v.shape != (3,) or not np.isfinite(v).all():
             raise ValueError(f"{label}: expected a finite (3,) vector, got {v!r}")
-    a, t, p = (tuple(v.tolist()) for v in vecs)
-    mid, end, reached = two_bone_mid(a, t, l1, l2, p)
-    end_a = np.array(end)
-    return TwoBoneResult(np.array(mid), end_a, reached, float(np.linalg.norm(end_a - vecs[1])))
+    return two_bone_batch(*vecs[:2], l1, l2, vecs[2])
