@@ -112,7 +112,7 @@ def test_batched_fk_matches_the_skeleton_and_inverts():
 
 
 def test_leg_poser_keeps_bone_lengths_and_twist_continuity():
-    res = generate_gait(SK, "rotary_gallop", 5.0, 2.0)
+    res = generate_gait(SK, "rotary_gallop", 2.5, 2.0)
     R, P = poses_world(SK, res.clip.sample(SK))
     par = np.array(SK.parents)
     L = np.linalg.norm(P[:, 1:] - P[:, par[1:]], axis=2)

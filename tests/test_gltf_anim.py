@@ -96,7 +96,8 @@ def test_clips_play_back_in_the_file_frame(husky_rig):
     _, P = poses_world(glb.skeleton, poses)
     rest = glb.skeleton
     d = poses.translations[0, 0] - rest.translations[0]
-    assert np.linalg.norm(d - (d @ frame.R_file_canon[:, 1]) * frame.R_file_canon[:, 1]) < 1e-9  # only heave
+    up, side = frame.R_file_canon[:, 1], frame.R_file_canon[:, 0]
+    assert np.linalg.norm(d - (d @ up) * up - (d @ side) * side) < 1e-9  # only heave and sway
     # Planted paws lie on the bind pose's ground plane, in the file frame, in every frame.
     paws = [rest.index(v[3]) for v in LEGS.values()]
     height = (P[:, paws] - frame.origin) @ frame.R_file_canon[:, 1]
@@ -169,7 +170,10 @@ def test_cli_animate_outputs(tmp_path, capsys):
     assert doc["gait"] == "trot" and m["frames"] == 151 and m["fps"] == pytest.approx(50)
     assert m["penetration_per_leg_length"] <= 0.005
     assert m["foot_skating_per_hip_height"] <= 0.0005
-    assert all(abs(m["duty_factor"][k] - doc["duty_factor"]) <= 0.03 for k in m["duty_factor"])
+    want = {"LH": doc["duty_factor"], "RH": doc["duty_factor"], "LF": doc["duty_factor_fore"],
+            "RF": doc["duty_factor_fore"]}
+    assert all(abs(m["duty_factor"][k] - want[k]) <= 0.03 for k in m["duty_factor"])
+    assert doc["slowed_by_reach"] is False
     data = read_bvh(bvh)
     assert data.num_frames == 151 and len(data.names) == SK.num_joints
     assert png.stat().st_size > 0

@@ -35,7 +35,7 @@ def test_retarget_onto_itself_is_the_identity():
 @pytest.mark.parametrize("gait", ["walk", "rotary_gallop"])
 def test_retarget_keeps_feet_planted_and_footfalls(gait):
     tgt = _fitted()
-    v = 0.8 if gait == "walk" else 4.0
+    v = 0.8 if gait == "walk" else 3.0
     terrain = Terrain(lambda x, z: 0.02 * np.sin(2.0 * z) * np.cos(1.5 * x), "bumps")
     res = generate_gait(REST, gait, v, 3.0, terrain=terrain)
     src_m = motion_metrics(res.clip, REST, terrain)

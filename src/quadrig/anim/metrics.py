@@ -19,7 +19,7 @@ import numpy as np
 from ..ik.leg import LEGS, leg_chains
 from ..files.atomic import atomic_path
 from .clip import Clip
-from .gait import hip_height
+from .gait_table import hip_height
 from .pose import poses_world
 from .terrain import Terrain
 

@@ -104,12 +104,25 @@ def retarget(clip: Clip, source, target, terrain: Terrain | None = None, name: s
     R_w, P_w = forward_kinematics(target, R_loc, t_loc)
     R0s = source.world_rotation_matrices()
     turn = R_ws[:, paws_s] @ np.swapaxes(R0s[paws_s], -1, -2)  # each paw's turn from its rest orientation
-    ik = poser.pose(R_w, P_w, goal, paw_rotation=turn)
+    # Ankle angles: the source's, as a change from its rest angle applied to the target's
+    # (a gait folds the carpus and hock in swing; a planted paw keeps the target's own φ).
+    phi = np.stack([_ankle_angle(P_ws, turn[:, i], ch) - ch.phi_rest + ct.phi_rest
+                    for i, (ch, ct) in enumerate(zip(chains_s, poser.chains))], axis=1)
+    ik = poser.pose(R_w, P_w, goal, paw_rotation=turn, phi=phi)
     poses = Poses(t_loc, matrices_to_quats(local_from_world(target, R_w)))
     rate = 1.0 / float(np.diff(times).mean()) if T > 1 else 30.0
     out = bake_clip(name or clip.name, target, poses, rate, translated=[target.names[j] for j in roots],
                     ground_velocity=k * g, loop=clip.loop)
     return RetargetResult(out, k, goal, np.stack([r.reached for r in ik], axis=1))
+
+
+def _ankle_angle(P_w: np.ndarray, turn: np.ndarray, chain) -> np.ndarray:
+    """(T,) the angle φ of `LegChain.phi_rest` in posed frames: the ankle's elevation seen
+    from the paw, towards the paw's turned ``back`` direction (radians, in [0, π])."""
+    d = P_w[:, chain.joints[2]] - P_w[:, chain.joints[3]]
+    back = turn @ chain.back
+    along = np.einsum("ti,ti->t", d, back)
+    return np.arctan2(d[:, 1], along)
 
 
 def _held_yaw(yaw: np.ndarray, times: np.ndarray, contact: np.ndarray, touchdowns: np.ndarray,

@@ -141,9 +141,14 @@ def _animate(args, speed, look) -> dict:
                             units_per_metre=args.units_per_metre, look_at=look)
         clip, targets = res.clip, res.paw_targets
         p = res.params
+        if res.slowed:
+            print(f"quadrig animate: the legs cannot reach the {p.gait} stride at {p.requested_speed:g} units/s; "
+                  f"the clip runs at {float(res.speed.min()):g} units/s with the full stride", file=sys.stderr)
         info = {"source": "gait", "gait": p.gait, "speed": p.speed, "froude": p.froude, "duty_factor": p.duty,
+                "duty_factor_fore": p.duty_fore,
                 "stride_frequency_hz": p.frequency, "stride_length": p.stride, "stride_length_fit": p.stride_fit,
-                "stance_limited_by_reach": p.stance_limited,
+                "slowed_by_reach": bool(res.slowed), "requested_speed": p.requested_speed,
+                "stance": list(p.stance), "reach": list(p.reach),
                 "gaits_used": sorted(set(res.gait.tolist()))}
     metrics = motion_metrics(clip, skel, terrain, paw_targets=targets)
     file_clip = clip_to_file(clip, frame, root)
