@@ -133,7 +133,8 @@ def plan_gait(body: Body, fixed: str | None, vfun, constant: bool, duration: flo
     p0 = body.params(g0, v0)
     n_frames = limits.check("frames", round(duration * fps) + 1, f"clip: {duration:g} s at {fps:g} fps")
     if in_place:
-        limits.check("frames", duration * p0.frequency * fps, f"in-place clip: {duration:g} s of strides at {fps:g} fps")
+        limits.check("frames", duration * p0.frequency * fps,
+                     f"in-place clip: {duration:g} s of strides at {fps:g} fps")
         strides = max(1, int(round(duration * p0.frequency)))
         n_frames = max(2, int(round(strides / p0.frequency * fps))) + 1
         duration = (n_frames - 1) / fps
