@@ -103,8 +103,7 @@ def test_gait_defaults_follow_the_froude_fits():
 
 def test_a_leg_that_cannot_reach_slows_the_clip_and_keeps_its_stride():
     rest = reference_skeleton()
-    sk = apply_params(rest, ControlParams.rest(rest).replace(front_leg_stretch=0.8, hind_leg_stretch=0.8,
-                                                               pelvis_height=0.9))
+    sk = apply_params(rest, rest_params(rest).replace(front_leg_stretch=0.8, hind_leg_stretch=0.8, pelvis_height=0.9))
     h = hip_height(sk)
     v = math.sqrt(6.0 * 9.81 * h)  # a gallop at Fr 6
     p = gait_params(sk, "gallop", v)
