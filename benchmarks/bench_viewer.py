@@ -27,7 +27,7 @@
 2. Animation streaming: the koala (49,999 vertices) is skinned from the page, a
    walk is played, and the page counts the batches of bone transforms
    (``/skinned``) it receives per second. Target: ≥ 60 updates/s; the server
-   sends 64 a second (``quadrig.viewer.app.STREAM_HZ``). Chromium's software
+   sends 64 a second (``quadrig.viewer._pacing.STREAM_HZ``). Chromium's software
    renderer draws this mesh at about 2 frames/s and takes every CPU it can, so on
    a small machine the server loses poses to CPU starvation (the load average is
    printed for that reason).
@@ -53,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the Playwright harness (tests/browser.py)
 KOALA = ROOT.parent / "shared" / "models" / "koala-yahoojapan-thingiverse" / "koala.obj"
 
 
@@ -90,7 +91,7 @@ def viewer_process(mesh: Path | None, page: str = "patched"):
 
 def bench_slider(steps: int, width: int, height: int, idle_ms: float, how: str, page_kind: str) -> dict:
     """Time ``steps`` changes of the h slider; ``how`` is "mouse" (track clicks) or "keys" (Home / End)."""
-    from quadrig.viewer.browser import open_page
+    from browser import open_page
 
     with viewer_process(None, page_kind) as url, open_page(url, width, height) as page:
         if how == "mouse":
@@ -113,7 +114,7 @@ def bench_slider(steps: int, width: int, height: int, idle_ms: float, how: str, 
 
 
 def bench_stream(seconds: float, width: int, height: int, page_kind: str) -> dict:
-    from quadrig.viewer.browser import open_page
+    from browser import open_page
 
     with viewer_process(KOALA, page_kind) as url, open_page(url, width, height) as page:
         pg = page.page
@@ -166,7 +167,7 @@ def main(argv=None) -> int:
     ap.add_argument("--width", type=int, default=960)
     ap.add_argument("--height", type=int, default=640)
     args = ap.parse_args(argv)
-    from quadrig.viewer.browser import chromium_path
+    from browser import chromium_path
 
     if chromium_path() is None:
         print("bench_viewer: no Chromium at /usr/bin/chromium; nothing measured", file=sys.stderr)

@@ -26,7 +26,7 @@ CHECK = ROOT / "tools" / "threejs_check.py"
 @pytest.fixture(scope="module")
 def threejs():
     """Function (GLB path, sample) → three.js's report (tools/threejs_check.py)."""
-    from quadrig.viewer.browser import chromium_path
+    from browser import chromium_path
 
     if not (ROOT / "node_modules" / "three").is_dir():
         _missing("the three npm package (run `npm ci`)")

@@ -234,7 +234,7 @@ def test_viewer_app_checks_port():
 
 
 def test_trailing_refresh_runs_now_then_once_more_with_the_last_state():
-    from quadrig.viewer.app import _Trailing
+    from quadrig.viewer._pacing import Trailing as _Trailing
 
     seen, state = [], {"v": 0}
     t = _Trailing(lambda: seen.append(state["v"]), interval=0.05)
@@ -314,7 +314,8 @@ def test_error_table_refresh_does_not_wait_for_a_busy_lock():
 def test_streaming_leaves_the_error_table_alone():
     # An animation frame leaves the skeleton, and so the error table, as it is: the stream
     # counts its poses in the readout but does not recompute the table; a slider update does.
-    from quadrig.viewer.app import READOUT_INTERVAL, ViewerApp
+    from quadrig.viewer._pacing import READOUT_INTERVAL
+    from quadrig.viewer.app import ViewerApp
 
     app = ViewerApp(port=0, auto_fit=False)
     try:
@@ -436,7 +437,7 @@ def viewer_page(tmp_path_factory):
         import playwright.sync_api  # noqa: F401
     except ImportError:
         _missing("the playwright package (pip install \"quadrig[viewer]\")")
-    from quadrig.viewer.browser import chromium_path, open_page
+    from browser import chromium_path, open_page
 
     if chromium_path() is None:
         _missing("Chromium (/usr/bin/chromium) for the browser tests")

@@ -34,6 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PAGE = ROOT / "tools" / "threejs_check.html"
 THREE = ROOT / "node_modules" / "three"
+sys.path.insert(0, str(ROOT / "tests"))  # the Playwright harness (tests/browser.py)
 
 
 class _Handler(http.server.SimpleHTTPRequestHandler):
@@ -66,7 +67,7 @@ def check(path: Path, sample: str | None = None, timeout_s: float = 120.0) -> di
     from PIL import Image
     from playwright.sync_api import sync_playwright
 
-    from quadrig.viewer.browser import CHROMIUM_ARGS, chromium_path
+    from browser import CHROMIUM_ARGS, chromium_path
 
     exe = chromium_path()
     if exe is None:

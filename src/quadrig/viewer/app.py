@@ -11,119 +11,32 @@ on click only.
 
 from __future__ import annotations
 
-import asyncio
 import concurrent.futures
 import contextlib
-import functools
 import logging
 import math
 import threading
 import time
-from collections import deque
 from pathlib import Path
 
 import numpy as np
 
-from ..anim.gait import GAITS
 from ..examples import example_path
 from ..io.mesh import load_mesh
-from ..skeleton import PARAM_NAMES, SEMANTIC_JOINTS, mirror_name, reference_skeleton
+from ..skeleton import SEMANTIC_JOINTS, reference_skeleton
 from ._deps import require_viser
-from .session import ViewerSession, read_landmarks
+from ._pacing import READOUT_INTERVAL, Rate, Trailing
+from ._style import BONE_COLOR, JOINT_COLOR, MESH_COLOR, SEE_THROUGH_OPACITY, SEMANTIC_COLOR, sphere
+from .animate_tab import AnimateTab
+from .fit_tab import FitTab
+from .session import ViewerSession
+from .skin_tab import SkinTab
 
 __all__ = ["ViewerApp", "serve"]
 
 log = logging.getLogger(__name__)
 
-_MESH_COLOR = (190, 120, 60)
-_BONE_COLOR = (20, 50, 210)
-_JOINT_COLOR = (255, 170, 0)
-_SEMANTIC_COLOR = (230, 40, 60)
-_HANDLE_COLOR = (40, 200, 90)
-_SEE_THROUGH_OPACITY = 0.4
-#: Animation streaming rate (updates per second sent to the page), also the rate clips are
-#: baked at, so every update is a new pose. A little above a 60 Hz display's rate: on a
-#: busy machine the event loop sometimes stalls for tens of milliseconds, and the poses it
-#: then sends back to back to catch up are merged by viser's send buffer (newest wins), so
-#: a page fed at exactly 60/s receives 59.x.
-STREAM_HZ = 64.0
-#: Shortest interval between two refreshes of the readout and the error table (seconds):
-#: each refresh is a GUI message the page re-renders as markdown, which at 60 Hz would
-#: compete with drawing the scene.
-READOUT_INTERVAL = 0.25
-#: Shortest pause between two streamed poses (seconds), even when behind schedule.
-_MIN_STREAM_SLEEP = 0.002
-
-
-def _sphere(subdivisions: int = 1):
-    import trimesh
-
-    s = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
-    return np.asarray(s.vertices, dtype=np.float32), np.asarray(s.faces, dtype=np.uint32)
-
-
-class _Rate:
-    """Updates per second over the last ``window`` seconds (server side)."""
-
-    def __init__(self, window: float = 2.0) -> None:
-        self.window = window
-        self.times: deque[float] = deque()
-
-    def tick(self, now: float) -> float:
-        """Count an update at ``now`` (seconds, perf_counter); returns `current`."""
-        self.times.append(now)
-        return self.current(now)
-
-    def current(self, now: float) -> float:
-        """Updates per second over the window ending at ``now``; 0 when fewer than two."""
-        while self.times and now - self.times[0] > self.window:
-            self.times.popleft()
-        if len(self.times) < 2:
-            return 0.0
-        return (len(self.times) - 1) / max(self.times[-1] - self.times[0], 1e-9)
-
-
-class _Trailing:
-    """Call ``fn`` at most once per ``interval`` seconds, always ending with a call.
-
-    A request inside the interval schedules one call at its end (a timer thread),
-    so the last state is always shown. ``fn`` reads the state when it runs.
-    """
-
-    def __init__(self, fn, interval: float) -> None:
-        self.fn = fn
-        self.interval = interval
-        self._lock = threading.Lock()
-        self._last = -math.inf
-        self._timer: threading.Timer | None = None
-
-    def __call__(self) -> None:
-        with self._lock:
-            if self._timer is not None:  # a trailing call is already due
-                return
-            wait = self._last + self.interval - time.monotonic()
-            if wait > 0:
-                self._timer = threading.Timer(wait, self._fire)
-                self._timer.daemon = True
-                self._timer.start()
-                return
-            self._last = time.monotonic()
-        self.fn()
-
-    def _fire(self) -> None:
-        with self._lock:
-            self._timer = None
-            self._last = time.monotonic()
-        self.fn()
-
-    def cancel(self) -> None:
-        with self._lock:
-            if self._timer is not None:
-                self._timer.cancel()
-                self._timer = None
-
-
-class ViewerApp:
+class ViewerApp(FitTab, SkinTab, AnimateTab):
     """A running viewer: a viser server showing one mesh and its skeleton.
 
     Parameters
@@ -167,9 +80,9 @@ class ViewerApp:
         # Held while the skinned mesh gets new weights and while poses are written to it,
         # so a streamed pose never lands between the two halves of a re-skin. Taken after `_lock`.
         self._scene_lock = threading.RLock()
-        self._rate = _Rate()
-        self._readout = _Trailing(self._show_readout, READOUT_INTERVAL)
-        self._table = _Trailing(self._refresh_table, READOUT_INTERVAL)
+        self._rate = Rate()
+        self._readout = Trailing(self._show_readout, READOUT_INTERVAL)
+        self._table = Trailing(self._refresh_table, READOUT_INTERVAL)
         self.last_latency_ms = float("nan")
         self._playing = False
         self._play_t = 0.0
@@ -272,8 +185,8 @@ class ViewerApp:
             position=(float(0.5 * (lo[0] + hi[0])), float(lo[1]), float(0.5 * (lo[2] + hi[2]))),
         )
         self.mesh = scene.add_mesh_simple(
-            "/mesh", s.vertices.astype(np.float32), s.faces.astype(np.uint32), color=_MESH_COLOR,
-            opacity=_SEE_THROUGH_OPACITY, side="double", cast_shadow=False, receive_shadow=False,
+            "/mesh", s.vertices.astype(np.float32), s.faces.astype(np.uint32), color=MESH_COLOR,
+            opacity=SEE_THROUGH_OPACITY, side="double", cast_shadow=False, receive_shadow=False,
         )
         self.skinned = None
         self._bones_sent: tuple[np.ndarray, np.ndarray] | None = None  # (wxyz, positions) the bones hold
@@ -281,9 +194,9 @@ class ViewerApp:
         self.heat = None
         names = s.skeleton.names
         semantic = np.array([n in SEMANTIC_JOINTS for n in names])
-        colors = np.where(semantic[:, None], _SEMANTIC_COLOR, _JOINT_COLOR).astype(np.uint8)
+        colors = np.where(semantic[:, None], SEMANTIC_COLOR, JOINT_COLOR).astype(np.uint8)
         self._radius = radius = 0.016 * size
-        sv, sf = _sphere()
+        sv, sf = sphere()
         P = s.joint_positions().astype(np.float32)
         self.joints = scene.add_batched_meshes_simple(
             "/skeleton/joints", sv, sf, batched_wxyzs=np.tile([1.0, 0.0, 0.0, 0.0], (len(names), 1)),
@@ -291,7 +204,7 @@ class ViewerApp:
             batched_colors=colors, cast_shadow=False, receive_shadow=False,
         )
         self.bones = scene.add_line_segments(
-            "/skeleton/bones", s.bone_segments(), colors=_BONE_COLOR, thickness=5.0, thickness_units="screen",
+            "/skeleton/bones", s.bone_segments(), colors=BONE_COLOR, thickness=5.0, thickness_units="screen",
         )
         self.labels = {
             n: scene.add_label(f"/skeleton/labels/{n}", n, position=tuple(P[j]), visible=False,
@@ -412,7 +325,7 @@ class ViewerApp:
             self._build_export_tab()
 
     def _on_see_through(self, event) -> None:
-        opacity = _SEE_THROUGH_OPACITY if self.gui_see_through.value else None
+        opacity = SEE_THROUGH_OPACITY if self.gui_see_through.value else None
         for h in (self.mesh, self.skinned):  # the heat map (a GLB node) is always opaque
             if h is not None:
                 h.opacity = opacity
@@ -455,327 +368,6 @@ class ViewerApp:
                 self._show_table()
         finally:
             self._lock.release()
-
-    # Fit tab.
-    def _build_fit_tab(self) -> None:
-        gui = self.server.gui
-        self.gui_autofit = gui.add_button("Auto-fit", hint="fit the skeleton to the mesh from its shape alone")
-        self.gui_autofit.on_click(self._guard(self._on_auto_fit))
-        self.gui_landmark_mode = gui.add_checkbox(
-            "Landmark mode", initial_value=False,
-            hint="drag the green handles (semantic joint targets); the landmark fit runs while you drag")
-        self.gui_landmark_mode.on_update(self._guard(self._on_landmark_mode))
-        self.gui_mirror = gui.add_checkbox(
-            "Mirror drags", initial_value=True,
-            hint="a left or right handle moves its mirror handle too: the parameters are left-right "
-                 "symmetric, so a paw dragged alone would meet its handle only halfway")
-        self.sliders = {}
-        with gui.add_folder("Control parameters"):
-            for name in PARAM_NAMES:
-                spec = self.session.slider(name)
-                unit = {"°": "degrees", "u": "mesh units", "ratio": "a ratio (no unit)"}.get(spec.unit,
-                                                                                    "times the reference size")
-                # The range's ends labelled to 3 significant digits (viser prints them in full).
-                ends = tuple((v, f"{v:.3g}") for v in (spec.lo, spec.hi))
-                h = gui.add_slider(spec.label, min=spec.lo, max=spec.hi, step=spec.step, initial_value=spec.value,
-                                   marks=ends, hint=f"{name}, in {unit}")
-                h.on_update(self._guard_async(functools.partial(self._on_slider, name)))
-                self.sliders[name] = h
-            self.gui_reset = gui.add_button("Reset parameters")
-            self.gui_reset.on_click(self._guard(self._on_reset))
-        with gui.add_folder("Ground truth"):
-            self.gui_gt = gui.add_upload_button("Load landmarks (.json)", mime_type="application/json",
-                                                hint="a *.landmarks.json file: {landmarks: {name: [x, y, z]}}, file frame")
-            self.gui_gt.on_upload(self._guard(self._on_ground_truth))
-            self.gui_table = gui.add_markdown("")
-        self._landmarks = None
-
-    def _on_slider(self, name: str, event) -> None:
-        if event.client is None:  # our own assignment from `_sync_sliders`
-            return
-        t0 = time.perf_counter()
-        value = ViewerSession.from_display(name, self.sliders[name].value)
-        with self._lock:
-            self.session.set_param(name, value)
-            self._push_skeleton()
-            if name == "scale":
-                self._sync_sliders()
-        self._after_update(t0)
-
-    def _sync_sliders(self) -> None:
-        """Set every slider's range and value from the session (no callbacks act on it).
-
-        A range is assigned only when it changed (it follows the scale, which a landmark
-        drag holds): viser casts every assigned prop before it finds it unchanged, and
-        three props on each of 32 sliders took a millisecond of every drag update.
-        """
-        for name, h in self.sliders.items():
-            spec = self.session.slider(name)
-            if (h.min, h.max, h.step) != (spec.lo, spec.hi, spec.step):
-                h.min, h.max, h.step = spec.lo, spec.hi, spec.step
-            h.value = spec.value
-
-    def _on_reset(self, event) -> None:
-        t0 = time.perf_counter()
-        with self._lock:
-            self.session.reset()
-            self._push_skeleton()
-            self._sync_sliders()
-        self._after_update(t0)
-
-    def _on_auto_fit(self, event) -> None:
-        t0 = time.perf_counter()
-        with self._lock:
-            fit = self.session.auto_fit()
-            self._push_skeleton()
-            self._sync_sliders()
-            self._move_handles()
-        self._after_update(t0)
-        self.gui_joint.content = f"Auto-fit in {fit.seconds * 1e3:.0f} ms · Σe to its targets {fit.total_sum:.4f}"
-
-    def _on_landmark_mode(self, event) -> None:
-        with self._lock:
-            on = self.gui_landmark_mode.value
-            if on and not self.handles:
-                self._targets = self.session.landmark_targets()
-                for name, p in self._targets.items():
-                    h = self.server.scene.add_icosphere(
-                        f"/landmarks/{name}", radius=1.4 * self._radius, color=_HANDLE_COLOR, subdivisions=1,
-                        position=tuple(p), cast_shadow=False, receive_shadow=False)
-                    h.on_drag(self._guard(functools.partial(self._on_handle_drag, name)))
-                    self.handles[name] = h
-            for h in self.handles.values():
-                h.visible = on
-
-    def _move_handles(self) -> None:
-        """Put the landmark handles back on the skeleton's semantic joints."""
-        if not self.handles:
-            return
-        self._targets = self.session.landmark_targets()
-        for name, h in self.handles.items():
-            h.position = tuple(self._targets[name])
-
-    def _on_handle_drag(self, name: str, event) -> None:
-        # The drag plane faces the camera through the grab point; the handle keeps its
-        # offset from the pointer.
-        with self._lock:
-            if event.phase == "start" or name not in self._drag:
-                self._drag[name] = (np.array(self.handles[name].position), np.array(event.end_position))
-            p0, grab = self._drag[name]
-            p = p0 + (np.array(event.end_position) - grab)
-            if event.phase == "end":
-                self._drag.pop(name, None)
-            t0 = time.perf_counter()
-            moved = {name: p}
-            twin = mirror_name(name)  # the other side's joint; a midline joint's is itself
-            if twin != name and self.gui_mirror.value and twin in self.handles:
-                moved[twin] = self.session.mirror_point(p)
-            for n, q in moved.items():
-                self.handles[n].position = tuple(q)
-                self._targets[n] = q
-            fit = self.session.fit_to_landmarks(self._targets)
-            self._push_skeleton()
-            self._sync_sliders()
-        self._after_update(t0)
-        self.gui_joint.content = (f"Landmark fit in {fit.seconds * 1e3:.0f} ms · Σe {fit.total_sum:.4f}, "
-                                  f"E {fit.total_rss:.4f} (mesh units)")
-
-    def _on_ground_truth(self, event) -> None:
-        f = self.gui_gt.value
-        self._landmarks = read_landmarks(f.content, label=f"landmarks file {f.name!r}")
-        self._show_table()
-
-    def _show_table(self) -> None:
-        table = self.session.error_table(self._landmarks)
-        self.gui_table.content = table.markdown()
-
-    # Skin tab.
-    def _build_skin_tab(self) -> None:
-        gui = self.server.gui
-        self.gui_skin = gui.add_button("Compute weights", hint="automatic bone-heat weights for the current skeleton")
-        self.gui_skin.on_click(self._guard(self._on_compute_weights))
-        self.gui_skin_progress = gui.add_progress_bar(0.0, visible=False, animated=True)
-        self.gui_skin_status = gui.add_markdown("No weights yet: the mesh is static.")
-        bones = [n for n in self.session.skeleton.names if self.session.skeleton.children(self.session.skeleton.index(n))]
-        self.gui_bone = gui.add_dropdown("Bone", bones, initial_value="hip_l" if "hip_l" in bones else bones[0])
-        self.gui_bone.on_update(self._guard(self._on_heat))
-        self.gui_heat = gui.add_checkbox("Heat map of its weights", initial_value=False)
-        self.gui_heat.on_update(self._guard(self._on_heat))
-
-    def _on_compute_weights(self, event) -> None:
-        bar = self.gui_skin_progress
-        bar.visible = True
-
-        def progress(frac: float, text: str) -> None:
-            bar.value = 100.0 * frac
-            self.gui_skin_status.content = f"Weights: {text}"
-            self.server.flush()
-
-        t0 = time.perf_counter()
-        with self._lock:
-            w = self.session.compute_weights(progress)
-            self._show_skinned()
-        bar.visible = False
-        self._weights_status(w, f"Weights in {time.perf_counter() - t0:.2f} s")
-
-    def _weights_status(self, w, what: str) -> None:
-        self.gui_skin_status.content = (f"{what} for {w.num_vertices} vertices ({w.components} component(s), "
-                                        f"{w.fallback_vertices} fallback). The mesh now follows the skeleton.")
-
-    def _show_skinned(self) -> None:
-        """Show the mesh skinned to the session's weights (bind pose = the current skeleton).
-
-        The first call adds the skinned mesh; later ones (new weights) update it
-        in place. Removing a skinned mesh from viser's page (1.1.1) can take the
-        whole page down: its unmount cleanup detaches the bones from the scene
-        node that React has already reset to null ("Cannot read properties of
-        null (reading 'remove')"), the React tree is torn down and the page
-        stops responding. Replacing the weights and the bind pose as props
-        keeps the node mounted, so that cleanup always finds it.
-        """
-        s = self.session
-        w = s.weights
-        wxyz, P = s.bind_poses_wxyz()
-        with self._scene_lock:  # the animation stream may be posing the bones
-            if self.skinned is None:
-                self.skinned = self.server.scene.add_mesh_skinned(
-                    "/skinned", s.vertices.astype(np.float32), s.faces.astype(np.uint32), bone_wxyzs=wxyz,
-                    bone_positions=P, skin_weights=w.dense().astype(np.float32), color=_MESH_COLOR,
-                    opacity=_SEE_THROUGH_OPACITY if self.gui_see_through.value else None, side="double",
-                    cast_shadow=False, receive_shadow=False,
-                )
-            else:
-                h = self.skinned
-                with self.server.atomic():
-                    h.bone_wxyzs, h.bone_positions = wxyz, P
-                    h.skin_indices, h.skin_weights = w.indices.astype(np.uint16), w.weights.astype(np.float32)
-                    for b, q, p in zip(h.bones, wxyz, P):  # the bones start at the new bind pose
-                        b.wxyz, b.position = q, p
-                self.server.flush()
-            self._bones_sent = (np.array(wxyz, dtype=np.float64), np.array(P, dtype=np.float64))
-            self._bones_used = np.zeros(len(wxyz), dtype=bool)
-            self._bones_used[w.indices[w.weights > 0]] = True
-            self.mesh.visible = False
-        self._on_heat(None)
-
-    def _on_heat(self, event) -> None:
-        if self.heat is not None:
-            self.heat.remove()
-            self.heat = None
-        if not self.gui_heat.value:
-            if self.skinned is not None:
-                self.skinned.visible = True
-            return
-        import trimesh
-
-        s = self.session
-        with self._lock:
-            colors = s.weight_colors(self.gui_bone.value)
-            V = s.skinned_vertices()
-        tm = trimesh.Trimesh(V, s.faces, vertex_colors=np.c_[colors, np.full(len(colors), 255, np.uint8)],
-                             process=False)
-        self.heat = self.server.scene.add_mesh_trimesh("/heat", tm, cast_shadow=False, receive_shadow=False)
-        if self.skinned is not None:
-            self.skinned.visible = False
-
-    # Animate tab.
-    def _build_animate_tab(self) -> None:
-        gui = self.server.gui
-        self.gui_gait = gui.add_dropdown("Gait", ("auto",) + tuple(GAITS), initial_value="walk")
-        self.gui_speed = gui.add_slider("Speed [m/s]", min=0.2, max=8.0, step=0.1, initial_value=1.0,
-                                        hint="metres per second for a dog of the reference size, scaled to the mesh")
-        self.gui_path = gui.add_text("Path", "straight", hint="straight · straight:DEG · circle:R · waypoints:x,z;x,z")
-        self.gui_in_place = gui.add_checkbox("In place", initial_value=True,
-                                             hint="a treadmill cycle that loops (straight path only); off: root motion")
-        self.gui_duration = gui.add_slider("Duration [s]", min=1.0, max=10.0, step=0.5, initial_value=2.0)
-        self.gui_generate = gui.add_button("Generate clip")
-        self.gui_generate.on_click(self._guard(self._on_generate))
-        buttons = gui.add_button_group("Playback", ("Play", "Pause"))
-        buttons.on_click(self._guard(self._on_play_pause))
-        self.gui_playback = buttons
-        self.gui_time = gui.add_slider("Time [s]", min=0.0, max=2.0, step=1.0 / STREAM_HZ, initial_value=0.0)
-        self.gui_time.on_update(self._guard(self._on_scrub))
-        self.gui_anim_status = gui.add_markdown("No clip yet.")
-
-    def _on_generate(self, event) -> None:
-        with self._lock:
-            pb = self.session.make_clip(self.gui_gait.value, self.gui_speed.value, self.gui_path.value.strip(),
-                                        self.gui_duration.value, fps=STREAM_HZ, in_place=self.gui_in_place.value)
-        self.gui_time.max = pb.clip.duration
-        self.gui_time.value = 0.0
-        self._play_t = 0.0
-        self.gui_anim_status.content = (f"Clip **{pb.clip.name}**: {pb.clip.duration:.2f} s, {pb.num_frames} frames "
-                                        f"at {pb.fps:.0f} fps, {len(pb.clip.tracks)} tracks.")
-        self._show_frame(pb, 0)
-
-    def _on_play_pause(self, event) -> None:
-        if self.gui_playback.value == "Pause":
-            self._playing = False
-            return
-        if not self.session.clip_is_current():  # none yet, or made before the skeleton changed
-            self._on_generate(event)
-        self.play()
-
-    def play(self) -> None:
-        """Start streaming the current clip to the page at `STREAM_HZ`."""
-        if self.session.playback is None:
-            raise ValueError("animation: no clip yet; press 'Generate clip' first")
-        self._playing = True
-        if self._stream_task is None or self._stream_task.done():
-            self._stream_task = asyncio.run_coroutine_threadsafe(self._stream(), self.server.get_event_loop())
-
-    def pause(self) -> None:
-        self._playing = False
-
-    async def _stream(self) -> None:
-        """Send one pose per period from viser's event loop until paused.
-
-        On the event loop, each pose is handed to the websocket sender before the
-        next one is made (the sleep between them yields to it). From a thread,
-        two poses made close together (the thread woke late on a busy machine)
-        could both be queued before the sender ran, and viser would then send
-        only the newer one.
-        """
-        loop = asyncio.get_running_loop()
-        period = 1.0 / STREAM_HZ
-        next_t = loop.time()
-        last_gui = -math.inf
-        while not self._stop.is_set() and self._playing:
-            t0 = time.perf_counter()
-            # A re-skin is replacing the mesh's weights: skip this pose rather than block the loop.
-            if self._scene_lock.acquire(blocking=False):
-                try:
-                    pb = self.session.playback  # one clip for the whole step, even if a new one is made meanwhile
-                    self._play_t = (self._play_t + period) % max(pb.clip.duration, period)
-                    self._show_frame(pb, pb.frame(self._play_t))
-                    if t0 - last_gui > READOUT_INTERVAL:  # the scrub slider at 4 Hz, not 60
-                        self.gui_time.value = round(self._play_t, 4)
-                        last_gui = t0
-                    self._after_update(t0, skeleton_changed=False)
-                except Exception as e:  # streaming must not die silently
-                    self._playing = False
-                    self._report_error(f"animation: {e}")
-                    log.exception("animation streaming failed")
-                    return
-                finally:
-                    self._scene_lock.release()
-            next_t += period
-            if loop.time() - next_t > 0.25:  # fell far behind: do not burst to catch up
-                next_t = loop.time()
-            # At least a short sleep, so the sender runs between two late poses.
-            await asyncio.sleep(max(next_t - loop.time(), _MIN_STREAM_SLEEP))
-
-    def _show_frame(self, pb, k: int) -> None:
-        """Show frame ``k`` of the playback ``pb``."""
-        self._show_pose(pb.positions[k], pb.wxyz[k])
-
-    def _on_scrub(self, event) -> None:
-        if event.client is None or self.session.playback is None:
-            return
-        self._playing = False
-        self._play_t = float(self.gui_time.value)
-        pb = self.session.playback
-        self._show_frame(pb, pb.frame(self._play_t))
 
     # Export tab.
     def _build_export_tab(self) -> None:

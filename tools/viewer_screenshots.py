@@ -1,6 +1,6 @@
 """Screenshots of the viewer's main states, for the documentation.
 
-    python -m quadrig.viewer.screenshots OUT_DIR [--landmarks Husky.landmarks.json]
+    .venv/bin/python tools/viewer_screenshots.py OUT_DIR [--landmarks Husky.landmarks.json]
 
 Opens the viewer on the bundled husky in headless Chromium and saves palette PNGs
 (small enough for a README): the fit, a hovered joint's name, the landmark mode with the
@@ -14,6 +14,9 @@ import argparse
 import io
 import sys
 from pathlib import Path
+
+# The Playwright harness lives with the tests.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 __all__ = ["take_screenshots"]
 
@@ -29,8 +32,9 @@ def _save_png(png: bytes, path: Path, colors: int = 128) -> int:
 
 def take_screenshots(out_dir, landmarks=None, width: int = 1280, height: int = 800) -> dict[str, int]:
     """Save the screenshots into ``out_dir``; returns file name → size in bytes."""
-    from .app import ViewerApp
-    from .browser import open_page
+    from browser import open_page
+
+    from quadrig.viewer.app import ViewerApp
 
     out = Path(out_dir)
     if not out.is_dir():
@@ -92,7 +96,7 @@ def take_screenshots(out_dir, landmarks=None, width: int = 1280, height: int = 8
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m quadrig.viewer.screenshots", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="tools/viewer_screenshots.py", description=__doc__.split("\n")[0])
     ap.add_argument("out_dir")
     ap.add_argument("--landmarks", help="a ground-truth landmarks file to show the error table")
     args = ap.parse_args(argv)
