@@ -7,9 +7,12 @@ by casting rays straight down.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
+
+from .. import limits
 
 __all__ = ["Terrain", "load_terrain"]
 
@@ -137,6 +140,12 @@ def load_terrain(path) -> Terrain:
             missing = [k for k in ("x", "z", "heights") if k not in f]
             if missing:
                 raise ValueError(f"terrain file {str(path)!r}: missing array(s) {missing}; expected x, z, heights")
+            for k in ("x", "z", "heights"):  # sizes from the .npy headers, before anything is decompressed
+                with f.zip.open(f"{k}.npy") as member:
+                    fmt = np.lib.format
+                    major, _ = fmt.read_magic(member)
+                    shape = (fmt.read_array_header_1_0 if major == 1 else fmt.read_array_header_2_0)(member)[0]
+                limits.check("samples", math.prod(shape), f"terrain file {str(path)!r}: array {k} of shape {shape}")
             return Terrain.from_heightfield(f["x"], f["z"], f["heights"], name=path.name)
     import trimesh
 

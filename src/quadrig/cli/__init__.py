@@ -14,6 +14,7 @@ becomes one line on stderr and an exit status (docs/errors.md), never a tracebac
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import importlib
 import os
@@ -21,6 +22,7 @@ import signal
 import sys
 import tempfile
 import traceback
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -97,6 +99,34 @@ def _log_traceback(command: str, e: BaseException) -> Path | None:
     return None
 
 
+@contextlib.contextmanager
+def _warnings_after(prefix: str, stream: bool):
+    """Hold the libraries' warnings and print each, once, as one line when the command succeeds.
+
+    When it fails, only the error line is printed: warnings about bad data are its
+    consequences. ``stream`` (a long-running command) prints them as they come.
+    The block calls the yielded ``done()`` when it succeeded.
+    """
+    def line(w) -> str:
+        return f"{prefix}: warning: {' '.join(str(w.message).split())} ({w.category.__name__})"
+
+    if stream:
+        old = warnings.showwarning
+        warnings.showwarning = lambda m, c, *a, **k: print(line(warnings.WarningMessage(m, c, "", 0)),
+                                                            file=sys.stderr)
+        try:
+            yield lambda: None
+        finally:
+            warnings.showwarning = old
+        return
+    with warnings.catch_warnings(record=True) as caught:  # the interpreter's filters still apply
+        ok = []
+        yield lambda: ok.append(True)
+    if ok:
+        for text in dict.fromkeys(line(w) for w in caught):
+            print(text, file=sys.stderr)
+
+
 def _on_sigterm(signum, frame):
     raise Terminated()
 
@@ -112,7 +142,10 @@ def main(argv=None) -> int:
     except ValueError:  # not the main thread: leave signals alone
         pass
     try:
-        return int(args.run(args) or 0)
+        with _warnings_after(prefix, stream=args.command == "view") as done:
+            code = int(args.run(args) or 0)
+            done()
+        return code
     except BrokenPipeError:  # output piped into e.g. `head`
         return EXIT_OK
     except Terminated:

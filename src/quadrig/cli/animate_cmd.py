@@ -32,6 +32,9 @@ from ._common import add_limit_options, limits_from
 
 __all__ = ["add_parser", "run", "parse_speed"]
 
+# Squares of larger speeds (the Froude number) overflow float64; any real speed is far below it.
+_MAX_SPEED = 1e100
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("animate", help="add a gait or keyframed clip to a rigged GLB",
@@ -71,8 +74,8 @@ def parse_speed(text: str):
     except ValueError:
         raise ValueError(f"--speed: expected a number or V0:V1, got {text!r}") from None
     vals = v if sep else (v,)
-    if any(not (x > 0 and x < float("inf")) for x in vals):
-        raise ValueError(f"--speed: expected speeds > 0, got {text!r}")
+    if any(not (0 < x < _MAX_SPEED) for x in vals):
+        raise ValueError(f"--speed: expected speeds > 0 and below {_MAX_SPEED:g}, got {text!r}")
     return v
 
 

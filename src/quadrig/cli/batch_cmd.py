@@ -60,7 +60,7 @@ def run(args) -> int:
         try:
             check_process_options(**kw)
         except ValueError as e:
-            raise ValueError(f"{opt}: {e}") from None
+            raise ValueError(f"{opt}: {str(e).split(': ', 1)[-1]}") from None
     OutputPlan(dirs={"-o": args.out}).check()
     inputs = expand_inputs(args.inputs)
     if not inputs:

@@ -44,7 +44,11 @@ def _key(path: Path) -> tuple:
         st = os.stat(path)
         return ("inode", st.st_dev, st.st_ino)
     except OSError:
+        pass
+    try:
         return ("path", str(path.resolve()))
+    except (OSError, RuntimeError):  # a symlink loop
+        return ("path", os.path.abspath(path))
 
 
 def _pid_alive(pid: int) -> bool:
@@ -124,6 +128,9 @@ class OutputPlan:
                 raise ValueError(f"{what}: is a folder, expected a file path")
             if _key(p.parent) not in to_make:  # a folder of the plan's own is checked below
                 _check_folder(p.parent if str(p.parent) else Path("."), what)
+        for label, p in self.inputs.items():
+            if p.exists() and not p.is_file() and not p.is_dir():  # a FIFO or device would block or never end
+                raise ValueError(f"input {label} {str(p)!r}: not a regular file")
         for label, d in self.dirs.items():
             what = f"{label} {str(d)!r}"
             if d.exists() and not d.is_dir():

@@ -1,0 +1,84 @@
+"""Signals and real processes: SIGTERM/SIGINT mid-write, SIGKILL's leftovers, the real stderr, a memory cap."""
+
+from __future__ import annotations
+
+import signal
+import time
+
+import pytest
+
+from conftest import popen_capped, run_capped
+
+
+def _kill_when_writing(tmp, proc, sig, timeout=90.0):
+    """Send ``sig`` to ``proc`` as soon as a file appears in ``tmp/out`` (its first staged output)."""
+    out = tmp / "out"
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if any(out.iterdir()) or proc.poll() is not None:
+            break
+        time.sleep(0.002)
+    assert proc.poll() is None, "the command ended before it wrote anything"
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    return proc.returncode, stderr
+
+
+def _animate(rigged, tmp):
+    (tmp / "out").mkdir()
+    o = tmp / "out"
+    return ["animate", rigged, "-o", o / "a.glb", "--bvh", o / "a.bvh", "--footfall", o / "f.png",
+            "--duration", "20"]
+
+
+@pytest.mark.parametrize("sig, code, word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")],
+                         ids=["sigterm", "sigint"])
+def test_a_signal_mid_write_leaves_no_output_and_no_temp_file(tmp_path, rigged_husky, sig, code, word):
+    before = rigged_husky.read_bytes()
+    proc = popen_capped(_animate(rigged_husky, tmp_path))
+    rc, err = _kill_when_writing(tmp_path, proc, sig)
+    assert rc == code, err
+    assert err.strip().splitlines() == [f"quadrig animate: {word}"], err
+    assert list((tmp_path / "out").iterdir()) == []
+    assert rigged_husky.read_bytes() == before
+
+
+def test_sigterm_before_any_write(tmp_path, rigged_husky):
+    proc = popen_capped(_animate(rigged_husky, tmp_path))
+    time.sleep(2.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode in (143, -signal.SIGTERM) and "Traceback" not in err, err  # -15: still importing
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path, rigged_husky):
+    args = _animate(rigged_husky, tmp_path)
+    proc = popen_capped(args)
+    rc, _ = _kill_when_writing(tmp_path, proc, signal.SIGKILL)
+    assert rc == -9
+    left = [p.name for p in (tmp_path / "out").iterdir()]
+    assert left and all(n.startswith(".") and n.endswith(".tmp") for n in left), left
+    again = run_capped(args[:-1] + ["2"])
+    assert again.returncode == 0, again.stderr
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.bvh", "a.glb", "f.png"]
+
+
+@pytest.mark.parametrize("text, match", [
+    ('{"format_version": 1, "params": {"scale": ' + "9" * 400 + "}}", "too large"),
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply|JSON object")], ids=["400-digit-int", "deep-nesting"])
+def test_the_real_command_prints_one_line(tmp_path, text, match):
+    p = tmp_path / "p.json"
+    p.write_text(text)
+    r = run_capped(["skeleton", "--params", p, "-o", tmp_path / "s.glb"])
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "p.json" in r.stderr
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["p.json"]
+
+
+@pytest.mark.parametrize("args", [["--speed", "1e9"], ["--duration", "1e6"]], ids=["speed-1e9", "duration-1e6"])
+def test_size_guard_under_a_2gb_cap(tmp_path, rigged_husky, args):
+    """Before the guard these grew to 12 GB (speed) and asked for 3.6 GiB (duration)."""
+    r = run_capped(["animate", rigged_husky, "-o", tmp_path / "o.glb", *args], cap_bytes=2 << 30, timeout=60)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "--max-" in r.stderr and not list(tmp_path.iterdir())
