@@ -81,15 +81,16 @@ def check_mesh_size(mesh, label: str = "mesh") -> float:
     return size
 
 
-def check_landmarks(marks: dict, mesh, label: str = "landmarks") -> None:
+def check_landmarks(marks: dict, mesh, label: str = "landmarks", alone: bool = True) -> None:
     """Refuse landmarks that cannot place the skeleton on ``mesh`` (ValueError naming them).
 
-    At least three at distinct points are needed to fix the size and the heading,
-    and each must lie within ten mesh sizes of the mesh's bounding box.
+    Each must lie within ten mesh sizes of the mesh's bounding box and no two at one
+    point. ``alone``: they are all the fit has (no estimate from the mesh), so at
+    least three are needed to fix the size and the heading.
     """
     names = list(marks)
     P = np.array([np.asarray(marks[n], dtype=np.float64) for n in names]).reshape(-1, 3)
-    if len(names) < 3:
+    if alone and len(names) < 3:
         raise ValueError(f"{label}: {len(names)} landmark(s) ({', '.join(map(repr, names))}); at least 3 at "
                          "distinct points are needed to fix the skeleton's size and heading")
     size = check_mesh_size(mesh)
@@ -99,6 +100,8 @@ def check_landmarks(marks: dict, mesh, label: str = "landmarks") -> None:
     if gap[far] > 10:
         raise ValueError(f"{label}: landmark {names[far]!r} at {P[far].tolist()} is {gap[far]:.3g} mesh sizes "
                          f"away from the mesh ({size:.3g} units across)")
+    if len(names) < 2:
+        return
     d = np.linalg.norm(P[:, None] - P[None], axis=2)
     i, j = np.triu_indices(len(names), 1)
     k = int(np.argmin(d[i, j]))

@@ -95,10 +95,22 @@ LANDMARK_CASES = {
 
 
 @pytest.mark.parametrize("name", list(LANDMARK_CASES))
-def test_bad_landmark_files_for_fit(hq, name):
+def test_bad_landmark_files_for_fit_alone(hq, name):
+    text, match = LANDMARK_CASES[name]
+    marks = hq.file("l.json", text)
+    hq.run("fit", HUSKY, "--landmarks", marks, "--landmarks-only", "-o", hq.tmp / "p.json", match=match)
+
+
+@pytest.mark.parametrize("name", [n for n in LANDMARK_CASES if n not in ("single", "two")])
+def test_bad_landmark_files_added_to_the_estimate(hq, name):
     text, match = LANDMARK_CASES[name]
     marks = hq.file("l.json", text)
     hq.run("fit", HUSKY, "--landmarks", marks, "-o", hq.tmp / "p.json", match=match)
+
+
+def test_one_landmark_added_to_the_estimate_is_fine(hq):
+    marks = hq.file("l.json", _marks(nose=[0.0, 1.9, 1.6]))
+    hq.run("fit", HUSKY, "--landmarks", marks, "-o", hq.tmp / "p.json", code=0)
 
 
 @pytest.mark.parametrize("name", ["single", "same-point", "far"])

@@ -62,7 +62,7 @@ def run(args) -> int:
                 check_landmarks(marks, mesh, f"--landmarks {args.landmarks!r}")
                 fit = fit_landmarks(rest, marks, orientation=detect_orientation(mesh), regularization=1e-3)
             else:
-                check_mesh_size(mesh, "MESH")
+                check_landmarks(marks, mesh, f"--landmarks {args.landmarks!r}", alone=False)
                 fit = fit_auto(mesh, rest, landmarks=marks, landmark_weights=mark_w)
         else:
             check_mesh_size(mesh, "MESH")
