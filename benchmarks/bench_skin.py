@@ -235,7 +235,8 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
     base = load_mesh(MODELS / "koala-yahoojapan-thingiverse" / "koala.obj")
     low = load_mesh(MODELS / "koala-yahoojapan-thingiverse" / "koala_low_resolution.obj")
     skel = fit_auto(base).skeleton  # one skeleton for every size (same shape, same frame)
-    ji, heads, tails = skel.bone_segments()
+    bones = skel.bone_segments()
+    ji, heads, tails = bones.joint_index, bones.heads, bones.tails
 
     def sub(m, times):
         v, f = m.vertices, m.faces

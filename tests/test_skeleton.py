@@ -34,9 +34,10 @@ def test_from_world_positions_keeps_positions_and_lengths():
     np.testing.assert_allclose(sk.bone_lengths(), [0, 1, 1, 1])
     assert sk.chain("r", "b") == [0, 1, 2]
     assert list(sk.descendants(1)) == [1, 2]
-    idx, heads, tails = sk.bone_segments()
-    assert list(idx) == [0, 1]  # r → mean(a, c); a → b
-    np.testing.assert_allclose(tails[0], [0.5, 0.5, 0.0])
+    bones = sk.bone_segments()
+    assert list(bones.joint_index) == [0, 1]  # r → mean(a, c); a → b
+    np.testing.assert_array_equal(bones.heads, P[[0, 1]])
+    np.testing.assert_allclose(bones.tails, [[0.5, 0.5, 0.0], [0, 1, 1]])
 
 
 @pytest.mark.parametrize(

@@ -268,7 +268,7 @@ def _box_bones(V: np.ndarray):
     Q[:, fwd] = lo[fwd] + u[:, 2] * ext[fwd]
     Q[:, 1] = lo[1] + u[:, 1] * ext[1]
     Q[:, side] = lo[side] + (0.25 + 0.5 * u[:, 0]) * ext[side]
-    idx, _, _ = sk.bone_segments()
+    idx = sk.bone_segments().joint_index
     kids = [np.flatnonzero(np.array(sk.parents) == j) for j in idx]
     return Q[idx], np.array([Q[k].mean(axis=0) for k in kids])
 

@@ -9,10 +9,16 @@ from .fit.auto import fit_auto
 from .fit.errors import JointErrors, joint_errors
 from .fit.landmarks import FitResult, fit_landmarks
 from .geometry import Mesh
+from .ik import (IKResult, LegChain, TwoBoneResult, fabrik, leg_chain, leg_chains, look_at, solve_leg, solve_two_bone,
+                 two_bone_batch)
+from .io.bvh import write_bvh
+from .io.gltf import write_rigged_glb, write_skeleton_glb
+from .io.gltf_anim import add_clips_to_glb, read_glb_skeleton
 from .io.mesh import load_mesh
 from .skeleton import (
     PARAM_NAMES,
     SEMANTIC_JOINTS,
+    BoneSegments,
     ControlParams,
     ParamModel,
     Skeleton,
@@ -28,10 +34,13 @@ from .skin import BoneHeatSolver, SkinWeights, deform_dqs, deform_lbs, skin_weig
 __version__ = "0.1.0"
 
 __all__ = [
-    "PARAM_NAMES", "SEMANTIC_JOINTS", "ControlParams", "FitResult", "JointErrors", "Mesh", "ParamModel", "Skeleton",
+    "PARAM_NAMES", "SEMANTIC_JOINTS", "BoneSegments", "ControlParams", "FitResult", "JointErrors", "Mesh", "ParamModel", "Skeleton",
     "fit_auto", "fit_landmarks", "load_mesh",
     "Clip", "Track", "generate_gait", "motion_metrics",
     "BoneHeatSolver", "SkinWeights", "deform_dqs", "deform_lbs", "skin_weights",
     "apply_params", "joint_errors", "load_params", "param_bounds", "param_model", "reference_skeleton",
     "rest_params", "save_params",
+    "IKResult", "LegChain", "TwoBoneResult", "fabrik", "leg_chain", "leg_chains", "look_at", "solve_leg",
+    "solve_two_bone", "two_bone_batch",
+    "add_clips_to_glb", "read_glb_skeleton", "write_bvh", "write_rigged_glb", "write_skeleton_glb",
 ]

@@ -59,7 +59,7 @@ class BatchItem:
     input: str
     out_dir: str
     status: str
-    seconds: float = 0.0
+    seconds: float = field(default=0.0, compare=False)
     outputs: dict = field(default_factory=dict)
     error: str | None = None
 
@@ -69,7 +69,7 @@ class BatchResult:
     """All items of a batch and its totals (``summary`` is what ``batch.json`` holds)."""
 
     items: tuple[BatchItem, ...]
-    seconds: float
+    seconds: float = field(compare=False)
     workers: int
 
     @property

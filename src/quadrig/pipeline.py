@@ -15,7 +15,7 @@ strings them together and names the outputs:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +23,7 @@ import numpy as np
 from .skeleton import ControlParams, Skeleton, apply_params, reference_skeleton
 from .skin import BoneHeatSolver, SkinWeights
 
-__all__ = ["ClipSummary", "RigResult", "animate_glb", "check_landmarks", "check_mesh_size", "place_params",
+__all__ = ["ClipSummary", "PlacedParams", "RigResult", "animate_glb", "check_landmarks", "check_mesh_size", "place_params",
            "process_mesh", "rig_mesh", "DEFAULT_GAITS"]
 
 DEFAULT_GAITS = ("walk", "trot", "gallop")
@@ -50,8 +50,8 @@ class RigResult:
     skeleton: Skeleton
     weights: SkinWeights
     mode: str
-    fit_seconds: float
-    weight_seconds: float
+    fit_seconds: float = field(compare=False)
+    weight_seconds: float = field(compare=False)
     fit: object = None
     params: ControlParams | None = None
 
@@ -110,7 +110,21 @@ def check_landmarks(marks: dict, mesh, label: str = "landmarks", alone: bool = T
                          f"{P[i[k]].tolist()}")
 
 
-def place_params(mesh, params_path, up, forward) -> tuple[Skeleton, ControlParams]:
+@dataclass(frozen=True)
+class PlacedParams:
+    """What `place_params` returns.
+
+    Attributes
+    ----------
+    skeleton : Skeleton in the mesh file's frame, the params file's shape centred on the mesh, on its floor.
+    params : ControlParams read from the file.
+    """
+
+    skeleton: Skeleton
+    params: ControlParams
+
+
+def place_params(mesh, params_path, up, forward) -> PlacedParams:
     """Our skeleton reshaped by a params file and placed on ``mesh`` (centred, on its floor)."""
     from .fit.landmarks import place_skeleton
     from .fit.orient import detect_orientation
@@ -128,7 +142,7 @@ def place_params(mesh, params_path, up, forward) -> tuple[Skeleton, ControlParam
     T_file_canon = np.eye(4)
     T_file_canon[:3, :3] = orient.R_file_canon
     T_file_canon[:3, 3] = orient.t_file_canon
-    return place_skeleton(sk, T_file_canon @ T_canon), params
+    return PlacedParams(place_skeleton(sk, T_file_canon @ T_canon), params)
 
 
 def rig_mesh(mesh, mode: str = "auto", landmarks=None, params=None, up=None, forward=None, progress=None) -> RigResult:
@@ -170,7 +184,8 @@ def rig_mesh(mesh, mode: str = "auto", landmarks=None, params=None, up=None, for
             if params is None:
                 raise ValueError("params: mode 'params' needs a params JSON path, got None")
             fit = None
-            skeleton, params = place_params(mesh, params, up, forward)
+            placed = place_params(mesh, params, up, forward)
+            skeleton, params = placed.skeleton, placed.params
         elif mode == "auto":
             from .fit.auto import fit_auto
 
@@ -179,7 +194,8 @@ def rig_mesh(mesh, mode: str = "auto", landmarks=None, params=None, up=None, for
             skeleton, params = fit.skeleton, fit.params
         else:
             raise ValueError(f"mode: expected 'auto', 'landmarks', 'params' or 'keep-skeleton', got {mode!r}")
-        joint_index, heads, tails = skeleton.bone_segments()
+        bones = skeleton.bone_segments()
+        joint_index, heads, tails = bones.joint_index, bones.heads, bones.tails
     t1 = time.perf_counter()
     # Weights are unitless: solve at a size near 1 (a power of two, so exactly) whatever the mesh's units.
     k = 2.0 ** -round(np.log2(check_mesh_size(mesh)))

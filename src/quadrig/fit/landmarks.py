@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 import time
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -87,7 +87,7 @@ class FitResult:
     errors: JointErrors
     total_sum: float
     total_rss: float
-    seconds: float
+    seconds: float = field(compare=False)
     iterations: int
     T_file_skel: np.ndarray
     yaw: float

@@ -12,7 +12,30 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-__all__ = ["Skeleton", "quat_to_matrix"]
+__all__ = ["BoneSegments", "Skeleton", "quat_to_matrix"]
+
+
+@dataclass(frozen=True)
+class BoneSegments:
+    """Skinning bones of a skeleton, one per joint that has children (`Skeleton.bone_segments`).
+
+    Attributes
+    ----------
+    joint_index : (B,) int64, the joint each bone belongs to.
+    heads : (B, 3) float64, world bone start points (the joints).
+    tails : (B, 3) float64, world bone end points (the mean of each joint's children).
+    """
+
+    joint_index: np.ndarray
+    heads: np.ndarray
+    tails: np.ndarray
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, BoneSegments):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, f), getattr(other, f)) for f in ("joint_index", "heads", "tails"))
+
+    __hash__ = None  # type: ignore[assignment]
 
 
 def quat_to_matrix(q_xyzw: np.ndarray) -> np.ndarray:
@@ -235,16 +258,13 @@ class Skeleton:
         out[m] = np.linalg.norm(P[m] - P[par[m]], axis=1)
         return out
 
-    def bone_segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Skinning bones: one per joint that has children.
-
-        The bone of joint j runs from j to the mean of its children's positions.
+    def bone_segments(self) -> BoneSegments:
+        """Skinning bones: one per joint that has children, from the joint to the mean of
+        its children's positions (left out when that is the joint itself).
 
         Returns
         -------
-        joint_index : (B,) int array, the joint each bone belongs to.
-        heads : (B, 3) float64, world bone start points.
-        tails : (B, 3) float64, world bone end points.
+        BoneSegments with joint_index (B,), heads and tails (B, 3), world frame.
         """
         P = self.world_positions()
         idx, heads, tails = [], [], []
@@ -258,7 +278,7 @@ class Skeleton:
             idx.append(j)
             heads.append(P[j])
             tails.append(tail)
-        return np.array(idx, dtype=np.int64), np.array(heads), np.array(tails)
+        return BoneSegments(np.array(idx, dtype=np.int64), np.array(heads).reshape(-1, 3), np.array(tails).reshape(-1, 3))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Skeleton):

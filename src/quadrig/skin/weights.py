@@ -6,7 +6,7 @@ Baran & Popović 2007, made robust to islands, seams and fur shells).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -46,7 +46,7 @@ class SkinWeights:
     fallback_vertices: int = 0
     components: int = 1
     blind_components: int = 0
-    seconds: float = 0.0
+    seconds: float = field(default=0.0, compare=False)
 
     @property
     def num_vertices(self) -> int:
@@ -64,7 +64,7 @@ class SkinWeights:
 
         Parameters
         ----------
-        joint_index : (B,) int array, the joint of each bone (``Skeleton.bone_segments()[0]``).
+        joint_index : (B,) int array, the joint of each bone (``Skeleton.bone_segments().joint_index``).
         num_joints : int, J, the number of joints (columns of the result).
         """
         ji = np.asarray(joint_index, dtype=np.int64)

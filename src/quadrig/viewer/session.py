@@ -359,7 +359,8 @@ class ViewerSession:
         """
         say = progress or (lambda f, t: None)
         bind = self.placed_skeleton()
-        joint_index, heads, tails = bind.bone_segments()
+        bones = bind.bone_segments()
+        joint_index, heads, tails = bones.joint_index, bones.heads, bones.tails
         say(0.05, "welding and factorising the mesh Laplacian")
         solver = BoneHeatSolver(self.vertices, self.faces)
         say(0.5, f"solving heat equilibrium for {len(joint_index)} bones")
