@@ -210,10 +210,16 @@ def test_heightfield_mesh_terrain(tmp_path):
     m = motion_metrics(res.clip, SK, terrain, paw_targets=res.paw_targets)
     assert m.penetration_leg <= 0.005
     assert _stance_drift(_paws(res.clip), res.contact) < 1e-9
-    # The body follows the ground: the root climbs with the slope.
+    # The body follows the ground: against the same trot on the flat floor, the root climbs with the slope.
     root = res.clip.sample(SK).translations[:, 0]
-    slope = np.polyfit(root[:, 2], root[:, 1], 1)[0]
-    assert slope == pytest.approx(0.02 / 8, rel=0.5)
+    flat = generate_gait(SK, "trot", 1.5, 3.0).clip.sample(SK).translations[:, 0]
+    hind = res.paw_targets[:, [0, 2]]
+    ground = terrain.height(hind[..., 0], hind[..., 2]).mean(axis=1)  # under the hind paws
+    rise = root[:, 1] - flat[:, 1]
+    # Over a stride (about 0.5 s) the body's rise above the flat trot follows the ground's.
+    first, last = slice(20, 50), slice(-50, -20)
+    climbed = rise[last].mean() - rise[first].mean()
+    assert climbed == pytest.approx(ground[last].mean() - ground[first].mean(), rel=0.5)
 
 
 def test_fitted_skeleton_with_rest_rotations():
@@ -259,21 +265,24 @@ def test_legs_straight_at_rest_still_plant_their_paws(gait):
 
 
 def test_reach_only_lowers_the_body_where_a_planted_paw_needs_it(monkeypatch):
-    """The reach passes bring the body down (never up), and only near the frames where
-    a planted paw would be out of reach: elsewhere the root is the one made without them."""
+    """The reach passes bring the body down or bow the spine (never lift it), and only near
+    the frames where a planted paw would be out of reach: elsewhere the pose is the one
+    made without them."""
     import quadrig.anim.gait as gait_module
 
     res = generate_gait(SK, "trot", 1.5, 2.0)
     monkeypatch.setattr(gait_module, "_REACH_PASSES", 1)
     plain = generate_gait(SK, "trot", 1.5, 2.0)
-    y = res.clip.sample(SK).translations[:, 0, 1]
-    y0 = plain.clip.sample(SK).translations[:, 0, 1]
-    assert np.all(y <= y0 + 1e-12)
-    assert np.any(y < y0 - 1e-6)
+    a, b = res.clip.sample(SK), plain.clip.sample(SK)
+    assert np.all(a.translations[:, 0, 1] <= b.translations[:, 0, 1] + 1e-12)
+    withers = SK.index("withers")
+    Pa, Pb = poses_world(SK, a)[1], poses_world(SK, b)[1]
+    assert np.all(Pa[:, withers, 1] <= Pb[:, withers, 1] + 1e-9)  # the shoulders come down, never up
     short = np.where(plain.contact, plain.ik_residual, 0.0).max(axis=1) > 0
+    assert short.any() and np.abs(Pa[short, withers, 1] - Pb[short, withers, 1]).max() > 1e-4
     far = np.convolve(short.astype(float), np.ones(61), mode="same") == 0  # half a second from any shortfall
     if far.any():
-        np.testing.assert_allclose(y[far], y0[far], atol=1e-12)
+        np.testing.assert_allclose(Pa[far], Pb[far], atol=1e-12)
 
 
 def test_footfall_diagram(tmp_path):

@@ -31,7 +31,7 @@ from .gait_table import (
 )
 from .head_tail import head_neck, tail_turns
 from .path import Path
-from .pose import Poses, forward_kinematics, local_from_world, look_at_frames, matrices_to_quats
+from .pose import Poses, forward_kinematics, joint_world, local_from_world, look_at_frames, matrices_to_quats
 from .schedule import plan_gait, speed_profile
 from .stride import Body, GaitParams, gait_params
 from .swing import paw_plan
@@ -91,10 +91,8 @@ _REACH_PASSES = 12
 _REACH_TOL = 1e-7
 _REACH_SMOOTH_S = 0.05
 _REACH_SMOOTH_STRIDE = 0.08  # the window is at least this fraction of a stride
-# Most the spine bows (shoulder drop over its lever arm, the sine of the bow) to keep fore paws in reach.
+# Most the spine bows (radians, nose down) to keep fore paws in reach.
 _BOW_MAX = 0.3
-# The bow lowers the shoulders by less than its nominal drop (it also swings them back): ask for more.
-_BOW_OVERSHOOT = 1.5
 # A planted leg stops this fraction of its length short of straight (a straight leg has no
 # bending plane, so its knee could flip).
 _STRAIGHT_MARGIN = 0.003
@@ -122,9 +120,11 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
     """Solve the legs, lowering the body where a planted paw is out of reach (t_loc's root and R_loc's spine, in place).
 
     The hind legs' shortfall brings the whole body down; what the fore legs still miss
-    bows the spine (nose down), which lowers the shoulders and leaves the pelvis where
-    it is. Both are smooth envelopes over the shortfall. Returns (R_world (T, J, 3, 3)
-    with the legs solved, IK residual (T, 4)).
+    bows the spine (nose down, up to ``_BOW_MAX`` radians), which lowers the shoulders
+    and leaves the pelvis where it is; beyond that the body comes down. Both are smooth
+    envelopes over the shortfall, solved from the legs' geometry (the bow by Newton steps
+    on the shoulders' motion). Returns (R_world (T, J, 3, 3) with the legs solved, IK
+    residual (T, 4)).
     """
     sk = body.sk
     T = t_loc.shape[0]
@@ -132,12 +132,17 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
     w = max(1, int(round(max(_REACH_SMOOTH_S, _REACH_SMOOTH_STRIDE / freq) * fps)))
     R0, t0 = R_loc.copy(), t_loc.copy()
     drop, bow = np.zeros(T), np.zeros(T)
-    P0 = body.P0
-    sh = 0.5 * (P0[body.leg_roots[1], 2] + P0[body.leg_roots[3], 2])
-    lever = float(np.mean([sh - P0[j, 2] for j in body.spine])) if body.spine else 0.0
     ns = max(len(body.spine), 1)
+    fore = [1, 3]
+
+    def bowed(angle):
+        R = R0.copy()
+        for j in body.spine:
+            turn_joint(body, R, j, _axis_x(angle / ns))
+        return R
+
+    R_w, P_w = forward_kinematics(sk, R_loc, t_loc)
     for k in range(_REACH_PASSES):
-        R_w, P_w = forward_kinematics(sk, R_loc, t_loc)
         # A paw high in its swing aims where its leg reaches bent (a straight leg has no bending
         # plane, so its knee could flip): the target is what the paw does.
         dv = targets - P_w[:, body.leg_roots]
@@ -163,23 +168,41 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
         lift = hold & ~contact & (resid > 0.0) & fits
         miss = np.where(lift, np.minimum(need, 2.0 * resid), miss)
         short_h = miss[:, [0, 2]].max(axis=1)
-        short_f = miss[:, [1, 3]].max(axis=1)
-        if max(short_h.max(), short_f.max()) <= 1e-3 * tol or k == _REACH_PASSES - 1:
+        short_f = miss[:, fore].max(axis=1)
+        planted = np.where(contact, miss, 0.0).max()
+        if planted <= 1e-3 * tol or k == _REACH_PASSES - 1:
             break
         more_h = _envelope(np.where(short_h > 0.0, short_h + tol, 0.0), w, loop)
+        d_bow = np.zeros(T)
         rest_f = np.maximum(short_f - more_h, 0.0)
-        more_f = _envelope(np.where(rest_f > 0.0, _BOW_OVERSHOOT * rest_f + tol, 0.0), w, loop)
+        if body.spine and (rest_f > 0.0).any():
+            # Newton step on the bow: the shoulders' motion per radian, from a small trial bow.
+            step = 1e-3
+            Rt = bowed(bow + step)
+            for m, i in enumerate(fore):
+                S = r[:, i] - more_h[:, None] * [0.0, 1.0, 0.0]
+                J = (joint_world(sk, Rt, t_loc, body.leg_roots[i])[1] - r[:, i]) / step
+                e = S - targets[:, i]
+                a2, b2 = np.einsum("ti,ti->t", J, J), 2.0 * np.einsum("ti,ti->t", J, e)
+                c2 = np.einsum("ti,ti->t", e, e) - (can[:, i] - tol) ** 2
+                disc = b2**2 - 4 * a2 * c2
+                root_ = np.where(disc >= 0, (-b2 - np.sqrt(np.maximum(disc, 0.0))) / np.maximum(2 * a2, 1e-30), np.inf)
+                want = np.where((miss[:, i] > 0.0) & (c2 > 0.0), np.where(root_ > 0, root_, np.inf), 0.0)
+                d_bow = np.maximum(d_bow, want)
+            room = _BOW_MAX - bow
+            # Where the spine is bowed all it may (or bowing cannot help) the body comes down instead.
+            stuck = (room <= 1e-9) | (np.isinf(d_bow) & (rest_f > 0.0))
+            more_h = np.maximum(more_h, _envelope(np.where(stuck, rest_f + tol, 0.0), w, loop))
+            d_bow = np.minimum(_envelope(np.where(stuck, 0.0, np.minimum(d_bow, room)), w, loop), room)
         drop += more_h
-        bow += more_f
-        excess = np.maximum(bow - _BOW_MAX * lever, 0.0)  # beyond what the spine bows, the body comes down
-        drop += excess
-        bow -= excess
         t_loc[:] = t0
         t_loc[:, body.root, 1] -= drop
-        R_loc[:] = R0
-        if bow.any():
-            for j in body.spine:
-                turn_joint(body, R_loc, j, _axis_x(np.arcsin(bow / lever) / ns))
+        if not d_bow.any():  # the body only comes down: every joint moves with the root
+            P_w[..., 1] -= more_h[:, None]
+            continue
+        bow += d_bow
+        R_loc[:] = bowed(bow)
+        R_w, P_w = forward_kinematics(sk, R_loc, t_loc)
     return R_w, resid
 
 
@@ -278,7 +301,7 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     def stance_centre(i, t):
         xz, hd = path_at(t)
         R, tl, _ = trunk_locals(skeleton, body, plan, t, xz, hd)
-        P = forward_kinematics(skeleton, R, tl)[1][:, body.leg_roots[i]]
+        P = joint_world(skeleton, R, tl, body.leg_roots[i])[1]
         fwd = np.stack([np.sin(hd), np.cos(hd)], axis=1)
         left = np.stack([np.cos(hd), -np.sin(hd)], axis=1)
         along = np.einsum("ki,ki->k", P[:, [0, 2]] - xz, fwd)

@@ -20,7 +20,7 @@ from scipy.signal import bilinear, lfilter, lfilter_zi
 from scipy.spatial.transform import Rotation
 
 from .gait_table import G
-from .pose import forward_kinematics, rest_local_matrices
+from .pose import forward_kinematics, joint_world, rest_local_matrices
 from .schedule import GaitPlan
 from .stride import Body
 from .trunk import trunk_motion, turn_joint
@@ -55,8 +55,7 @@ def head_neck(body: Body, plan: GaitPlan, R_loc: np.ndarray, t_loc: np.ndarray, 
     times = plan.times
     f = float(np.interp(0.5 * times[-1], plan.tg, plan.frequency))
     w = int(round(fps / f))
-    P = forward_kinematics(sk, R_loc, t_loc)[1]
-    y0 = P[:, body.head, 1]
+    y0 = joint_world(sk, R_loc, t_loc, body.head)[1][:, 1]
     psi = plan.leg_phase(times)
     off = np.stack([np.interp(times, plan.tg, plan.offsets[:, i]) for i in range(4)], axis=1)
     rel = (off - off[:, :1]) % 1.0
@@ -72,19 +71,18 @@ def head_neck(body: Body, plan: GaitPlan, R_loc: np.ndarray, t_loc: np.ndarray, 
         trial = R_loc.copy()
         for j in body.neck:
             turn_joint(body, trial, j, _axis_rot(np.full(times.size, step / n) + alpha / n, [1, 0, 0]))
-        y_step = forward_kinematics(sk, trial, t_loc)[1][:, body.head, 1]
+        y_step = joint_world(sk, trial, t_loc, body.head)[1][:, 1]
         now = R_loc.copy()
         for j in body.neck:
             turn_joint(body, now, j, _axis_rot(alpha / n, [1, 0, 0]))
-        Pn = forward_kinematics(sk, now, t_loc)[1]
-        gain = (y_step - Pn[:, body.head, 1]) / step
+        y_now = joint_world(sk, now, t_loc, body.head)[1][:, 1]
+        gain = (y_step - y_now) / step
         ok = np.abs(gain) > 1e-9 * body.hip_h
-        alpha = np.clip(alpha + np.where(ok, (target - Pn[:, body.head, 1]) / np.where(ok, gain, 1.0), 0.0), -0.8, 0.8)
+        alpha = np.clip(alpha + np.where(ok, (target - y_now) / np.where(ok, gain, 1.0), 0.0), -0.8, 0.8)
     for j in body.neck:
         turn_joint(body, R_loc, j, _axis_rot(alpha / n, [1, 0, 0]))
     if sk.has("nose"):
-        P = forward_kinematics(sk, R_loc, t_loc)[1]
-        aim = P[:, sk.index("nose")] - P[:, body.head]
+        aim = joint_world(sk, R_loc, t_loc, sk.index("nose"))[1] - joint_world(sk, R_loc, t_loc, body.head)[1]
         elev = np.arctan2(aim[:, 1], np.hypot(aim[:, 0], aim[:, 2]))
         turn_joint(body, R_loc, body.head, _axis_rot(_GAZE * (elev - _stride_mean(elev, w, loop)), [1, 0, 0]))
 

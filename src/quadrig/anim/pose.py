@@ -24,7 +24,7 @@ from ..ik.result import IKResult
 from ..skeleton.skeleton import quat_to_matrix
 
 __all__ = [
-    "Poses", "LegPoser", "aim_chain", "look_at_frames", "forward_kinematics", "local_from_world", "matrices_to_quats", "rest_local_matrices",
+    "Poses", "LegPoser", "aim_chain", "joint_world", "look_at_frames", "forward_kinematics", "local_from_world", "matrices_to_quats", "rest_local_matrices",
     "poses_world",
 ]
 
@@ -98,6 +98,25 @@ def forward_kinematics(skeleton, R_local: np.ndarray, t_local: np.ndarray | None
             R_world[:, j] = R_world[:, p] @ R_local[:, j]
             P_world[:, j] = P_world[:, p] + np.einsum("tab,tb->ta", R_world[:, p], t[:, j])
     return R_world, P_world
+
+
+def joint_world(skeleton, R_local: np.ndarray, t_local: np.ndarray, j: int):
+    """World rotation (T, 3, 3) and position (T, 3) of joint ``j`` alone, from its chain of ancestors.
+
+    The same as ``forward_kinematics(...)[k][:, j]`` for a fraction of the work when
+    only a few joints are needed. ``R_local`` (T, J, 3, 3), ``t_local`` (T, J, 3).
+    """
+    chain = []
+    while j >= 0:
+        chain.append(j)
+        j = skeleton.parents[j]
+    chain.reverse()
+    R = R_local[:, chain[0]]
+    P = t_local[:, chain[0]]
+    for k in chain[1:]:
+        P = P + np.einsum("tab,tb->ta", R, t_local[:, k])
+        R = R @ R_local[:, k]
+    return R, P
 
 
 def local_from_world(skeleton, R_world: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .pose import forward_kinematics, rest_local_matrices
+from .pose import joint_world, rest_local_matrices
 from .schedule import GaitPlan
 from .stride import Body
 
@@ -136,7 +136,7 @@ def trunk_locals(skeleton, body: Body, plan: GaitPlan, t: np.ndarray, xz: np.nda
     if body.withers is not None and body.spine:
         # Bend the spine sideways so the withers follow the chest sway (linear in the bend).
         def withers_side(R):
-            P = forward_kinematics(skeleton, R, t_loc)[1][:, body.withers]
+            P = joint_world(skeleton, R, t_loc, body.withers)[1]
             return (P[:, 0] - xz[:, 0]) * left[:, 0] + (P[:, 2] - xz[:, 1]) * left[:, 1]
 
         x0 = withers_side(R_loc)

@@ -2,7 +2,7 @@
 
     quadrig animate RIGGED.glb [--gait G] [--speed V] [--duration S] [--path P]
                     [--terrain FILE] [--fps N] [--in-place] [--name NAME] [--look-at X,Y,Z]
-                    -o OUT.glb [--bvh OUT.bvh] [--footfall OUT.png] [--json]
+                    -o OUT.glb [--bvh OUT.bvh] [--footfall OUT.png] [--sheet OUT.png] [--json]
     quadrig animate RIGGED.glb --keys spec.json -o OUT.glb [...]
 
 The skeleton is read back from the GLB's joint nodes (names, parents, local TRS), so
@@ -61,6 +61,7 @@ def add_parser(sub) -> None:
                    help="file units per metre, for gravity in the Froude number (default 1)")
     p.add_argument("--bvh", metavar="OUT.bvh", help="also write the clip as BVH")
     p.add_argument("--footfall", metavar="OUT.png", help="also draw the footfall (Hildebrand) diagram")
+    p.add_argument("--sheet", metavar="OUT.png", help="also draw a side-view contact sheet (8 phases of one stride)")
     p.add_argument("--json", action="store_true", help="print the motion metrics as JSON")
     add_limit_options(p)
     p.set_defaults(run=run)
@@ -105,7 +106,7 @@ def _options(args):
 def run(args) -> int:
     speed, look = _options(args)
     inputs = {"RIGGED.glb": args.rigged, "--keys": args.keys, "--terrain": args.terrain}
-    outputs = {"-o": args.out, "--bvh": args.bvh, "--footfall": args.footfall}
+    outputs = {"-o": args.out, "--bvh": args.bvh, "--footfall": args.footfall, "--sheet": args.sheet}
     with limits_from(args), OutputPlan(outputs, inputs):
         doc = _animate(args, speed, look)
     if args.json:  # after the outputs are in place
@@ -160,5 +161,35 @@ def _animate(args, speed, look) -> dict:
         write_bvh(args.bvh, file_clip, glb.skeleton)
     if args.footfall:
         footfall_diagram(metrics, args.footfall, title=f"{clip.name}: footfalls (LH, LF, RH, RF)")
+    if args.sheet:
+        _write_sheet(args, clip, skel, frame)
     return {"clip": clip.name, "duration": clip.duration, "frames": metrics.frames, "out": args.out, **info,
             "metrics": metrics.to_dict()}
+
+
+def _write_sheet(args, clip, skel, frame) -> None:
+    """The contact sheet of ``clip`` (canonical frame) with the GLB's skinned mesh, or its bones alone."""
+    from ..anim.sheet import SheetMesh, contact_sheet
+    from ..io.gltf_read import read_rig
+    from ..io.mesh import load_mesh
+
+    mesh = load_mesh(args.rigged)
+    try:
+        rig = read_rig(args.rigged, mesh, clips=False)
+    except ValueError:  # a skeleton-only GLB: the sheet shows the bones
+        rig = None
+    sheet_mesh = None
+    if rig is not None and rig.weights is not None and len(mesh.faces):
+        Rc, o = frame.R_file_canon, frame.origin
+        M_inv = np.eye(4)
+        M_inv[:3, :3], M_inv[:3, 3] = Rc, o  # canonical → file
+        J = skel.num_joints
+        W = np.zeros((len(mesh.vertices), J))
+        IB = np.broadcast_to(np.eye(4), (J, 4, 4)).copy()
+        dense = rig.weights.dense()
+        for c, name in enumerate(rig.names):
+            if skel.has(name):
+                W[:, skel.index(name)] += dense[:, c]
+                IB[skel.index(name)] = rig.inverse_bind[c] @ M_inv
+        sheet_mesh = SheetMesh((np.asarray(mesh.vertices) - o) @ Rc, np.asarray(mesh.faces), W, IB)
+    contact_sheet(clip, skel, args.sheet, mesh=sheet_mesh, title=f"{clip.name}: one stride, seen from the left")
