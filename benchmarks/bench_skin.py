@@ -86,22 +86,20 @@ def blender(args, timeout: float) -> dict | None:
 
 
 def ours(vertices, faces, heads, tails, repeats: int = 3):
-    """Best-of-``repeats`` wall time (setup + solve) and the weights."""
-    best, w = np.inf, None
+    """Best-of-``repeats`` wall time (setup + solve), best CPU time, and the weights."""
+    best, cpu, w = np.inf, np.inf, None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         w = BoneHeatSolver(vertices, faces, progress=False).solve(heads, tails)
-        best = min(best, time.perf_counter() - t0)
-    return best, w
+        best, cpu = min(best, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
+    return best, cpu, w
 
 
 def solver_times(vertices, faces, heads, tails, repeats: int) -> dict:
-    """Seconds of SuperLU and of CHOLMOD (best of ``repeats``) on the heat system that
+    """CPU seconds of SuperLU and of CHOLMOD (best of ``repeats``) on the heat system that
     `BoneHeatSolver` builds for these bones, and their largest disagreement."""
-    import scipy.sparse.linalg as spl
-    from cholespy import CholeskySolverD, MatrixType
-
     import quadrig.skin.solver as solver_module
+    from quadrig.skin.sparse_solve import solve_spd
 
     seen = {}
     real = solver_module.solve_spd
@@ -119,21 +117,18 @@ def solver_times(vertices, faces, heads, tails, repeats: int) -> dict:
     A.sort_indices()
 
     def superlu():
-        return spl.splu(A, permc_spec="MMD_AT_PLUS_A", options=dict(SymmetricMode=True, DiagPivotThresh=0.0)).solve(rhs)
+        return solve_spd(A, rhs, method="superlu")
 
     def cholmod():
-        out = np.zeros_like(rhs)
-        CholeskySolverD(A.shape[0], A.indptr.astype(np.int32), A.indices.astype(np.int32), A.data,
-                        MatrixType.CSC).solve(rhs, out)
-        return out
+        return solve_spd(A, rhs, method="cholmod")
 
     res = {}
     for name, fn in (("superlu", superlu), ("cholmod", cholmod)):
         best = np.inf
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             X = fn()
-            best = min(best, time.perf_counter() - t0)
+            best = min(best, time.process_time() - t0)
         res[name] = (best, X)
     return {"superlu_s": res["superlu"][0], "cholmod_s": res["cholmod"][0],
             "solver_diff": float(np.abs(res["superlu"][1] - res["cholmod"][1]).max())}
@@ -191,7 +186,7 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
         deforming = rig.deforming()
         bones = rig.bones()  # Blender's importer's bone segments: the same bones for both
         names = list(rig.names)
-        t_ours, w = ours(mesh.vertices, mesh.faces, bones.heads, bones.tails, repeats=MODEL_REPEATS)
+        t_ours, c_ours, w = ours(mesh.vertices, mesh.faces, bones.heads, bones.tails, repeats=MODEL_REPEATS)
         W_ours = w.to_joints(bones.joint_index, rig.num_joints).dense()
         with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
             json.dump([names[j] for j in np.flatnonzero(deforming)], f)
@@ -206,7 +201,7 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
         row = {
             "model": f"{path.parent.name}/{path.name}", "vertices": mesh.num_vertices, "bones": len(bones.heads),
             "frames": int(sum(len(c.times) for c in rig.clips)), "clips": len(rig.clips),
-            "ours_s": t_ours, "ours_unweighted": int((w.weights.sum(axis=1) <= 0).sum()),
+            "ours_s": t_ours, "ours_cpu_s": c_ours, "ours_unweighted": int((w.weights.sum(axis=1) <= 0).sum()),
             "ours_fallback": w.fallback_vertices,
         }
         for key, doc in (("blender", raw), ("blender_fixed", fixed)):
@@ -217,7 +212,7 @@ def bench_models(timeout: float, quick: bool) -> list[dict]:
             if match > 1e-4 * body:
                 raise RuntimeError(f"{path}: Blender's vertices are {match / body:.1e} body lengths from ours")
             cands[key] = (Wb, empty)
-            row.update({f"{key}_s": doc["seconds"], f"{key}_failed": doc["failed_to_find_solution"],
+            row.update({f"{key}_s": doc["seconds"], f"{key}_cpu_s": doc.get("cpu_seconds"), f"{key}_failed": doc["failed_to_find_solution"],
                         f"{key}_unweighted": int(doc["unweighted"]), f"{key}_vertices": doc["vertices"]})
         errs = clip_errors(mesh.vertices, rig, rig.weights.dense(), cands, body)
         for k, (mean, mx) in errs.items():
@@ -257,24 +252,25 @@ def bench_scaling(timeout: float, quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         for m0, k in sizes:
             m = sub(m0, k) if k else m0
-            reps = 2 if m.num_vertices > 100_000 else 3
-            t_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=reps)
+            reps = 3 if m.num_vertices > 100_000 else 5
+            t_ours, c_ours, w = ours(m.vertices, m.faces, heads, tails, repeats=reps)
             solve = solver_times(m.vertices, m.faces, heads, tails, reps)
             glb = Path(tmp) / f"koala_{m.num_vertices}.glb"
             write_rigged_glb(glb, m, skel, w.to_joints(ji, skel.num_joints))
             doc = blender(["autoweights", glb, "--no-positions", "--repeats", 1 if m.num_vertices > 100_000 else 3],
                           timeout)
-            rows.append({"vertices": m.num_vertices, "bones": len(heads), "ours_s": t_ours, **solve,
+            rows.append({"vertices": m.num_vertices, "bones": len(heads), "ours_s": t_ours, "ours_cpu_s": c_ours, **solve,
                          "ours_fallback": w.fallback_vertices,
                          "blender_s": None if doc is None else doc["seconds"],
+                         "blender_cpu_s": None if doc is None else doc.get("cpu_seconds"),
                          "blender_failed": None if doc is None else doc["failed_to_find_solution"],
                          "blender_unweighted": None if doc is None else doc["unweighted"]})
             print(f"  koala {m.num_vertices}: ours {t_ours:.2f} s, Blender {rows[-1]['blender_s']}", file=sys.stderr)
-        t40, w40 = ours(base.vertices, base.faces, heads40, tails40)
+        t40, c40, w40 = ours(base.vertices, base.faces, heads40, tails40, repeats=5)
         solve = solver_times(base.vertices, base.faces, heads40, tails40, 3)
-        rows.append({"vertices": base.num_vertices, "bones": len(heads40), "ours_s": t40, **solve,
+        rows.append({"vertices": base.num_vertices, "bones": len(heads40), "ours_s": t40, "ours_cpu_s": c40, **solve,
                      "ours_fallback": w40.fallback_vertices, "blender_s": None, "blender_failed": None,
-                     "blender_unweighted": None, "extra": True})
+                     "blender_unweighted": None, "blender_cpu_s": None, "extra": True})
     return rows
 
 
@@ -291,12 +287,14 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
     print("Blender as-is = the file as it comes; Blender fixed = after apply transforms + merge by distance.\n")
     hdr = (f"{'model':34} {'verts':>6} {'bones':>5} {'frames':>6} | {'ours ms':>7} {'B as-is ms':>10}"
            f" {'B fixed ms':>10}"
-           f" {'speed-up':>8} | {'ours unw':>8} {'B as-is unw (fail)':>18} {'B fixed unw (fail)':>18} |"
+           f" {'speed-up':>8} {'ours cpu':>8} {'B fix cpu':>9} {'cpu x':>6} | {'ours unw':>8} {'B as-is unw (fail)':>18} {'B fixed unw (fail)':>18} |"
            f" {'ours mean':>9} {'B fix mean':>10} {'ratio':>5} {'ours max':>8} {'B fix max':>9}")
     print(hdr)
     print("-" * len(hdr))
     for r in models:
         sp = None if r.get("blender_fixed_s") is None else r["blender_fixed_s"] / r["ours_s"]
+        bc = r.get("blender_fixed_cpu_s")
+        spc = None if bc is None else bc / max(r["ours_cpu_s"], 1e-9)
         ratio = (None if r.get("blender_fixed_err_mean") in (None, 0) else r["ours_err_mean"] / r["blender_fixed_err_mean"])
 
         def fails(k):
@@ -305,7 +303,8 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
             return f"{r[f'{k}_unweighted']} ({'yes' if r[f'{k}_failed'] else 'no'})"
 
         print(f"{r['model']:34} {r['vertices']:>6} {r['bones']:>5} {r['frames']:>6} | {1e3 * r['ours_s']:>7.2f}"
-              f" {_ms(r.get('blender_s')):>10} {_ms(r.get('blender_fixed_s')):>10} {_f(sp, '{:.1f}x'):>8} |"
+              f" {_ms(r.get('blender_s')):>10} {_ms(r.get('blender_fixed_s')):>10} {_f(sp, '{:.1f}x'):>8}"
+              f" {_ms(r['ours_cpu_s']):>8} {_ms(bc):>9} {_f(spc, '{:.1f}x'):>6} |"
               f" {r['ours_unweighted']:>8} {fails('blender'):>18} {fails('blender_fixed'):>18} |"
               f" {r['ours_err_mean']:>9.5f} {_f(r.get('blender_fixed_err_mean'), '{:.5f}'):>10}"
               f" {_f(ratio, '{:.2f}'):>5} {r['ours_err_max']:>8.4f} {_f(r.get('blender_fixed_err_max'), '{:.4f}'):>9}")
@@ -335,18 +334,20 @@ def print_tables(models: list[dict], scaling: list[dict], timeout: float) -> Non
               f"{np.exp(np.mean(np.log(ratios))):.2f}, ours better on {sum(x < 1 for x in ratios)}/{len(ratios)} models")
     print(f"\nscaling on the subdivided koala (quadrig's fitted skeleton; Blender capped at {timeout:.0f} s):\n")
     print(f"{'vertices':>9} {'bones':>5} {'ours s':>8} {'us/vertex':>9} {'Blender s':>10} {'speed-up':>8}"
-          f" {'B unweighted':>12} | {'SuperLU s':>9} {'CHOLMOD s':>9} {'|diff|':>8}")
-    solvers = "{superlu_s:>9.3f} {cholmod_s:>9.3f} {solver_diff:>8.1e}"
+          f" {'ours cpu':>8} {'B cpu':>8} {'cpu x':>6} {'B unweighted':>12} | {'SuperLU cpu':>11} {'CHOLMOD cpu':>11} {'|diff|':>8}")
+    solvers = "{superlu_s:>11.3f} {cholmod_s:>11.3f} {solver_diff:>8.1e}"
     for r in scaling:
         sp = None if r["blender_s"] is None else r["blender_s"] / r["ours_s"]
+        bc = r.get("blender_cpu_s")
+        cpu = f" {r['ours_cpu_s']:>8.3f} {_f(bc):>8} {_f(None if bc is None else bc / r['ours_cpu_s'], '{:.1f}x'):>6}"
         if r.get("extra"):
             print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f}"
-                  f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {'(not run)':>10} {'':>8} {'':>12} | "
+                  f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {'(not run)':>10} {'':>8}" + cpu + f" {'':>12} | "
                   + solvers.format(**r) + "   (40 bones: 11 of the 29 split in halves)")
             continue
         print(f"{r['vertices']:>9} {r['bones']:>5} {r['ours_s']:>8.3f}"
-              f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {_f(r['blender_s']) if r['blender_s'] is not None else 'timeout':>10} {_f(sp, '{:.1f}x'):>8}"
-              f" {_f(r['blender_unweighted'], '{}'):>12} | " + solvers.format(**r))
+              f" {1e6 * r['ours_s'] / r['vertices']:>9.1f} {_f(r['blender_s']) if r['blender_s'] is not None else 'timeout':>10} {_f(sp, '{:.1f}x'):>8}" + cpu
+              + f" {_f(r['blender_unweighted'], '{}'):>12} | " + solvers.format(**r))
     grow = [r for r in scaling if not r.get("extra")]
     if len(grow) >= 2:
         n = np.log([r["vertices"] for r in grow])

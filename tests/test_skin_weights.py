@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import scipy.sparse as sp
 import pytest
 import trimesh
 
@@ -132,6 +133,13 @@ def test_large_systems_use_cholmod_and_agree_with_superlu(monkeypatch):
     monkeypatch.setattr(S, "CHOLMOD_MIN_SIZE", 0)
     b = skin_weights(V, F, heads, tails).dense()
     np.testing.assert_allclose(a, b, atol=1e-9)
+    solver = BoneHeatSolver(V, F)
+    A = (solver.L + 0.01 * sp.identity(solver.L.shape[0])).tocsc()
+    rhs = np.random.default_rng(0).random((A.shape[0], 3))
+    np.testing.assert_allclose(S.solve_spd(A, rhs, "superlu"), S.solve_spd(A, rhs, "cholmod"), atol=1e-9)
+    np.testing.assert_allclose(A @ S.solve_spd(A, rhs, "cholmod"), rhs, atol=1e-9)
+    with pytest.raises(ValueError, match="method: expected 'superlu', 'cholmod' or None, got 'lu'"):
+        S.solve_spd(A, rhs, "lu")
 
 
 def _random_points_and_bones(rng):

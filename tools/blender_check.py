@@ -240,7 +240,7 @@ def cmd_autoweights(args) -> dict:
         bpy.ops.mesh.remove_doubles(threshold=1e-4)
         bpy.ops.object.mode_set(mode="OBJECT")
         merged = n0 - len(ob.data.vertices)
-    times, log = [], ""
+    times, cpu, log = [], [], ""
     for k in range(max(1, args.repeats)):
         if k:  # start again from an unparented, unweighted mesh
             _unskin(ob)
@@ -249,15 +249,17 @@ def cmd_autoweights(args) -> dict:
         arm.select_set(True)
         bpy.context.view_layer.objects.active = arm
         with _capture_fd(1) as out1, _capture_fd(2) as out2:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             result = bpy.ops.object.parent_set(type="ARMATURE_AUTO")
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         log += out1.getvalue() + out2.getvalue()
     seconds = min(times)
     _, per_vertex = _group_weights(ob)
     unweighted = sum(1 for v in per_vertex if not v)
     return {
         "seconds": seconds,
+        "cpu_seconds": min(cpu),  # all of Blender's threads; less sensitive to a busy machine than wall time
         "result": sorted(result),
         "failed_to_find_solution": "failed to find solution" in log.lower(),
         "log": log[-2000:],

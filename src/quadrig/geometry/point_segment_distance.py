@@ -43,7 +43,15 @@ def point_segment_distance(points, heads, tails) -> PointSegmentDistance:
         raise ValueError(f"tails: expected shape {h.shape} (same as heads), got {tl.shape}")
     d = tl - h
     dd = (d * d).sum(axis=1)
-    off = X[:, None, :] - h[None]  # (N, B, 3)
-    t = np.clip((off * d).sum(axis=2) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-    off -= t[..., None] * d
-    return PointSegmentDistance(np.sqrt((off * off).sum(axis=2)), t)
+    XT = np.ascontiguousarray(X.T)
+    # Coordinate by coordinate: (N, B) arrays only, and exact differences (no |x|² − 2x·h + |h|²).
+    g = np.zeros((len(X), len(h)))
+    for c in range(3):
+        g += (XT[c][:, None] - h[:, c]) * d[:, c]
+    t = np.clip(g / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    q = np.zeros_like(g)
+    for c in range(3):
+        off = XT[c][:, None] - h[:, c]
+        off -= t * d[:, c]
+        q += off * off
+    return PointSegmentDistance(np.sqrt(q), t)

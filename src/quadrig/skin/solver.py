@@ -199,16 +199,17 @@ class BoneHeatSolver:
         if B == 0:
             raise ValueError("bone_heads: expected at least one bone, got 0")
         bar = _Progress(self._progress_opt, self.num_input_vertices, 4)
-        Wc, blind = (self._heat(heads, tails, bar) if len(self.V) else (np.zeros((0, B)), 0))
-        top = top_weights(Wc, min(MAX_INFLUENCES, B))
-        # Per welded vertex, then one gather to the input vertices (-1: in no face).
-        has = self.index >= 0
-        rows = np.where(has, self.index, 0)
-        idx, w = top.indices[rows] if len(Wc) else np.zeros((len(rows), MAX_INFLUENCES), np.int64), \
-            top.weights[rows] if len(Wc) else np.zeros((len(rows), MAX_INFLUENCES))
-        fallback = ~has
-        if len(Wc):
-            fallback |= ~top.good[rows]
+        n_in = self.num_input_vertices
+        idx, w = np.zeros((n_in, MAX_INFLUENCES), dtype=np.int64), np.zeros((n_in, MAX_INFLUENCES))
+        fallback = np.ones(n_in, dtype=bool)
+        blind = 0
+        if len(self.V):
+            Wc, blind = self._heat(heads, tails, bar)
+            top = top_weights(Wc, min(MAX_INFLUENCES, B))
+            has = np.flatnonzero(self.index >= 0)  # (-1: a vertex in no face)
+            rows = self.index[has]
+            idx[has], w[has] = top.indices[rows], top.weights[rows]
+            fallback[has] = ~top.good[rows]
         if fallback.any():  # nearest bone for vertices heat gave nothing
             d = point_segment_distance(self.vertices[fallback], heads, tails).distance
             idx[fallback] = d.argmin(axis=1)[:, None]

@@ -44,7 +44,9 @@ def top_weights(W: np.ndarray, k: int) -> TopWeights:
     r, b = np.nonzero((W >= _FADE_END) & np.isfinite(W))
     v = W[r, b]
     v = np.where(v < _FADE_START, (v - _FADE_END) * (_FADE_START / (_FADE_START - _FADE_END)), v)
-    order = np.lexsort((-v, r))  # by row, then largest first; equal weights keep the lower column first
+    # By row, then largest first (two stable sorts: lexsort is slower); equal weights keep the lower column first.
+    order = np.argsort(-v, kind="stable")
+    order = order[np.argsort(r[order], kind="stable")]
     r, b, v = r[order], b[order], v[order]
     starts = np.flatnonzero(np.concatenate([[True], r[1:] != r[:-1]])) if len(r) else np.zeros(0, np.int64)
     rank = np.arange(len(r)) - np.repeat(starts, np.diff(np.append(starts, len(r))))
