@@ -10,7 +10,7 @@ __all__ = ["solve_spd", "CHOLMOD_MIN_SIZE"]
 
 #: Systems at least this large are factorised by CHOLMOD (cholespy), smaller ones by SuperLU
 #: (benchmarks/bench_skin.py times both on the same systems).
-CHOLMOD_MIN_SIZE = 20_000
+CHOLMOD_MIN_SIZE = 50_000
 
 
 def solve_spd(A, rhs: np.ndarray, method: str | None = None) -> np.ndarray:
