@@ -153,7 +153,10 @@ def _capped_env_and_limit(cap_bytes: int):
     def limit():
         resource.setrlimit(resource.RLIMIT_AS, (cap_bytes, cap_bytes))
 
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    import quadrig
+
+    src = str(Path(quadrig.__file__).resolve().parents[1])  # the quadrig under test, as imported here
+    env = {**os.environ, "PYTHONPATH": src, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     return env, limit
 
 
