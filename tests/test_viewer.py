@@ -378,13 +378,19 @@ def test_patched_page_is_served_only_for_its_viser_version(monkeypatch):
             assert [str(w.message) for w in caught if "stock page" in str(w.message)] == ([] if start.patched else [
                 f"quadrig viewer: viser 0.0.1 is installed but the patched page is built for "
                 f"{_client.CLIENT_VISER_VERSION}; serving viser's stock page (joint names on click only, no hover)"])
-            req = urllib.request.Request(f"http://127.0.0.1:{start.server.get_port()}/",
-                                         headers={"Accept-Encoding": "identity"})
+            req = urllib.request.Request(start.url, headers={"Accept-Encoding": "identity"})
             with urllib.request.urlopen(req, timeout=10) as r:
-                assert r.read() == page
+                served = r.read()
+            if start.patched:  # our page, on its own port, told viser's websocket port
+                assert start.port != start.server.get_port()
+                i = served.index(b"<head>") + len(b"<head>")
+                j = served.index(b"</script>", i) + len(b"</script>")
+                assert f":{start.server.get_port()}`".encode() in served[i:j]  # the script put first
+                assert served[:i] + served[j:] == page
+            else:
+                assert served == page and start.port == start.server.get_port()
         finally:
-            start.server.stop()
-    assert viser.infra.WebsockServer.__name__ == "WebsockServer"  # the stock class is back
+            start.stop()
 
 
 def test_hover_inputs_are_checked(viewer_page):

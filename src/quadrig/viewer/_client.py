@@ -12,38 +12,40 @@ applied (``tools/build_viewer_client.sh`` makes it; the result is committed as
   and changes the slider's DOM only when the server's answer is queued, so the
   answer's bone transforms reach the page's main thread in one frame (a DOM
   change made Chromium draw a frame before delivering it); while the answer is
-  awaited it also drops a pending idle "settle" frame (software WebGL frames
-  block the main thread for 50-100 ms) — see docs/viewer.md;
+  awaited it also drops a pending idle "settle" frame — see docs/viewer.md;
 - fixes the skinned-mesh cleanup that crashes the page when a skinned mesh is
   removed (it tested a React ref for ``undefined`` while React sets it to null).
 
 The build speaks viser's protocol of one version only (`CLIENT_VISER_VERSION`);
 with another viser installed, the stock page is served instead, with a warning,
 and joint names show on click only.
+
+viser has no option for the page it serves, so the patched page has its own small
+HTTP server (`PageServer`) and connects to viser's websocket on viser's port, which
+viser's client reads from the page's ``websocket`` URL parameter.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import http.server
 import threading
 import warnings
 from pathlib import Path
 from typing import Optional
 
 import viser
-from viser import _messages, infra
+from viser import _messages
 
-__all__ = ["CLIENT_DIR", "CLIENT_VISER_VERSION", "SceneNodeHoverMessage", "ServerStart", "on_scene_node_hover",
-           "patched_client_dir", "start_viser_server"]
+__all__ = ["CLIENT_DIR", "CLIENT_VISER_VERSION", "PageServer", "SceneNodeHoverMessage", "ServerStart",
+           "on_scene_node_hover", "patched_client_dir", "start_viser_server"]
 
 #: The viser version whose client source the patch applies to and the build was made from.
 CLIENT_VISER_VERSION = "1.1.1"
 #: Directory served as the page's HTTP root: the patched ``index.html``.
 CLIENT_DIR = Path(__file__).resolve().parent / "client"
-
-# ViserServer builds its WebsockServer (HTTP root included) and starts it inside its
-# constructor; this lock keeps two of our constructions from swapping the class at once.
-_SWAP_LOCK = threading.Lock()
+#: Ports tried after a busy one, as viser does for its own.
+_PORT_TRIES = 100
 
 
 @dataclasses.dataclass
@@ -82,6 +84,62 @@ def patched_client_dir() -> Path | None:
     return CLIENT_DIR
 
 
+class PageServer:
+    """Serves one page (``GET /``) on its own port, pointing it at a viser websocket.
+
+    Parameters
+    ----------
+    page : Path of the page's single-file HTML.
+    host, port : where to listen; a busy port moves on to the next (0: a free one).
+    websocket_port : the viser server's port. A script put first in the page sets its
+        ``websocket`` URL parameter to that port on the page's own host name, unless the
+        address already names one.
+    """
+
+    def __init__(self, page: Path, host: str, port: int, websocket_port: int) -> None:
+        script = ('<script>(() => {const u = new URL(location.href); if (!u.searchParams.has("websocket")) '
+                  f'{{u.searchParams.set("websocket", `ws://${{location.hostname}}:{int(websocket_port)}`); '
+                  'history.replaceState(null, "", u);}})();</script>')
+        html = page.read_bytes()
+        head = html.find(b"<head>")
+        if head < 0:
+            raise ValueError(f"page: no <head> in {str(page)!r}")
+        body = html[:head + 6] + script.encode() + html[head + 6:]
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self) -> None:  # noqa: N802 (http.server's name)
+                if self.path.partition("?")[0] not in ("/", "/index.html"):
+                    self.send_error(404)
+                    return
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html; charset=utf-8")
+                self.send_header("Content-Length", str(len(body)))
+                self.send_header("Cache-Control", "no-store")
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, format, *args) -> None:  # quiet, as viser is without verbose
+                pass
+
+        for attempt in range(port, port + _PORT_TRIES) if port else (0,):
+            try:
+                self._httpd = http.server.ThreadingHTTPServer((host, attempt), Handler)
+                break
+            except OSError:  # in use
+                continue
+        else:
+            raise OSError(f"port: {port}..{port + _PORT_TRIES - 1} are all in use")
+        self._httpd.daemon_threads = True
+        self.host = host
+        self.port = int(self._httpd.server_address[1])
+        self._thread = threading.Thread(target=self._httpd.serve_forever, name="quadrig-page", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._httpd.shutdown()
+        self._httpd.server_close()
+
+
 @dataclasses.dataclass(frozen=True)
 class ServerStart:
     """What `start_viser_server` returns.
@@ -89,51 +147,53 @@ class ServerStart:
     Attributes
     ----------
     server : viser.ViserServer, started.
-    patched : bool, whether it serves the patched page (else viser's stock page).
+    patched : bool, whether the patched page is served (else viser's stock page).
+    page : PageServer serving the patched page, or None (the stock page is viser's own).
     """
 
     server: object
     patched: bool
+    page: PageServer | None = None
+
+    @property
+    def port(self) -> int:
+        """The page's port: the one to open."""
+        return self.page.port if self.page is not None else self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        """The page's address."""
+        return f"http://{self.server.get_host()}:{self.port}/"
+
+    def stop(self) -> None:
+        if self.page is not None:
+            self.page.stop()
+        self.server.stop()
 
 
 def start_viser_server(host: str, port: int, verbose: bool, patched: bool = True) -> ServerStart:
-    """A started `viser.ViserServer`, serving the patched page when possible.
+    """A started `viser.ViserServer`, and the patched page's server when the page can be served.
 
     Parameters
     ----------
-    host, port, verbose : as for `viser.ViserServer`.
+    host, port, verbose : as for `viser.ViserServer`; ``port`` is the page's (with the
+        patched page, viser's websocket takes a free port of its own).
     patched : bool, try the patched page (see `patched_client_dir`); False serves the stock one.
 
     Returns
     -------
-    ServerStart with ``server`` (the ViserServer) and ``patched`` (bool, whether the
-    patched page is served).
-
-    Notes
-    -----
-    viser has no option for the page's directory: ``ViserServer.__init__`` creates
-    ``viser.infra.WebsockServer(http_server_root=<viser>/client/build, ...)`` and
-    starts it. While our server is constructed, ``viser.infra.WebsockServer`` is a
-    subclass that only replaces that argument; it is restored right after.
+    ServerStart.
     """
     root = patched_client_dir() if patched else None
     if root is None:
         return ServerStart(viser.ViserServer(host=host, port=port, verbose=verbose), False)
-
-    stock = infra.WebsockServer
-
-    class _PatchedPageServer(stock):
-        def __init__(self, *args, **kwargs) -> None:
-            kwargs["http_server_root"] = root
-            super().__init__(*args, **kwargs)
-
-    with _SWAP_LOCK:
-        infra.WebsockServer = _PatchedPageServer
-        try:
-            server = viser.ViserServer(host=host, port=port, verbose=verbose)
-        finally:
-            infra.WebsockServer = stock
-    return ServerStart(server, True)
+    server = viser.ViserServer(host=host, port=0, verbose=verbose)
+    try:
+        page = PageServer(root / "index.html", host, port, server.get_port())
+    except BaseException:
+        server.stop()
+        raise
+    return ServerStart(server, True, page)
 
 
 def on_scene_node_hover(server, callback) -> None:

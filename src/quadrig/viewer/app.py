@@ -43,7 +43,7 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
     ----------
     mesh_path : str or Path or None; None opens the bundled husky example.
     host : str, interface to listen on (127.0.0.1 by default: this machine only).
-    port : int, HTTP and websocket port; 0 picks a free one (see `port`).
+    port : int, the page's port (a busy one moves on to the next); 0 picks a free one (see `port`).
     verbose : bool, viser's connection messages (its start banner prints regardless).
     auto_fit : bool, fit the skeleton automatically at start (`quadrig.fit.fit_auto`);
         when False, or when the fit fails, the skeleton is only sized to the mesh.
@@ -89,6 +89,7 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
         self._stream_task: concurrent.futures.Future | None = None
         self._stop = threading.Event()
         start = start_viser_server(host, port, verbose, patched=patched_client)
+        self._start = start
         self.server = start.server
         self.patched_client = start.patched
         self.server.gui.configure_theme(control_width="large", dark_mode=False, show_logo=False)
@@ -102,11 +103,13 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
 
     @property
     def port(self) -> int:
-        return self.server.get_port()
+        """The page's port."""
+        return self._start.port
 
     @property
     def url(self) -> str:
-        return f"http://{self.server.get_host()}:{self.port}/"
+        """The page's address, to open in a browser."""
+        return self._start.url
 
     def stop(self) -> None:
         self._stop.set()
@@ -116,7 +119,7 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
                 self._stream_task.result(timeout=2.0)
         self._readout.cancel()
         self._table.cancel()
-        self.server.stop()
+        self._start.stop()
 
     # -- errors -----------------------------------------------------------------------------
     def _guard(self, fn):
