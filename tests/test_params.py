@@ -127,8 +127,7 @@ def test_ankle_angle_keeps_paw_hip_and_lengths(p, phi, hip):
         d = np.linalg.norm(b[chain[2]] - b[chain[0]])
         straight = d == pytest.approx(l1 + l2, rel=1e-9)
         assert straight or d == pytest.approx(abs(l1 - l2), rel=1e-6, abs=1e-12)
-        # (Fully folded, the ankle's angle is only near the reach's end: hypothesis found
-        # 2.7e-3 rad past it with the ankle below the paw, at HEAD before this issue too.)
+        # Fully folded, the ankle's angle is only near the reach's end (ankle below the paw).
         slack = 1e-9 if straight else 1e-2
         assert lo - slack <= got <= hi + slack
         if not lo < phi < hi:

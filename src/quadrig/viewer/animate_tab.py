@@ -67,11 +67,8 @@ class AnimateTab:
     async def _stream(self) -> None:
         """Send one pose per period from viser's event loop until paused.
 
-        On the event loop, each pose is handed to the websocket sender before the
-        next one is made (the sleep between them yields to it). From a thread,
-        two poses made close together (the thread woke late on a busy machine)
-        could both be queued before the sender ran, and viser would then send
-        only the newer one.
+        On the event loop each pose reaches the websocket sender before the next is made;
+        from a thread, two late poses could be queued together and viser would send only the newer.
         """
         loop = asyncio.get_running_loop()
         period = 1.0 / STREAM_HZ

@@ -141,9 +141,8 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
     def _guard_async(self, fn):
         """`_guard` for quick callbacks, run on viser's event loop instead of its thread pool.
 
-        Skipping the thread hop takes milliseconds off a slider update. The
-        callback must be short; it gives up (with a message) rather than wait
-        for a long computation holding the lock, so the event loop never stalls.
+        It skips the thread hop of a slider update. The callback must be short; it gives up
+        (with a message) rather than wait for a computation holding the lock, so the loop never stalls.
         """
         guarded = self._guard(fn)
 
@@ -178,8 +177,7 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
         lo, hi = s.vertices.min(axis=0), s.vertices.max(axis=0)
         size = float(np.max(hi - lo))
         scene.set_up_direction("+y")
-        # No shadows and no environment map: each costs more than the rest of the
-        # frame, and software renderers (headless CI) fall far below 60 Hz with them.
+        # No shadows and no environment map: software renderers (headless CI) cannot draw them at 60 Hz.
         scene.configure_default_lights(enabled=True, cast_shadow=False)
         scene.configure_environment_map(None)
         cell = 10.0 ** math.floor(math.log10(size / 4.0))
@@ -286,11 +284,8 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
     def _pose_bones(self, wxyz: np.ndarray, P: np.ndarray) -> None:
         """Give the skinned mesh's bones the world poses wxyz (J, 4) and P (J, 3), mesh frame.
 
-        viser sends one message per bone orientation and per bone position, and
-        each assignment costs tens of microseconds. Only the values that changed
-        since the last ones given are assigned (a slider usually moves part of
-        the skeleton), and only for joints that some vertex is weighted to (the
-        end joints and, on some meshes, more move no vertex: 11 of 38 on the koala).
+        viser sends a message per assigned bone orientation or position, so only the values
+        that changed are assigned, and only for joints some vertex is weighted to.
         """
         last_q, last_p = self._bones_sent
         used = self._bones_used

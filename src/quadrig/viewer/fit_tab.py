@@ -63,9 +63,7 @@ class FitTab:
     def _sync_sliders(self) -> None:
         """Set every slider's range and value from the session (no callbacks act on it).
 
-        A range is assigned only when it changed (it follows the scale, which a landmark
-        drag holds): viser casts every assigned prop before it finds it unchanged, and
-        three props on each of 32 sliders took a millisecond of every drag update.
+        A range is assigned only when it changed: viser casts every assigned prop, changed or not.
         """
         for name, h in self.sliders.items():
             spec = self.session.slider(name)

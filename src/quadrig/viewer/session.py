@@ -296,9 +296,7 @@ class ViewerSession:
     def fit_to_landmarks(self, targets: dict) -> FitResult:
         """Fit to target joint positions (file frame, `quadrig.fit.fit_landmarks`), from the current state.
         The scale stays as it is (`SHAPE_PARAMS`): dragging a paw does not resize the ears.
-        It runs on every drag event, so it stops at a relative cost decrease of `LIVE_TOL`
-        (on a drag of the husky's paw, `benchmarks/bench_fit.py`, the default 1e-10 took
-        twice as long and ended at the same residual to within 1e-4 of it)."""
+        It runs on every drag event, so it stops at the looser relative cost decrease `LIVE_TOL`."""
         fit = fit_landmarks(self.rest, dict(targets), free=SHAPE_PARAMS, init=self.params,
                             orientation=self.orientation, tol=LIVE_TOL)
         self.place(Placement.from_fit(fit), fit.skeleton_canonical)

@@ -47,13 +47,8 @@ class SkinTab:
     def _show_skinned(self) -> None:
         """Show the mesh skinned to the session's weights (bind pose = the current skeleton).
 
-        The first call adds the skinned mesh; later ones (new weights) update it
-        in place. Removing a skinned mesh from viser's page (1.1.1) can take the
-        whole page down: its unmount cleanup detaches the bones from the scene
-        node that React has already reset to null ("Cannot read properties of
-        null (reading 'remove')"), the React tree is torn down and the page
-        stops responding. Replacing the weights and the bind pose as props
-        keeps the node mounted, so that cleanup always finds it.
+        The first call adds the skinned mesh; later ones update it in place, because removing a
+        skinned mesh crashes viser 1.1.1's stock page (its cleanup; see docs/viewer.md).
         """
         s = self.session
         w = s.weights
