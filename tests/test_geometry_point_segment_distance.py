@@ -35,3 +35,23 @@ def test_against_a_dense_search_along_each_segment():
 def test_shapes_must_match():
     with pytest.raises(ValueError, match="tails: expected shape"):
         point_segment_distance(np.zeros((1, 3)), np.zeros((2, 3)), np.zeros((3, 3)))
+
+
+def test_matches_libigl_on_a_real_skeleton(models_dir):
+    """libigl's point_mesh_squared_distance on one edge per bone, for every mesh vertex."""
+    import igl
+
+    from quadrig.io.gltf_read import read_rig
+    from quadrig.io.mesh import load_mesh
+
+    path = models_dir / "quaternius-husky" / "Husky.glb"
+    mesh = load_mesh(path)
+    bones = read_rig(path, mesh, fps=30).bones()
+    P = np.asarray(mesh.welded().vertices)
+    r = point_segment_distance(P, bones.heads, bones.tails)
+    for b in range(len(bones.heads)):
+        V = np.stack([bones.heads[b], bones.tails[b]])
+        d2, _, C = igl.point_mesh_squared_distance(P, V, np.array([[0, 1]]))
+        np.testing.assert_allclose(r.distance[:, b], np.sqrt(d2), rtol=1e-9, atol=1e-12)
+        foot = bones.heads[b] + r.t[:, b, None] * (bones.tails[b] - bones.heads[b])
+        np.testing.assert_allclose(foot, C, atol=1e-9 * np.ptp(P))
