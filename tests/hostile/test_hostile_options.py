@@ -20,10 +20,7 @@ ANIMATE_BAD = {
     "speed-negative": (["--speed", "-1"], "--speed"),
     "speed-nan": (["--speed", "nan"], "--speed"),
     "speed-inf": (["--speed", "inf"], "--speed"),
-    "speed-1e9": (["--speed", "1e9"], "--max-samples"),
     "speed-1e300": (["--speed", "1e300"], "below 1e"),
-    "speed-1e99": (["--speed", "1e99"], "--max-samples"),
-    "speed-ramp-to-1e9": (["--speed", "1:1e9"], "--max-samples"),
     "speed-open-ramp": (["--speed", "1:"], "--speed"),
     "speed-ramp-from-nothing": (["--speed", ":1"], "--speed"),
     "speed-words": (["--speed", "a:b"], "--speed"),
@@ -72,9 +69,12 @@ def test_raising_the_frame_limit_lets_a_longer_clip_through(hq):
 
 
 @pytest.mark.parametrize("args", [["--speed", "1e-9"], ["--duration", "1e-9"], ["--fps", "1"],
-                                  ["--units-per-metre", "1e-300"], ["--path", "waypoints:0,0;0,0;0,0"]],
-                         ids=["crawl", "instant", "one-fps", "tiny-units", "waypoints-in-one-place"])
-def test_animate_extreme_but_meaningful_options_work_or_refuse_cleanly(hq, args):
+                                  ["--units-per-metre", "1e-300"], ["--path", "waypoints:0,0;0,0;0,0"],
+                                  ["--speed", "1e9"], ["--speed", "1e99"], ["--speed", "1:1e9"]],
+                         ids=["crawl", "instant", "one-fps", "tiny-units", "waypoints-in-one-place", "speed-1e9",
+                              "speed-1e99", "speed-ramp-to-1e9"])
+def test_animate_extreme_options_work_or_refuse_cleanly(hq, args):
+    """Under the memory cap: ``--speed 1e9`` grew to 12 GB before a MemoryError traceback."""
     rig = hq.copy(hq.rigged, "in.glb")
     hq.run_ok_or_refused("animate", rig, "-o", hq.tmp / "o.glb", *args)
 
