@@ -208,6 +208,7 @@ class ViewerSession:
         m[m] = par[par[m]] >= 0
         self._segment_joints = (par[m], np.flatnonzero(m))
         self.weights: SkinWeights | None = None
+        self._heat_solver: BoneHeatSolver | None = None  # the mesh-only setup, kept for every re-skin
         self.bind_skeleton: Skeleton | None = None
         self.playback: Playback | None = None
         self.place(placement or initial_placement(self.vertices, rest))
@@ -359,8 +360,10 @@ class ViewerSession:
         bind = self.placed_skeleton()
         bones = bind.bone_segments()
         joint_index, heads, tails = bones.joint_index, bones.heads, bones.tails
-        say(0.05, "welding and factorising the mesh Laplacian")
-        solver = BoneHeatSolver(self.vertices, self.faces)
+        if self._heat_solver is None:
+            say(0.05, "welding the mesh and building its Laplacian")
+            self._heat_solver = BoneHeatSolver(self.vertices, self.faces)
+        solver = self._heat_solver
         say(0.5, f"solving heat equilibrium for {len(joint_index)} bones")
         w = solver.solve(heads, tails).to_joints(joint_index, bind.num_joints)
         say(1.0, f"done: {w.num_vertices} vertices, {w.components} component(s)")
