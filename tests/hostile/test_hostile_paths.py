@@ -38,6 +38,10 @@ def _animate_case(hq, name):
         "out-is-keys": (["--keys", keys, "-o", keys], "also an input"),
         "bvh-is-keys": (["--keys", keys, "-o", t / "o.glb", "--bvh", keys], "also an input"),
         "out-under-a-file": (["-o", t / "keys.json" / "o.glb"], "not a folder"),
+        "sheet-is-input": (["-o", t / "o.glb", "--sheet", rig], "also an input"),
+        "sheet-is-footfall": (["-o", t / "o.glb", "--footfall", t / "f.png", "--sheet", t / "f.png"],
+                              "same file as --footfall"),
+        "sheet-missing-folder": (["-o", t / "o.glb", "--sheet", t / "nodir" / "s.png"], "does not exist"),
     }
     args, match = cases[name]
     return ["animate", rig, *args], match
@@ -46,7 +50,7 @@ def _animate_case(hq, name):
 ANIMATE_CASES = ["footfall-is-input", "out-is-input", "bvh-is-out", "footfall-is-out", "footfall-is-bvh",
                  "bvh-missing-folder", "footfall-missing-folder", "out-missing-folder", "out-symlink-to-input",
                  "out-hardlink-to-input", "out-is-folder", "out-through-dotdot", "out-is-keys", "bvh-is-keys",
-                 "out-under-a-file"]
+                 "out-under-a-file", "sheet-is-input", "sheet-is-footfall", "sheet-missing-folder"]
 
 
 @pytest.mark.parametrize("name", ANIMATE_CASES)
