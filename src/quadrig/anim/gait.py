@@ -115,8 +115,8 @@ def _envelope(x: np.ndarray, w: int, loop: bool = False) -> np.ndarray:
     return np.concatenate([out, out[:1]]) if loop else out
 
 
-def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, contact, hold, fps: float,
-           freq: float, loop: bool):
+def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, contact, hold, heading,
+           fps: float, freq: float, loop: bool):
     """Solve the legs, lowering the body where a planted paw is out of reach (t_loc's root and R_loc's spine, in place).
 
     The hind legs' shortfall brings the whole body down; what the fore legs still miss
@@ -135,13 +135,18 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
     ns = max(len(body.spine), 1)
     fore = [1, 3]
 
+    R_w, P_w = forward_kinematics(sk, R_loc, t_loc)
+    # The bow turns about the horizontal lateral axis (the heading's +X), not the rolled
+    # pelvis' own, so that it does not swing the withers sideways.
+    side = np.stack([np.cos(heading), np.zeros(T), -np.sin(heading)], axis=1)
+    axes = {j: np.einsum("tba,tb->ta", R_w[:, sk.parents[j]], side) for j in body.spine}
+
     def bowed(angle):
         R = R0.copy()
         for j in body.spine:
-            turn_joint(body, R, j, _axis_x(angle / ns))
+            R[:, j] = Rotation.from_rotvec(axes[j] * (angle / ns)[:, None]).as_matrix() @ R[:, j]
         return R
 
-    R_w, P_w = forward_kinematics(sk, R_loc, t_loc)
     for k in range(_REACH_PASSES):
         # A paw high in its swing aims where its leg reaches bent (a straight leg has no bending
         # plane, so its knee could flip): the target is what the paw does.
@@ -204,10 +209,6 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
         R_loc[:] = bowed(bow)
         R_w, P_w = forward_kinematics(sk, R_loc, t_loc)
     return R_w, resid
-
-
-def _axis_x(angle: np.ndarray) -> np.ndarray:
-    return Rotation.from_rotvec(np.outer(angle, [1.0, 0.0, 0.0])).as_matrix()
 
 
 def _tilt(normals: np.ndarray) -> np.ndarray:
@@ -336,7 +337,8 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     rot = yaw_matrices(paws.yaw.ravel()).reshape(T, 4, 3, 3)
     if not terrain.is_flat:
         rot = _tilt(terrain.normal(targets[..., 0], targets[..., 2])) @ rot
-    R_w, resid = _reach(body, R_loc, t_loc, targets, rot, paws.phi, contact, paws.hold, float(fps), float(plan.frequency.max()), in_place)
+    R_w, resid = _reach(body, R_loc, t_loc, targets, rot, paws.phi, contact, paws.hold, heading, float(fps),
+                        float(plan.frequency.max()), in_place)
     R_l = local_from_world(skeleton, R_w)
     head_neck(body, plan, R_l, t_loc, float(fps), in_place)
     if look is not None:

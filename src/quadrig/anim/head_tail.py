@@ -23,11 +23,15 @@ from .gait_table import G
 from .pose import forward_kinematics, joint_world, rest_local_matrices
 from .schedule import GaitPlan
 from .stride import Body
-from .trunk import trunk_motion, turn_joint
+from .trunk import beat_wave, trunk_motion, turn_joint
 
 __all__ = ["head_neck", "tail_turns"]
 
 _GAZE = 0.8  # share of the head's pitch swing that the head joint turns back
+# The neck's turn (radians) that puts the head at its height: damped Newton steps, and its limit.
+_NECK_ITERATIONS = 5
+_NECK_STEP = 0.25
+_NECK_MAX = 1.2
 _TAIL_DAMPING = 0.5
 _TAIL_LAG = 0.04  # stride fraction each tail bone lags its parent
 
@@ -60,14 +64,13 @@ def head_neck(body: Body, plan: GaitPlan, R_loc: np.ndarray, t_loc: np.ndarray, 
     off = np.stack([np.interp(times, plan.tg, plan.offsets[:, i]) for i in range(4)], axis=1)
     rel = (off - off[:, :1]) % 1.0
     lead = np.where(rel[:, 1] >= rel[:, 3], psi[:, 1], psi[:, 3])
-    b = np.clip(plan.at("beats", times), 1.0, 2.0)
     lag = plan.at("head_lag", times)
-    shape = (b - 1.0) * np.cos(4 * np.pi * (psi[:, 1] - lag)) + (2.0 - b) * np.cos(2 * np.pi * (lead - lag))
+    shape = beat_wave(psi[:, 1] - lag, lead - lag, plan.at("beats", times))
     target = _stride_mean(y0, w, loop) - 0.5 * plan.at("head_bob", times) * body.hip_h * shape
     n = len(body.neck)
     alpha = np.zeros(times.size)
     step = 0.05
-    for _ in range(2):
+    for _ in range(_NECK_ITERATIONS):
         trial = R_loc.copy()
         for j in body.neck:
             turn_joint(body, trial, j, _axis_rot(np.full(times.size, step / n) + alpha / n, [1, 0, 0]))
@@ -78,7 +81,8 @@ def head_neck(body: Body, plan: GaitPlan, R_loc: np.ndarray, t_loc: np.ndarray, 
         y_now = joint_world(sk, now, t_loc, body.head)[1][:, 1]
         gain = (y_step - y_now) / step
         ok = np.abs(gain) > 1e-9 * body.hip_h
-        alpha = np.clip(alpha + np.where(ok, (target - y_now) / np.where(ok, gain, 1.0), 0.0), -0.8, 0.8)
+        step_a = np.where(ok, (target - y_now) / np.where(ok, gain, 1.0), 0.0)
+        alpha = np.clip(alpha + np.clip(step_a, -_NECK_STEP, _NECK_STEP), -_NECK_MAX, _NECK_MAX)
     for j in body.neck:
         turn_joint(body, R_loc, j, _axis_rot(alpha / n, [1, 0, 0]))
     if sk.has("nose"):
@@ -142,10 +146,10 @@ def tail_turns(body: Body, plan: GaitPlan, heading_rate: np.ndarray, loop: bool 
     ang = 2 * np.pi * tm.psi[:, 0] + np.angle(c) - np.angle(H1)
     lat_in = tm.yaw + alpha * np.cos(ang) - 0.1 * np.interp(ts, plan.tg, heading_rate)
     # Vertical: the wag at the trunk's beats, scaled so the spring passes the gait's amplitude.
-    b = np.clip(tm.beats, 1.0, 2.0)
     x = tm.phase - 0.5 * (tm.off[:, 0] + tm.off[:, 2])
     H2 = _gain(omega, 2 * w_s)
     v_amp = 0.5 * plan.at("tail_vert", ts)
+    b = np.clip(tm.beats, 1.0, 2.0)  # each harmonic divided by the spring's gain at its frequency
     vert_in = v_amp * ((b - 1.0) * np.cos(4 * np.pi * x) / np.abs(H2) + (2.0 - b) * np.cos(2 * np.pi * x) / np.abs(H1))
     if loop:  # repeat the cycle until the spring has forgotten how it started, keep the last
         reps = int(np.clip(np.ceil(12.0 / (_TAIL_DAMPING * omega * ts.size * dt)), 2, 50))

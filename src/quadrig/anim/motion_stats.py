@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..ik.leg import LEGS, leg_chains
+from ..ik.leg import leg_chains
 from .clip import Clip
 from .metrics import contact_events
 from .pose import poses_world
@@ -161,12 +161,12 @@ def motion_stats(clip: Clip, skeleton, units_per_metre: float = 1.0, g: float = 
     flex = np.degrees(np.unwrap(sagittal(chest) - sagittal(fwd)))
     head_y = P[:, ix("head")][:, 1]
 
-    # Head low points: the minimum of each half (walk, trot) or whole (gallop) bob cycle,
-    # timed from the latest fore touchdown before it.
+    # Head low points: the minimum of each half (walk, trot: the pelvis heaves twice a stride) or
+    # whole (gallop) stride, timed from the latest fore touchdown before it.
     fore_td = np.sort(np.concatenate([tds[1], tds[3]]))
     n_str = len(bounds)
     cyc = _cycles(pel[sel, 1], n_str)
-    beats = 2 if _cycles(head_y[sel], n_str) > 1.5 else 1
+    beats = 2 if cyc > 1.5 else 1  # the head bobs with the trunk's beats
     lows = []
     for a, b in bounds:
         for m in range(beats):

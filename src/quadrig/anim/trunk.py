@@ -27,13 +27,17 @@ from .pose import joint_world, rest_local_matrices
 from .schedule import GaitPlan
 from .stride import Body
 
-__all__ = ["TrunkMotion", "trunk_motion", "trunk_locals", "turn_joint", "wave"]
+__all__ = ["TrunkMotion", "beat_wave", "trunk_motion", "trunk_locals", "turn_joint", "yaw_matrices"]
 
 
-def wave(x: np.ndarray, beats: np.ndarray) -> np.ndarray:
-    """cos at ``beats`` cycles per stride of phase ``x``, blended linearly between 1 and 2 beats."""
+def beat_wave(x2: np.ndarray, x1: np.ndarray, beats: np.ndarray) -> np.ndarray:
+    """cos 4πx2 for 2 beats a stride, cos 2πx1 for 1, blended linearly for beats in between.
+
+    ``x2`` and ``x1`` are stride phases (fractions of a stride): a pair that alternates
+    (2 beats) is timed by one leg, a pair that lands together (1 beat) by its mean.
+    """
     b = np.clip(beats, 1.0, 2.0)
-    return (b - 1.0) * np.cos(4 * np.pi * x) + (2.0 - b) * np.cos(2 * np.pi * x)
+    return (b - 1.0) * np.cos(4 * np.pi * x2) + (2.0 - b) * np.cos(2 * np.pi * x1)
 
 
 class TrunkMotion:
@@ -57,19 +61,15 @@ def trunk_motion(plan: GaitPlan, body: Body, t: np.ndarray) -> TrunkMotion:
     s = {k: plan.at(k, t) for k in plan.style}
     b = s["beats"]
     h = body.hip_h
-    dh, df = 0.5 * (d[:, 0] + d[:, 2]), 0.5 * (d[:, 1] + d[:, 3])
+    dh = 0.5 * (d[:, 0] + d[:, 2])
     # Hind and fore pair phases: from each leg when the pair alternates (2 beats), from
     # the pair's mean when it lands together (1 beat).
     hind_1 = phase - 0.5 * (off[:, 0] + off[:, 2])
     fore_1 = phase - 0.5 * (off[:, 1] + off[:, 3]) - s["flex_lag"]
 
-    def pair_wave(x2, x1):
-        bb = np.clip(b, 1.0, 2.0)
-        return (bb - 1.0) * np.cos(4 * np.pi * x2) + (2.0 - bb) * np.cos(2 * np.pi * x1)
-
-    heave = s["vault"] * 0.5 * s["heave"] * h * pair_wave(psi[:, 0] - 0.5 * dh, hind_1 - 0.5 * dh)
-    pitch = -0.5 * s["pitch"] * pair_wave(psi[:, 0], hind_1)
-    flex = -0.5 * s["flex"] * pair_wave(psi[:, 1] - s["flex_lag"], fore_1)
+    heave = s["vault"] * 0.5 * s["heave"] * h * beat_wave(psi[:, 0] - 0.5 * dh, hind_1 - 0.5 * dh, b)
+    pitch = -0.5 * s["pitch"] * beat_wave(psi[:, 0], hind_1, b)
+    flex = -0.5 * s["flex"] * beat_wave(psi[:, 1] - s["flex_lag"], fore_1, b)
     mid_lh = np.cos(2 * np.pi * (psi[:, 0] - 0.5 * d[:, 0]))
     sway = 0.5 * s["sway_p"] * h * mid_lh
     roll = -0.5 * s["roll"] * mid_lh
