@@ -154,24 +154,32 @@ def load_rig(path) -> Rig:
     def in_body(j):
         return top in _ancestors(parents, j)
 
-    above = set(_ancestors(parents, top))
-    body = np.array([in_body(j) for j in range(rig.num_joints)])
-    for j in range(rig.num_joints):
-        if deforming[j] and not in_body(j) and j not in above:
-            # A foot hung off an IK target or the root: attach its detached subtree's top to
-            # the nearest body joint, so it follows the leg.
-            k = j
-            while parents[k] >= 0 and parents[k] not in above:
-                k = parents[k]
-            cand = np.flatnonzero(body)
-            parents[k] = int(cand[np.argmin(np.linalg.norm(P[cand] - P[k], axis=1))])
-            body = np.array([in_body(i) for i in range(rig.num_joints)])
     L = doc["landmarks"]
-    left = np.mean([np.subtract(L[f"{j}_l"], L[f"{j}_r"]) for j in ("shoulder", "hip") if f"{j}_l" in L], axis=0)
+    left = _snap(np.mean([np.subtract(L[f"{j}_l"], L[f"{j}_r"]) for j in ("shoulder", "hip") if f"{j}_l" in L],
+                         axis=0))
     paws = [L[n] for n in ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "wrist_l", "hock_l") if n in L]
     up = _snap(np.subtract(L["pelvis"], np.mean(paws, axis=0)))
     forward = _snap(np.subtract(L["neck_base"], L["pelvis"]))
-    left = _snap(left)
+    side = np.sign(np.round((P - P[semantic["pelvis"]]) @ left, 6))
+
+    def leg_joints():
+        out = np.zeros(rig.num_joints, dtype=bool)
+        for n in ("shoulder_l", "shoulder_r", "hip_l", "hip_r"):
+            out |= [semantic[n] in _ancestors(parents, i) for i in range(rig.num_joints)]
+        return out
+
+    above = set(_ancestors(parents, top))
+    for j in range(rig.num_joints):
+        if deforming[j] and not in_body(j) and j not in above:
+            # A foot hung off an IK target or the root: attach its detached subtree's top to
+            # the nearest leg joint on its side, so it follows that leg.
+            k = j
+            while parents[k] >= 0 and parents[k] not in above:
+                k = parents[k]
+            cand = np.flatnonzero(leg_joints() & (side == side[k]))
+            if len(cand) == 0:
+                cand = np.flatnonzero([in_body(i) for i in range(rig.num_joints)])
+            parents[k] = int(cand[np.argmin(np.linalg.norm(P[cand] - P[k], axis=1))])
     return Rig(path.parent.name, mesh.vertices.copy(), mesh.faces.copy(), P, parents, W, semantic, up, forward, left)
 
 
@@ -187,15 +195,20 @@ def _snap(v) -> np.ndarray:
 #: Pose name → {semantic joint or "body@<joint>": [(axis, degrees), ...]}. Axes are the
 #: animal's: "lat" (+ swings a hanging limb backward and lowers a head), "up" (+ turns the
 #: head to the animal's left), "fwd" (roll). "body@hip" rotates the whole body about the
-#: hips' midpoint; joints then rotate relative to it.
+#: hips' midpoint; joints then rotate relative to it. An angle "sit" is the body pitch
+#: that plants the forelegs level with the rest of the body (found by bisection within
+#: the pose's "plant" range, degrees), "-sit"/"0.5sit" its multiples, "level-sit" lays
+#: the tail straight back. The feet a pose does not move stay planted on the floor.
 POSES = {
     "standing": {},
-    "mid_stride": {"shoulder_l": [("lat", -28)], "elbow_l": [("lat", 20)], "shoulder_r": [("lat", 18)],
-                   "hip_l": [("lat", 20)], "hip_r": [("lat", -26)], "knee_r": [("lat", 20)]},
-    "leg_raised": {"shoulder_l": [("lat", -50)], "elbow_l": [("lat", 75)]},
+    # A trot's diagonal swing: left fore and right hind lifted, the other pair planted.
+    "mid_stride": {"shoulder_l": [("lat", -25)], "elbow_l": [("lat", 40)],
+                   "hip_r": [("lat", 22)], "knee_r": [("lat", 30)]},
+    "leg_raised": {"shoulder_l": [("lat", -40)], "elbow_l": [("lat", 100)]},
     "head_lowered": {"neck_base": [("lat", 55)]},
     "head_turned": {"neck_base": [("up", 50)]},
-    "sitting": {"body@hip": [("lat", "sit")], "shoulder_l": [("lat", "-sit")], "shoulder_r": [("lat", "-sit")],
+    "sitting": {"plant": (-85.0, -5.0, "trunk"),
+                "body@hip": [("lat", "sit")], "shoulder_l": [("lat", "-sit")], "shoulder_r": [("lat", "-sit")],
                 "neck_base": [("lat", "0.5sit")], "tail_base": [("lat", "level-sit")],
                 "hip_l": [("lat", -45)], "hip_r": [("lat", -45)], "knee_l": [("lat", 95)], "knee_r": [("lat", 95)],
                 "hock_l": [("lat", -50)], "hock_r": [("lat", -50)]},
@@ -203,7 +216,8 @@ POSES = {
               "elbow_r": [("lat", -115)], "hip_l": [("lat", -60)], "hip_r": [("lat", -60)],
               "knee_l": [("lat", 120)], "knee_r": [("lat", 120)], "hock_l": [("lat", -60)],
               "hock_r": [("lat", -60)]},
-    "play_bow": {"body@hip": [("lat", 22)], "hip_l": [("lat", -22)], "hip_r": [("lat", -22)],
+    "play_bow": {"plant": (3.0, 60.0, "hind"),
+                 "body@hip": [("lat", "sit")], "hip_l": [("lat", "-sit")], "hip_r": [("lat", "-sit")],
                  "shoulder_l": [("lat", -35)], "shoulder_r": [("lat", -35)], "elbow_l": [("lat", -60)],
                  "elbow_r": [("lat", -60)], "neck_base": [("lat", -30)]},
 }
@@ -232,25 +246,50 @@ def _joint_for(rig: Rig, name: str):
     return None
 
 
-def _sit_angle(rig: Rig) -> float:
-    """Degrees the body pitches front-up so the rump nears the floor with straight forelegs."""
-    P = rig.bind
-    floor = float((rig.vertices @ rig.up).min())
-    hip = np.mean([P[rig.semantic[n]] for n in ("hip_l", "hip_r")], axis=0)
-    sh = np.mean([P[rig.semantic[n]] for n in ("shoulder_l", "shoulder_r")], axis=0)
-    length = float(np.linalg.norm((sh - hip) - ((sh - hip) @ rig.up) * rig.up))
-    hip_h, sh_h = hip @ rig.up - floor, sh @ rig.up - floor
-    s = np.clip((sh_h - 0.3 * hip_h) / max(length, 1e-12), 0.2, 0.95)
-    return -float(np.degrees(np.arcsin(s)))
+def _limb_vertices(rig: Rig, roots) -> np.ndarray:
+    """(V,) bool: vertices weighted mostly (> ½) to the limbs below the semantic joints ``roots``."""
+    legs = np.zeros(len(rig.parents), dtype=bool)
+    for n in roots:
+        legs |= rig.descendants(rig.semantic[n])
+    return rig.weights[:, legs].sum(axis=1) > 0.5
 
 
-def pose_rig(rig: Rig, pose: dict):
-    """Pose ``rig`` by ``pose`` (a `POSES` value); returns (vertices, joint positions), file frame."""
+def _planted_angle(rig: Rig, pose: dict) -> float:
+    """The body pitch (degrees, within ``pose["plant"]``'s range) at which the forelegs' lowest
+    point is level with that of the other part it names: "trunk" (no leg: a sitting rump)
+    or "hind" (the hind legs); bisection, or the range's nearer end if none."""
+    lo, hi, other = pose["plant"]
+    front = _limb_vertices(rig, ("shoulder_l", "shoulder_r"))
+    hind = _limb_vertices(rig, ("hip_l", "hip_r"))
+    rest = hind if other == "hind" else ~(front | hind)
+
+    def gap(a):
+        V, _ = pose_rig(rig, pose, a)
+        h = V @ rig.up
+        return float(h[front].min() - h[rest].min())
+
+    g_lo, g_hi = gap(lo), gap(hi)
+    if np.sign(g_lo) == np.sign(g_hi):
+        return lo if abs(g_lo) < abs(g_hi) else hi
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        g = gap(mid)
+        if np.sign(g) == np.sign(g_lo):
+            lo, g_lo = mid, g
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def pose_rig(rig: Rig, pose: dict, sit: float | None = None):
+    """Pose ``rig`` by ``pose`` (a `POSES` value), the body pitched by ``sit`` degrees (default:
+    planted, `_planted_angle`); returns (vertices, joint positions), file frame, on the floor."""
+    if sit is None and "plant" in pose:
+        sit = _planted_angle(rig, pose)
     axes = {"lat": rig.left, "up": rig.up, "fwd": rig.forward}
     J = len(rig.parents)
     A = np.broadcast_to(np.eye(4), (J, 4, 4)).copy()
     root_T = np.eye(4)
-    sit = _sit_angle(rig)
 
     def angle(a):
         if a == "level-sit":  # the tail laid straight back, whatever the body's pitch
@@ -269,6 +308,8 @@ def pose_rig(rig: Rig, pose: dict):
         return T
 
     for name, rots in pose.items():
+        if name == "plant":
+            continue
         if name.startswith("body@"):
             hip = np.mean([rig.bind[rig.semantic[n]] for n in ("hip_l", "hip_r")], axis=0)
             root_T = about(hip, rots)

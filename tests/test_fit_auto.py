@@ -278,7 +278,8 @@ def test_cli_fit_json_params_glb_report(models_dir, tmp_path, capsys):
     code, out, err = _cli(capsys, "fit", mesh, "--json", "-o", str(tmp_path / "p.json"))
     assert code == 0, err
     doc = json.loads(out)
-    assert set(doc) == {"params", "joints", "seconds"} and set(doc["joints"]) == set(SK.names)
+    assert set(doc) == {"params", "joints", "seconds", "orientation", "orientation_confidence",
+                        "quadruped_confidence"} and set(doc["joints"]) == set(SK.names)
     from quadrig import load_params
 
     assert load_params(tmp_path / "p.json", SK).scale == pytest.approx(doc["params"]["scale"])

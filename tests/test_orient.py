@@ -7,12 +7,21 @@ Spot by Keenan Crane (public domain), koala by Yahoo Japan (CC BY 3.0), cat by B
 
 from __future__ import annotations
 
+import dataclasses
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from quadrig.fit.orient import axis_name, detect_orientation
+from quadrig.fit.auto import fit_auto
+from quadrig.fit.orient_confirm import (QUADRUPED_WARN_BELOW, WARN_BELOW, confirmed_fit, fit_score,
+                                        orientation_warning)
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import variants  # noqa: E402  (benchmarks/variants.py: posed rigs with ground truth)
 
 # Up and forward of each file, read off its *.qa.png views: the cat runs along X with
 # its head at -X, Spot faces -Z, every other model faces +Z; all stand on -Y.
@@ -54,22 +63,178 @@ def test_detected_on_every_model(models_dir, rel):
     assert np.isclose(np.linalg.det(o.R_canon_file), 1.0)
 
 
-# Right-angle turns of the file (extrinsic xyz Euler angles, degrees); none keeps +Y up.
-ROTATIONS = [(90, 0, 0), (-90, 0, 0), (0, 0, 90), (180, 0, 0), (90, 90, 0), (0, 90, -90)]
+ROTATIONS_24 = variants.ROTATIONS_24
+_FORWARD = {"+z": [0, 0, 1], "-z": [0, 0, -1], "-x": [-1, 0, 0]}
 
 
-@pytest.mark.parametrize("rel", ["quaternius-husky/Husky.glb", "cat-billyd-thingiverse/cat-low-resolution.obj",
-                                 "spot-keenan-crane/spot_triangulated.obj", "fox/Fox.glb",
-                                 "quaternius-farm-llama/Llama.glb"])
-@pytest.mark.parametrize("euler", ROTATIONS)
-def test_detected_whichever_way_the_file_is_turned(models_dir, rel, euler):
+def test_rotations_24_are_every_axis_turn():
+    R = ROTATIONS_24
+    assert R.shape == (24, 3, 3)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0)
+    assert len({tuple(r.ravel()) for r in R}) == 24
+    np.testing.assert_array_equal(np.abs(R).sum(axis=1), 1.0)
+
+
+@pytest.mark.parametrize("rel", sorted(EXPECTED))
+def test_detected_in_all_24_axis_orientations(models_dir, rel):
+    """Every shared file turned into all 24 axis-aligned orientations (and moved)."""
     m = load_mesh(models_dir / rel)
-    R = np.round(Rotation.from_euler("xyz", euler, degrees=True).as_matrix())
-    turned = mesh_from_arrays(m.vertices @ R.T + [3.0, -2.0, 1.0], m.faces)
-    o = detect_orientation(turned)
-    fwd = {"+z": [0, 0, 1], "-z": [0, 0, -1], "-x": [-1, 0, 0]}[EXPECTED[rel]]
-    np.testing.assert_allclose(o.up, R @ [0, 1, 0], atol=1e-9)
-    np.testing.assert_allclose(o.forward, R @ np.array(fwd, dtype=float), atol=1e-9)
+    fwd = np.array(_FORWARD[EXPECTED[rel]], dtype=float)
+    wrong = []
+    for k, R in enumerate(ROTATIONS_24):
+        o = detect_orientation(mesh_from_arrays(m.vertices @ R.T + [3.0, -2.0, 1.0], m.faces))
+        if not (np.allclose(o.up, R @ [0, 1, 0]) and np.allclose(o.forward, R @ fwd)):
+            wrong.append((k, o.describe()))
+    assert wrong == []
+
+
+#: Poses the structural detection gets right on every rig (benchmarks/bench_orient.py
+#: reports every pose and the bushy tails, with the confirm by fits).
+STANDING_POSES = ("standing", "head_turned")
+
+
+@pytest.fixture(scope="module")
+def standing_variants(models_dir):
+    out = []
+    for path in variants.rigged_models(models_dir):
+        out += variants.posed(variants.load_rig(path), STANDING_POSES)
+    return out
+
+
+def test_detected_on_posed_variants(standing_variants):
+    """The artist rigs posed by their own skeletons (LBS); each turned by a few axis turns
+    (detection is equivariant: the same surface samples, turned)."""
+    wrong = []
+    for v in standing_variants:
+        for k in (0, 5, 13, 22):
+            w = variants.turned(v, ROTATIONS_24[k])
+            o = detect_orientation(mesh_from_arrays(w.vertices, w.faces))
+            if not (np.allclose(o.up, w.up) and np.allclose(o.forward, w.forward)):
+                wrong.append((w.name, o.describe()))
+    assert wrong == []
+    assert len(standing_variants) == len(variants.rigged_models()) * len(STANDING_POSES)
+
+
+def test_variants_truth_follows_the_turn(standing_variants):
+    v = standing_variants[0]
+    R = ROTATIONS_24[7]
+    w = variants.turned(v, R)
+    np.testing.assert_allclose(w.vertices, v.vertices @ R.T)
+    for n, p in v.truth.items():
+        np.testing.assert_allclose(w.truth[n], R @ p)
+    s = variants.rescaled(v, 1e-3)
+    np.testing.assert_allclose(s.truth["pelvis"], 1e-3 * v.truth["pelvis"])
+
+
+def test_standing_pose_is_the_bind_pose(models_dir):
+    """The identity pose gives back the file's mesh and its landmarks (LBS with no rotation)."""
+    import json
+
+    path = variants.rigged_models(models_dir)[0]
+    rig = variants.load_rig(path)
+    v = variants.posed(rig, ["standing"])[0]
+    np.testing.assert_allclose(v.vertices, rig.vertices, atol=1e-9)
+    marks = json.loads(path.with_name(path.stem + ".landmarks.json").read_text())["landmarks"]
+    for n, p in marks.items():
+        np.testing.assert_allclose(v.truth[n], p, atol=1e-4 * np.ptp(rig.vertices))
+
+
+def _capsule(n=24):
+    """A unit cylinder with hemispherical ends along +X: no legs."""
+    import trimesh
+
+    return trimesh.creation.capsule(height=2.0, radius=0.5, count=[n, n]).apply_transform(
+        trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+
+
+def test_quadruped_confidence_separates_animals_from_other_shapes(models_dir):
+    import trimesh
+
+    def q(v, f):
+        return detect_orientation(mesh_from_arrays(v, f)).quadruped_confidence
+
+    sphere = trimesh.creation.icosphere(3)
+    box = trimesh.creation.box((2.0, 1.0, 1.0))
+    cap = _capsule()
+    # A biped: a body on two legs.
+    legs = [trimesh.creation.cylinder(0.12, 1.0).apply_translation([0, 0.5, z]) for z in (-0.4, 0.4)]
+    body = trimesh.creation.box((0.6, 0.8, 1.4)).apply_translation([0, 1.3, 0])
+    biped = trimesh.util.concatenate(legs + [body])
+    for shape in (sphere, box, cap, biped):
+        assert q(shape.vertices, shape.faces) < QUADRUPED_WARN_BELOW
+    for rel in EXPECTED:
+        m = load_mesh(models_dir / rel)
+        assert detect_orientation(m).quadruped_confidence >= QUADRUPED_WARN_BELOW, rel
+
+
+def test_orientation_confidence_low_on_a_sphere_high_on_models(models_dir):
+    import trimesh
+
+    s = trimesh.creation.icosphere(3)
+    o = detect_orientation(mesh_from_arrays(s.vertices, s.faces))
+    assert o.confidence < WARN_BELOW
+    assert orientation_warning(o, "ball.obj").startswith("ball.obj: orientation unsure")
+    assert "--up" in orientation_warning(o) and "--forward" in orientation_warning(o)
+    for rel in ("quaternius-horse/Horse.glb", "spot-keenan-crane/spot_triangulated.obj",
+                "koala-yahoojapan-thingiverse/koala_low_resolution.obj"):
+        o = detect_orientation(load_mesh(models_dir / rel))
+        assert o.confidence > 0.5, rel
+        assert orientation_warning(o) is None
+
+
+def test_overridden_axes_are_certain(models_dir):
+    m = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    o = detect_orientation(m, up="+y", forward="+z")
+    assert o.confidence == 1.0 and o.hypotheses == (("+y", "+z"),)
+    assert orientation_warning(o) is None
+
+
+def test_hypotheses_start_with_the_choice_and_reverse_an_unsure_head():
+    cap = _capsule()
+    o = detect_orientation(mesh_from_arrays(cap.vertices, cap.faces))
+    assert o.hypotheses[0] == (axis_name(o.up), axis_name(o.forward))
+    assert (axis_name(o.up), axis_name(-o.forward)) in o.hypotheses
+
+
+@dataclasses.dataclass(frozen=True)
+class _FakeFit:  # what confirmed_fit reads and replaces
+    orientation: object
+    total_rss: float
+
+
+def test_confirm_keeps_the_better_scoring_hypothesis():
+    """confirmed_fit fits every hypothesis and keeps the best score; an alternative whose fit
+    fails (ValueError: no legs on that floor) drops out; the detection's fields are kept."""
+    cap = _capsule()
+    mesh = mesh_from_arrays(cap.vertices, cap.faces)
+    o = detect_orientation(mesh)
+    assert len(o.hypotheses) >= 2
+    calls = []
+
+    def fit_oriented(u, f):
+        calls.append((u, f))
+        if len(calls) == 2 and len(o.hypotheses) > 2:
+            raise ValueError("found no paws")
+        return _FakeFit(detect_orientation(mesh, u, f), 1.0 / len(calls))
+
+    got = confirmed_fit(mesh, fit_oriented, score=lambda m, fit: -fit.total_rss)
+    assert calls == list(o.hypotheses)
+    assert (axis_name(got.orientation.up), axis_name(got.orientation.forward)) == o.hypotheses[-1]
+    assert got.orientation.detected == o.detected and got.orientation.hypotheses == o.hypotheses
+    assert 0.0 <= got.orientation.confidence <= 1.0
+
+    def failing(u, f):
+        raise ValueError("found no paws")
+
+    with pytest.raises(ValueError, match="no paws"):  # the detected hypothesis' error is the caller's
+        confirmed_fit(mesh, failing)
+
+
+def test_fit_score_prefers_the_right_way_round(models_dir):
+    """On the husky, the skeleton fitted the right way round scores above the one fitted back to front."""
+    m = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    right = fit_score(m, fit_auto(m, up="+y", forward="+z"))
+    assert right > fit_score(m, fit_auto(m, up="+y", forward="-z"))
 
 
 def test_overrides(models_dir):
@@ -90,3 +255,41 @@ def test_bad_overrides(models_dir):
         detect_orientation(m, forward="ahead")
     with pytest.raises(TypeError, match="expected a quadrig Mesh"):
         detect_orientation(m.vertices)
+
+
+def test_cli_fit_and_rig_report_confidences_and_warn_once(tmp_path, capsys):
+    """A sphere is fitted and rigged anyway, with one line naming --up/--forward and one saying
+    it does not look like a quadruped; both confidences are in --json."""
+    import json
+
+    import trimesh
+
+    from quadrig.cli import main
+
+    ball = tmp_path / "ball.obj"
+    trimesh.creation.icosphere(3).export(ball)
+    assert main(["fit", str(ball), "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert doc["orientation_confidence"] < WARN_BELOW and doc["quadruped_confidence"] < QUADRUPED_WARN_BELOW
+    lines = err.strip().splitlines()
+    assert len(lines) == 2 and "--up" in lines[0] and "--forward" in lines[0]
+    assert "does not look like a quadruped" in lines[1]
+    assert main(["rig", str(ball), "-o", str(tmp_path / "ball.glb"), "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert {"orientation_confidence", "quadruped_confidence"} <= set(doc)
+    assert len(err.strip().splitlines()) == 2 and (tmp_path / "ball.glb").exists()
+
+
+def test_cli_fit_is_quiet_on_a_clear_quadruped(models_dir, capsys):
+    import json
+
+    from quadrig.cli import main
+
+    assert main(["fit", str(models_dir / "quaternius-horse" / "Horse.glb"), "--json"]) == 0
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert doc["orientation_confidence"] > 0.5 and doc["quadruped_confidence"] >= QUADRUPED_WARN_BELOW
+    assert doc["orientation"] == "up +y, forward +z"
+    assert err == ""

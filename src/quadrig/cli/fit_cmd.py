@@ -14,6 +14,7 @@ from pathlib import Path
 from ..fit.auto import fit_auto
 from ..fit.landmarks import fit_landmarks, load_landmark_weights, load_landmarks
 from ..fit.orient import detect_orientation
+from ..fit.orient_confirm import orientation_lines
 from ..fit.report import truth_table, write_report
 from ..files.atomic import OutputPlan, atomic_write_text, reading
 from ..io.gltf import write_skeleton_glb
@@ -76,6 +77,8 @@ def run(args) -> int:
             atomic_write_text(args.out, json.dumps(doc, indent=2) + "\n")
         if args.report:
             write_report(args.report, mesh, fit, truth)
+    for line in orientation_lines(fit.orientation, args.mesh):
+        print(line, file=sys.stderr)
     if args.json:
         json.dump(fit.to_json(), sys.stdout, indent=1)
         sys.stdout.write("\n")

@@ -11,12 +11,15 @@ is written atomically and never replaces the input.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 from ..files.atomic import OutputPlan, reading
+from ..fit.orient import detect_orientation
+from ..fit.orient_confirm import confidence_json, orientation_lines
 from ..io.gltf import write_rigged_glb
 from ..io.mesh import load_mesh
 from ..pipeline import rig_mesh
@@ -57,6 +60,12 @@ def run(args) -> int:
         t = time.perf_counter()
         write_rigged_glb(out, mesh, res.skeleton, res.weights)
         write_seconds = time.perf_counter() - t
+    # The orientation the skeleton was placed by (the artist's own skeleton needs none).
+    orient = (res.fit.orientation if res.fit is not None
+              else detect_orientation(mesh, args.up, args.forward) if mode == "params" else None)
+    if orient is not None:
+        for line in orientation_lines(orient, str(src)):
+            print(line, file=sys.stderr)
     summary = {
         "mesh": str(src), "out": str(out), "mode": mode,
         "vertices": mesh.num_vertices, "faces": int(len(mesh.faces)), "joints": res.skeleton.num_joints,
@@ -65,6 +74,7 @@ def run(args) -> int:
         "fallback_vertices": res.weights.fallback_vertices,
         "seconds": {"fit": round(res.fit_seconds, 3), "weights": round(res.weight_seconds, 3),
                     "write": round(write_seconds, 3)},
+        **(confidence_json(orient) if orient is not None else {}),
     }
     if args.json:
         print(json.dumps(summary, indent=1))

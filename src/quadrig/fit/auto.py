@@ -27,6 +27,7 @@ from .estimate import DEFAULT_CONSTANTS, AutoConstants, AutoTargets, estimate_ta
 from .inside import _CENTRE_RADIUS, _centred_inside, _inside_rounds, _nearest_axis_inside
 from .landmarks import SHAPE_PARAMS, FitResult, _check_names, fit_landmarks
 from .orient import detect_orientation
+from .orient_confirm import confirmed_fit
 
 __all__ = ["fit_auto", "LANDMARK_WEIGHT", "estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANTS",
            "measure_constants", "calibrate_constants"]
@@ -100,6 +101,13 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     if not isinstance(constants, AutoConstants):
         raise TypeError(f"constants: expected AutoConstants, got {type(constants).__name__}")
     skeleton = skeleton or reference_skeleton()
+    if (up if up is not None else mesh.up) is None or (forward if forward is not None else mesh.forward) is None:
+        # Detected axes are confirmed by fits under each hypothesis when unsure (orient_confirm).
+        fit = confirmed_fit(mesh, lambda u, f: fit_auto(mesh, skeleton, u, f, samples=samples,
+                                                        regularization=regularization, constants=constants,
+                                                        landmarks=landmarks, landmark_weights=landmark_weights),
+                            up, forward)
+        return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
     marks, mark_w = _check_landmarks(landmarks, landmark_weights, skeleton) if landmarks is not None else ({}, {})
     orient = detect_orientation(mesh, up, forward)
     est = estimate_targets(mesh, orient, samples, constants)

@@ -100,7 +100,10 @@ class FitResult:
         return self.skeleton.joint_dict()
 
     def to_json(self) -> dict:
-        return {"params": self.params.to_dict(), "joints": self.joints(), "seconds": self.seconds}
+        from .orient_confirm import confidence_json
+
+        return {"params": self.params.to_dict(), "joints": self.joints(), "seconds": self.seconds,
+                **confidence_json(self.orientation)}
 
 
 def identity_orientation() -> Orientation:

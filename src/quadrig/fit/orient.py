@@ -3,18 +3,27 @@
 quadrig's canonical frame is glTF's: +Y up, +Z forward (the head end), +X the
 animal's left, floor y = 0. Files come in any axis-aligned orientation (the cat and
 koala files run along X or sit below y = 0), so `detect_orientation` picks, among
-the six signed file axes:
+the six signed file axes, from the structure of the surface:
 
 - **up**: the down side is the one the animal stands on. Its lowest slab (4 % of the
   extent) holds several separate contact patches (paws) whose convex hull covers a
   large share of the footprint, and little of the surface lies near that floor
   (legs are thin). Score = support ratio × min(patches, 4)/4 × (1 − ½ · low-fraction).
-- **forward**: the body runs along the longer horizontal axis. The head end is the
-  end whose surface sits higher on average (the head and neck rise above the legs;
-  a tail is thin and carries little surface), unless one end's top is a thin tube
-  (a raised tail) and the other's is not: then that end is the back.
+- **forward**: the body runs along the longer horizontal axis. Which end is the head
+  is voted on (`head_evidence`): a thin raised tube at one end's top is a tail and
+  decides alone; otherwise the mean of two votes, the end whose surface sits higher
+  (head and neck rise above the legs) and the end the body's surface leans towards
+  over the floor contacts (head and neck load the forelegs more than a tail the hind
+  legs).
 
-Both can be overridden (``up=``, ``forward=``, as ``"+y"``, ``"-x"``, …).
+``Orientation.confidence`` is the lower of the up margin (1 − second/best score) and
+the head vote's strength (|vote|). `quadrig.fit.orient_confirm` fits the skeleton
+under each of ``Orientation.hypotheses`` when the confidence is low, keeps the best
+fit by its documented measure, and updates the confidence; the CLI prints one stderr
+line naming ``--up``/``--forward`` below its threshold. ``quadruped_confidence`` says
+how much the shape looks like a standing quadruped at all (`quadruped_confidence`).
+
+Both axes can be overridden (``up=``, ``forward=``, as ``"+y"``, ``"-x"``, …).
 """
 
 from __future__ import annotations
@@ -27,13 +36,16 @@ from scipy.spatial import ConvexHull, QhullError
 
 from ..geometry import Mesh, parse_axis
 
-__all__ = ["Orientation", "detect_orientation", "surface_samples", "axis_name"]
+__all__ = ["CONFIRM_BELOW", "Orientation", "detect_orientation", "surface_samples", "axis_name", "head_evidence", "quadruped_confidence"]
 
 _AXES = np.eye(3)
 _SLAB = 0.04  # contact slab, fraction of the up extent
 _LOW = 0.3  # "near the floor" band, fraction of the up extent
 _END = 0.25  # end regions, fraction of the body length
 _THIN_TOP = 0.12  # a top narrower than this fraction of the height is a tail
+_BODY = 0.35  # the surface above this fraction of the height is the body (not the legs)
+#: Below this confidence in up (or in the head end) the alternatives become `Orientation.hypotheses`.
+CONFIRM_BELOW = 0.3
 
 
 def axis_name(v) -> str:
@@ -57,6 +69,15 @@ class Orientation:
     t_canon_file : (3,) float64, mesh units.
     floor : float, the floor level along ``up`` in the file frame (mesh units).
     detected : tuple of str, which of "up", "forward" were detected (not overridden).
+    confidence : float in [0, 1], how sure the detection is of the detected axes (1 when
+        both were given): the margin of the best up over the next (1 − second/best score)
+        and the agreement of the head-end votes (|mean vote|), whichever is lower;
+        `quadrig.fit.orient_confirm` raises or lowers it by fitting the alternatives.
+    quadruped_confidence : float in [0, 1], how much the shape looks like a standing
+        quadruped (`quadruped_confidence`).
+    hypotheses : tuple of (up, forward) axis-name pairs worth fitting to confirm the
+        choice, the chosen one first: the head end reversed when the head vote is below
+        `CONFIRM_BELOW`, the second-best up (both head ends) when the up margin is.
     """
 
     up: np.ndarray
@@ -65,6 +86,9 @@ class Orientation:
     t_canon_file: np.ndarray
     floor: float
     detected: tuple = ("up", "forward")
+    confidence: float = 1.0
+    quadruped_confidence: float = 1.0
+    hypotheses: tuple = ()
 
     @property
     def R_file_canon(self) -> np.ndarray:
@@ -112,33 +136,46 @@ def surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int = 6000, seed
     return (P, fi, bary) if with_faces else P
 
 
-def _hull_area(Q: np.ndarray) -> float:
+def _hull(Q: np.ndarray):
+    """Convex hull of 2-D points, or None when they are fewer than 3 or collinear."""
     if len(Q) < 3:
-        return 0.0
+        return None
     try:
-        return float(ConvexHull(Q).volume)
+        return ConvexHull(Q)
     except QhullError:  # collinear contact points
-        return 0.0
+        return None
+
+
+def _hull_area(Q: np.ndarray) -> float:
+    h = _hull(Q)
+    return 0.0 if h is None else float(h.volume)
+
+
+def _patches(Q: np.ndarray, sel: np.ndarray, g: int = 32) -> int:
+    """Separate patches of the points ``Q[sel]`` on a coarse occupancy grid over all of ``Q`` (2-D)."""
+    lo = Q.min(axis=0)
+    cell = max(float((Q.max(axis=0) - lo).max()) / g, 1e-300)
+    grid = np.zeros((g + 3, g + 3), dtype=bool)
+    ij = np.clip(((Q[sel] - lo) / cell).astype(int) + 1, 0, g + 2)
+    grid[ij[:, 0], ij[:, 1]] = True
+    return int(ndimage.label(ndimage.binary_dilation(grid))[1])
 
 
 def _up_score(P: np.ndarray, up: np.ndarray) -> float:
+    """How well the mesh stands on the side opposite ``up`` (0 = not at all): the contact
+    slab's hull over the footprint's × its separate patches (min(n, 4)/4, four paws) ×
+    (1 − ½ · the share of the surface near that floor: legs are thin, a back is not)."""
     h = P @ up
     h = h - h.min()
     ext = h.max()
     others = [a for a in _AXES if abs(a @ up) < 0.5]
     Q = P @ np.array(others).T
     full = _hull_area(Q)
-    slab = Q[h < _SLAB * ext]
-    support = _hull_area(slab) / full if full > 0 else 0.0
-    g = 32  # separate contact patches on a coarse occupancy grid
-    lo = Q.min(axis=0)
-    cell = max(float((Q.max(axis=0) - lo).max()) / g, 1e-300)
-    grid = np.zeros((g + 3, g + 3), dtype=bool)
-    ij = np.clip(((slab - lo) / cell).astype(int) + 1, 0, g + 2)
-    grid[ij[:, 0], ij[:, 1]] = True
-    _, patches = ndimage.label(ndimage.binary_dilation(grid))
+    sel = h < _SLAB * ext
+    hull = _hull(Q[sel])
+    support = float(hull.volume) / full if hull is not None and full > 0 else 0.0
     low = float((h < _LOW * ext).mean())
-    return support * min(patches, 4) / 4.0 * (1.0 - 0.5 * low)
+    return support * min(_patches(Q, sel), 4) / 4.0 * (1.0 - 0.5 * low)
 
 
 def _thin_top(P: np.ndarray, sel: np.ndarray, y: np.ndarray, H: float, lat: np.ndarray, ax: np.ndarray) -> bool:
@@ -151,19 +188,61 @@ def _thin_top(P: np.ndarray, sel: np.ndarray, y: np.ndarray, H: float, lat: np.n
     return len(widths) >= 3 and float(np.mean(widths[-3:])) < _THIN_TOP
 
 
-def _forward_sign(P: np.ndarray, up: np.ndarray, axis: np.ndarray) -> float:
-    """+1 if the head is at the +axis end, −1 otherwise."""
+def head_evidence(P: np.ndarray, up: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Three votes in [−1, 1] that the head is at the +``axis`` end (negative: at the −axis end).
+
+    1. **a thin raised tube** at one end's top is a tail (±1 when exactly one end has it);
+    2. **height**: the end whose surface sits higher carries the head and neck
+       (tanh of the difference of the end regions' mean heights over 15 % of the height);
+    3. **weight on the forelegs**: the surface above the legs is centred ahead of the
+       middle of the floor contacts, as the head and neck put more weight on the front
+       legs than a tail on the hind ones (tanh of the offset over 5 % of the length).
+    """
     y = P @ up
     y = y - y.min()
-    H = y.max()
+    H = max(float(y.max()), 1e-300)
     s = P @ axis
     t = (s - s.min()) / max(np.ptp(s), 1e-300)
     lat = np.cross(up, axis)
     back, front = t < _END, t > 1 - _END
     thin_b, thin_f = _thin_top(P, back, y, H, lat, axis), _thin_top(P, front, y, H, lat, axis)
-    if thin_b != thin_f:
-        return 1.0 if thin_b else -1.0
-    return 1.0 if y[front].mean() >= y[back].mean() else -1.0
+    thin = 0.0 if thin_b == thin_f else (1.0 if thin_b else -1.0)
+    height = float(np.tanh((y[front].mean() - y[back].mean()) / (0.15 * H)))
+    contact = t[y < _SLAB * H]
+    mid = 0.5 * (np.percentile(contact, 5) + np.percentile(contact, 95)) if len(contact) else 0.5
+    weight = float(np.tanh((t[y > _BODY * H].mean() - mid) / 0.05))
+    return np.array([thin, height, weight])
+
+
+def _forward_vote(P: np.ndarray, up: np.ndarray, axis: np.ndarray) -> float:
+    """Signed vote in [−1, 1] for the head at +axis: a thin raised tail decides alone;
+    otherwise the mean of the height and weight votes of `head_evidence`."""
+    thin, height, weight = head_evidence(P, up, axis)
+    return float(thin) if thin else 0.5 * (height + weight)
+
+
+def quadruped_confidence(P: np.ndarray, up: np.ndarray, forward: np.ndarray) -> float:
+    """How much surface samples ``P`` (N, 3) look like a quadruped standing on the floor below ``up``, in [0, 1].
+
+    Structure, not size: the product of
+    - **legs**: the most separate ground-connected columns in any of the horizontal bands
+      at 4, 10, 20 and 30 % of the height (patches on an occupancy grid), as min(n, 4)/4,
+      so four legs give 1 and a sphere, a box or a biped at most ½;
+    - **elongation**: the body's length along ``forward`` over its width, mapped from 1
+      (round: 0) to 1.6 (1); a quadruped's trunk is longer than wide.
+
+    A lying animal, legs folded under it, scores low too (it shows no leg columns).
+    """
+    y = P @ up
+    y = y - y.min()
+    H = max(float(y.max()), 1e-300)
+    others = [a for a in _AXES if abs(a @ up) < 0.5]
+    Q = P @ np.array(others).T
+    legs = max(_patches(Q, (y >= (b - 0.02) * H) & (y < (b + 0.02) * H)) for b in (0.04, 0.10, 0.20, 0.30))
+    length = float(np.ptp(P @ forward))
+    width = float(np.ptp(P @ np.cross(up, forward)))
+    elong = np.clip((length / max(width, 1e-300) - 1.0) / 0.6, 0.0, 1.0)
+    return float(min(legs, 4) / 4.0 * elong)
 
 
 def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -> Orientation:
@@ -193,19 +272,43 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     w = mesh.welded()
     P = surface_samples(w.vertices, w.faces, samples)
     detected = []
+    conf_up = conf_fwd = 1.0
     if u is None:
         detected.append("up")
         cands = [s * a for a in _AXES for s in (1.0, -1.0) if f is None or abs(a @ f) < 0.5]
-        u = max(cands, key=lambda c: _up_score(P, c))
+        scores = np.array([_up_score(P, c) for c in cands])
+        order = np.argsort(-scores, kind="stable")
+        u = cands[order[0]]
+        best, second = float(scores[order[0]]), float(scores[order[1]])
+        conf_up = 1.0 - second / best if best > 0 else 0.0
+        ups = [u] + ([cands[order[1]]] if conf_up < CONFIRM_BELOW and second > 0 else [])
+    else:
+        ups = [u]
+    f_given = f
     if f is None:
         detected.append("forward")
-        horiz = [a for a in _AXES if abs(a @ u) < 0.5]
-        axis = max(horiz, key=lambda a: np.ptp(P @ a))
-        f = _forward_sign(P, u, axis) * axis
+    hypotheses = []
+    for k, uu in enumerate(ups):
+        ff = f_given
+        if ff is None:
+            horiz = [a for a in _AXES if abs(a @ uu) < 0.5]
+            axis = max(horiz, key=lambda a: np.ptp(P @ a))
+            vote = _forward_vote(P, uu, axis)
+            ff = (1.0 if vote >= 0 else -1.0) * axis
+            if k == 0:
+                conf_fwd = abs(vote)
+        hypotheses.append((axis_name(uu), axis_name(ff)))
+        if f_given is None and (k > 0 or conf_fwd < CONFIRM_BELOW):
+            hypotheses.append((axis_name(uu), axis_name(-ff)))
+        if k == 0:
+            f = ff
+    u = np.asarray(u, dtype=np.float64)
+    f = np.asarray(f, dtype=np.float64)
     left = np.cross(u, f)
     R = np.stack([left, u, f])
     V = w.vertices @ R.T
     lo, hi = V.min(axis=0), V.max(axis=0)
     t = np.array([-(lo[0] + hi[0]) / 2, -lo[1], -(lo[2] + hi[2]) / 2])
     floor = float((w.vertices @ u).min())
-    return Orientation(u.copy(), f.copy(), R, t, floor, tuple(detected))
+    return Orientation(u.copy(), f.copy(), R, t, floor, tuple(detected), min(conf_up, conf_fwd),
+                       quadruped_confidence(P, u, f), tuple(hypotheses))

@@ -1,0 +1,142 @@
+"""Orientation benchmark: up and head end over every shared file and variant, turned 24 ways.
+
+Run: ``.venv/bin/python benchmarks/bench_orient.py [--quick] [--no-fit]``
+
+1. Structural detection (`detect_orientation`) on every file of ../shared/models and on
+   every posed and bushy-tail variant (`benchmarks/variants.py`), each in all 24
+   axis-aligned orientations (``--quick``: 4 of them): right / wrong per file and per
+   pose, and the time per detection.
+2. The whole fit (`fit_auto`, which confirms an unsure detection by fitting its
+   hypotheses) on each variant as it is: right or wrong after the confirm, the
+   orientation confidence, whether the CLI would warn, and the fit's time; on the
+   shared files the same.
+3. Quadruped confidence on the shared files and on shapes that are not quadrupeds.
+
+Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0), shiba by zixisun02 (CC BY 4.0),
+Spot by Keenan Crane (public domain), koala by Yahoo Japan (CC BY 3.0), cat by BillyD
+(CC BY 4.0); see each folder's SOURCE.txt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import variants  # noqa: E402
+
+from quadrig.fit.auto import fit_auto  # noqa: E402
+from quadrig.fit.orient import axis_name, detect_orientation  # noqa: E402
+from quadrig.fit.orient_confirm import QUADRUPED_WARN_BELOW, WARN_BELOW  # noqa: E402
+from quadrig.io.mesh import load_mesh, mesh_from_arrays  # noqa: E402
+
+#: Up and forward of each shared file, read off its *.qa.png views (as tests/test_orient.py).
+FORWARD = {"cat-billyd-thingiverse/cat-low-resolution.obj": "-x", "spot-keenan-crane/spot_triangulated.obj": "-z"}
+
+
+def _axis(name: str) -> np.ndarray:
+    v = np.zeros(3)
+    v["xyz".index(name[1])] = 1.0 if name[0] == "+" else -1.0
+    return v
+
+
+def shared_items():
+    out = []
+    for p in sorted(q for ext in ("glb", "gltf", "obj") for q in variants.MODELS.glob(f"*/*.{ext}")):
+        rel = str(p.relative_to(variants.MODELS))
+        m = load_mesh(p)
+        out.append((rel, "file", m.vertices, m.faces, np.array([0.0, 1.0, 0.0]), _axis(FORWARD.get(rel, "+z"))))
+    return out
+
+
+def variant_items():
+    return [(v.name, v.name.split(".")[1], v.vertices, v.faces, v.up, v.forward) for v in variants.all_variants()]
+
+
+def structural(items, turns):
+    per = collections.defaultdict(lambda: [0, 0])
+    wrong_names = collections.Counter()
+    t_total, n = 0.0, 0
+    for name, group, V, F, up, fw in items:
+        for R in turns:
+            m = mesh_from_arrays(V @ R.T, F)
+            t = time.perf_counter()
+            o = detect_orientation(m)
+            t_total += time.perf_counter() - t
+            n += 1
+            ok = np.allclose(o.up, R @ up) and np.allclose(o.forward, R @ fw)
+            per[group][0] += ok
+            per[group][1] += 1
+            if not ok:
+                wrong_names[name] += 1
+    return per, wrong_names, t_total / max(n, 1)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="4 of the 24 turns")
+    ap.add_argument("--no-fit", action="store_true", help="skip section 2 (the fits)")
+    a = ap.parse_args(argv)
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    turns = variants.ROTATIONS_24[[0, 5, 13, 22]] if a.quick else variants.ROTATIONS_24
+    shared, posed = shared_items(), variant_items()
+    print(f"\n1. structural detection, {len(turns)} turns each")
+    print(f"{'group':24s} {'right':>6s} {'of':>6s}")
+    for label, items in (("shared files", shared), ("variants", posed)):
+        per, wrong, dt = structural(items, turns)
+        for g, (ok, n) in sorted(per.items()):
+            print(f"{label + ': ' + g:24s} {ok:6d} {n:6d}")
+        print(f"  mean {1e3 * dt:.1f} ms per detection; wrong: " + (", ".join(f"{k} ({c})" for k, c in
+                                                                         sorted(wrong.items())) or "none"))
+    if not a.no_fit:
+        print("\n2. fit_auto (structure + confirm by fits), each item as it is")
+        print(f"{'item':48s} {'struct':>6s} {'fit':>4s} {'conf':>5s} {'warns':>5s} {'quad':>5s} {'s':>6s}")
+        per = collections.defaultdict(lambda: [0, 0, 0])
+        for name, group, V, F, up, fw in shared + posed:
+            m = mesh_from_arrays(V, F)
+            o = detect_orientation(m)
+            s_ok = np.allclose(o.up, up) and np.allclose(o.forward, fw)
+            t = time.perf_counter()
+            try:
+                fo = fit_auto(m).orientation
+                f_ok = np.allclose(fo.up, up) and np.allclose(fo.forward, fw)
+                conf = fo.confidence
+            except ValueError as e:
+                f_ok, conf = False, float("nan")
+                print(f"  {name}: {e}")
+            dt = time.perf_counter() - t
+            warns = conf < WARN_BELOW
+            per[group][0] += f_ok
+            per[group][1] += f_ok or warns
+            per[group][2] += 1
+            print(f"{name:48s} {'ok' if s_ok else 'WRONG':>6s} {'ok' if f_ok else 'WRONG':>4s} {conf:5.2f} "
+                  f"{'yes' if warns else 'no':>5s} {o.quadruped_confidence:5.2f} {dt:6.2f}")
+        print(f"\n{'group':24s} {'right':>6s} {'right or warned':>16s} {'of':>4s}")
+        for g, (ok, safe, n) in sorted(per.items()):
+            print(f"{g:24s} {ok:6d} {safe:16d} {n:4d}")
+    print("\n3. quadruped confidence (warns below", QUADRUPED_WARN_BELOW, ")")
+    import trimesh
+
+    legs = [trimesh.creation.cylinder(0.12, 1.0).apply_translation([0, 0.5, z]) for z in (-0.4, 0.4)]
+    shapes = {"sphere": trimesh.creation.icosphere(3), "box 2x1x1": trimesh.creation.box((2.0, 1.0, 1.0)),
+              "capsule": trimesh.creation.capsule(height=2.0, radius=0.5),
+              "biped": trimesh.util.concatenate(legs + [trimesh.creation.box((0.6, 0.8, 1.4))
+                                                        .apply_translation([0, 1.3, 0])])}
+    for k, s in shapes.items():
+        o = detect_orientation(mesh_from_arrays(s.vertices, s.faces))
+        print(f"  {k:46s} quadruped {o.quadruped_confidence:.2f}  orientation {o.confidence:.2f}")
+    for name, _, V, F, _, _ in shared:
+        o = detect_orientation(mesh_from_arrays(V, F))
+        print(f"  {name:46s} quadruped {o.quadruped_confidence:.2f}  orientation {o.confidence:.2f} "
+              f"({axis_name(o.up)}, {axis_name(o.forward)})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
