@@ -217,7 +217,8 @@ class ClipSummary:
     duration : float, seconds.
     foot_skating_per_hip_height : float, mean weighted horizontal paw slide per frame
         divided by the hip height (issue 5's metric).
-    duty_factor : float, mean achieved duty factor over the four legs.
+    duty_factor : float or None, mean achieved duty factor over the legs that made a
+        full stride (None when none did: a clip shorter than one stride).
     """
 
     name: str
@@ -226,7 +227,7 @@ class ClipSummary:
     froude: float
     duration: float
     foot_skating_per_hip_height: float
-    duty_factor: float
+    duty_factor: float | None
 
 
 def animate_glb(rigged, out, gaits=DEFAULT_GAITS, duration: float = 3.0, fps: float = 30.0,
@@ -272,12 +273,18 @@ def animate_glb(rigged, out, gaits=DEFAULT_GAITS, duration: float = 3.0, fps: fl
         res = generate_gait(canon, gait, speed, duration, fps=fps, in_place=True, name=name, units_per_metre=upm)
         m = motion_metrics(res.clip, canon, paw_targets=res.paw_targets)
         summaries.append(ClipSummary(name, gait, speed, fr, float(res.clip.duration), float(m.foot_skating_hip),
-                                     float(np.nanmean(m.duty))))
+                                     _mean_finite(m.duty)))
         clips.append(clip_to_file(res.clip, frame, root))
     add_clips_to_glb(rigged, clips, out)
     if bvh is not None:
         write_bvh(bvh, clips[0], glb.skeleton, inputs=[rigged, *inputs])
     return summaries
+
+
+def _mean_finite(x) -> float | None:
+    x = np.asarray(x, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if x.size else None
 
 
 def check_process_options(*, gaits=DEFAULT_GAITS, fps: float = 30.0, duration: float = 3.0,

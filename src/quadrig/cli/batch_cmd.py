@@ -23,8 +23,13 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def expand_inputs(specs) -> list[str]:
-    """Mesh paths from files, folders and @list files, in order, without duplicates."""
+def expand_inputs(specs, skip_under=None) -> list[str]:
+    """Mesh paths from files, folders and @list files, in order, without duplicates.
+
+    Files found by searching a folder are skipped when they lie under ``skip_under``
+    (the batch's output folder), so a re-run never takes earlier outputs as inputs.
+    """
+    skip = Path(skip_under).resolve() if skip_under is not None else None
     out: list[str] = []
     for spec in specs:
         if spec.startswith("@"):
@@ -37,7 +42,8 @@ def expand_inputs(specs) -> list[str]:
                 raise ValueError(f"input list {spec[1:]!r}: cannot read it as UTF-8 text ({e})") from None
             out += [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
         elif Path(spec).is_dir():
-            out += sorted(str(p) for p in Path(spec).rglob("*") if p.suffix.lower() in MESH_SUFFIXES)
+            out += sorted(str(p) for p in Path(spec).rglob("*") if p.suffix.lower() in MESH_SUFFIXES
+                          and not (skip is not None and p.resolve().is_relative_to(skip)))
         else:
             out.append(spec)
     seen: set[str] = set()
@@ -62,7 +68,7 @@ def run(args) -> int:
         except ValueError as e:
             raise ValueError(f"{opt}: {str(e).split(': ', 1)[-1]}") from None
     OutputPlan(dirs={"-o": args.out}).check()
-    inputs = expand_inputs(args.inputs)
+    inputs = expand_inputs(args.inputs, skip_under=args.out)
     if not inputs:
         raise ValueError("no mesh files found in the inputs")
 

@@ -33,7 +33,8 @@ def run(args) -> int:
         "outputs": sorted(str(p) for p in out.iterdir() if p.is_file()),
         "scale": result["params"]["scale"],
         "clips": {c["name"]: {"gait": c["gait"], "foot_skating_per_hip_height": round(c["foot_skating_per_hip_height"], 7),
-                              "duty_factor": round(c["duty_factor"], 3)} for c in result["clips"]},
+                              "duty_factor": None if c["duty_factor"] is None else round(c["duty_factor"], 3)}
+                  for c in result["clips"]},
         "seconds": {**result["seconds"], "total": round(time.perf_counter() - t0, 3)},
     }
     print(json.dumps(summary, indent=1))
