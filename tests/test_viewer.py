@@ -394,13 +394,18 @@ def test_patched_page_is_served_only_for_its_viser_version(monkeypatch):
 
 
 def test_hover_inputs_are_checked(viewer_page):
-    from quadrig.viewer._client import on_scene_node_hover
+    from quadrig.viewer._client import add_hover_input, parse_hover
 
     app, _ = viewer_page
     with pytest.raises(ValueError, match=r"hover: expected a joint index in 0\.\.\d+, got 999"):
         app._hover_joint(999)
     with pytest.raises(TypeError, match="server: expected a viser.ViserServer, got object"):
-        on_scene_node_hover(object(), lambda client_id, message: None)
+        add_hover_input(object(), lambda event: None)
+    with pytest.raises(ValueError, match="hover: expected a JSON object, got 'x'"):
+        parse_hover("x")
+    with pytest.raises(ValueError, match="hover: expected {name: str, instance_index: int or null, hovered: bool}"):
+        parse_hover('{"name": "/skeleton/joints", "instance_index": 1.5, "hovered": true}')
+    assert parse_hover('{"name": "/a", "instance_index": null, "hovered": false}').hovered is False
 
 
 def test_missing_viser_names_the_extra(monkeypatch):

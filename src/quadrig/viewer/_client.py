@@ -5,9 +5,10 @@ quadrig ships a build of the same client source with ``client/viser-1.1.1.patch`
 applied (``tools/build_viewer_client.sh`` makes it; the result is committed as
 ``client/index.html``, so no Node is needed to run the viewer). The patch:
 
-- sends a `SceneNodeHoverMessage` when the pointer enters or leaves a scene node
-  that has a click handler (stock viser sends clicks only), so the viewer can
-  name joints on hover;
+- reports when the pointer enters or leaves a scene node that has a click handler
+  (stock viser sends clicks only), so the viewer can name joints on hover: as a new
+  value of a hidden GUI text input labelled `HOVER_LABEL` (`HoverEvent`, read with
+  viser's public ``on_update``);
 - sends a slider change (mouse press or drag on the track, thumb keys) at once,
   and changes the slider's DOM only when the server's answer is queued, so the
   answer's bone transforms reach the page's main thread in one frame (a DOM
@@ -29,45 +30,24 @@ from __future__ import annotations
 
 import dataclasses
 import http.server
+import json
 import threading
 import warnings
 from pathlib import Path
-from typing import Optional
 
 import viser
-from viser import _messages
 
-__all__ = ["CLIENT_DIR", "CLIENT_VISER_VERSION", "PageServer", "SceneNodeHoverMessage", "ServerStart",
-           "on_scene_node_hover", "patched_client_dir", "start_viser_server"]
+__all__ = ["CLIENT_DIR", "CLIENT_VISER_VERSION", "HOVER_LABEL", "HoverEvent", "PageServer", "ServerStart",
+           "add_hover_input", "parse_hover", "patched_client_dir", "start_viser_server"]
 
 #: The viser version whose client source the patch applies to and the build was made from.
 CLIENT_VISER_VERSION = "1.1.1"
 #: Directory served as the page's HTTP root: the patched ``index.html``.
 CLIENT_DIR = Path(__file__).resolve().parent / "client"
+#: Label of the hidden GUI text input the patched page reports hovers in.
+HOVER_LABEL = "quadrig-hover"
 #: Ports tried after a busy one, as viser does for its own.
 _PORT_TRIES = 100
-
-
-@dataclasses.dataclass
-class SceneNodeHoverMessage(_messages.Message, include_in_scene_serialization=False):
-    """Client → server: the pointer entered or left a clickable scene node (patched page only).
-
-    Attributes
-    ----------
-    name : scene node name, e.g. ``"/skeleton/joints"``.
-    instance_index : the hovered instance of a batched node (its index in the batch);
-        None when leaving, and for nodes that are not batched.
-    hovered : True when the pointer entered the node (or moved to another instance).
-    """
-
-    name: str
-    instance_index: Optional[int]  # typing.Optional, as viser's messages spell it
-    hovered: bool
-
-
-# viser maps a message's wire name to its class through a cached list of Message
-# subclasses; drop a list made before this class existed.
-_messages.Message._subclass_from_type_string.__func__.cache_clear()
 
 
 def patched_client_dir() -> Path | None:
@@ -196,14 +176,50 @@ def start_viser_server(host: str, port: int, verbose: bool, patched: bool = True
     return ServerStart(server, True, page)
 
 
-def on_scene_node_hover(server, callback) -> None:
-    """Call ``callback(client_id, message)`` for every `SceneNodeHoverMessage` ``server`` receives.
+@dataclasses.dataclass(frozen=True)
+class HoverEvent:
+    """The pointer entered or left a clickable scene node (patched page only).
 
-    ``callback`` may be a coroutine function; it runs on viser's event loop, so it
-    must be quick. viser's websocket server keeps per-message-type handler lists;
-    this adds one to them (``WebsockServer.register_handler``).
+    Attributes
+    ----------
+    name : scene node name, e.g. ``"/skeleton/joints"``.
+    instance_index : the hovered instance of a batched node (its index in the batch);
+        None when leaving, and for nodes that are not batched.
+    hovered : True when the pointer entered the node (or moved to another instance).
     """
-    ws = getattr(server, "_websock_server", None)
-    if ws is None:
+
+    name: str
+    instance_index: int | None
+    hovered: bool
+
+
+def parse_hover(value: str) -> HoverEvent:
+    """The `HoverEvent` in a value the page wrote to the hover input (JSON
+    ``{"name": str, "instance_index": int or null, "hovered": bool}``)."""
+    try:
+        d = json.loads(value)
+    except (TypeError, json.JSONDecodeError):
+        raise ValueError(f"hover: expected a JSON object, got {value!r}") from None
+    if not (isinstance(d, dict) and isinstance(d.get("name"), str) and isinstance(d.get("hovered"), bool)
+            and (d.get("instance_index") is None or type(d.get("instance_index")) is int)):
+        raise ValueError(f"hover: expected {{name: str, instance_index: int or null, hovered: bool}}, got {value!r}")
+    return HoverEvent(d["name"], d.get("instance_index"), d["hovered"])
+
+
+def add_hover_input(server, callback):
+    """Add the hidden GUI text input the patched page reports hovers in, and call
+    ``callback(HoverEvent)`` for each report (viser's public ``on_update``).
+
+    ``callback`` runs on viser's event loop, so it must be quick. Returns the input's handle.
+    """
+    gui = getattr(server, "gui", None)
+    if not isinstance(server, viser.ViserServer) or gui is None:
         raise TypeError(f"server: expected a viser.ViserServer, got {type(server).__name__}")
-    ws.register_handler(SceneNodeHoverMessage, callback)
+    handle = gui.add_text(HOVER_LABEL, initial_value="", visible=False)
+
+    async def on_update(event) -> None:
+        if event.client is not None:  # the page's report, not our own assignment
+            callback(parse_hover(handle.value))
+
+    handle.on_update(on_update)
+    return handle

@@ -61,7 +61,7 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
     def __init__(self, mesh_path=None, host: str = "127.0.0.1", port: int = 8080, verbose: bool = False,
                  auto_fit: bool = True, patched_client: bool = True) -> None:
         require_viser()
-        from ._client import on_scene_node_hover, start_viser_server
+        from ._client import add_hover_input, start_viser_server
 
         if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
             raise ValueError(f"port: expected an integer in 0..65535, got {port!r}")
@@ -97,7 +97,7 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
         self._build_gui()
         self._push_skeleton()
         if self.patched_client:
-            on_scene_node_hover(self.server, self._on_hover_message)
+            self.hover_input = add_hover_input(self.server, self._guard(self._on_hover))
         if startup_error:
             self._report_error(startup_error)
 
@@ -241,10 +241,10 @@ class ViewerApp(FitTab, SkinTab, AnimateTab):
         if name in self.gui_bone.options:
             self.gui_bone.value = name
 
-    async def _on_hover_message(self, client_id, message) -> None:
-        """A `SceneNodeHoverMessage` from the page (on viser's event loop)."""
-        if message.name == self.joints.name:
-            self._guard(self._hover_joint)(message.instance_index if message.hovered else None)
+    def _on_hover(self, event) -> None:
+        """A `HoverEvent` from the page (on viser's event loop)."""
+        if event.name == self.joints.name:
+            self._hover_joint(event.instance_index if event.hovered else None)
 
     def _hover_joint(self, j: int | None) -> None:
         """Label joint ``j`` (index into the skeleton's joints) at its position, or clear the label (None)."""
