@@ -266,7 +266,11 @@ class LegEdits:
 
     def solve_one(self, P: np.ndarray, values) -> None:
         """`solve` for one position set P (J, 3) in place, on floats; ``values`` gives each
-        leg's (ankle angle, upper ratio, lower ratio, stretch)."""
+        leg's (ankle angle, upper ratio, lower ratio, stretch).
+
+        Kept beside `solve` because the fitters amplify last-bit differences (math's and
+        numpy's rounding) into different fits; branch layers-one-path makes it a batch of one.
+        """
         rows = P[self._rows1].tolist()
         idx, vals = [], []
         left = None  # the previous (left) leg's rows and solution, for its mirror image
