@@ -31,6 +31,9 @@ detected forward axis) and given in percent. Sections:
    contact, a pelvis on the tail base, a withers or pelvis below the trunk's middle).
 7. Profile: the automatic fit's top stages (cumulative time) on the largest shared
    file, the 50k-vertex koala.
+8. Posed and bushy-tail variants (`benchmarks/variants.py`: each rig posed by its own
+   skeleton and weights, so every pose has its ground truth): mean error per pose,
+   with the orientation detected and with it given, and joints outside the mesh.
 
 Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0 PixelMannen/tomkranis/Khronos),
 koala by Yahoo Japan (CC BY 3.0).
@@ -311,7 +314,48 @@ def main(argv=None) -> int:
         print(f"{name:<24} " + ("; ".join(flags) if flags else "none"))
     _profile(sk, koala if koala.exists() else max((lm.with_name(lm.name.replace(".landmarks.json", ".glb"))
                                                    for lm in rigged), key=lambda p: p.stat().st_size))
+    _variants(sk)
     return 0
+
+
+def _variants(sk) -> None:
+    """Section 8: the automatic fit on every posed and bushy-tail variant."""
+    try:
+        import variants as vr  # benchmarks/variants.py, beside this script
+    except ImportError:
+        print("\n8. variants: benchmarks/variants.py not found, section skipped")
+        return
+    from quadrig.fit.orient import axis_name
+
+    print("\n8. posed and bushy-tail variants: mean error / body length (%), orientation detected | given")
+    per, wrong, outside, count = {}, 0, 0, 0
+    for path in vr.rigged_models(MODELS):
+        rig = vr.load_rig(path)
+        found = vr.posed(rig) + [v for v in (vr.bushy_tail(rig, False), vr.bushy_tail(rig, True)) if v is not None]
+        for v in found:
+            mesh = mesh_from_arrays(v.vertices, v.faces)
+            body = float(np.ptp(v.vertices @ v.forward))
+            kind = v.name.split(".", 1)[1]
+            row = []
+            for given in (False, True):
+                kw = dict(up=axis_name(v.up), forward=axis_name(v.forward)) if given else {}
+                fit = fit_auto(mesh, sk, **kw)
+                names = [n for n in v.truth if sk.has(n)]
+                row.append(float(np.mean([np.linalg.norm(fit.skeleton.position(n) - v.truth[n]) for n in names])) / body)
+                if not given:
+                    wrong += not (np.allclose(fit.orientation.up, v.up) and np.allclose(fit.orientation.forward, v.forward))
+                else:
+                    outside += int((~mesh.contains(np.array([fit.skeleton.position(n) for n in names]))).sum())
+            count += 1
+            per.setdefault(kind, []).append(row)
+    print(f"{'variant':<24} {'models':>6} {'detected':>9} {'given':>6}")
+    for kind, rows in per.items():
+        R = np.array(rows)
+        print(f"{kind:<24} {len(R):>6} {_pct(R[:, 0].mean()):>9} {_pct(R[:, 1].mean()):>6}")
+    posed = np.array([r for k, rows in per.items() if not k.startswith("bushy") and k != "standing" for r in rows])
+    print(f"{'posed (not standing)':<24} {len(posed):>6} {_pct(posed[:, 0].mean()):>9} {_pct(posed[:, 1].mean()):>6}"
+          f"   (goal mean ≤ 4.5 %)")
+    print(f"{count} variants: orientation wrong on {wrong}; with it given, {outside} semantic joints outside the mesh")
 
 
 def _anatomy_flags(mesh, orient, est, truth) -> list[str]:

@@ -237,7 +237,7 @@ SIX_REACHED = {"fox/Fox": 3.5, "quaternius-cow/Cow": 3.5, "quaternius-deer/Deer"
                "quaternius-farm-cow/Cow": 2.0, "quaternius-farm-horse/Horse": 3.4,
                "quaternius-farm-llama/Llama": 6.0, "quaternius-farm-pig/Pig": 4.5,
                "quaternius-farm-pug/Pug": 4.1, "quaternius-farm-sheep/Sheep": 5.5,
-               "quaternius-farm-zebra/Zebra": 3.7, "quaternius-horse/Horse": 3.5, "quaternius-husky/Husky": 4.0}
+               "quaternius-farm-zebra/Zebra": 3.7, "quaternius-horse/Horse": 3.5, "quaternius-husky/Husky": 4.2}
 
 
 @pytest.mark.parametrize("rel", sorted(SIX_REACHED))

@@ -114,6 +114,13 @@ class AutoConstants:
 
 
 DEFAULT_CONSTANTS = AutoConstants()
+#: The floor slab (fraction of the height) and the radius (fraction of the body length)
+#: around a paw's tip in which its floor contact is looked for.
+_SLAB, _CONTACT = 0.05, 0.06
+#: The widest floor contact a paw makes (fraction of the body length; a hoof, a pad).
+_PAW_PATCH = 0.2
+#: A leg pair whose paws' x sum exceeds this fraction of the width does not mirror.
+_PAIR_ASYMMETRY = 0.15
 #: Height (fraction of the mesh height) at which the leg column's centre gives the
 #: paw joint's forward position.
 _PAW_AXIS = 0.08
@@ -171,6 +178,42 @@ def _split_gap(z: np.ndarray, L: float) -> float:
     return float((zs[k] + zs[k + 1]) / 2)
 
 
+def _paws(found: dict, slab: np.ndarray, L: float, H: float) -> dict:
+    """The structure's paws (`_structure_paws`) refined by the floor contacts ``slab``
+    (k, 3): a paw whose sole is on the floor moves to the middle of the contact within
+    `_CONTACT` body lengths of it (the structure's tip is the toe's end), with that
+    contact's radius; the front/hind split is then the largest gap between contacts."""
+    out = dict(found)
+    for k, v in found.items():
+        if k == "z_split" or v[2] >= _SLAB * H:
+            continue
+        xz = v[0]
+        near = slab[np.hypot(slab[:, 0] - xz[0], slab[:, 2] - xz[1]) < _CONTACT * L]
+        if len(near) >= 3:
+            c = np.median(near[:, [0, 2]], axis=0)
+            out[k] = (c, float(np.sqrt(((near[:, [0, 2]] - c) ** 2).sum(axis=1).mean())), 0.0)
+    if len(slab) >= 8:
+        out["z_split"] = _split_gap(slab[:, 2], L)
+    return out
+
+
+def _clean_contacts(slab: np.ndarray, L: float) -> bool:
+    """Whether the floor contacts ``slab`` (k, 3) are separate paw-sized patches: at least
+    four, none wider than `_PAW_PATCH` body lengths (on a grid of a hundredth of L)."""
+    from scipy import ndimage
+
+    cell = 0.01 * L
+    ij = np.floor((slab[:, [0, 2]] - slab[:, [0, 2]].min(axis=0)) / cell).astype(int) + 1
+    grid = np.zeros(ij.max(axis=0) + 2, dtype=bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    lab, n = ndimage.label(ndimage.binary_dilation(grid, iterations=2))
+    if n < 4:
+        return False
+    ext = [max(np.ptp(np.flatnonzero(np.any(lab == k, axis=1))), np.ptp(np.flatnonzero(np.any(lab == k, axis=0))))
+           for k in range(1, n + 1)]
+    return max(ext) * cell <= _PAW_PATCH * L
+
+
 def _slab_paws(slab: np.ndarray, L: float) -> dict | None:
     """Paws from the floor contacts ``slab`` (k, 3): leg key → ((x, z), radius, sole height 0), and
     "z_split" (front/hind); None when a paw has no contact (a leg raised or off the floor)."""
@@ -191,13 +234,13 @@ def _structure_paws(V: np.ndarray, F: np.ndarray, W: float, L: float, H: float) 
     """Paws from the legs `find_limbs` matches (leg key → ((x, z), radius, sole height), "z_split");
     with no legs in the structure either (a blob), the template's footprint: the
     quarter points of the bounding box, so every mesh that loads gets a fit."""
-    limbs = find_limbs(V, F)
+    limbs = find_limbs(V, F, trace=False)
     out = {}
     for part, front, left in _LEGS:
         key = f"{part}_{'l' if left else 'r'}"
         lb = limbs.legs.get(key)
-        if lb is not None and lb.axis is not None:
-            out[key] = (lb.axis[0, [0, 2]].copy(), float(lb.axis_radius[min(1, len(lb.axis_radius) - 1)]),
+        if lb is not None:
+            out[key] = (lb.line[0, [0, 2]].copy(), float(lb.radius[min(1, len(lb.radius) - 1)]),
                         max(float(lb.tip[1]), 0.0))
         else:
             out[key] = (np.array([(0.25 if left else -0.25) * W, (0.3 if front else -0.3) * L]), 0.02 * H, 0.0)
@@ -385,11 +428,21 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     if not (H > 0 and L > 0 and W > 0):
         raise ValueError(f"{label}: flat along an axis (extents {W:g}, {H:g}, {L:g}); expected a 3D body")
 
-    # 1. Legs.
-    slab = S[S[:, 1] < 0.05 * H]
-    paws = _slab_paws(slab, L) if len(slab) >= 8 else None
-    if paws is None:  # a paw off the floor: the paws from the mesh's structure
-        paws = _structure_paws(V, F, W, L, H)
+    # 1. Legs: found from the mesh's structure (`find_limbs`), whatever their pose;
+    # a paw on the floor is then the middle of its floor contact (`_paws`).
+    slab = S[S[:, 1] < _SLAB * H]
+    found = _structure_paws(V, F, W, L, H)
+    paws = None
+    if any(found[k][2] >= _SLAB * H for k in found if k != "z_split"):
+        # A leg of the structure ends off the floor: a raised paw, or a leg the
+        # structure missed; four or more small separate floor contacts (a lying or
+        # sitting body's contact is one large patch), or a pair far from mirroring each
+        # other across the midline, say it missed one.
+        lopsided = any(abs(found[f"{e}_l"][0][0] + found[f"{e}_r"][0][0]) > _PAIR_ASYMMETRY * W for e in ("front", "hind"))
+        if len(slab) >= 8 and (lopsided or _clean_contacts(slab, L)):
+            paws = _slab_paws(slab, L)
+    if paws is None:
+        paws = _paws(found, slab, L, H)
     z_split = paws.pop("z_split")
     legs, paw_y = {}, {}  # paw_y: the sole's height (0 on the floor, more for a raised paw)
     for part, front, left in _LEGS:

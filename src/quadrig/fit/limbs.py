@@ -47,8 +47,12 @@ LIMB_CONSTANTS = {
     "min_branch": 0.06,
     # Legs: tips in the lowest part of the animal (fraction of the height H) come first.
     "leg_tip_height": 0.35,
+    # A leg's tip lies farther than this from the midline (fraction of the width).
+    "leg_off_midline": 0.08,
     # Leg tips closer than this are one foot's (a sole split in two by the bands).
-    "same_leg": 0.08,
+    "same_leg": 0.03,
+    # A mesh much finer than a band is first merged on a grid of this many band widths.
+    "cluster": 0.5,
     # Pieces with fewer samples are noise and are dropped.
     "min_piece": 2,
 }
@@ -120,7 +124,8 @@ def surface_graph(V: np.ndarray, F: np.ndarray):
     separate tail or a multi-part scan become one graph)."""
     n = len(V)
     e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-    key = np.unique(e[:, 0] * n + e[:, 1])  # one int64 per undirected edge: fast to dedupe
+    key = np.sort(e[:, 0] * n + e[:, 1])  # one int64 per undirected edge: fast to dedupe
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
     e = np.column_stack([key // n, key % n])
     w = np.maximum(np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1), 1e-12)
     G = coo_matrix((w, (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
@@ -145,6 +150,23 @@ def surface_graph(V: np.ndarray, F: np.ndarray):
             linked |= lab == c
         G = G + coo_matrix((ew, (ei, ej)), shape=(n, n)).tocsr()
     return G
+
+
+def _cluster(V: np.ndarray, F: np.ndarray, cell: float):
+    """(V, F) with the vertices of each grid cell of side ``cell`` merged into their mean
+    and the triangles that collapse dropped, when the mesh is much finer than that
+    (a dense scan keeps its shape at the scale of a band, and costs a fraction)."""
+    e = np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)
+    if float(np.median(e)) >= cell:
+        return V, F
+    q = np.floor((V - V.min(axis=0)) / cell).astype(np.int64)
+    _, inv = np.unique(q, axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    n = int(inv.max()) + 1
+    Vc = np.stack([np.bincount(inv, V[:, k], minlength=n) for k in range(3)], axis=1) / np.bincount(inv, minlength=n)[:, None]
+    Fc = inv[F]
+    Fc = Fc[(Fc[:, 0] != Fc[:, 1]) & (Fc[:, 1] != Fc[:, 2]) & (Fc[:, 0] != Fc[:, 2])]
+    return Vc, Fc
 
 
 def _subdivide(V: np.ndarray, F: np.ndarray, edge: float):
@@ -186,13 +208,15 @@ def _pieces(bands: np.ndarray, corners: np.ndarray, nv: int):
     return piece, np.unique(L, axis=0)
 
 
-def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS) -> Limbs:
+def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, trace: bool = True) -> Limbs:
     """Find the legs, head–neck and tail of a quadruped mesh (see the module docstring).
 
     Parameters
     ----------
     V : (n, 3) float64 vertices in the canonical frame; F : (m, 3) int faces.
     constants : dict like `LIMB_CONSTANTS`.
+    trace : bool, also trace each main limb's axis from its tip (`Limb.axis`; six more
+        geodesic distances): without it the limbs carry their Reeb graph lines only.
 
     Returns
     -------
@@ -204,7 +228,7 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS) -
     h = c["band"] * L
     # Edges no longer than a band: samples that share a vertex are then near each other,
     # so a band's pieces follow the surface (a low-poly chest triangle would join two legs).
-    V, F = _subdivide(V, F, h)
+    V, F = _subdivide(*_cluster(V, F, c["cluster"] * h), h)
     area = float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()) / 2
     n_s = int(np.clip(40 * area / (h * h), c["samples_min"], c["samples_max"]))
     S, fi, bary = surface_samples(V, F, n_s, seed=1, with_faces=True)
@@ -293,15 +317,15 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS) -
     far = float(ds.max())
 
     def traced(lb):
-        if lb is None:
-            return None
+        if lb is None or not trace:
+            return lb
         tv = _tip_vertex(lb, S, F, fi, piece, ds, V)
         ax, ar = _trace(G, F, S, fi, bary, tv, h, far, c)
         return Limb(lb.line, lb.radius, lb.free, lb.tip, lb.pieces, ax, ar)
 
     legs = {k: traced(v) if v.pieces is not None else v for k, v in legs.items()}
     for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
-        if legs[key].axis is None and legs[pair].axis is not None:
+        if key in legs and pair in legs and legs[key].axis is None and legs[pair].axis is not None:
             m = np.array([-1.0, 1.0, 1.0])
             o = legs[pair]
             legs[key] = Limb(legs[key].line, legs[key].radius, legs[key].free, legs[key].tip, None,
@@ -359,15 +383,18 @@ def _junction(limb: Limb) -> np.ndarray:
 def _match(cands, S, H, L, c):
     """Assign candidate branches to legs, head, tail and extras (see the module docstring)."""
     low = []
-    for lb in sorted((lb for lb in cands if lb.tip[1] < c["leg_tip_height"] * H), key=lambda lb: lb.tip[1]):
+    W = float(np.ptp(S[:, 0]))
+    # A paw is off the midline (a tail hanging low, or lying on the floor, is on it).
+    feet = (lb for lb in cands if lb.tip[1] < c["leg_tip_height"] * H and abs(lb.tip[0]) > c["leg_off_midline"] * W)
+    for lb in sorted(feet, key=lambda lb: lb.tip[1]):
         # Two tips in one foot (a split sole) are one leg.
         if all(np.linalg.norm(lb.tip - o.tip) > c["same_leg"] * L for o in low):
             low.append(lb)
         if len(low) == 4:
             break
-    # Front and hind by where each leg leaves the trunk, left and right within a pair
+    # Front and hind by the mean z of each leg's free part, left and right within a pair
     # by the side of the tip (a leg crossing under the body keeps its pair).
-    low.sort(key=lambda lb: -_junction(lb)[2])
+    low.sort(key=lambda lb: -float(np.mean(lb.free_line[:, 2])))
     legs = {}
     for end, pair in (("front", low[:2]), ("hind", low[2:4])):
         pair = sorted(pair, key=lambda lb: -lb.tip[0])
