@@ -114,3 +114,14 @@ def test_gltf_text_reader_survives_mutated_json(hq, seed):
                        "uri": "data:application/octet-stream;base64," + base64.b64encode(rest[8:]).decode()}]
     mutant, _ = _chunks(mutate(_pack(doc, b""), seed * 5))  # kind 0: numbers set to extremes
     hq.run_ok_or_refused("fit", hq.file("m.gltf", json.dumps(mutant)))
+
+
+SHARED = ["fox/Fox.glb", "quaternius-farm-pug/Pug.glb", "quaternius-cow/Cow.glb"]
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("seed", range(15))
+def test_fit_survives_mutated_shared_models(hq, models_dir, seed):
+    """Other exporters' files (a CC BY rig, two parts, other scales) mutated the same ways."""
+    src = models_dir / SHARED[seed % len(SHARED)]
+    hq.run_ok_or_refused("fit", hq.file("m.glb", mutate(src.read_bytes(), 3000 + seed)))
