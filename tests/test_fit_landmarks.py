@@ -125,7 +125,8 @@ def test_real_landmarks_give_a_table(models_dir):
     np.testing.assert_allclose(fit.errors.per_joint, e)
     assert fit.total_sum == pytest.approx(e.sum()) and fit.total_rss == pytest.approx(np.sqrt((e * e).sum()))
     doc = fit.to_json()
-    assert set(doc) == {"params", "joints", "seconds"} and len(doc["joints"]) == SK.num_joints
+    assert set(doc) == {"params", "joints", "seconds", "orientation", "orientation_confidence",
+                        "quadruped_confidence"} and len(doc["joints"]) == SK.num_joints
 
 
 # -- landmark files -------------------------------------------------------------------------

@@ -382,13 +382,16 @@ def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0,
             clips = animate_glb(staged_path(outputs["rigged"]), outputs["animated"], gaits, duration=duration,
                                 fps=fps, hip_height_m=hip_height_m, bvh=outputs["bvh"])
             seconds["animate"] = time.perf_counter() - t
+    from .fit.orient_confirm import confidence_json, orientation_lines
+
     return {
         "input": str(src),
         "vertices": int(mesh.vertices.shape[0]),
         "outputs": outputs,
         "params": fit.params.to_dict(),
         "fit": {"target_error_mean": float(np.mean(fit.errors.per_joint)),
-                "target_error_max": float(np.max(fit.errors.per_joint))},
+                "target_error_max": float(np.max(fit.errors.per_joint)),
+                **confidence_json(fit.orientation), "warnings": orientation_lines(fit.orientation, str(src))},
         "clips": [c.__dict__ for c in clips],
         "seconds": {k: round(v, 4) for k, v in seconds.items()},
     }
