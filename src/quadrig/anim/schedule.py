@@ -159,7 +159,10 @@ def plan_gait(body: Body, fixed: str | None, vfun, constant: bool, duration: flo
 
     cur, prev, w = g0, g0, 1.0
     dom = []
-    for i, (t, v) in enumerate(zip(tg, vreq)):
+    if fixed is not None:  # one gait throughout
+        weights[:, names.index(fixed)] = 1.0
+        dom = [fixed] * tg.size
+    for i, (t, v) in enumerate(zip(tg, vreq) if fixed is None else ()):
         if fixed is None and t > 0:
             want = choose_gait(fr_of(v), cur)
             if want != cur and w >= 1.0:
