@@ -144,8 +144,7 @@ def test_transitions_blend_over_at_least_one_stride_with_planted_feet():
         assert strides >= 0.95  # ≥ 1 stride, up to the frame discretisation
     assert _stance_drift(_paws(res.clip), res.contact) < 1e-9
     m = motion_metrics(res.clip, SK, paw_targets=res.paw_targets)
-    # Paws near the ground early and late in a blended swing still slide a little (0.0006 h per frame).
-    assert m.penetration_leg <= 0.005 and m.foot_skating <= 0.001 * h
+    assert m.penetration_leg <= 0.005 and m.foot_skating <= 0.0005 * h
 
 
 def test_in_place_cycles_loop_seamlessly():
