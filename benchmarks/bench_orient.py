@@ -107,9 +107,9 @@ def main(argv=None) -> int:
                 fo = fit_auto(m).orientation
                 f_ok = np.allclose(fo.up, up) and np.allclose(fo.forward, fw)
                 conf = fo.confidence
-            except ValueError as e:
+            except (ValueError, KeyError, IndexError) as e:  # the estimator's failures are reported, not fatal
                 f_ok, conf = False, float("nan")
-                print(f"  {name}: {e}")
+                print(f"  {name}: fit failed ({type(e).__name__}: {e})")
             dt = time.perf_counter() - t
             warns = conf < WARN_BELOW
             per[group][0] += f_ok
