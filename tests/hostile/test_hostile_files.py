@@ -194,3 +194,36 @@ def test_husky_outside_the_scale_range_is_refused(hq, factor):
     mesh = _husky_obj(hq.tmp / "h.obj", factor)
     hq.run("fit", mesh, match="rescale the mesh")
     hq.run("rig", mesh, "-o", hq.tmp / "r.glb", match="rescale the mesh")
+
+
+def _not_quadrupeds(tmp):
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    sphere.apply_translation([0, 1, 0])
+    body = trimesh.creation.capsule(height=2.0, radius=0.4)
+    body.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    body.apply_translation([0, 1.6, 0])
+    legs = [trimesh.creation.capsule(height=1.0, radius=0.15) for _ in range(2)]
+    for x, leg in zip((-0.3, 0.3), legs):
+        leg.apply_translation([x, 0.65, 0])
+    return {"sphere": sphere, "two-legs": trimesh.util.concatenate([body, *legs])}
+
+
+@pytest.mark.parametrize("shape, command", [("sphere", "fit"), ("sphere", "rig"), ("two-legs", "fit")])
+def test_a_shape_that_is_no_quadruped_is_said_so(hq, shape, command):
+    """These were rigged as quadrupeds without a word. (The two-legged shape gets its axes: detecting
+    them on it fits several orientation hypotheses, about 50 s.)"""
+    path = hq.tmp / f"{shape}.obj"
+    _not_quadrupeds(hq.tmp)[shape].export(path)
+    extra = ["-o", hq.tmp / "r.glb"] if command == "rig" else []
+    extra += ["--up", "+y", "--forward", "+z"] if shape == "two-legs" else []
+    out, err = hq.run(command, path, "--json", *extra, code=0)
+    assert sum("does not look like a quadruped" in line for line in err.splitlines()) == 1, err
+    assert "Traceback" not in err
+    assert json.loads(out)["quadruped_confidence"] < 0.5
+
+
+def test_the_husky_is_a_quadruped(hq):
+    out, err = hq.run("rig", HUSKY, "--json", "-o", hq.tmp / "r.glb", code=0)
+    assert "quadruped" not in err and json.loads(out)["quadruped_confidence"] >= 0.5
