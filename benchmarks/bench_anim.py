@@ -96,7 +96,7 @@ def main() -> None:
             for v in gait_speeds(sk, gait):
                 res = generate_gait(sk, gait, float(v), 4.0, terrain=terrain)
                 m = motion_metrics(res.clip, sk, terrain, paw_targets=res.paw_targets)
-                dd = float(np.abs(m.duty - res.duty.mean()).max())
+                dd = float(np.abs(m.duty - res.duty.mean(axis=0)).max())  # per leg: hind and fore differ
                 dp = float(np.abs((m.phase_offset - res.offsets[0] + 0.5) % 1.0 - 0.5).max())
                 skates.append(m.foot_skating_hip)
                 worst["duty"] = max(worst["duty"], dd)

@@ -131,7 +131,7 @@ def test_seeded_left_right_variation_is_reproducible():
     want = np.array(GAITS["trot"].offsets)
     for r in (a, c):
         err = (r.offsets[0] - want + 0.5) % 1.0 - 0.5
-        assert np.abs(err).max() <= 0.01 and r.offsets[0, 0] == 0.0
+        assert np.abs(err).max() <= 0.005 and r.offsets[0, 0] == 0.0
         assert not np.allclose(err, 0.0)  # left and right are not mirror-perfect
     with pytest.raises(TypeError, match="seed"):
         generate_gait(SK, "trot", 1.5, 1.0, seed=1.5)

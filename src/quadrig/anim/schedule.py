@@ -7,7 +7,7 @@ and ends a few after it, so that the first and last strides are whole. Gait chan
 the stride phase runs on continuously, so a change of speed or gait never pops.
 
 Left and right are not mirror-perfect: a seeded variation (touchdown offsets within
-±0.01 of a stride, duty factors within ±0.008, swing clearance within ±6 %, swing peak
+±0.005 of a stride, duty factors within ±0.008, swing clearance within ±6 %, swing peak
 within ±0.02 of the swing) makes each clip its own and reproducible.
 """
 
@@ -121,7 +121,7 @@ def plan_gait(body: Body, fixed: str | None, vfun, constant: bool, duration: flo
               blend_strides: float, seed: int) -> GaitPlan:
     """Lay out the gait (``fixed`` name, or None for the automatic choice) for ``vfun`` (t → units/s)."""
     rng = np.random.default_rng(seed)
-    d_off = np.concatenate([[0.0], rng.uniform(-0.01, 0.01, 3)])
+    d_off = np.concatenate([[0.0], rng.uniform(-0.005, 0.005, 3)])
     d_duty = rng.uniform(-0.008, 0.008, 4)
     variation = {"clearance": 1.0 + rng.uniform(-0.06, 0.06, 4), "peak": rng.uniform(-0.02, 0.02, 4)}
 
