@@ -3,15 +3,18 @@
 Everything is in quadrig's canonical frame (+Y up, +Z forward, floor y = 0), reached
 through `detect_orientation`.
 
-1. **Legs, from the floor up.** The lowest slab of the surface holds the paws; it is
-   split into front and hind at its largest gap along the body and into left and
-   right at the midline (when a paw is missing there, a raised leg or a leg off
-   the floor, the four paws come from the mesh's structure instead: `find_limbs`).
-   From each paw a column of horizontal cross-sections is followed upwards (each
-   centred on the previous one) until the slab meets the midline: that is the
-   belly, the top of the free leg. The column's centres give the paw, wrist/hock
-   and elbow/knee at fractions of the leg height, so the joints sit centred in the
-   limb. The paw joint lies on the leg's axis just above the sole.
+1. **Legs, from the structure.** `find_limbs` finds the four legs (whatever the
+   pose: a leg raised, folded under a lying body, stretched in a play bow) as the
+   lowest branches of a curve skeleton of the mesh. A paw whose sole is on the floor
+   moves to the middle of its floor contact. Only when a structural leg ends off the
+   floor while the floor shows four paw-sized contacts (or a pair does not mirror)
+   does the floor slab decide: split into front and hind at its largest gap and
+   into left and right at the midline. From each paw a column of horizontal
+   cross-sections is followed upwards (each centred on the previous one) until the
+   slab meets the midline: that is the belly, the top of the free leg. The column's
+   centres give the paw, wrist/hock and elbow/knee at fractions of the leg height,
+   so the joints sit centred in the limb. The paw joint lies on the leg's axis just
+   above the sole.
 2. **Torso.** Over each leg pair the back's top and the belly bound the body; the
    pelvis, withers and neck base are placed at fractions of that depth, the tail
    base at a fraction of the back's height, the hips and shoulders at a fraction of
