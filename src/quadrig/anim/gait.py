@@ -19,7 +19,7 @@ smoothly.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -317,9 +317,9 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     tm = trunk_motion(plan, body, times)
     g_hind = 0.5 * (ground[:, 0] + ground[:, 2])
     g_front = 0.5 * (ground[:, 1] + ground[:, 3])
-    tm.pitch = tm.pitch - np.arctan2(g_front - g_hind, body.girdle_dz)
-    tm.roll = tm.roll + np.arctan2(0.5 * (ground[:, 0] + ground[:, 1] - ground[:, 2] - ground[:, 3]),
-                                   max(body.width, 1e-9))
+    tm = replace(tm, pitch=tm.pitch - np.arctan2(g_front - g_hind, body.girdle_dz),
+                 roll=tm.roll + np.arctan2(0.5 * (ground[:, 0] + ground[:, 1] - ground[:, 2] - ground[:, 3]),
+                                           max(body.width, 1e-9)))
     R_loc, t_loc, tm = trunk_locals(skeleton, body, plan, times, xz, heading, root_y=g_hind, tm=tm)
     rate = np.gradient(head_g, tg) if tg.size > 1 else np.zeros_like(tg)
     turns = tail_turns(body, plan, rate, in_place)

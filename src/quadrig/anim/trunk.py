@@ -20,6 +20,8 @@ turn about +X puts the nose down. Shapes: n sample times, J joints.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -40,16 +42,35 @@ def beat_wave(x2: np.ndarray, x1: np.ndarray, beats: np.ndarray) -> np.ndarray:
     return (b - 1.0) * np.cos(4 * np.pi * x2) + (2.0 - b) * np.cos(2 * np.pi * x1)
 
 
+@dataclass(frozen=True)
 class TrunkMotion:
-    """Trunk offsets and turns at n times (each attribute an (n,) float64 array).
+    """The trunk's gait motion at n times (every array (n,) float64 unless noted).
 
-    Attributes: ``sway`` (pelvis lateral, units, +X left), ``heave`` (pelvis vertical,
-    units), ``pitch``, ``roll``, ``yaw`` (pelvis, radians), ``flex`` (total sagittal
-    spine flexion, radians), ``chest_sway`` (wanted withers lateral offset, units).
+    Attributes
+    ----------
+    sway : pelvis lateral offset, units (+X left).
+    heave : pelvis vertical offset, units.
+    pitch, roll, yaw : pelvis turns, radians.
+    flex : total sagittal spine flexion, radians (positive: the chest nose down).
+    chest_sway : wanted withers lateral offset, units.
+    crouch : how far the body stands lower, units.
+    phase : stride phase; beats : trunk beats per stride (1 to 2).
+    psi : (n, 4) leg phases; duty : (n, 4) duty factors; off : (n, 4) touchdown offsets.
     """
 
-    def __init__(self, **arrays) -> None:
-        self.__dict__.update(arrays)
+    sway: np.ndarray
+    heave: np.ndarray
+    pitch: np.ndarray
+    roll: np.ndarray
+    yaw: np.ndarray
+    flex: np.ndarray
+    chest_sway: np.ndarray
+    crouch: np.ndarray
+    phase: np.ndarray
+    beats: np.ndarray
+    psi: np.ndarray
+    duty: np.ndarray
+    off: np.ndarray
 
 
 def trunk_motion(plan: GaitPlan, body: Body, t: np.ndarray) -> TrunkMotion:
