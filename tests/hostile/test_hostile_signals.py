@@ -11,41 +11,56 @@ from conftest import popen_capped, run_capped
 
 
 def _kill_when_writing(tmp, proc, sig, timeout=90.0):
-    """Send ``sig`` to ``proc`` as soon as a file appears in ``tmp/out`` (its first staged output)."""
+    """Send ``sig`` to ``proc`` as soon as a file appears in ``tmp/out`` (its first staged output).
+
+    Returns (returncode, stderr); returncode 0 means it finished before the signal came.
+    """
     out = tmp / "out"
     t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if any(out.iterdir()) or proc.poll() is not None:
+    while time.monotonic() - t0 < timeout and proc.poll() is None:
+        if any(out.iterdir()):
             break
         time.sleep(0.002)
-    assert proc.poll() is None, "the command ended before it wrote anything"
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=60)
     return proc.returncode, stderr
 
 
-def _animate(rigged, tmp):
-    (tmp / "out").mkdir()
+def _animate(rigged, tmp, seconds=20):
+    (tmp / "out").mkdir(exist_ok=True)
     o = tmp / "out"
     return ["animate", rigged, "-o", o / "a.glb", "--bvh", o / "a.bvh", "--footfall", o / "f.png",
-            "--duration", "20"]
+            "--duration", str(seconds)]
+
+
+OUTPUTS = ["a.bvh", "a.glb", "f.png"]
 
 
 @pytest.mark.parametrize("sig, code, word", [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")],
                          ids=["sigterm", "sigint"])
 def test_a_signal_mid_write_leaves_no_output_and_no_temp_file(tmp_path, rigged_husky, sig, code, word):
+    """Longer clips (a longer write) until the signal lands before the end; every try leaves all or nothing."""
     before = rigged_husky.read_bytes()
-    proc = popen_capped(_animate(rigged_husky, tmp_path))
-    rc, err = _kill_when_writing(tmp_path, proc, sig)
-    assert rc == code, err
-    assert err.strip().splitlines() == [f"quadrig animate: {word}"], err
-    assert list((tmp_path / "out").iterdir()) == []
+    for seconds in (20, 80, 240):
+        for p in (tmp_path / "out").glob("*"):
+            p.unlink()
+        proc = popen_capped(_animate(rigged_husky, tmp_path, seconds))
+        rc, err = _kill_when_writing(tmp_path, proc, sig)
+        left = sorted(p.name for p in (tmp_path / "out").iterdir())
+        assert left in ([], OUTPUTS), left  # never some outputs, never a temp file
+        if rc == 0:
+            continue  # it finished before the signal: try a longer write
+        assert rc == code, err
+        assert err.strip().splitlines() == [f"quadrig animate: {word}"], err
+        if left == []:
+            break
+    else:
+        pytest.fail("no signal landed while the outputs were being written")
     assert rigged_husky.read_bytes() == before
 
 
 def test_sigterm_before_any_write(tmp_path, rigged_husky):
-    args = _animate(rigged_husky, tmp_path)
-    proc = popen_capped(args[:-1] + ["500"])
+    proc = popen_capped(_animate(rigged_husky, tmp_path, 500))
     time.sleep(2.5)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
@@ -54,7 +69,7 @@ def test_sigterm_before_any_write(tmp_path, rigged_husky):
 
 
 def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path, rigged_husky):
-    args = _animate(rigged_husky, tmp_path)
+    args = _animate(rigged_husky, tmp_path, 80)
     proc = popen_capped(args)
     rc, _ = _kill_when_writing(tmp_path, proc, signal.SIGKILL)
     assert rc == -9
@@ -62,7 +77,7 @@ def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path, rigged_husky):
     assert left and all(n.startswith(".") and n.endswith(".tmp") for n in left), left
     again = run_capped(args[:-1] + ["2"])
     assert again.returncode == 0, again.stderr
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["a.bvh", "a.glb", "f.png"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == OUTPUTS
 
 
 @pytest.mark.parametrize("text, match", [

@@ -24,6 +24,7 @@ import contextlib
 import contextvars
 import os
 import re
+import signal
 import socket
 import tempfile
 from pathlib import Path
@@ -193,10 +194,19 @@ class OutputPlan:
         return Path(tmp)
 
     def commit(self) -> None:
-        """Rename every staged file onto its output (on any failure the rest are discarded)."""
+        """Rename every staged file onto its output (on any failure the rest are discarded).
+
+        SIGINT and SIGTERM wait until the renames are done, so a signal never leaves
+        some outputs renamed and others not.
+        """
         mode = 0o666 & ~_umask()
         staged = list(self._staged.values())
         self._staged.clear()
+        with _signals_held():
+            self._rename(staged, mode)
+
+    @staticmethod
+    def _rename(staged, mode) -> None:
         try:
             for tmp, final, _ in staged:
                 os.chmod(tmp, mode)
@@ -211,6 +221,10 @@ class OutputPlan:
 
     def discard(self) -> None:
         """Remove every staged temporary file and the folders this plan made (if empty)."""
+        with _signals_held():
+            self._remove()
+
+    def _remove(self) -> None:
         for tmp, _, _ in self._staged.values():
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
@@ -233,6 +247,17 @@ def staged_path(path) -> Path:
             return plan._staged[k][0]
         plan = plan._outer
     return Path(path)
+
+
+@contextlib.contextmanager
+def _signals_held():
+    """Hold SIGINT and SIGTERM (they are delivered when the block ends)."""
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _check_folder(folder: Path, what: str) -> None:
