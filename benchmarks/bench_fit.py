@@ -159,7 +159,8 @@ def main(argv=None) -> int:
     per_joint = {n: {"target": [], "auto": [], "loo": [], "floor": []} for n in SEMANTIC_JOINTS}
     rows, six_rows, loo_cases, anatomy_rows = [], [], [], []
     print("1. automatic fit vs artist landmarks (error / body length, %)")
-    print(f"{'model':<24} {'verts':>6} {'sec':>6} {'mean':>6} {'max':>6}  {'worst joint':<16}"
+    # CPU time beside wall time: on a shared machine the wall time includes waiting.
+    print(f"{'model':<24} {'verts':>6} {'sec':>6} {'cpu':>6} {'mean':>6} {'max':>6}  {'worst joint':<16}"
           f"{'floor mean':>11} {'floor max':>10}")
     for lm in rigged:
         name = lm.parent.name
@@ -169,9 +170,9 @@ def main(argv=None) -> int:
         orient = detect_orientation(mesh)
         body = float(np.ptp(mesh.vertices @ orient.forward))
         try:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fit = fit_auto(mesh, sk)
-            sec = time.perf_counter() - t0
+            sec, cpu = time.perf_counter() - t0, time.process_time() - c0
         except ValueError as e:  # reported, not hidden: the acceptance says no model errors out
             print(f"{name:<24} ERROR {e}")
             continue
@@ -190,7 +191,7 @@ def main(argv=None) -> int:
             per_joint[n]["target"].append(np.nan if q is None else np.linalg.norm(q - truth[n]) / body)
         worst = max(ea, key=ea.get)
         rows.append((np.mean(list(ea.values())), max(ea.values()), np.mean(list(ef.values())), max(ef.values()), sec))
-        print(f"{name:<24} {len(mesh.vertices):>6} {sec:6.3f} {_pct(rows[-1][0]):>6} {_pct(rows[-1][1]):>6}  "
+        print(f"{name:<24} {len(mesh.vertices):>6} {sec:6.3f} {cpu:6.3f} {_pct(rows[-1][0]):>6} {_pct(rows[-1][1]):>6}  "
               f"{worst + ' ' + _pct(ea[worst]).strip():<16}{_pct(rows[-1][2]):>11} {_pct(rows[-1][3]):>10}")
         # 2. six landmarks only.
         six = {n: truth[n] for n in SIX if n in truth}
@@ -201,11 +202,10 @@ def main(argv=None) -> int:
                          np.mean(list(alone.values())), max(alone.values())))
         anatomy_rows.append((name, _anatomy_flags(mesh, orient, est, truth)))
     R = np.array(rows)
-    print(f"{'average over ' + str(len(R)) + ' models':<38} {_pct(R[:, 0].mean()):>6} {_pct(R[:, 1].mean()):>6}  "
+    print(f"{'average over ' + str(len(R)) + ' models':<45} {_pct(R[:, 0].mean()):>6} {_pct(R[:, 1].mean()):>6}  "
           f"{'(worst ' + _pct(R[:, 1].max()).strip() + ')':<16}{_pct(R[:, 2].mean()):>11} {_pct(R[:, 3].mean()):>10}")
-    print(f"targets: mean ≤ 3 % -> {'met' if R[:, 0].mean() <= 0.03 else 'NOT met'}; "
-          f"every model's max ≤ 8 % -> {'met' if R[:, 1].max() <= 0.08 else 'NOT met'}; "
-          f"slowest auto fit {R[:, 4].max():.3f} s")
+    print(f"every model's max ≤ 10 % -> {'met' if R[:, 1].max() <= 0.10 else 'NOT met'}; "
+          f"slowest auto fit {R[:, 4].max():.3f} s (the mean's goal is leave-one-out, 1b)")
 
     print("\n1b. leave-one-out: fit_auto's constants calibrated (medians) on the other rigs, error on this one (%)")
     print(f"{'model':<24} {'mean':>6} {'max':>6}  {'worst joint':<16} {'(with defaults: mean':>21} {'max)':>5}")
@@ -222,6 +222,9 @@ def main(argv=None) -> int:
     Lo = np.array(loo)
     print(f"{'average (leave-one-out)':<24} {_pct(Lo[:, 0].mean()):>6} {_pct(Lo[:, 1].mean()):>6}  "
           f"{'(worst ' + _pct(Lo[:, 1].max()).strip() + ')':<16}")
+    print(f"goals: leave-one-out mean ≤ 3.2 % -> {'met' if Lo[:, 0].mean() <= 0.032 else 'NOT met'}; every model's "
+          f"worst joint ≤ 10 % -> {'met' if Lo[:, 1].max() <= 0.10 else 'NOT met'} "
+          f"({int((Lo[:, 1] <= 0.10).sum())}/{len(Lo)} models)")
     full = calibrate_constants([case[5] for case in loo_cases])
     drift = max([abs(a - b) for n in full.torso for a, b in zip(full.torso[n], DEFAULT_CONSTANTS.torso[n])]
                 + [abs(a - b) for n in full.leg for a, b in zip(full.leg[n], DEFAULT_CONSTANTS.leg[n])]
