@@ -118,6 +118,17 @@ def test_demo_and_batch_refuse_an_output_folder_that_cannot_be(hq, layout):
     hq.run("batch", HUSKY, "-o", out, match=match)
 
 
+def test_an_output_that_is_a_fifo_is_not_replaced(hq):
+    """Renaming a temp file onto a FIFO (or, as root, onto /dev/null: not tried here, since the code
+    before the check would replace the machine's /dev/null) replaces it with a regular file."""
+    import stat
+
+    fifo = hq.tmp / "pipe"
+    os.mkfifo(fifo)
+    hq.run("skeleton", "-o", fifo, match="not a regular file")
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+
+
 # -- all or nothing --------------------------------------------------------------------------
 def test_fit_writes_nothing_when_the_report_fails_after_the_params(hq):
     """The params file is staged first; a report image that cannot be written leaves neither."""

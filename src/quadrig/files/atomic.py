@@ -127,6 +127,7 @@ class OutputPlan:
             seen[k] = what
             if p.is_dir():
                 raise ValueError(f"{what}: is a folder, expected a file path")
+            _check_replaceable(p, what)
             if _key(p.parent) not in to_make:  # a folder of the plan's own is checked below
                 _check_folder(p.parent if str(p.parent) else Path("."), what)
         for label, p in self.inputs.items():
@@ -183,6 +184,7 @@ class OutputPlan:
                 raise ValueError(f"output {str(path)!r}: written twice by one command (as {plan._staged[k][2]})")
         if path.is_dir():
             raise ValueError(f"output {str(path)!r}: is a folder, expected a file path")
+        _check_replaceable(path, f"output {str(path)!r}")
         folder = path.parent if str(path.parent) else Path(".")
         _check_folder(folder, f"output {str(path)!r}")
         remove_stale_temps(folder)
@@ -258,6 +260,13 @@ def _signals_held():
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _check_replaceable(path: Path, what: str) -> None:
+    """An existing output must be a regular file: renaming onto /dev/null would replace the device."""
+    if path.exists() and not path.is_file():
+        raise ValueError(f"{what}: exists and is not a regular file (a device, FIFO or socket); "
+                         "refusing to replace it")
 
 
 def _check_folder(folder: Path, what: str) -> None:
