@@ -17,7 +17,7 @@ the six signed file axes, from the structure of the surface:
   legs).
 
 ``Orientation.confidence`` is the lower of the up margin (1 − second/best score) and
-the head vote's strength (|vote|). `quadrig.fit.orient_confirm` fits the skeleton
+the head vote's strength (|vote|), times the quadruped confidence. `quadrig.fit.orient_confirm` fits the skeleton
 under each of ``Orientation.hypotheses`` when the confidence is low, keeps the best
 fit by its documented measure, and updates the confidence; the CLI prints one stderr
 line naming ``--up``/``--forward`` below its threshold. ``quadruped_confidence`` says
@@ -70,9 +70,13 @@ class Orientation:
     floor : float, the floor level along ``up`` in the file frame (mesh units).
     detected : tuple of str, which of "up", "forward" were detected (not overridden).
     confidence : float in [0, 1], how sure the detection is of the detected axes (1 when
-        both were given): the margin of the best up over the next (1 − second/best score)
-        and the agreement of the head-end votes (|mean vote|), whichever is lower;
-        `quadrig.fit.orient_confirm` raises or lowers it by fitting the alternatives.
+        both were given): ``margin × quadruped_confidence``, since a shape that does not
+        stand like a quadruped in the chosen frame may be in the wrong one (lying,
+        sitting); `quadrig.fit.orient_confirm` raises or lowers it by fitting the
+        alternatives.
+    margin : float in [0, 1], the structure's certainty: the margin of the best up over
+        the next (1 − second/best score) or the strength of the head vote (|vote|),
+        whichever is lower.
     quadruped_confidence : float in [0, 1], how much the shape looks like a standing
         quadruped (`quadruped_confidence`).
     hypotheses : tuple of (up, forward) axis-name pairs worth fitting to confirm the
@@ -89,6 +93,7 @@ class Orientation:
     confidence: float = 1.0
     quadruped_confidence: float = 1.0
     hypotheses: tuple = ()
+    margin: float = 1.0
 
     @property
     def R_file_canon(self) -> np.ndarray:
@@ -310,5 +315,7 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     lo, hi = V.min(axis=0), V.max(axis=0)
     t = np.array([-(lo[0] + hi[0]) / 2, -lo[1], -(lo[2] + hi[2]) / 2])
     floor = float((w.vertices @ u).min())
-    return Orientation(u.copy(), f.copy(), R, t, floor, tuple(detected), min(conf_up, conf_fwd),
-                       quadruped_confidence(P, u, f), tuple(hypotheses))
+    q = quadruped_confidence(P, u, f)
+    margin = min(conf_up, conf_fwd)
+    confidence = margin * q if detected else 1.0
+    return Orientation(u.copy(), f.copy(), R, t, floor, tuple(detected), confidence, q, tuple(hypotheses), margin)

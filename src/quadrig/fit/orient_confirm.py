@@ -13,10 +13,11 @@ A skeleton fitted back to front or on its side puts joints outside the body (a h
 chain in a thin tail, legs in a back) and misses its targets more. An alternative
 hypothesis under which the fit fails (no legs found on that floor) drops out.
 
-The confidence then reported combines both: with s the structural confidence and
-m = (best − runner-up) / (|best| + |runner-up|) the fits' margin, it is
-1 − (1 − s)(1 − m) when the fits agree with the structure and m · (1 − s) when they
-overrule it. Below `WARN_BELOW` the CLI prints `orientation_warning`.
+The confidence then reported combines both: with s the structure's margin
+(`Orientation.margin`) and m = (best − runner-up) / (|best| + |runner-up|) the fits'
+margin, it is 1 − (1 − s)(1 − m) when the fits agree with the structure and
+m · (1 − s) when they overrule it, times the quadruped confidence (as the detection's).
+Below `WARN_BELOW` the CLI prints `orientation_warning`.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ __all__ = ["CONFIRM_BELOW", "WARN_BELOW", "QUADRUPED_WARN_BELOW", "confidence_js
            "orientation_lines", "orientation_warning", "quadruped_warning"]
 
 #: Orientation confidence below which the CLI warns (names --up / --forward).
-WARN_BELOW = 0.15
+WARN_BELOW = 0.25
 #: Quadruped confidence below which the CLI says the shape does not look like a quadruped.
 QUADRUPED_WARN_BELOW = 0.5
 
@@ -83,8 +84,8 @@ def confirmed_fit(mesh: Mesh, fit_oriented, up=None, forward=None, score=fit_sco
     runner = scored[1][0] if len(scored) > 1 else -1.0
     m = float(np.clip((best - runner) / max(abs(best) + abs(runner), 1e-300), 0.0, 1.0))
     same = np.allclose(fit.orientation.up, o.up) and np.allclose(fit.orientation.forward, o.forward)
-    s = o.confidence
-    conf = 1.0 - (1.0 - s) * (1.0 - m) if same else m * (1.0 - s)
+    s = o.margin
+    conf = (1.0 - (1.0 - s) * (1.0 - m) if same else m * (1.0 - s)) * o.quadruped_confidence
     return _with(fit, o, conf)
 
 
