@@ -37,6 +37,13 @@ def _digest(p: Path) -> str | None:
         return None
 
 
+def _is_file(a: str) -> bool:
+    try:
+        return Path(a).is_file()
+    except OSError:  # a name too long for the file system
+        return False
+
+
 def _listing(d: Path) -> set[str]:
     return {str(p.relative_to(d)) for p in Path(d).rglob("*")} if Path(d).is_dir() else set()
 
@@ -100,7 +107,7 @@ class Hostile:
         """
         args = [str(a) for a in args]
         watch = [self.tmp] if watch is None else list(watch)
-        ins = [Path(a) for i, a in enumerate(args) if Path(a).is_file() and (i == 0 or args[i - 1] not in OUT_OPTIONS)]
+        ins = [Path(a) for i, a in enumerate(args) if _is_file(a) and (i == 0 or args[i - 1] not in OUT_OPTIONS)]
         ins += [Path(p) for p in inputs]
         before = {p: _digest(p) for p in ins}
         listed = {d: _listing(d) for d in watch}

@@ -175,6 +175,16 @@ def test_an_existing_output_is_replaced_whole(hq):
     assert out.read_bytes()[:4] == b"glTF"
 
 
+def test_a_long_output_name_that_the_file_system_allows(hq):
+    out = hq.tmp / ("s" * 250 + ".glb")
+    hq.run("skeleton", "-o", out, code=0)
+    assert out.read_bytes()[:4] == b"glTF"
+
+
+def test_an_output_name_the_file_system_refuses(hq):
+    hq.run("skeleton", "-o", hq.tmp / ("s" * 300 + ".glb"), match="too long")
+
+
 def test_unicode_and_spaces_in_paths(hq):
     out = hq.tmp / "dossier é" / "squelette ü.glb"
     out.parent.mkdir()

@@ -188,7 +188,8 @@ class OutputPlan:
         folder = path.parent if str(path.parent) else Path(".")
         _check_folder(folder, f"output {str(path)!r}")
         remove_stale_temps(folder)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{TMP_MARK}{_HOST}-{os.getpid()}-", suffix=".tmp",
+        # The name is cut so that a long (legal) output name still leaves room for the temp file's tail.
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:120]}{TMP_MARK}{_HOST}-{os.getpid()}-", suffix=".tmp",
                                    dir=folder)
         os.close(fd)
         label = next((lb for lb, p in self.outputs.items() if _key(p) == k), str(path))
