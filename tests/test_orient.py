@@ -293,3 +293,15 @@ def test_cli_fit_is_quiet_on_a_clear_quadruped(models_dir, capsys):
     assert doc["orientation_confidence"] > 0.5 and doc["quadruped_confidence"] >= QUADRUPED_WARN_BELOW
     assert doc["orientation"] == "up +y, forward +z"
     assert err == ""
+
+
+@pytest.mark.parametrize("scale", [1e-3, 37.0, 1e3])
+def test_detected_on_rescaled_variants(standing_variants, scale):
+    """Detection uses only ratios of the shape: a rescaled copy gets the same axes and confidence."""
+    v = standing_variants[0]
+    a = detect_orientation(mesh_from_arrays(v.vertices, v.faces))
+    w = variants.rescaled(v, scale)
+    b = detect_orientation(mesh_from_arrays(w.vertices, w.faces))
+    np.testing.assert_allclose(b.up, w.up)
+    np.testing.assert_allclose(b.forward, w.forward)
+    assert b.confidence == pytest.approx(a.confidence, abs=0.05)
