@@ -69,12 +69,16 @@ def test_sigterm_before_any_write(tmp_path, rigged_husky):
 
 
 def test_sigkill_leftovers_are_removed_by_the_next_run(tmp_path, rigged_husky):
-    args = _animate(rigged_husky, tmp_path, 80)
-    proc = popen_capped(args)
-    rc, _ = _kill_when_writing(tmp_path, proc, signal.SIGKILL)
-    assert rc == -9
-    left = [p.name for p in (tmp_path / "out").iterdir()]
-    assert left and all(n.startswith(".") and n.endswith(".tmp") for n in left), left
+    for seconds in (80, 240, 600):  # longer writes until the kill lands before the commit
+        for p in (tmp_path / "out").glob("*"):
+            p.unlink()
+        args = _animate(rigged_husky, tmp_path, seconds)
+        rc, _ = _kill_when_writing(tmp_path, popen_capped(args), signal.SIGKILL)
+        left = [p.name for p in (tmp_path / "out").iterdir()]
+        if rc == -9 and left and all(n.startswith(".") and n.endswith(".tmp") for n in left):
+            break
+    else:
+        pytest.fail("the kill never landed while the outputs were staged")
     again = run_capped(args[:-1] + ["2"])
     assert again.returncode == 0, again.stderr
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == OUTPUTS
