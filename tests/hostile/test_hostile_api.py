@@ -7,7 +7,7 @@ import struct
 
 import pytest
 
-from conftest import HUSKY
+from .conftest import HUSKY
 
 
 # -- quadrig.limits ------------------------------------------------------------------------------------

@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from conftest import HUSKY
+from .conftest import HUSKY
 
 OPTIONS = {"gaits": (), "report": False}
 

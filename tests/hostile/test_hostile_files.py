@@ -9,7 +9,7 @@ import struct
 import numpy as np
 import pytest
 
-from conftest import HUSKY
+from .conftest import HUSKY
 
 
 def _glb_parts(data: bytes):

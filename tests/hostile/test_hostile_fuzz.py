@@ -15,7 +15,7 @@ import struct
 
 import pytest
 
-from conftest import HUSKY
+from .conftest import HUSKY
 
 EXTREMES = [0, -1, 1, 3, 2 ** 31, 2 ** 32 + 1, 10 ** 12, -(10 ** 12), 1e308, -1e308, 1e-310, 0.5, "x", None, [], {}]
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import HUSKY
+from .conftest import HUSKY
 
 DEEP_LIST = "[" * 100_000 + "]" * 100_000
 DEEP_DICT = '{"a":' * 50_000 + "1" + "}" * 50_000

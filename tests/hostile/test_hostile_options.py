@@ -7,7 +7,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from conftest import HUSKY
+from .conftest import HUSKY
 
 ANIMATE_BAD = {
     "fps-zero": (["--fps", "0"], "--fps"),

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import HUSKY
+from .conftest import HUSKY
 
 
 def _animate_case(hq, name):

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from conftest import popen_capped, run_capped
+from .conftest import popen_capped, run_capped
 
 
 def _kill_when_writing(tmp, proc, sig, timeout=90.0):
