@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from quadrig import apply_params, reference_skeleton, rest_params
 from quadrig.anim.clip import Clip, Track, bake_clip
 from quadrig.anim.frame import canonical_frame, clip_to_file, to_canonical
-from quadrig.anim.gait import generate_gait
+from quadrig.anim.gait import generate_gait, hip_height
 from quadrig.anim.metrics import footfall_diagram, motion_metrics
 from quadrig.anim.path import Path, parse_path
 from quadrig.anim.pose import LegPoser, Poses, forward_kinematics, local_from_world, poses_world, rest_local_matrices
@@ -111,17 +111,27 @@ def test_batched_fk_matches_the_skeleton_and_inverts():
         LegPoser(sk).pose(R_w, P_w, np.zeros((2, 3, 3)))
 
 
-def test_leg_poser_keeps_bone_lengths_and_twist_continuity():
-    res = generate_gait(SK, "rotary_gallop", 2.5, 2.0)
+@pytest.mark.parametrize("gait,froude_number", [("rotary_gallop", 2.4), ("rotary_gallop", 4.0),
+                                                 ("rotary_gallop", 5.1), ("transverse_gallop", 5.1)])
+def test_leg_poser_keeps_bone_lengths_and_twist_continuity(gait, froude_number):
+    # Fast gallops swing the fore paw high under the shoulder and out to full reach before touchdown.
+    speed = math.sqrt(froude_number * 9.81 * hip_height(SK))
+    res = generate_gait(SK, gait, speed, 2.0)
     R, P = poses_world(SK, res.clip.sample(SK))
     par = np.array(SK.parents)
     L = np.linalg.norm(P[:, 1:] - P[:, par[1:]], axis=2)
     np.testing.assert_allclose(L, np.broadcast_to(SK.bone_lengths()[1:], L.shape), atol=1e-9)
-    # Leg joint rotations change smoothly from frame to frame (no 180° twist flips).
-    for name in ("knee_l", "hock_r", "elbow_r", "wrist_l"):
-        j = SK.index(name)
-        step = Rotation.from_matrix(np.swapaxes(R[:-1, j], 1, 2) @ R[1:, j]).magnitude()
-        assert step.max() < 1.0  # a twist flip would be about pi
+    # Leg joints turn smoothly from frame to frame: no twist about the bone (a flip is about pi
+    # in a frame or two) and no half turn of the whole joint.
+    for name in ("shoulder", "elbow", "wrist", "hip", "knee", "hock"):
+        for side in "lr":
+            j = SK.index(f"{name}_{side}")
+            d = SK.translations[[k for k, p in enumerate(SK.parents) if p == j][0]]
+            q = Rotation.from_matrix(np.swapaxes(R[:-1, j], 1, 2) @ R[1:, j]).as_quat()
+            twist = np.abs(2.0 * np.arctan2(q[:, :3] @ (d / np.linalg.norm(d)), q[:, 3]))
+            twist = np.minimum(twist, 2.0 * np.pi - twist)
+            assert twist.max() < 0.8, (name, side, twist.max())
+            assert Rotation.from_quat(q).magnitude().max() < 1.5, (name, side)
 
 
 def test_terrain_heightfield_and_checks(tmp_path):

@@ -96,6 +96,12 @@ _BOW_MAX = 0.3
 # A planted leg stops this fraction of its length short of straight (a straight leg has no
 # bending plane, so its knee could flip).
 _STRAIGHT_MARGIN = 0.003
+# A swing paw stays about this fraction of its leg's length below the leg root (higher, the leg
+# folds flat, where the elbow or knee turns half a circle within a frame or two), capped softly
+# from this fraction below that, and never lower than the last fraction over the ground.
+_FOLD_MIN = 0.4
+_FOLD_SOFT = 0.05
+_FOLD_KEEP = 0.1
 
 
 def _envelope(x: np.ndarray, w: int, loop: bool = False) -> np.ndarray:
@@ -115,7 +121,7 @@ def _envelope(x: np.ndarray, w: int, loop: bool = False) -> np.ndarray:
     return np.concatenate([out, out[:1]]) if loop else out
 
 
-def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, contact, hold, heading,
+def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, contact, hold, floor, heading,
            fps: float, freq: float, loop: bool):
     """Solve the legs, lowering the body where a planted paw is out of reach (t_loc's root and R_loc's spine, in place).
 
@@ -123,7 +129,9 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
     bows the spine (nose down, up to ``_BOW_MAX`` radians), which lowers the shoulders
     and leaves the pelvis where it is; beyond that the body comes down. Both are smooth
     envelopes over the shortfall, solved from the legs' geometry (the bow by Newton steps
-    on the shoulders' motion). Returns (R_world (T, J, 3, 3) with the legs solved, IK
+    on the shoulders' motion). Swinging paws are kept below their leg roots and within the
+    reach of their wanted ankle angle (``floor`` (T, 4): the ground under each paw). Returns
+    (R_world (T, J, 3, 3) with the legs solved, IK
     residual (T, 4)).
     """
     sk = body.sk
@@ -147,15 +155,41 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
             R[:, j] = Rotation.from_rotvec(axes[j] * (angle / ns)[:, None]).as_matrix() @ R[:, j]
         return R
 
+    # Where the ankle sits from each paw at its wanted angle φ (T, 4, 3), and the reach of the
+    # two upper bones: a swing paw reaching forward aims no farther than the leg reaches keeping
+    # that φ, so φ does not snap to the reach limit before touchdown.
+    fwd = np.stack([np.sin(heading), np.zeros(T), np.cos(heading)], axis=1)
+    off = np.zeros(targets.shape)
+    for i, ch in enumerate(body.poser.chains):
+        b = rot[:, i] @ ch.back
+        b[:, 1] = 0.0
+        b /= np.maximum(np.linalg.norm(b, axis=1), 1e-12)[:, None]
+        off[:, i] = ch.lengths[2] * (np.cos(phi[:, i])[:, None] * b + np.sin(phi[:, i])[:, None] * [0.0, 1.0, 0.0])
+    two = np.array([(ch.lengths[0] + ch.lengths[1]) for ch in body.poser.chains]) * (1.0 - 2.0 * _STRAIGHT_MARGIN)
+    l3sq = np.sum(off * off, axis=-1)
+
+    def reach_at_phi(e):
+        # Largest s with |s·e + off| <= two: the paw's distance along unit e at which the ankle is at full reach.
+        ec = np.sum(e * off, axis=-1)
+        return -ec + np.sqrt(np.maximum(ec * ec - l3sq + two**2, 0.0))
+
     for k in range(_REACH_PASSES):
         # A paw high in its swing aims where its leg reaches bent (a straight leg has no bending
         # plane, so its knee could flip): the target is what the paw does.
         dv = targets - P_w[:, body.leg_roots]
         dist = np.linalg.norm(dv, axis=-1)
         top = (1.0 - 2.0 * _STRAIGHT_MARGIN) * body.leg_len
+        top = np.where(np.einsum("tli,ti->tl", dv, fwd) > 0.0, np.minimum(top, reach_at_phi(dv / dist[..., None])), top)
         far = ~hold & (dist > top)
         if far.any():
             targets[far] -= dv[far] * (1.0 - (top / dist)[far])[:, None]
+        # A swinging paw stays that far below its leg root, so the leg never folds flat (a smooth,
+        # rising cap: the arch keeps its peak time), but keeps some height over the ground.
+        y = targets[..., 1]
+        y_max = np.maximum(P_w[:, body.leg_roots, 1] - _FOLD_MIN * body.leg_len, floor + _FOLD_KEEP * body.leg_len)
+        knee = y_max - _FOLD_SOFT * body.leg_len
+        soft = knee + _FOLD_SOFT * body.leg_len * np.tanh((y - knee) / (_FOLD_SOFT * body.leg_len))
+        targets[..., 1] = np.where(hold | (y <= knee), y, soft)
         ik = body.poser.pose(R_w, P_w, targets, paw_rotation=rot, phi=phi)
         resid = np.stack([r.residual for r in ik], axis=1)
         # The drop that puts each planted paw at the distance its leg still reaches, bent a little.
@@ -337,7 +371,8 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     rot = yaw_matrices(paws.yaw.ravel()).reshape(T, 4, 3, 3)
     if not terrain.is_flat:
         rot = _tilt(terrain.normal(targets[..., 0], targets[..., 2])) @ rot
-    R_w, resid = _reach(body, R_loc, t_loc, targets, rot, paws.phi, contact, paws.hold, heading, float(fps),
+    floor = np.maximum(ground, terrain.height(targets[..., 0], targets[..., 2]))
+    R_w, resid = _reach(body, R_loc, t_loc, targets, rot, paws.phi, contact, paws.hold, floor, heading, float(fps),
                         float(plan.frequency.max()), in_place)
     R_l = local_from_world(skeleton, R_w)
     head_neck(body, plan, R_l, t_loc, float(fps), in_place)

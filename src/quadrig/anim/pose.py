@@ -210,6 +210,16 @@ def _normals(a: np.ndarray, b: np.ndarray, c: np.ndarray, fallback: np.ndarray) 
     return np.where(bad, fallback, n / np.where(bad, 1.0, nn))
 
 
+def _perpendicular(n: np.ndarray, d: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """Unit part of ``n`` (…, 3) perpendicular to ``d`` (…, 3); ``fallback`` where they are parallel."""
+    dn = np.linalg.norm(d, axis=-1, keepdims=True)
+    e = d / np.where(dn > 0.0, dn, 1.0)
+    m = n - np.sum(n * e, axis=-1, keepdims=True) * e
+    mn = np.linalg.norm(m, axis=-1, keepdims=True)
+    bad = mn < 1e-6
+    return np.where(bad, fallback, m / np.where(bad, 1.0, mn))
+
+
 class LegPoser:
     """Solves the four legs of one skeleton by IK and writes their world transforms.
 
@@ -273,8 +283,9 @@ class LegPoser:
             res = solve_leg(ch, P_world[:, r], paw_targets[:, i], heading=H,
                             phi=None if phi is None else phi[:, i], hinge=turn @ ch.hinge)
             pr, pu, pk, pw = (res.positions[:, m] for m in range(4))
-            fb_up = turn @ n_up
-            nu = _normals(pr, pu, pk, fb_up)
+            # The leg plane's normal is the hinge the solve bent by, made perpendicular to root → ankle:
+            # the same as the joints' plane where the leg is bent, and still defined where it is straight.
+            nu = _perpendicular(turn @ ch.hinge, pk - pr, turn @ n_up)
             R_world[:, r] = _frames(pu - pr, nu) @ C[0]
             R_world[:, u] = _frames(pk - pu, nu) @ C[1]
             R_world[:, k] = _frames(pw - pk, nu) @ C[2]
