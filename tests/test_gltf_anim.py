@@ -183,6 +183,18 @@ def test_cli_animate_outputs(tmp_path, capsys):
     assert doc["gaits_used"] == ["rotary_gallop", "trot", "walk"]
 
 
+def test_cli_animate_warns_in_one_line_when_the_clip_is_slowed(tmp_path, capsys):
+    rig, out = tmp_path / "rig.glb", tmp_path / "out.glb"
+    write_skeleton_glb(rig, SK)
+    # A walk at 4 units/s needs a stance beyond the reference legs' reach.
+    assert main(["animate", str(rig), "--gait", "walk", "--speed", "4", "--duration", "1", "-o", str(out),
+                 "--json"]) == 0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out)["slowed_by_reach"] is True
+    lines = cap.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("quadrig animate: warning: the legs cannot reach the walk stride")
+
+
 def test_cli_animate_names_a_file_without_quadrig_joints(tmp_path, capsys):
     other = tmp_path / "artist.glb"
     from quadrig.skeleton import Skeleton

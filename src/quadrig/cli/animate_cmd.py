@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 
 import numpy as np
 
@@ -145,9 +146,9 @@ def _animate(args, speed, look) -> dict:
                             units_per_metre=args.units_per_metre, look_at=look)
         clip, targets = res.clip, res.paw_targets
         p = res.params
-        if res.slowed:
-            print(f"quadrig animate: the legs cannot reach the {p.gait} stride at {p.requested_speed:g} units/s; "
-                  f"the clip runs at {float(res.speed.min()):g} units/s with the full stride", file=sys.stderr)
+        if res.slowed:  # printed by the CLI's warning handler as one "quadrig animate: warning: ..." line
+            warnings.warn(f"the legs cannot reach the {p.gait} stride at {p.requested_speed:g} units/s; "
+                          f"the clip runs at {float(res.speed.min()):g} units/s with the full stride", stacklevel=2)
         info = {"source": "gait", "gait": p.gait, "speed": p.speed, "froude": p.froude, "duty_factor": p.duty,
                 "duty_factor_fore": p.duty_fore,
                 "stride_frequency_hz": p.frequency, "stride_length": p.stride, "stride_length_fit": p.stride_fit,
