@@ -103,7 +103,7 @@ def main() -> None:
                 worst["phase"] = max(worst["phase"], dp)
                 worst["pen"] = max(worst["pen"], m.penetration_leg)
                 print(f"  {gait:<18s} {ground:<7s} {v:6.2f} {res.params.froude:5.2f} {m.foot_skating_hip:9.6f} "
-                      f"{dd:7.4f} {dp:7.4f} {m.penetration_leg:8.5f} {m.ik_residual:8.1e} {m.jerk:8.0f}")
+                      f"{dd:7.4f} {dp:7.4f} {m.penetration_leg:8.5f} {m.residual:8.1e} {m.jerk:8.0f}")
             print(f"  {gait:<18s} {ground:<7s} {'mean':>6s} {'':>5s} {np.mean(skates):9.6f}")
             worst["skate"] = max(worst["skate"], float(np.mean(skates)))
     print("\nAcceptance (worst over gaits):")

@@ -67,7 +67,7 @@ def test_gait_acceptance(gait, uneven):
         assert m.stride_frequency == pytest.approx(res.params.frequency, rel=0.02)
         # No paw below the ground by more than 0.5 % of the leg length.
         assert m.penetration_leg <= 0.005
-        assert m.ik_residual is not None and m.jerk > 0
+        assert m.residual is not None and m.jerk > 0
         skating.append(m.foot_skating)
     # Foot skating averaged over the three speeds, per frame at 60 fps.
     assert np.mean(skating) <= 0.0005 * hip_height(SK)
@@ -230,7 +230,9 @@ def test_fitted_skeleton_with_rest_rotations():
     paws = _paws(res.clip, sk)
     assert _stance_drift(paws, res.contact) < 1e-9
     m = motion_metrics(res.clip, sk, paw_targets=res.paw_targets)
-    assert m.ik_residual < 1e-9
+    assert m.residual < 1e-9 and m.reached is True
+    # The solver's own view: the worst paw residual of the bake, all paws on target.
+    assert res.residual == pytest.approx(res.paw_residual.max()) and res.reached == bool(res.residual < 1e-9)
     assert np.abs(m.duty - res.duty.mean(axis=0)).max() <= 0.03
     # Bone lengths are those of the rest skeleton in every frame.
     P = poses_world(sk, res.clip.sample(sk))[1]
@@ -254,7 +256,7 @@ def test_legs_straight_at_rest_still_plant_their_paws(gait):
     res = generate_gait(sk, gait, 1.5, 2.0)
     paws = _paws(res.clip, sk)
     assert _stance_drift(paws, res.contact) < 1e-9
-    assert np.where(res.contact, res.ik_residual, 0.0).max() < 1e-9
+    assert np.where(res.contact, res.paw_residual, 0.0).max() < 1e-9
     # Planted paws are on the ground, not just on a lowered foothold.
     assert np.abs(paws[..., 1][res.contact]).max() < 1e-9
     # The drop is smooth: no frame-to-frame jump of the root beyond 1 % of a leg.
@@ -277,7 +279,7 @@ def test_reach_only_lowers_the_body_where_a_planted_paw_needs_it(monkeypatch):
     withers = SK.index("withers")
     Pa, Pb = poses_world(SK, a)[1], poses_world(SK, b)[1]
     assert np.all(Pa[:, withers, 1] <= Pb[:, withers, 1] + 1e-9)  # the shoulders come down, never up
-    short = np.where(plain.contact, plain.ik_residual, 0.0).max(axis=1) > 0
+    short = np.where(plain.contact, plain.paw_residual, 0.0).max(axis=1) > 0
     assert short.any() and np.abs(Pa[short, withers, 1] - Pb[short, withers, 1]).max() > 1e-4
     far = np.convolve(short.astype(float), np.ones(61), mode="same") == 0  # half a second from any shortfall
     if far.any():
@@ -353,7 +355,7 @@ def test_skeleton_rooted_at_the_pelvis():
     sk = Skeleton.from_world_positions([SK.names[j] for j in keep], parents, P[keep])
     res = generate_gait(sk, "trot", 1.5, 2.0, path=Path.circle(3.0))
     m = motion_metrics(res.clip, sk, paw_targets=res.paw_targets)
-    assert m.ik_residual < 1e-9 and m.foot_skating <= 0.0005 * hip_height(sk)
+    assert m.residual < 1e-9 and m.foot_skating <= 0.0005 * hip_height(sk)
     assert _stance_drift(_paws(res.clip, sk), res.contact) < 1e-9
     # On a straight path heading sideways it moves exactly like the skeleton with a root
     # joint (pitch and roll turn the body about its own axes, inside the heading).

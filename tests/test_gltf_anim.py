@@ -263,6 +263,6 @@ def test_real_model_fox(models_dir, gltf_validator, tmp_path, capsys):
     assert main(["animate", str(rig), "--gait", "trot", "--speed", "150", "--units-per-metre", "100",
                  "--duration", "2", "-o", str(out), "--json"]) == 0
     m = json.loads(capsys.readouterr().out)["metrics"]
-    assert m["ik_residual"] < 1e-6 * m["hip_height"]
+    assert m["residual"] < 1e-6 * m["hip_height"]
     assert m["foot_skating_per_hip_height"] <= 0.0005
     assert _errors(gltf_validator(out)) == []

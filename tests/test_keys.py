@@ -39,7 +39,7 @@ def test_keys_bake_solves_every_frame():
     assert spec.name == "reach" and spec.duration == 2.0 and set(spec.paws) == {"LF", "RH"}
     res = bake_keys(SK, spec)
     assert res.clip.name == "reach" and res.times.size == 61
-    assert res.reached.all() and res.look_reached.all()
+    assert res.reached is True and res.paw_reached.all() and res.look_reached.all() and res.residual < 1e-9
     _, P = poses_world(SK, res.clip.sample(SK))
     np.testing.assert_allclose(P[:, PAWS], res.paw_targets, atol=1e-9)
     # Keys are met at their times; unkeyed paws stay planted where they stand.
@@ -76,7 +76,9 @@ def test_linear_interpolation_and_fps_override():
 def test_unreachable_key_is_flagged_not_raised():
     doc = {"paws": {"LH": [{"time": 0, "position": [0.085, 0.0, -0.22]}, {"time": 1, "position": [0.085, 0.0, 1.5]}]}}
     res = bake_keys(SK, keys_from_json(doc))
-    assert res.reached[0, 0] and not res.reached[-1, 0]
+    assert res.paw_reached[0, 0] and not res.paw_reached[-1, 0]
+    # The whole bake is flagged, and the residual is the worst paw's distance from its key.
+    assert res.reached is False and res.residual == pytest.approx(res.paw_residual[:, 0].max()) and res.residual > 0.1
 
 
 @pytest.mark.parametrize("doc, match", [
@@ -138,7 +140,8 @@ def test_cli_keys(tmp_path, capsys):
     out = tmp_path / "out.glb"
     assert main(["animate", str(rig), "--keys", str(spec), "-o", str(out), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    assert doc["source"] == "keys" and doc["clip"] == "reach" and doc["metrics"]["ik_residual"] < 1e-6
+    assert doc["source"] == "keys" and doc["clip"] == "reach" and doc["metrics"]["residual"] < 1e-6
+    assert doc["reached"] is True and doc["residual"] < 1e-9 and doc["metrics"]["reached"] is True
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"paws": {"LH": [{"time": 0}]}}))
     assert main(["animate", str(rig), "--keys", str(bad), "-o", str(out)]) == 2

@@ -26,7 +26,7 @@ def _fitted():
 def test_retarget_onto_itself_is_the_identity():
     res = generate_gait(REST, "trot", 2.0, 1.5)
     out = retarget(res.clip, REST, REST)
-    assert out.scale == 1.0 and out.reached.all()
+    assert out.scale == 1.0 and out.reached is True and out.residual < 1e-9
     a, b = res.clip.sample(REST), out.clip.sample(REST)
     np.testing.assert_allclose(a.translations, b.translations, atol=1e-9)
     assert np.abs(np.einsum("tji,tji->tj", a.rotations, b.rotations)).min() > 1 - 1e-9
@@ -42,7 +42,7 @@ def test_retarget_keeps_feet_planted_and_footfalls(gait):
     out = retarget(res.clip, REST, tgt, terrain)
     assert out.scale > 1.3
     m = motion_metrics(out.clip, tgt, terrain, paw_targets=out.paw_targets)
-    assert out.reached.all() and m.ik_residual < 1e-9
+    assert out.reached is True and m.reached is True and m.residual < 1e-9
     np.testing.assert_allclose(m.duty, src_m.duty, atol=0.01)
     np.testing.assert_allclose(m.phase_offset, src_m.phase_offset, atol=0.01)
     assert m.penetration_leg <= 0.005

@@ -60,7 +60,10 @@ class GaitResult:
     frequency : (T,) float64 stride frequency, Hz.
     gait : (T,) array of str, the dominant gait at each frame.
     params : GaitParams at t = 0.
-    ik_residual : (T, 4) float64, paw distance from its target after IK, units.
+    reached : bool, every paw met its target (as the gait finally aims it) within the leg
+        solver's tolerance in every frame.
+    residual : float, the worst paw distance from its target, units.
+    paw_residual : (T, 4) float64, paw distance from its target after IK, units.
     touchdowns : tuple of 4 (K,) arrays, touchdown times per leg, seconds.
     liftoffs : tuple of 4 (K,) arrays, lift-off times matching ``touchdowns``.
     speed : (T,) float64 speed the body moves at, units/s.
@@ -77,7 +80,9 @@ class GaitResult:
     frequency: np.ndarray
     gait: np.ndarray
     params: GaitParams
-    ik_residual: np.ndarray
+    reached: bool
+    residual: float
+    paw_residual: np.ndarray
     touchdowns: tuple = field(default=())
     liftoffs: tuple = field(default=())
     speed: np.ndarray = field(default_factory=lambda: np.zeros(0))
@@ -131,8 +136,7 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
     envelopes over the shortfall, solved from the legs' geometry (the bow by Newton steps
     on the shoulders' motion). Swinging paws are kept below their leg roots and within the
     reach of their wanted ankle angle (``floor`` (T, 4): the ground under each paw). Returns
-    (R_world (T, J, 3, 3) with the legs solved, IK
-    residual (T, 4)).
+    (R_world (T, J, 3, 3) with the legs solved, IK residual (T, 4), reached (T, 4)).
     """
     sk = body.sk
     T = t_loc.shape[0]
@@ -242,7 +246,7 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
         bow += d_bow
         R_loc[:] = bowed(bow)
         R_w, P_w = forward_kinematics(sk, R_loc, t_loc)
-    return R_w, resid
+    return R_w, resid, np.stack([r.reached for r in ik], axis=1)
 
 
 def _tilt(normals: np.ndarray) -> np.ndarray:
@@ -372,7 +376,7 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     if not terrain.is_flat:
         rot = _tilt(terrain.normal(targets[..., 0], targets[..., 2])) @ rot
     floor = np.maximum(ground, terrain.height(targets[..., 0], targets[..., 2]))
-    R_w, resid = _reach(body, R_loc, t_loc, targets, rot, paws.phi, contact, paws.hold, floor, heading, float(fps),
+    R_w, resid, ok = _reach(body, R_loc, t_loc, targets, rot, paws.phi, contact, paws.hold, floor, heading, float(fps),
                         float(plan.frequency.max()), in_place)
     R_l = local_from_world(skeleton, R_w)
     head_neck(body, plan, R_l, t_loc, float(fps), in_place)
@@ -390,5 +394,6 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
     return GaitResult(
         clip, times, targets, contact, plan.duty_at(times),
         np.stack([np.interp(times, tg, plan.offsets[:, i]) % 1.0 for i in range(4)], 1),
-        np.interp(times, tg, plan.frequency), dom, plan.params, resid, plan.touchdowns, plan.liftoffs,
+        np.interp(times, tg, plan.frequency), dom, plan.params, bool(ok.all()), float(resid.max(initial=0.0)), resid,
+        plan.touchdowns, plan.liftoffs,
         np.interp(times, tg, plan.speed), plan.slowed)

@@ -217,7 +217,11 @@ class KeysResult:
     clip : Clip.
     times : (T,) seconds.
     paw_targets : (T, 4, 3) world paw targets (LH, LF, RH, RF).
-    reached : (T, 4) bool, the leg IK reached its target.
+    reached : bool, every IK target (paws, look-at, tail tip) of every frame was met within
+        its solver's tolerance.
+    residual : float, the worst paw or tail-tip distance from its target (units).
+    paw_reached : (T, 4) bool, the leg IK reached its target.
+    paw_residual : (T, 4) float64, paw distance from its target (units).
     look_reached : None or (T,) bool, the look-at reached its target.
     tail_reached : None or (T,) bool, the tail tip reached its target.
     """
@@ -225,7 +229,10 @@ class KeysResult:
     clip: Clip
     times: np.ndarray
     paw_targets: np.ndarray
-    reached: np.ndarray
+    reached: bool
+    residual: float
+    paw_reached: np.ndarray
+    paw_residual: np.ndarray
     look_reached: np.ndarray | None
     tail_reached: np.ndarray | None = None
 
@@ -273,12 +280,14 @@ def bake_keys(skeleton, spec: KeySpec, fps: float | None = None) -> KeysResult:
         goal = _interp(spec.tail[0], spec.tail[1], t, smooth)
         base = skeleton.parents[chain[0]]
         tail_ok = np.zeros(n, dtype=bool)
+        tail_resid = np.zeros(n)
         for k in range(n):
             pts = P_w[k, chain]
             res = fabrik(pts, goal[k], max_bend=_TAIL_BEND, base_direction=pts[0] - P_w[k, base],
                          tol=_TAIL_TOL * float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()))
             aim_chain(skeleton, R_loc[k], R_w[k, base], chain, res.positions)
             tail_ok[k] = res.reached
+            tail_resid[k] = res.residual
     R_w, P_w = forward_kinematics(skeleton, R_loc, t_loc)
     targets = np.empty((n, 4, 3))
     for i, key in enumerate(LEGS):
@@ -289,4 +298,7 @@ def bake_keys(skeleton, spec: KeySpec, fps: float | None = None) -> KeysResult:
     ik = poser.pose(R_w, P_w, targets, paw_rotation=paw_rot)
     poses = Poses(t_loc, matrices_to_quats(local_from_world(skeleton, R_w)))
     clip = bake_clip(spec.name, skeleton, poses, rate, translated=[skeleton.names[root]])
-    return KeysResult(clip, t, targets, np.stack([r.reached for r in ik], axis=1), look_ok, tail_ok)
+    ok, resid = np.stack([r.reached for r in ik], axis=1), np.stack([r.residual for r in ik], axis=1)
+    reached = bool(ok.all()) and all(x is None or bool(x.all()) for x in (look_ok, tail_ok))
+    worst = max(float(resid.max(initial=0.0)), float(tail_resid.max(initial=0.0)) if tail_ok is not None else 0.0)
+    return KeysResult(clip, t, targets, reached, worst, ok, resid, look_ok, tail_ok)

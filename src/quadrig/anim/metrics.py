@@ -23,7 +23,11 @@ from .gait_table import hip_height
 from .pose import poses_world
 from .terrain import Terrain
 
-__all__ = ["MotionMetrics", "motion_metrics", "footfall_diagram", "contact_events"]
+__all__ = ["MotionMetrics", "REACHED_TOL", "motion_metrics", "footfall_diagram", "contact_events"]
+
+#: A paw played back from a baked clip counts as on its target within this fraction of the
+#: shortest leg (the keys' rotations round the IK's exact hits).
+REACHED_TOL = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,7 +50,9 @@ class MotionMetrics:
     duty : (4,) float64, achieved duty factor per leg (NaN with no full stride).
     phase_offset : (4,) float64, achieved touchdown phase after LH touchdown, in [0, 1).
     stride_frequency : float, Hz, from the LH touchdowns (NaN if fewer than two).
-    ik_residual : float or None, worst paw distance from its target (units), when targets are given.
+    reached : bool or None, every paw met its target within ``REACHED_TOL`` × the shortest
+        leg (the clip played back from its keys), when targets are given.
+    residual : float or None, worst paw distance from its target (units), when targets are given.
     jerk : float, RMS third time derivative of the world joint positions (units / s³).
     contact : (T, 4) bool, paw within contact tolerance of the ground.
     touchdowns, liftoffs : tuple of 4 (K,) arrays, sub-frame event times (s).
@@ -64,7 +70,8 @@ class MotionMetrics:
     duty: np.ndarray
     phase_offset: np.ndarray
     stride_frequency: float
-    ik_residual: float | None
+    reached: bool | None
+    residual: float | None
     jerk: float
     contact: np.ndarray
     touchdowns: tuple
@@ -84,7 +91,7 @@ class MotionMetrics:
             "penetration": self.penetration, "penetration_per_leg_length": self.penetration_leg,
             "duty_factor": per_leg(self.duty), "phase_offset": per_leg(self.phase_offset),
             "stride_frequency_hz": None if not np.isfinite(self.stride_frequency) else self.stride_frequency,
-            "ik_residual": self.ik_residual, "jerk": self.jerk,
+            "reached": self.reached, "residual": self.residual, "jerk": self.jerk,
         }
 
 
@@ -216,7 +223,8 @@ def motion_metrics(clip: Clip, skeleton, terrain: Terrain | None = None, *, paw_
         d3 = np.diff(P, n=3, axis=0) * fps**3
         jerk = float(np.sqrt((d3**2).sum(axis=-1).mean()))
     return MotionMetrics(T, fps, hip, leg_len, float(skate_leg.mean()), skate_leg, float(skate_leg.mean() / hip),
-                         depth, depth / float(leg_len.min()), duty, phase, freq, resid, jerk, contact,
+                         depth, depth / float(leg_len.min()), duty, phase, freq,
+                         None if resid is None else bool(resid <= REACHED_TOL * float(leg_len.min())), resid, jerk, contact,
                          tuple(tds), tuple(los))
 
 

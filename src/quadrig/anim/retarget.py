@@ -33,13 +33,19 @@ class RetargetResult:
     clip : Clip for the target skeleton.
     scale : float, target / source mean leg length.
     paw_targets : (T, 4, 3) the target's paw targets (LH, LF, RH, RF).
-    reached : (T, 4) bool, the leg IK reached every target.
+    reached : bool, every leg IK target of every frame was met within the solver's tolerance.
+    residual : float, the worst paw distance from its target (units of the target skeleton).
+    paw_reached : (T, 4) bool, per frame and leg.
+    paw_residual : (T, 4) float64, per frame and leg (units).
     """
 
     clip: Clip
     scale: float
     paw_targets: np.ndarray
-    reached: np.ndarray
+    reached: bool
+    residual: float
+    paw_reached: np.ndarray
+    paw_residual: np.ndarray
 
 
 def retarget(clip: Clip, source, target, terrain: Terrain | None = None, name: str | None = None) -> RetargetResult:
@@ -113,7 +119,8 @@ def retarget(clip: Clip, source, target, terrain: Terrain | None = None, name: s
     rate = 1.0 / float(np.diff(times).mean()) if T > 1 else 30.0
     out = bake_clip(name or clip.name, target, poses, rate, translated=[target.names[j] for j in roots],
                     ground_velocity=k * g, loop=clip.loop)
-    return RetargetResult(out, k, goal, np.stack([r.reached for r in ik], axis=1))
+    ok, resid = np.stack([r.reached for r in ik], axis=1), np.stack([r.residual for r in ik], axis=1)
+    return RetargetResult(out, k, goal, bool(ok.all()), float(resid.max(initial=0.0)), ok, resid)
 
 
 def _ankle_angle(P_w: np.ndarray, turn: np.ndarray, chain) -> np.ndarray:

@@ -165,6 +165,7 @@ def _animate(args, speed, look) -> dict:
     if args.sheet:
         _write_sheet(args, clip, skel, frame)
     return {"clip": clip.name, "duration": clip.duration, "frames": metrics.frames, "out": args.out, **info,
+            "reached": bool(res.reached), "residual": float(res.residual),
             "metrics": metrics.to_dict()}
 
 
