@@ -55,14 +55,24 @@ def test_batch_on_ray_isolates_bad_inputs_and_resumes(models_dir, tmp_path):
 
 
 def test_batch_cli_exit_code_and_summary(models_dir, tmp_path):
+    import trimesh
+
+    sphere = tmp_path / "ball.obj"
+    trimesh.creation.icosphere(subdivisions=3).apply_translation([0, 1, 0]).export(sphere)
+    pug = models_dir / "quaternius-farm-pug" / "Pug.glb"
     lst = tmp_path / "inputs.txt"
-    lst.write_text(f"{models_dir / 'quaternius-farm-pug' / 'Pug.glb'}\n{tmp_path / 'missing.obj'}\n")
+    lst.write_text(f"{pug}\n{tmp_path / 'missing.obj'}\n{sphere}\n")
     out = subprocess.run([sys.executable, "-m", "quadrig", "batch", f"@{lst}", "-o", str(tmp_path / "o"),
                           "--workers", "1", "--gaits", "trot", "--json"], capture_output=True, text=True, timeout=600)
     assert out.returncode == 1, out.stderr  # one input failed
     doc = json.loads(out.stdout)
-    assert (doc["ok"], doc["failed"]) == (1, 1)
+    assert (doc["ok"], doc["failed"]) == (2, 1)
     assert "missing.obj" in out.stderr and "Traceback" not in out.stderr
+    # The sphere's orientation and quadruped warnings, in batch.json, are also one stderr line naming it (as fit's).
+    warned = [line for line in out.stderr.splitlines() if line.startswith("warning")]
+    assert len(warned) == 1 and str(sphere) in warned[0], out.stderr
+    assert "does not look like a quadruped" in warned[0] and "--up" in warned[0]
+    assert str(pug) not in warned[0]
 
 
 @pytest.mark.parametrize("args, match", [(["--workers", "0"], "--workers"), ([], "no mesh files")])

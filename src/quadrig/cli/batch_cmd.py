@@ -50,6 +50,16 @@ def expand_inputs(specs, skip_under=None) -> list[str]:
     return [p for p in out if not (p in seen or seen.add(p))]
 
 
+def warning_line(item) -> str | None:
+    """One stderr line naming ``item`` (a `BatchItem`) and its fit's warnings (orientation
+    unsure, not a quadruped: what ``fit`` and ``rig`` print), or None when it has none."""
+    notes = ((item.outputs or {}).get("fit") or {}).get("warnings") or []
+    if not notes:
+        return None
+    head = f"{item.input}: "
+    return "warning  " + head + "; ".join(n[len(head):] if n.startswith(head) else n for n in notes)
+
+
 def run(args) -> int:
     import warnings
 
@@ -75,6 +85,9 @@ def run(args) -> int:
     def progress(item):
         tail = f" ({item.error})" if item.error else ""
         print(f"{item.status:>7}  {item.seconds:7.2f} s  {item.input}{tail}", file=sys.stderr)
+        line = warning_line(item)
+        if line:
+            print(line, file=sys.stderr)
 
     with warnings.catch_warnings(record=True) as notes:
         warnings.simplefilter("always")
