@@ -155,18 +155,19 @@ class OutputPlan:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        _ACTIVE.reset(self._token)
-        if self._outer is not None:  # the outer plan commits our files with its own
-            if exc_type is not None:
-                self.discard()
+        with _signals_held():  # a signal while handing files on or cleaning up must not orphan a temp file
+            _ACTIVE.reset(self._token)
+            if self._outer is not None:  # the outer plan commits our files with its own
+                if exc_type is not None:
+                    self.discard()
+                else:
+                    self._outer._staged.update(self._staged)
+                    self._outer._made_dirs.extend(self._made_dirs)
+                return
+            if exc_type is None:
+                self.commit()
             else:
-                self._outer._staged.update(self._staged)
-                self._outer._made_dirs.extend(self._made_dirs)
-            return
-        if exc_type is None:
-            self.commit()
-        else:
-            self.discard()
+                self.discard()
 
     def stage(self, path, inputs=()) -> Path:
         """A new temporary file that becomes ``path`` when the plan commits."""
@@ -189,11 +190,12 @@ class OutputPlan:
         _check_folder(folder, f"output {str(path)!r}")
         remove_stale_temps(folder)
         # The name is cut so that a long (legal) output name still leaves room for the temp file's tail.
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:120]}{TMP_MARK}{_HOST}-{os.getpid()}-", suffix=".tmp",
-                                   dir=folder)
-        os.close(fd)
         label = next((lb for lb, p in self.outputs.items() if _key(p) == k), str(path))
-        self._staged[k] = (Path(tmp), path, label)
+        with _signals_held():  # a signal between creating and recording the temp file would leave it behind
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name[:120]}{TMP_MARK}{_HOST}-{os.getpid()}-",
+                                       suffix=".tmp", dir=folder)
+            os.close(fd)
+            self._staged[k] = (Path(tmp), path, label)
         return Path(tmp)
 
     def commit(self) -> None:
@@ -203,9 +205,9 @@ class OutputPlan:
         some outputs renamed and others not.
         """
         mode = 0o666 & ~_umask()
-        staged = list(self._staged.values())
-        self._staged.clear()
         with _signals_held():
+            staged = list(self._staged.values())
+            self._staged.clear()
             self._rename(staged, mode)
 
     @staticmethod
