@@ -88,16 +88,20 @@ def forward_kinematics(skeleton, R_local: np.ndarray, t_local: np.ndarray | None
         t = np.broadcast_to(t, (T, J, 3))
     if t.shape != (T, J, 3):
         raise ValueError(f"t_local: expected ({J}, 3) or ({T}, {J}, 3), got {t.shape}")
-    R_world = np.empty_like(R_local)
-    P_world = np.empty((T, J, 3))
+    # Joint-major storage keeps each joint's (T, 3, 3) block contiguous for the per-joint products;
+    # the results are (T, J, ...) views of it.
+    R_l = np.ascontiguousarray(R_local.transpose(1, 0, 2, 3))
+    t_l = np.ascontiguousarray(t.transpose(1, 0, 2))
+    R_world = np.empty_like(R_l)
+    P_world = np.empty_like(t_l)
     for j, p in enumerate(skeleton.parents):
         if p < 0:
-            R_world[:, j] = R_local[:, j]
-            P_world[:, j] = t[:, j]
+            R_world[j] = R_l[j]
+            P_world[j] = t_l[j]
         else:
-            R_world[:, j] = R_world[:, p] @ R_local[:, j]
-            P_world[:, j] = P_world[:, p] + np.einsum("tab,tb->ta", R_world[:, p], t[:, j])
-    return R_world, P_world
+            R_world[j] = R_world[p] @ R_l[j]
+            P_world[j] = P_world[p] + np.einsum("tab,tb->ta", R_world[p], t_l[j])
+    return R_world.transpose(1, 0, 2, 3), P_world.transpose(1, 0, 2)
 
 
 def joint_world(skeleton, R_local: np.ndarray, t_local: np.ndarray, j: int):
