@@ -17,7 +17,7 @@ import pytest
 from quadrig.fit.orient import axis_name, detect_orientation
 from quadrig.fit.auto import fit_auto
 from quadrig.fit.orient_confirm import (QUADRUPED_WARN_BELOW, WARN_BELOW, confirmed_fit, fit_score,
-                                        orientation_warning)
+                                        orientation_lines, orientation_warning)
 from quadrig.io.mesh import load_mesh, mesh_from_arrays
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -305,3 +305,48 @@ def test_detected_on_rescaled_variants(standing_variants, scale):
     np.testing.assert_allclose(b.up, w.up)
     np.testing.assert_allclose(b.forward, w.forward)
     assert b.confidence == pytest.approx(a.confidence, abs=0.05)
+
+
+def _two_legs():
+    import trimesh
+
+    body = trimesh.creation.capsule(height=2.0, radius=0.4)
+    body.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    body.apply_translation([0, 1.6, 0])
+    legs = [trimesh.creation.capsule(height=1.0, radius=0.15) for _ in range(2)]
+    for x, leg in zip((-0.3, 0.3), legs):
+        leg.apply_translation([x, 0.65, 0])
+    return trimesh.util.concatenate([body, *legs])
+
+
+def test_limb_subdivision_of_long_slivers_is_bounded():
+    """A low-poly capsule's sides are slivers as long as the body: split to a band's edge they
+    became 587k faces (the two-legged shape's confirm fitted four hypotheses on that). The split
+    keeps the surface, shares its midpoints, and stops at the face budget."""
+    from quadrig.fit.limbs import _subdivide
+
+    s = _two_legs()
+    V, F = np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces)
+    area = float(s.area)
+    h = 0.02 * float(np.ptp(V[:, 2]))
+    Vb, Fb = _subdivide(V, F, h, max_faces=60000)
+    assert 12288 < len(Fb) <= 60000
+    tri = Vb[Fb]
+    assert np.isclose(0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum(), area)
+    assert len(np.unique(np.round(Vb, 9), axis=0)) == len(Vb)  # neighbours share each split point
+    # Within the budget every edge is split to the band.
+    import trimesh
+
+    leg = trimesh.creation.capsule(height=1.0, radius=0.15)
+    Vu, Fu = _subdivide(np.asarray(leg.vertices, dtype=np.float64), np.asarray(leg.faces), 0.1, max_faces=60000)
+    assert np.linalg.norm(Vu[Fu[:, [1, 2, 0]]] - Vu[Fu], axis=2).max() <= 0.1 * (1 + 1e-9)
+
+
+def test_two_legged_shape_gets_axes_and_both_warnings():
+    """Detecting the axes of a two-legged shape confirms four hypotheses by fits; it is rigged,
+    with the orientation and the quadruped lines."""
+    s = _two_legs()
+    fit = fit_auto(mesh_from_arrays(s.vertices, s.faces))
+    lines = orientation_lines(fit.orientation, "two-legs")
+    assert len(fit.orientation.hypotheses) >= 2
+    assert len(lines) == 2 and "--up" in lines[0] and "does not look like a quadruped" in lines[1]

@@ -43,6 +43,9 @@ LIMB_CONSTANTS = {
     # Surface samples per band-width squared of area is what resolves thin limbs;
     # the count is clipped to this range.
     "samples_min": 12000, "samples_max": 30000,
+    # Faces per sample beyond which splitting long edges buys nothing (most faces would get
+    # no sample): the subdivision stops short of a band's edge length there.
+    "faces_per_sample": 4,
     # A branch shorter than this (tip to junction) is a bump, not a limb.
     "min_branch": 0.06,
     # Legs: tips in the lowest part of the animal (fraction of the height H) come first.
@@ -169,12 +172,24 @@ def _cluster(V: np.ndarray, F: np.ndarray, cell: float):
     return Vc, Fc
 
 
-def _subdivide(V: np.ndarray, F: np.ndarray, edge: float):
+def _subdivide(V: np.ndarray, F: np.ndarray, edge: float, max_faces: float = np.inf):
     """(V, F) split until no edge is longer than ``edge``, with the split points shared
-    between neighbouring triangles (trimesh returns a triangle soup)."""
-    e = np.linalg.norm(V[F[:, [1, 2, 0]]] - V[F], axis=2)
+    between neighbouring triangles (trimesh returns a triangle soup). A face split k
+    times becomes 4**k, so long slivers (a low-poly cylinder's sides) can ask for
+    millions: ``edge`` is then raised until the split gives at most ``max_faces``."""
+    e = np.linalg.norm(V[F[:, [1, 2, 0]]] - V[F], axis=2).max(axis=1)
     if e.max() <= edge:
         return V, F
+
+    def faces(x):
+        return float((4.0 ** np.ceil(np.log2(np.maximum(e / x, 1.0)))).sum())
+
+    if faces(edge) > max_faces:
+        lo, hi = edge, float(e.max())
+        for _ in range(40):  # the count falls as the edge grows: bisect on a log scale
+            mid = float(np.sqrt(lo * hi))
+            lo, hi = (mid, hi) if faces(mid) > max_faces else (lo, mid)
+        edge = hi
     Vs, Fs = subdivide_to_size(V, F, edge, max_iter=8)
     # Midpoints of one edge are computed from the same two ends: equal to rounding.
     q = np.round(Vs / (1e-9 * float(np.ptp(Vs, axis=0).max()) + 1e-300)).astype(np.int64)
@@ -228,7 +243,7 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, t
     h = c["band"] * L
     # Edges no longer than a band: samples that share a vertex are then near each other,
     # so a band's pieces follow the surface (a low-poly chest triangle would join two legs).
-    V, F = _subdivide(*_cluster(V, F, c["cluster"] * h), h)
+    V, F = _subdivide(*_cluster(V, F, c["cluster"] * h), h, c["faces_per_sample"] * c["samples_max"])
     area = float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()) / 2
     n_s = int(np.clip(40 * area / (h * h), c["samples_min"], c["samples_max"]))
     S, fi, bary = surface_samples(V, F, n_s, seed=1, with_faces=True)
