@@ -234,9 +234,10 @@ def _slab_paws(slab: np.ndarray, L: float) -> dict | None:
 
 
 def _structure_paws(V: np.ndarray, F: np.ndarray, W: float, L: float, H: float) -> dict:
-    """Paws from the legs `find_limbs` matches (leg key → ((x, z), radius, sole height), "z_split");
-    with no legs in the structure either (a blob), the template's footprint: the
-    quarter points of the bounding box, so every mesh that loads gets a fit."""
+    """Paws from the legs `find_limbs` matches (leg key → ((x, z), radius, sole height), "z_split",
+    and "missing": the leg keys it did not match, neither found nor mirrored); a missing leg
+    gets the template's footprint (the quarter points of the bounding box) unless the floor
+    contacts give it (`estimate_targets`), so every mesh that loads gets a fit."""
     limbs = find_limbs(V, F, trace=False)
     out = {}
     for part, front, left in _LEGS:
@@ -247,6 +248,7 @@ def _structure_paws(V: np.ndarray, F: np.ndarray, W: float, L: float, H: float) 
                         max(float(lb.tip[1]), 0.0))
         else:
             out[key] = (np.array([(0.25 if left else -0.25) * W, (0.3 if front else -0.3) * L]), 0.02 * H, 0.0)
+    out["missing"] = tuple(k for k in out if k not in limbs.legs)
     zf = np.mean([out[k][0][1] for k in ("front_l", "front_r")])
     zh = np.mean([out[k][0][1] for k in ("hind_l", "hind_r")])
     out["z_split"] = float(0.5 * (zf + zh))
@@ -435,14 +437,16 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     # a paw on the floor is then the middle of its floor contact (`_paws`).
     slab = S[S[:, 1] < _SLAB * H]
     found = _structure_paws(V, F, W, L, H)
+    missing = found.pop("missing")
     paws = None
-    if any(found[k][2] >= _SLAB * H for k in found if k != "z_split"):
+    if missing or any(found[k][2] >= _SLAB * H for k in found if k != "z_split"):
         # A leg of the structure ends off the floor: a raised paw, or a leg the
         # structure missed; four or more small separate floor contacts (a lying or
         # sitting body's contact is one large patch), or a pair far from mirroring each
         # other across the midline, say it missed one.
         lopsided = any(abs(found[f"{e}_l"][0][0] + found[f"{e}_r"][0][0]) > _PAIR_ASYMMETRY * W for e in ("front", "hind"))
-        if len(slab) >= 8 and (lopsided or _clean_contacts(slab, L)):
+        # A leg pair the structure did not find at all: the floor contacts, when they show four.
+        if len(slab) >= 8 and (missing or lopsided or _clean_contacts(slab, L)):
             paws = _slab_paws(slab, L)
     if paws is None:
         paws = _paws(found, slab, L, H)
