@@ -99,8 +99,8 @@ class Limbs:
 
     Attributes
     ----------
-    legs : dict "front_l", "front_r", "hind_l", "hind_r" → Limb (a missing leg is
-        mirrored from its pair).
+    legs : dict "front_l", "front_r", "hind_l", "hind_r" → Limb (a leg whose pair was
+        found is mirrored from it; a pair not found at all is absent).
     head : Limb or None, the head–neck branch from the nose.
     tail : Limb or None, from the tail tip.
     extras : tuple of Limb, branches matched to nothing (ears, antlers, horns, …).
