@@ -142,7 +142,9 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
     T = t_loc.shape[0]
     tol = _REACH_TOL * body.leg_len.min()
     w = max(1, int(round(max(_REACH_SMOOTH_S, _REACH_SMOOTH_STRIDE / freq) * fps)))
-    R0, t0 = R_loc.copy(), t_loc.copy()
+    t0 = t_loc.copy()
+    spine0 = R_loc[:, body.spine]  # the unbowed spine (a copy)
+    Rt = None
     drop, bow = np.zeros(T), np.zeros(T)
     ns = max(len(body.spine), 1)
     fore = [1, 3]
@@ -153,11 +155,11 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
     side = np.stack([np.cos(heading), np.zeros(T), -np.sin(heading)], axis=1)
     axes = {j: np.einsum("tba,tb->ta", R_w[:, sk.parents[j]], side) for j in body.spine}
 
-    def bowed(angle):
-        R = R0.copy()
-        for j in body.spine:
-            R[:, j] = Rotation.from_rotvec(axes[j] * (angle / ns)[:, None]).as_matrix() @ R[:, j]
-        return R
+    def bowed(angle, out):
+        # Only the spine is bowed: ``out`` is R_loc, or a trial copy of it, elsewhere.
+        for m, j in enumerate(body.spine):
+            out[:, j] = Rotation.from_rotvec(axes[j] * (angle / ns)[:, None]).as_matrix() @ spine0[:, m]
+        return out
 
     # Where the ankle sits from each paw at its wanted angle φ (T, 4, 3), and the reach of the
     # two upper bones: a swing paw reaching forward aims no farther than the leg reaches keeping
@@ -221,7 +223,7 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
         if body.spine and (rest_f > 0.0).any():
             # Newton step on the bow: the shoulders' motion per radian, from a small trial bow.
             step = 1e-3
-            Rt = bowed(bow + step)
+            Rt = bowed(bow + step, R_loc.copy() if Rt is None else Rt)
             for m, i in enumerate(fore):
                 S = r[:, i] - more_h[:, None] * [0.0, 1.0, 0.0]
                 J = (joint_world(sk, Rt, t_loc, body.leg_roots[i])[1] - r[:, i]) / step
@@ -244,7 +246,7 @@ def _reach(body: Body, R_loc: np.ndarray, t_loc: np.ndarray, targets, rot, phi, 
             P_w[..., 1] -= more_h[:, None]
             continue
         bow += d_bow
-        R_loc[:] = bowed(bow)
+        bowed(bow, R_loc)
         R_w, P_w = forward_kinematics(sk, R_loc, t_loc)
     return R_w, resid, np.stack([r.reached for r in ik], axis=1)
 

@@ -70,15 +70,18 @@ def head_neck(body: Body, plan: GaitPlan, R_loc: np.ndarray, t_loc: np.ndarray, 
     n = len(body.neck)
     alpha = np.zeros(times.size)
     step = 0.05
+    rest = R_loc[:, body.neck]  # the trial turns go on R_loc's neck and are undone from this copy
+
+    def head_y(angle):
+        for j in body.neck:
+            turn_joint(body, R_loc, j, _axis_rot(angle, [1, 0, 0]))
+        y = joint_world(sk, R_loc, t_loc, body.head)[1][:, 1]
+        R_loc[:, body.neck] = rest
+        return y
+
     for _ in range(_NECK_ITERATIONS):
-        trial = R_loc.copy()
-        for j in body.neck:
-            turn_joint(body, trial, j, _axis_rot(np.full(times.size, step / n) + alpha / n, [1, 0, 0]))
-        y_step = joint_world(sk, trial, t_loc, body.head)[1][:, 1]
-        now = R_loc.copy()
-        for j in body.neck:
-            turn_joint(body, now, j, _axis_rot(alpha / n, [1, 0, 0]))
-        y_now = joint_world(sk, now, t_loc, body.head)[1][:, 1]
+        y_step = head_y(np.full(times.size, step / n) + alpha / n)
+        y_now = head_y(alpha / n)
         gain = (y_step - y_now) / step
         ok = np.abs(gain) > 1e-9 * body.hip_h
         step_a = np.where(ok, (target - y_now) / np.where(ok, gain, 1.0), 0.0)
