@@ -389,7 +389,7 @@ def generate_gait(skeleton, gait: str = "auto", speed=1.0, duration: float = 2.0
         if in_place:
             goal = goal - shift
         look_at_frames(skeleton, R_l, t_loc, goal)
-    poses = Poses(t_loc, matrices_to_quats(R_l))
+    poses = Poses(t_loc, matrices_to_quats(R_l, orthonormal=True))  # FK/IK frames and turns: rotations to rounding
     clip = bake_clip(name or (fixed or "auto"), skeleton, poses, fps, translated=[skeleton.names[body.root]],
                      ground_velocity=ground_velocity, loop=in_place)
     dom = plan.dominant[np.clip(np.searchsorted(tg, times), 0, tg.size - 1)]

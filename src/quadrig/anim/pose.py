@@ -52,10 +52,14 @@ class Poses:
         return int(self.translations.shape[0])
 
 
-def matrices_to_quats(R: np.ndarray) -> np.ndarray:
-    """(…, 3, 3) rotation matrices → (…, 4) unit quaternions xyzw."""
+def matrices_to_quats(R: np.ndarray, *, orthonormal: bool = False) -> np.ndarray:
+    """(…, 3, 3) rotation matrices → (…, 4) unit quaternions xyzw.
+
+    ``orthonormal`` : the matrices are rotations to rounding (products of rotations), so
+    scipy's check and projection of each matrix onto the nearest rotation is skipped.
+    """
     R = np.asarray(R, dtype=np.float64)
-    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat().reshape(R.shape[:-2] + (4,))
+    return Rotation.from_matrix(R.reshape(-1, 3, 3), assume_valid=orthonormal).as_quat().reshape(R.shape[:-2] + (4,))
 
 
 def rest_local_matrices(skeleton, num_frames: int) -> np.ndarray:
