@@ -130,8 +130,10 @@ def joint_world(skeleton, R_local: np.ndarray, t_local: np.ndarray, j: int):
 def local_from_world(skeleton, R_world: np.ndarray) -> np.ndarray:
     """Local rotations R_parent_joint = R_world_parentᵀ · R_world_joint, (T, J, 3, 3)."""
     par = np.array(skeleton.parents)
-    R_local = np.array(R_world, dtype=np.float64, copy=True)
+    R_world = np.asarray(R_world, dtype=np.float64)
+    R_local = np.empty(R_world.shape)
     m = par >= 0
+    R_local[:, ~m] = R_world[:, ~m]  # roots: their world rotation is their local one
     R_local[:, m] = np.swapaxes(R_world[:, par[m]], -1, -2) @ R_world[:, m]
     return R_local
 
