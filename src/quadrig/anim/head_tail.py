@@ -71,11 +71,14 @@ def head_neck(body: Body, plan: GaitPlan, R_loc: np.ndarray, t_loc: np.ndarray, 
     alpha = np.zeros(times.size)
     step = 0.05
     rest = R_loc[:, body.neck]  # the trial turns go on R_loc's neck and are undone from this copy
+    a = sk.parents[body.neck[0]]
+    above = (a,) + joint_world(sk, R_loc, t_loc, a)  # the neck's parent, which the trial turns leave be
 
     def head_y(angle):
+        turn = _axis_rot(angle, [1, 0, 0])
         for j in body.neck:
-            turn_joint(body, R_loc, j, _axis_rot(angle, [1, 0, 0]))
-        y = joint_world(sk, R_loc, t_loc, body.head)[1][:, 1]
+            turn_joint(body, R_loc, j, turn)
+        y = joint_world(sk, R_loc, t_loc, body.head, base=above)[1][:, 1]
         R_loc[:, body.neck] = rest
         return y
 

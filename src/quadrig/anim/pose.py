@@ -108,20 +108,28 @@ def forward_kinematics(skeleton, R_local: np.ndarray, t_local: np.ndarray | None
     return R_world.transpose(1, 0, 2, 3), P_world.transpose(1, 0, 2)
 
 
-def joint_world(skeleton, R_local: np.ndarray, t_local: np.ndarray, j: int):
+def joint_world(skeleton, R_local: np.ndarray, t_local: np.ndarray, j: int, base=None):
     """World rotation (T, 3, 3) and position (T, 3) of joint ``j`` alone, from its chain of ancestors.
 
     The same as ``forward_kinematics(...)[k][:, j]`` for a fraction of the work when
     only a few joints are needed. ``R_local`` (T, J, 3, 3), ``t_local`` (T, J, 3).
+    ``base`` : None, or (a, R_a, P_a), an ancestor ``a`` of ``j`` with its world transform
+    as this function gives it: the chain starts there (the same result, less work).
     """
+    stop = -1 if base is None else base[0]
     chain = []
-    while j >= 0:
+    while j != stop:
+        if j < 0:
+            raise ValueError(f"base: expected an ancestor of joint {chain[0]}, got joint {stop}")
         chain.append(j)
         j = skeleton.parents[j]
     chain.reverse()
-    R = R_local[:, chain[0]]
-    P = t_local[:, chain[0]]
-    for k in chain[1:]:
+    if base is None:
+        R, P = R_local[:, chain[0]], t_local[:, chain[0]]
+        chain = chain[1:]
+    else:
+        R, P = base[1], base[2]
+    for k in chain:
         P = P + np.einsum("tab,tb->ta", R, t_local[:, k])
         R = R @ R_local[:, k]
     return R, P
