@@ -439,7 +439,7 @@ def render(v: Variant, path: Path) -> None:
 
     from quadrig.fit.orient import Orientation
     from quadrig.fit.report import render_views
-    from quadrig.io.mesh import mesh_from_arrays
+    from quadrig.geometry import mesh_from_arrays
 
     left = np.cross(v.up, v.forward)
     R = np.stack([left, v.up, v.forward])

@@ -22,7 +22,8 @@ from quadrig.fit.estimate import _arc_at, _arc_lengths
 from quadrig.fit.limbs import find_limbs
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
-from quadrig.io.mesh import load_mesh, mesh_from_arrays
+from quadrig.geometry import mesh_from_arrays
+from quadrig.io.mesh import load_mesh
 from quadrig.skeleton import SEMANTIC_JOINTS, param_model, reference_skeleton
 
 SK = reference_skeleton()

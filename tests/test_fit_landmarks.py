@@ -10,7 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from quadrig.fit.landmarks import FitResult, fit_landmarks, landmarks_from_json, load_landmarks
 from quadrig.fit.orient import detect_orientation
-from quadrig.io.mesh import load_mesh, mesh_from_arrays
+from quadrig.geometry import mesh_from_arrays
+from quadrig.io.mesh import load_mesh
 from quadrig.skeleton import PARAM_NAMES, PARAMS_PAPER, SEMANTIC_JOINTS, param_model, reference_skeleton
 from quadrig.skeleton.params import LENGTH_PARAMS
 

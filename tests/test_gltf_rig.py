@@ -238,7 +238,7 @@ def test_clip_sampling_step_linear_cubic(tmp_path):
     """A two-joint rig whose child is animated with each glTF interpolation."""
     import pygltflib
 
-    from quadrig.io.mesh import mesh_from_arrays
+    from quadrig.geometry import mesh_from_arrays
     from quadrig.skeleton import Skeleton
     from quadrig.skin import SkinWeights
 

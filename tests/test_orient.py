@@ -18,7 +18,8 @@ from quadrig.fit.orient import axis_name, detect_orientation
 from quadrig.fit.auto import fit_auto
 from quadrig.fit.orient_confirm import (QUADRUPED_WARN_BELOW, WARN_BELOW, confirmed_fit, fit_score,
                                         orientation_lines, orientation_warning)
-from quadrig.io.mesh import load_mesh, mesh_from_arrays
+from quadrig.geometry import mesh_from_arrays
+from quadrig.io.mesh import load_mesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import variants  # noqa: E402  (benchmarks/variants.py: posed rigs with ground truth)

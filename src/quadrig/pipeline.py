@@ -295,7 +295,7 @@ def check_process_options(*, gaits=DEFAULT_GAITS, fps: float = 30.0, duration: f
     ``quadrig batch`` runs it once before starting any task.
     """
     from .anim.gait import resolve_gait
-    from .io.mesh import parse_axis
+    from .geometry.parse_axis import parse_axis
 
     if isinstance(gaits, str) or not all(isinstance(g, str) for g in gaits):
         raise TypeError(f"gaits: expected a sequence of gait names, got {gaits!r}")

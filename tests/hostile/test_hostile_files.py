@@ -212,8 +212,8 @@ def _not_quadrupeds(tmp):
 
 @pytest.mark.parametrize("shape, command", [("sphere", "fit"), ("sphere", "rig"), ("two-legs", "fit")])
 def test_a_shape_that_is_no_quadruped_is_said_so(hq, shape, command):
-    """These were rigged as quadrupeds without a word. (The two-legged shape gets its axes: detecting
-    them on it fits several orientation hypotheses, about 50 s.)"""
+    """These were rigged as quadrupeds without a word. (The two-legged shape gets its axes, so this
+    checks the quadruped line alone; test_orient covers detecting them on it.)"""
     path = hq.tmp / f"{shape}.obj"
     _not_quadrupeds(hq.tmp)[shape].export(path)
     extra = ["-o", hq.tmp / "r.glb"] if command == "rig" else []

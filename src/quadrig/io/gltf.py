@@ -162,7 +162,7 @@ class GlbBuilder:
 
         Parameters
         ----------
-        mesh : `quadrig.io.mesh.Mesh`, bind-pose positions in the file frame (the
+        mesh : `quadrig.geometry.Mesh`, bind-pose positions in the file frame (the
             frame of the joint nodes). Its UVs and its parts' materials are kept.
         weights : `quadrig.skin.SkinWeights` indexed by joint (``.to_joints``): column
             k is ``joint_nodes[k]``; at most 4 influences per vertex.
@@ -280,7 +280,7 @@ def write_rigged_glb(path, mesh, skeleton, weights, inputs=(), name: str = "mesh
 
     Parameters
     ----------
-    mesh : `quadrig.io.mesh.Mesh` in the skeleton's frame, bind pose.
+    mesh : `quadrig.geometry.Mesh` in the skeleton's frame, bind pose.
     skeleton : `quadrig.skeleton.Skeleton`, written as joint nodes in its rest pose,
         which is the bind pose.
     weights : `quadrig.skin.SkinWeights` indexed by the skeleton's joints.

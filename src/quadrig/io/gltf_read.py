@@ -331,7 +331,7 @@ def read_rig(path, mesh=None, fps: float = 30.0, clips: bool = True) -> ArtistRi
     Parameters
     ----------
     path : str or Path, a .glb or .gltf file with a skin.
-    mesh : optional `quadrig.io.mesh.Mesh` loaded from the same file; the artist's
+    mesh : optional `quadrig.geometry.Mesh` loaded from the same file; the artist's
         weights are then mapped onto its vertices by position.
     fps : float, sampling rate of the clips (frames per second, > 0).
     clips : bool, sample the animation clips (False skips them).

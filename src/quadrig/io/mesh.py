@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry.mesh import Mesh, MeshPart, mesh_from_arrays
+from ..geometry.mesh import Mesh, MeshPart
 from ..geometry.parse_axis import parse_axis
 
-__all__ = ["load_mesh", "MESH_SUFFIXES", "Mesh", "mesh_from_arrays", "parse_axis"]
+__all__ = ["load_mesh", "MESH_SUFFIXES"]
 
 #: File suffixes `load_mesh` reads.
 MESH_SUFFIXES: tuple[str, ...] = (".glb", ".gltf", ".obj", ".ply", ".stl", ".off")
