@@ -22,6 +22,7 @@ those of the nearest measured gait.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -100,6 +101,10 @@ def _deg(*a):
     return tuple(math.radians(x) for x in a)
 
 
+_ROTARY_GALLOP = GaitSpec("rotary_gallop", (0.0, 0.5, 0.13, 0.36), 2.4, 0.23, 0.06, (0.15, 0.3), 1.0, 1, False,
+                          0.06, (0.53, 0.50), 0.51, 0.27, (0.068, 0.077), _deg(40, 12, 13), math.radians(43),
+                          0.1, 0.34, 0.11, _deg(68, 57), (2.5, 8.0))
+
 # Walk, trot and rotary gallop: the real dog's medians (issue 13); the others borrow from them.
 GAITS: dict[str, GaitSpec] = {g.name: g for g in (
     GaitSpec("walk", (0.0, 0.25, 0.5, 0.75), 0.22, 0.52, 0.06, (0.45, 0.75), 1.0, 2, True, 0.0,
@@ -117,12 +122,10 @@ GAITS: dict[str, GaitSpec] = {g.name: g for g in (
     GaitSpec("canter", (0.0, 0.3, 0.3, 0.6), 1.6, 0.30, 0.06, (0.25, 0.5), 0.97, 1, False, 0.05,
              (0.40, 0.35), 0.51, 0.20, (0.07, 0.077), _deg(25, 14, 16), math.radians(28), 0.1,
              0.20, 0.15, _deg(70, 35), (1.0, 2.5)),
-    GaitSpec("transverse_gallop", (0.0, 0.36, 0.13, 0.5), 2.4, 0.23, 0.06, (0.15, 0.4), 1.0, 1, False, 0.06,
-             (0.53, 0.50), 0.51, 0.27, (0.068, 0.077), _deg(40, 12, 13), math.radians(43), 0.1,
-             0.34, 0.11, _deg(68, 57), (2.0, 6.0)),
-    GaitSpec("rotary_gallop", (0.0, 0.5, 0.13, 0.36), 2.4, 0.23, 0.06, (0.15, 0.3), 1.0, 1, False, 0.06,
-             (0.53, 0.50), 0.51, 0.27, (0.068, 0.077), _deg(40, 12, 13), math.radians(43), 0.1,
-             0.34, 0.11, _deg(68, 57), (2.5, 8.0)),
+    # The transverse gallop moves its trunk, head and tail as the rotary one; only the footfalls differ.
+    dataclasses.replace(_ROTARY_GALLOP, name="transverse_gallop", offsets=(0.0, 0.36, 0.13, 0.5),
+                        duty_range=(0.15, 0.4), froude_range=(2.0, 6.0)),
+    _ROTARY_GALLOP,
     GaitSpec("bound", (0.0, 0.5, 0.0, 0.5), 2.0, 0.30, 0.04, (0.25, 0.45), 0.95, 1, False, 0.06,
              (0.45, 0.42), 0.51, 0.25, (0.02, 0.02), _deg(40, 3, 3), math.radians(45), 0.1,
              0.30, 0.11, _deg(30, 50), (1.5, 4.0)),
