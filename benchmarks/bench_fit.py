@@ -53,7 +53,8 @@ from quadrig.fit.auto import DEFAULT_CONSTANTS, calibrate_constants, estimate_ta
 from quadrig.fit.estimate import _leg_column, _at_height
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
-from quadrig.io.mesh import load_mesh, mesh_from_arrays
+from quadrig.geometry import mesh_from_arrays
+from quadrig.io.mesh import load_mesh
 from quadrig.skeleton import PARAM_NAMES, PARAMS_PAPER, SEMANTIC_JOINTS, param_model, reference_skeleton
 from quadrig.skeleton.params import LENGTH_PARAMS
 

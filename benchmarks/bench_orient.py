@@ -34,7 +34,8 @@ import variants  # noqa: E402
 from quadrig.fit.auto import fit_auto  # noqa: E402
 from quadrig.fit.orient import axis_name, detect_orientation  # noqa: E402
 from quadrig.fit.orient_confirm import QUADRUPED_WARN_BELOW, WARN_BELOW  # noqa: E402
-from quadrig.io.mesh import load_mesh, mesh_from_arrays  # noqa: E402
+from quadrig.geometry import mesh_from_arrays  # noqa: E402
+from quadrig.io.mesh import load_mesh  # noqa: E402
 
 #: Up and forward of each shared file, read off its *.qa.png views (as tests/test_orient.py).
 FORWARD = {"cat-billyd-thingiverse/cat-low-resolution.obj": "-x", "spot-keenan-crane/spot_triangulated.obj": "-z"}
