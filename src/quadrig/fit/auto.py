@@ -18,13 +18,12 @@ import dataclasses
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..geometry import Mesh
-from ..skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
+from ..skeleton import Skeleton, reference_skeleton
 from .calibrate import calibrate_constants, measure_constants
 from .estimate import DEFAULT_CONSTANTS, AutoConstants, AutoTargets, estimate_targets
-from .inside import _CENTRE_RADIUS, _centred_inside, _inside_rounds, _nearest_axis_inside
+from .inside import inside_refit
 from .landmarks import SHAPE_PARAMS, FitResult, _check_names, fit_landmarks
 from .orient import detect_orientation
 from .orient_confirm import confirmed_fit
@@ -125,41 +124,7 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     # (The tail curl's two basins, a raised tail reached curling either way, are
     # fit_landmarks' own restarts.)
     fit = fit_landmarks(skeleton, targets, weights, **kw)
-    # Joints that end outside the mesh get new targets inside (see `_inside_rounds`),
-    # by two rules; the fit with the fewest joints outside is kept (ties: the first).
-    # A landmarked joint stays where the user put it, inside or not.
-    names = [n for n in SEMANTIC_JOINTS if skeleton.has(n) and n not in marks]
-
-    def outside(f):
-        P = np.array([f.skeleton.position(n) for n in names])
-        return [n for n, ok in zip(names, mesh.contains(P)) if not ok]
-
-    best, best_out = fit, outside(fit)
-    tree = cKDTree(est.samples)
-
-    def centroid(joints):
-        # The centroid of the surface around each joint, when it is inside.
-        q = {}
-        for n, p in joints.items():
-            near = tree.query_ball_point(p, _CENTRE_RADIUS * est.body_length)
-            if len(near) >= 8:
-                q[n] = est.samples[near].mean(axis=0)
-        ok = mesh.contains(orient.to_file(np.array(list(q.values())))) if q else []
-        return {n: v for (n, v), inside in zip(q.items(), ok) if inside}
-
-    def centred(joints):
-        return _centred_inside(mesh, orient, est, joints)
-
-    def on_axis(joints):
-        return _nearest_axis_inside(mesh, orient, est, joints)
-
-    rules = ((centred, True, True), (centred, True, False), (centroid, False, False), (on_axis, True, False))
-    for propose, mirror, local in rules:
-        if not best_out:
-            break
-        f, out = _inside_rounds(best, best_out, outside, propose, mirror, skeleton, targets, weights, est, orient,
-                                kw, local)
-        if len(out) < len(best_out):
-            best, best_out = f, out
-    fit = best
+    # Joints that end outside the mesh get new targets inside (see `inside_refit`);
+    # a landmarked joint stays where the user put it, inside or not.
+    fit = inside_refit(mesh, skeleton, fit, targets, weights, est, orient, kw, keep=marks)
     return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)

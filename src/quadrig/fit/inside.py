@@ -11,9 +11,10 @@ of its limb's axis that is inside.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..geometry import Mesh
-from ..skeleton import mirror_name
+from ..skeleton import SEMANTIC_JOINTS, Skeleton, mirror_name
 from .estimate import AutoTargets, _at_height, _leg_column, _mid_depth, _side
 from .landmarks import FitResult, fit_landmarks
 from .orient import Orientation
@@ -197,3 +198,56 @@ def _inside_rounds(fit, fit_out, outside, propose, mirror, skeleton, targets, we
         if len(out) < len(best_out):
             best, best_out = trial, out
     return best, best_out
+
+
+def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, weights: dict, est: AutoTargets,
+                 orient: Orientation, kw: dict, keep=()) -> FitResult:
+    """``fit`` refitted so that fewer semantic joints end outside ``mesh``.
+
+    Parameters
+    ----------
+    mesh : Mesh in the file frame; skeleton : the rest Skeleton that ``fit`` was solved for.
+    fit : FitResult of `fit_landmarks` against ``targets`` / ``weights`` (file frame, mesh units).
+    est : AutoTargets (canonical frame) that the targets came from; orient : its Orientation.
+    kw : the `fit_landmarks` options of that solve.
+    keep : names of joints left where they are, inside or not (the user's landmarks).
+
+    Four rules in turn (`_inside_rounds` each), from the best fit so far: the chord
+    middle with the local parameters free and mirrored, the chord middle with all
+    free, the surface centroid, the nearest inside point of the limb's axis. A rule's
+    fit is kept when it leaves fewer joints outside (ties: the earlier).
+    """
+    names = [n for n in SEMANTIC_JOINTS if skeleton.has(n) and n not in keep]
+
+    def outside(f):
+        P = np.array([f.skeleton.position(n) for n in names])
+        return [n for n, ok in zip(names, mesh.contains(P)) if not ok]
+
+    best, best_out = fit, outside(fit)
+    tree = cKDTree(est.samples)
+
+    def centroid(joints):
+        # The centroid of the surface around each joint, when it is inside.
+        q = {}
+        for n, p in joints.items():
+            near = tree.query_ball_point(p, _CENTRE_RADIUS * est.body_length)
+            if len(near) >= 8:
+                q[n] = est.samples[near].mean(axis=0)
+        ok = mesh.contains(orient.to_file(np.array(list(q.values())))) if q else []
+        return {n: v for (n, v), inside in zip(q.items(), ok) if inside}
+
+    def centred(joints):
+        return _centred_inside(mesh, orient, est, joints)
+
+    def on_axis(joints):
+        return _nearest_axis_inside(mesh, orient, est, joints)
+
+    rules = ((centred, True, True), (centred, True, False), (centroid, False, False), (on_axis, True, False))
+    for propose, mirror, local in rules:
+        if not best_out:
+            break
+        f, out = _inside_rounds(best, best_out, outside, propose, mirror, skeleton, targets, weights, est, orient,
+                                kw, local)
+        if len(out) < len(best_out):
+            best, best_out = f, out
+    return best
