@@ -18,7 +18,7 @@ from quadrig.fit.auto import (
     DEFAULT_CONSTANTS, AutoConstants, calibrate_constants, estimate_targets, fit_auto,
     measure_constants,
 )
-from quadrig.fit.estimate import _arc_at, _arc_lengths
+from quadrig.fit.estimate_neck import _arc_at, _arc_lengths
 from quadrig.fit.limbs import find_limbs
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation

@@ -9,7 +9,10 @@ from __future__ import annotations
 import numpy as np
 
 from .estimate import (_FRONT_LEG, _NUMBER_FIELDS, _PAIR_FIELDS, DEFAULT_CONSTANTS, LEG_JOINTS, TORSO_JOINTS,
-                       AutoConstants, AutoTargets, _arc_at, _at_height, _leg_column, _neck_anchor, _torso_frame)
+                       AutoConstants, AutoTargets, _leg_column)
+from .estimate_legs import _at_height
+from .estimate_neck import _arc_at
+from .estimate_torso import _neck_anchor, _torso_frame
 
 __all__ = ["measure_constants", "calibrate_constants", "MIN_RIGS"]
 
