@@ -10,6 +10,8 @@ of its limb's axis that is inside.
 
 from __future__ import annotations
 
+from typing import Callable, NamedTuple
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -23,6 +25,9 @@ from .orient import Orientation
 #: per rule, the new targets with this weight factor; the second rule targets the
 #: centroid of the surface within this fraction of the body length.
 _INSIDE_ROUNDS, _INSIDE_WEIGHT, _CENTRE_RADIUS = 5, 3.0, 0.06
+#: Rounds in a row that bring no joint inside after which a local rule gives up (its
+#: few parameters are at a bound or cannot reach the targets; the next rule frees all).
+_LOCAL_STALL = 2
 #: Points tested along each chord of the first rule.
 _CHORD_SAMPLES = 21
 #: Parameters that move a joint without moving the joints around it much (the paw
@@ -42,6 +47,12 @@ _LOCAL = {
 }
 #: Semantic joints on a centreline (see `_joint_line`), and which one.
 _ON_CENTRELINE = {"nose": "head", "head": "head", "neck_base": "head", "tail_base": "tail", "tail_tip": "tail"}
+
+
+def _in_plane(name: str, p: np.ndarray) -> np.ndarray:
+    """``p`` (canonical) for joint ``name``: moved onto the midline plane x = 0 for a
+    midline joint (the spine, head and tail bend in that plane only), else as it is."""
+    return p if _side(name)[1] else p * [0.0, 1.0, 1.0]
 
 
 def _joint_line(est: AutoTargets, base: str) -> np.ndarray | None:
@@ -119,7 +130,8 @@ def _centred_inside(mesh: Mesh, orientation: Orientation, est: AutoTargets, join
     f = np.linspace(0.0, 1.0, _CHORD_SAMPLES)
     for n in names:
         axis, through = _limb_axis_point(est, n, joints[n])
-        p = joints[n]
+        # A midline joint's chord runs in the midline plane, where its target must lie.
+        p, axis = _in_plane(n, joints[n]), _in_plane(n, axis)
         lines.append(p + (2.0 if through else 1.0) * f[:, None] * (axis - p))
     if not names:
         return {}
@@ -153,51 +165,69 @@ def _local_refit(kw: dict, fit: FitResult, joints) -> dict:
                 root_fixed={"x": float(tr[0]), "y": float(tr[1]), "z": float(tr[2]), "yaw": float(fit.yaw)})
 
 
-def _inside_rounds(fit, fit_out, outside, propose, mirror, skeleton, targets, weights, est, orient, kw,
-                   local=False):
-    """Refit so that fewer joints end outside the mesh; returns (fit, joints outside).
+class _Stage(NamedTuple):
+    """What every inside round needs: the solve it redoes and how it tests the result."""
 
-    ``fit_out`` is ``outside(fit)``, which the caller has already (a containment query).
+    skeleton: Skeleton
+    outside: Callable  # FitResult -> [names of the semantic joints outside the mesh]
+    targets: dict  # the estimate's targets and the landmarks, file frame
+    marks: dict  # landmark name -> its weight
+    orient: Orientation
+    kw: dict  # the fit_landmarks options
+
+
+class _State(NamedTuple):
+    """A fit, the joints it leaves outside and the targets and weights it was solved for."""
+
+    fit: FitResult
+    out: list
+    targets: dict
+    weights: dict
+
+
+def _inside_rounds(stage: _Stage, start: _State, propose, mirror: bool, local: bool) -> _State:
+    """Refit from ``start`` so that fewer joints end outside the mesh; returns the best state.
 
     Each round gives every joint still outside the target ``propose({name: p})[name]``
     (p its canonical position; a missing name leaves it) and multiplies its weight by
-    `_INSIDE_WEIGHT`;
-    with ``mirror`` its mirror joint gets the mirrored target, so the fit stays
-    symmetric. With ``local`` only the parameters local to the joints outside move
-    (`_local_refit`). Targets and weights accumulate over at most `_INSIDE_ROUNDS`
-    rounds (a target proposed again gets a heavier weight); the fit with the fewest
-    joints outside wins.
+    `_INSIDE_WEIGHT`; with ``mirror`` its mirror joint gets the mirrored target, so the
+    fit stays symmetric. A landmark keeps its weight's ratio to the heaviest inside
+    target, so the user's joints stay where they were put. With ``local`` only the
+    parameters local to the joints whose targets moved move (`_local_refit`), and the
+    rounds stop after `_LOCAL_STALL` in a row that bring no joint inside. Targets and
+    weights accumulate over at most `_INSIDE_ROUNDS` rounds (a target proposed again
+    gets a heavier weight); the state with the fewest joints outside wins (ties: the
+    earlier).
     """
-    best, best_out = fit, fit_out
-    trial, out = fit, best_out
-    targets_0 = targets
+    best = state = start
+    stalled = 0  # rounds in a row that brought no joint inside
     for _ in range(_INSIDE_ROUNDS):
-        if not out:
+        if not state.out:
             break
-        t2, w2 = dict(targets), dict(weights)
-        P = orient.to_canonical(np.array([trial.skeleton.position(n) for n in out]))
-        proposed = propose(dict(zip(out, P)))
+        P = stage.orient.to_canonical(np.array([state.fit.skeleton.position(n) for n in state.out]))
+        proposed = propose(dict(zip(state.out, P)))
         if not proposed:
             break
+        t2, w2 = dict(state.targets), dict(state.weights)
         for n, q in proposed.items():
-            sided = bool(_side(n)[1])
-            if not sided:  # the spine, head and tail bend in the midline plane only
-                q = q * [0.0, 1.0, 1.0]
             pairs = [(n, q)]
-            if mirror and sided:
+            if mirror and _side(n)[1]:
                 pairs.append((mirror_name(n), q * [-1.0, 1.0, 1.0]))
             for m, qm in pairs:
-                if skeleton.has(m):
-                    t2[m] = orient.to_file(qm)
+                if stage.skeleton.has(m) and m not in stage.marks:  # a landmark is never moved
+                    t2[m] = stage.orient.to_file(qm)
                     w2[m] = max(w2.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
-        targets, weights = t2, w2
-        moved = [n for n in t2 if n not in targets_0 or not np.array_equal(t2[n], targets_0[n])]
-        trial = fit_landmarks(skeleton, targets, weights, init=trial.params,
-                              **(_local_refit(kw, trial, moved) if local else kw))
-        out = outside(trial)
-        if len(out) < len(best_out):
-            best, best_out = trial, out
-    return best, best_out
+        moved = [n for n in t2 if n not in stage.targets or not np.array_equal(t2[n], stage.targets[n])]
+        kw = _local_refit(stage.kw, state.fit, moved) if local else stage.kw
+        fit = fit_landmarks(stage.skeleton, t2, w2, init=state.fit.params, **kw)
+        before = len(state.out)
+        state = _State(fit, stage.outside(fit), t2, w2)
+        if len(state.out) < len(best.out):
+            best = state
+        stalled = stalled + 1 if len(state.out) >= before else 0
+        if local and stalled >= _LOCAL_STALL:
+            break  # heavier weights on the local parameters bring no joint in
+    return best
 
 
 def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, weights: dict, est: AutoTargets,
@@ -223,7 +253,6 @@ def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, 
         P = np.array([f.skeleton.position(n) for n in names])
         return [n for n, ok in zip(names, mesh.contains(P)) if not ok]
 
-    best, best_out = fit, outside(fit)
     tree = cKDTree(est.samples)
 
     def centroid(joints):
@@ -232,7 +261,7 @@ def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, 
         for n, p in joints.items():
             near = tree.query_ball_point(p, _CENTRE_RADIUS * est.body_length)
             if len(near) >= 8:
-                q[n] = est.samples[near].mean(axis=0)
+                q[n] = _in_plane(n, est.samples[near].mean(axis=0))
         ok = mesh.contains(orient.to_file(np.array(list(q.values())))) if q else []
         return {n: v for (n, v), inside in zip(q.items(), ok) if inside}
 
@@ -243,11 +272,22 @@ def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, 
         return _nearest_axis_inside(mesh, orient, est, joints)
 
     rules = ((centred, True, True), (centred, True, False), (centroid, False, False), (on_axis, True, False))
-    for propose, mirror, local in rules:
-        if not best_out:
+    stage = _Stage(skeleton, outside, targets, {n: weights[n] for n in keep}, orient, kw)
+    best = _State(fit, outside(fit), targets, weights)
+    carry = False
+    while best.out:
+        start = best
+        for propose, mirror, local in rules:
+            if not best.out:
+                break
+            # The first pass runs each rule from the best fit with the estimate's targets;
+            # a later one from the best state with its targets, so that a joint an earlier
+            # rule brought inside keeps its inside target.
+            state = _inside_rounds(stage, best if carry else best._replace(targets=targets, weights=weights),
+                                   propose, mirror, local)
+            if len(state.out) < len(best.out):
+                best = state
+        if len(best.out) >= len(start.out):
             break
-        f, out = _inside_rounds(best, best_out, outside, propose, mirror, skeleton, targets, weights, est, orient,
-                                kw, local)
-        if len(out) < len(best_out):
-            best, best_out = f, out
-    return best
+        carry = True
+    return best.fit
