@@ -29,8 +29,10 @@ detected forward axis) and given in percent. Sections:
 6. Anatomy against the rigs: where a rig's landmark breaks the convention of
    docs/anatomy.md (outside the mesh, off its limb's axis, a paw above its ground
    contact, a pelvis on the tail base, a withers or pelvis below the trunk's middle).
-7. Profile: the automatic fit's top stages (cumulative time) on the largest shared
-   file, the 50k-vertex koala.
+7. Every shared file: the automatic fit's wall and CPU time (goals: ≤ 0.3 s up to 10k
+   vertices, ≤ 1 s above), its profile's top stages (what fit_auto calls, by
+   cumulative time), the semantic joints it leaves outside the mesh, and how far each
+   limb joint lies off its limb's middle (`_off_centre`).
 8. Posed and bushy-tail variants (`benchmarks/variants.py`: each rig posed by its own
    skeleton and weights, so every pose has its ground truth): mean error per pose,
    with the orientation detected and with it given, and joints outside the mesh.
@@ -316,8 +318,7 @@ def main(argv=None) -> int:
     print("\n6. anatomy (docs/anatomy.md) against the rigs: landmarks that break the convention")
     for name, flags in anatomy_rows:
         print(f"{name:<24} " + ("; ".join(flags) if flags else "none"))
-    _profile(sk, koala if koala.exists() else max((lm.with_name(lm.name.replace(".landmarks.json", ".glb"))
-                                                   for lm in rigged), key=lambda p: p.stat().st_size))
+    _per_file(sk, args.quick)
     _variants(sk)
     return 0
 
@@ -404,28 +405,107 @@ def _anatomy_flags(mesh, orient, est, truth) -> list[str]:
     return flags
 
 
-def _profile(sk, path) -> None:
-    """Section 7: cProfile of one automatic fit, its top quadrig stages by cumulative time."""
-    import cProfile
+#: Semantic joints that sit in a limb's cross-section (the legs below their roots, the
+#: neck, head and tail): section 7 measures how far off its middle each one lies.
+_LIMB_JOINTS = ("elbow", "wrist", "front_paw", "knee", "hock", "hind_paw", "neck_base", "head", "nose",
+                "tail_base", "tail_tip")
+
+
+def _off_centre(mesh, fit) -> dict:
+    """For each limb joint of ``fit`` (see `_LIMB_JOINTS`): how far off its limb's middle
+    it lies across its bone (parent → joint), laterally (the horizontal axis ⊥ the bone)
+    and in the bone's vertical plane (the other axis ⊥ it): name → (lateral, sagittal),
+    each |t₊ − t₋| / (t₊ + t₋) with t± the distances to the first surface hit each way
+    (embree rays): 0 at the chord's middle, 1 on the surface or outside."""
+    sk = fit.skeleton
+    P = sk.world_positions()
+    names = [n for n in SEMANTIC_JOINTS if n.removesuffix("_l").removesuffix("_r") in _LIMB_JOINTS]
+    up = fit.orientation.up
+    origins, dirs = [], []
+    for n in names:
+        j = sk.index(n)
+        b = P[j] - P[sk.parents[j]]
+        b /= np.linalg.norm(b)
+        d1 = np.cross(b, up if abs(b @ up) < 0.9 else fit.orientation.forward)
+        d1 /= np.linalg.norm(d1)
+        d2 = np.cross(b, d1)
+        origins += [P[j]] * 4
+        dirs += [d1, -d1, d2, -d2]
+    origins, dirs = np.array(origins), np.array(dirs)
+    loc, ray, _ = mesh.trimesh().ray.intersects_location(origins, dirs, multiple_hits=False)
+    t = np.full(len(origins), np.inf)
+    t[ray] = np.linalg.norm(loc - origins[ray], axis=1)
+    t = t.reshape(len(names), 2, 2)
+    with np.errstate(invalid="ignore"):
+        off = np.abs(t[..., 0] - t[..., 1]) / (t[..., 0] + t[..., 1])
+    off = np.where(np.isfinite(off), off, 1.0)
+    off[~mesh.contains(P[[sk.index(n) for n in names]])] = 1.0
+    return {n: (float(a), float(b)) for n, (a, b) in zip(names, off)}
+
+
+def _stages(prof, top: int = 4) -> list:
+    """The ``top`` stages of ``fit_auto`` in a cProfile, (seconds, name) by cumulative
+    time: the quadrig functions it calls directly, timed for those calls only, leaving
+    out those on its own recursion (the orientation confirmation calls fit_auto again)."""
     import pstats
 
-    mesh = load_mesh(path)
-    prof = cProfile.Profile()
-    t0 = time.perf_counter()
-    prof.enable()
-    fit_auto(mesh, sk)
-    prof.disable()
-    total = time.perf_counter() - t0
-    st = pstats.Stats(prof)
+    st = pstats.Stats(prof).stats
+    auto = [f for f in st if f[2] == "fit_auto" and f[0].endswith("auto.py")]
+    above, todo = set(), list(auto)
+    while todo:  # every function through which fit_auto calls itself
+        for caller in st[todo.pop()][4]:
+            if caller not in above and caller not in auto:
+                above.add(caller)
+                todo.append(caller)
     rows = []
-    for (file, line, fn), (_, _, _, cum, _) in st.stats.items():
-        if "quadrig" in file and fn not in ("fit_auto", "<module>"):
-            rows.append((cum, f"{Path(file).parent.name}/{Path(file).name}:{fn}"))
-    rows.sort(reverse=True)
-    print(f"\n7. profile of fit_auto on {path.name} ({len(mesh.vertices)} vertices): {total:.3f} s under cProfile; "
-          f"top stages (cumulative s, nested stages overlap)")
-    for cum, name in rows[:8]:
-        print(f"   {cum:7.3f}  {name}")
+    for f, v in st.items():
+        if "quadrig" in f[0] and f not in above and f not in auto:
+            cum = sum(v[4][a][3] for a in auto if a in v[4])
+            if cum > 0:
+                rows.append((cum, f[2]))
+    return sorted(rows, reverse=True)[:top]
+
+
+def _per_file(sk, quick: bool) -> None:
+    """Section 7: fit_auto's time on every shared file, its profile's top stages, and
+    whether every joint ends inside the mesh and centred in its limb."""
+    import cProfile
+    import os
+
+    files = sorted(p for p in MODELS.glob("*/*") if p.suffix in (".glb", ".gltf", ".obj"))
+    reps = 1 if quick else 3
+    print(f"\n7. fit_auto per shared file: wall and CPU s (median of {reps}, loading excluded; load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}), the profile's top stages (cumulative s under cProfile), "
+          f"semantic joints outside the mesh, limb joints off their limb's middle by more than 0.5 laterally and in the bone's vertical plane (_off_centre)")
+    print(f"{'file':<46} {'verts':>6} {'wall':>6} {'cpu':>6} {'out':>4} {'lat':>4} {'sag':>4} "
+          f"{'worst lateral':<18} top stages")
+    worst = {"small": (0.0, ""), "large": (0.0, "")}
+    for path in files:
+        mesh = load_mesh(path)
+        runs = []
+        for _ in range(reps):
+            t0, c0 = time.perf_counter(), time.process_time()
+            fit = fit_auto(mesh, sk)
+            runs.append((time.perf_counter() - t0, time.process_time() - c0))
+        wall, cpu = (statistics.median(r[k] for r in runs) for k in (0, 1))
+        prof = cProfile.Profile()
+        prof.enable()
+        fit_auto(mesh, sk)
+        prof.disable()
+        P = np.array([fit.skeleton.position(n) for n in SEMANTIC_JOINTS])
+        out = int((~mesh.contains(P)).sum())
+        off = _off_centre(mesh, fit)
+        far = max(off, key=lambda n: off[n][0])
+        size = "small" if len(mesh.vertices) <= 10_000 else "large"
+        worst[size] = max(worst[size], (wall, path.name))
+        stages = ", ".join(f"{name} {cum:.3f}" for cum, name in _stages(prof))
+        print(f"{path.parent.name + '/' + path.name:<46} {len(mesh.vertices):>6} {wall:6.3f} {cpu:6.3f} {out:>4} "
+              f"{sum(a > 0.5 for a, _ in off.values()):>4} {sum(b > 0.5 for _, b in off.values()):>4} "
+              f"{far + f' {off[far][0]:.2f}':<18} {stages}")
+    (s_t, s_n), (l_t, l_n) = worst["small"], worst["large"]
+    print(f"goals: ≤ 0.3 s up to 10k vertices -> {'met' if s_t <= 0.3 else 'NOT met'} (slowest {s_n} {s_t:.3f} s); "
+          f"≤ 1 s above -> {'met' if l_t <= 1.0 else 'NOT met'} (slowest {l_n or '-'} {l_t:.3f} s); load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":
