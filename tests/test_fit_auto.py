@@ -19,6 +19,7 @@ from quadrig.fit.auto import (
     measure_constants,
 )
 from quadrig.fit.estimate_neck import _arc_at, _arc_lengths
+from quadrig.fit.estimate_torso import _on_spine, _spine_coords
 from quadrig.fit.limbs import find_limbs
 from quadrig.fit.landmarks import fit_landmarks, load_landmarks
 from quadrig.fit.orient import detect_orientation
@@ -173,8 +174,12 @@ def test_calibrating_on_one_rig_reproduces_its_joints(models_dir):
     assert c.leg["wrist"] == DEFAULT_CONSTANTS.leg["wrist"]  # the husky maps no wrist
     own = estimate_targets(mesh, o, constants=c)
     L = est.body_length
-    for n in ("pelvis", "withers", "tail_base"):
+    for n in ("pelvis", "tail_base"):
         np.testing.assert_allclose(own.targets[n][1:], truth[n][1:], atol=1e-9 * L, err_msg=n)
+    # The withers: where the rig's own spine puts it, on the estimate's spine (pelvis to neck base).
+    w = _on_spine(own.targets["pelvis"], own.targets["neck_base"], *_spine_coords(truth["pelvis"], truth["neck_base"],
+                                                                                 truth["withers"]))
+    np.testing.assert_allclose(own.targets["withers"], w, atol=1e-9 * L)
     hips = 0.5 * (own.targets["hip_l"] + own.targets["hip_r"])
     np.testing.assert_allclose(hips[1:], 0.5 * (truth["hip_l"] + truth["hip_r"])[1:], atol=1e-9 * L)
     # Head and neck base: at the truth's own place along the head–neck centreline
@@ -187,6 +192,16 @@ def test_calibrating_on_one_rig_reproduces_its_joints(models_dir):
                                    atol=1e-9 * L, err_msg=n)
     assert own.targets["front_paw_l"][1] == pytest.approx(0.5 * (truth["front_paw_l"][1] + truth["hind_paw_l"][1]),
                                                          abs=0.01 * L)
+
+
+def test_spine_coords_invert_on_spine():
+    """A point on the spine's chord: exact coordinates, and the inverse for any point of the midline plane."""
+    P, N = np.array([0.0, 1.0, -2.0]), np.array([0.0, 1.0, 2.0])
+    np.testing.assert_allclose(_on_spine(P, N, 0.75, -0.125), [0.0, 0.5, 1.0])
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        P, N, p = rng.normal(size=(3, 3)) * [0.0, 1.0, 1.0]
+        np.testing.assert_allclose(_on_spine(P, N, *_spine_coords(P, N, p)), p, atol=1e-12)
 
 
 def test_constants_errors(models_dir):

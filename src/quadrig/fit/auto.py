@@ -109,7 +109,8 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
         return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
     marks, mark_w = _check_landmarks(landmarks, landmark_weights, skeleton) if landmarks is not None else ({}, {})
     orient = detect_orientation(mesh, up, forward)
-    est = estimate_targets(mesh, orient, samples, constants)
+    # The landmarks join the estimate itself: joints placed relative to them follow them.
+    est = estimate_targets(mesh, orient, samples, constants, {n: orient.to_canonical(p) for n, p in marks.items()})
     # Only the joints this skeleton has (a custom one may lack the mid-tail joint).
     targets = {n: orient.to_file(p) for n, p in est.targets.items() if skeleton.has(n)}
     weights = {n: est.weights[n] for n in targets}

@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .estimate import (_FRONT_LEG, _NUMBER_FIELDS, _PAIR_FIELDS, DEFAULT_CONSTANTS, LEG_JOINTS, TORSO_JOINTS,
+from .estimate import (_FRONT_LEG, _NUMBER_FIELDS, _PAIR_FIELDS, DEFAULT_CONSTANTS, LEG_JOINTS, SPINE_JOINTS,
+                       TORSO_JOINTS,
                        AutoConstants, AutoTargets, _leg_column)
 from .estimate_legs import _at_height
 from .estimate_neck import _arc_at
-from .estimate_torso import _neck_anchor, _torso_frame
+from .estimate_torso import _neck_anchor, _spine_coords, _torso_frame
 
 __all__ = ["measure_constants", "calibrate_constants", "MIN_RIGS"]
 
@@ -32,7 +33,8 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
 
     Returns
     -------
-    dict key → float, keys ``"torso.<name>.0"`` / ``".1"``, ``"leg.<name>.0"`` / ``".1"``,
+    dict key → float, keys ``"torso.<name>.0"`` / ``".1"``, ``"spine.<name>.0"`` / ``".1"``,
+    ``"leg.<name>.0"`` / ``".1"``,
     ``"head_arc"``, ``"neck_arc"``, ``"paw_lift"`` (the fields of `AutoConstants`).
     """
     L, H, b = est.body_length, est.height, est.body
@@ -46,6 +48,10 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
             base, unit, z, trunk = _torso_frame(b, n, L)
             out[f"torso.{n}.0"] = (T[n][1] - base) / unit
             out[f"torso.{n}.1"] = (T[n][2] - z) / trunk
+    for n in SPINE_JOINTS:
+        # The rig's own spine: its joint between its own pelvis and neck base.
+        if n in T and "pelvis" in T and "neck_base" in T:
+            out[f"spine.{n}.0"], out[f"spine.{n}.1"] = _spine_coords(T["pelvis"], T["neck_base"], T[n])
     for n in LEG_JOINTS:
         root = "shoulder" if n in _FRONT_LEG else "hip"
         if n in T and root in T and T[root][1] > 0:

@@ -42,10 +42,11 @@ from ..geometry import Mesh
 from .estimate_legs import _LEGS, _at_height, _leg_joints, _trace_legs
 from .estimate_legs import _structure_paws  # noqa: F401  (tests reach the legs' stage through this module)
 from .estimate_neck import _head_tail_lines, _head_neck_joints, _tail_joints
-from .estimate_torso import _measure_body, _mid_depth, _torso_frame
+from .estimate_torso import _measure_body, _mid_depth, _on_spine, _torso_frame
 from .orient import Orientation, surface_samples
 
-__all__ = ["estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANTS", "TORSO_JOINTS", "LEG_JOINTS"]
+__all__ = ["estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANTS", "TORSO_JOINTS", "SPINE_JOINTS",
+           "LEG_JOINTS"]
 
 #: Heights (see `_torso_frame`): the pelvis's, withers' and neck base's a fraction of
 #: the body depth between the belly (0) and the back (1); the tail base's a fraction
@@ -54,12 +55,18 @@ __all__ = ["estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANT
 #: lengths: a femur or humerus head sits just above the leg's top however deep the
 #: body is. Forward offsets scale with the trunk rather than the whole body, whose
 #: length a long neck, head or tail adds to.
-TORSO_JOINTS = ("pelvis", "hip", "withers", "shoulder", "neck_base", "tail_base")
+TORSO_JOINTS = ("pelvis", "hip", "shoulder", "neck_base", "tail_base")
+#: Joints placed on the spine from the pelvis to the neck base (`_on_spine`): at a
+#: fraction of that chord along it and a fraction of its length perpendicular to it
+#: (up, in the midline plane). A rig's spine joints keep their proportions along it
+#: whatever its artist's depth convention, so the withers follow the pelvis and the
+#: neck base rather than the trunk's depth.
+SPINE_JOINTS = ("withers",)
 #: Leg joints: (fraction of the leg root's height, forward offset from the leg
 #: column's centre at that height, fraction of the body length).
 LEG_JOINTS = ("knee", "hock", "elbow", "wrist")
 #: `AutoConstants`' fields of (height, forward) pairs, with their joints; and its single numbers.
-_PAIR_FIELDS = (("torso", TORSO_JOINTS), ("leg", LEG_JOINTS))
+_PAIR_FIELDS = (("torso", TORSO_JOINTS), ("spine", SPINE_JOINTS), ("leg", LEG_JOINTS))
 _NUMBER_FIELDS = ("head_arc", "neck_arc", "paw_lift")
 
 
@@ -81,6 +88,8 @@ class AutoConstants:
         height as `TORSO_JOINTS` says (a fraction of the body depth above the belly,
         of the back's height for the tail base, of the body length above the belly for
         the hip and shoulder).
+    spine : dict name (`SPINE_JOINTS`) → (fraction of the pelvis → neck base chord along
+        it, fraction of its length above it), see `_on_spine`.
     leg : dict name (`LEG_JOINTS`) → (fraction of the leg root's height, forward offset
         from the leg column / body length).
     head_arc : float, the head joint's arc length behind the nose along the head–neck
@@ -92,8 +101,9 @@ class AutoConstants:
     """
 
     torso: dict = dataclasses.field(default_factory=lambda: {
-        "pelvis": (0.56, 0.146), "hip": (0.073, 0.099), "withers": (0.42, -0.056),
+        "pelvis": (0.56, 0.146), "hip": (0.073, 0.099),
         "shoulder": (0.069, 0.0), "neck_base": (0.63, 0.139), "tail_base": (0.91, 0.013)})
+    spine: dict = dataclasses.field(default_factory=lambda: {"withers": (0.76, -0.13)})
     leg: dict = dataclasses.field(default_factory=lambda: {
         "knee": (0.73, 0.107), "hock": (0.43, -0.027), "elbow": (0.53, 0.018), "wrist": (0.2, 0.0)})
     head_arc: float = 0.21
@@ -120,7 +130,7 @@ class AutoConstants:
 
 DEFAULT_CONSTANTS = AutoConstants()
 _WEIGHTS = {
-    "pelvis": 1.0, "withers": 1.0, "head": 1.0, "neck_base": 0.5, "nose": 0.5,
+    "pelvis": 1.0, "withers": 0.5, "head": 1.0, "neck_base": 0.5, "nose": 0.5,
     "tail_base": 0.5, "tail_2": 0.3, "tail_tip": 0.3,
     "shoulder": 1.0, "elbow": 0.5, "wrist": 0.5, "front_paw": 1.0,
     "hip": 1.0, "knee": 0.5, "hock": 0.5, "hind_paw": 1.0,
@@ -197,7 +207,7 @@ def _pull_inside(mesh: Mesh, orientation: Orientation, targets: dict, anchors: d
 
 # -- estimation -------------------------------------------------------------------------
 def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
-                     constants: AutoConstants = DEFAULT_CONSTANTS) -> AutoTargets:
+                     constants: AutoConstants = DEFAULT_CONSTANTS, given: dict | None = None) -> AutoTargets:
     """Estimate semantic joint targets from the geometry (see the module docstring).
 
     Parameters
@@ -205,6 +215,10 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     mesh : Mesh, file frame. orientation : Orientation of that mesh.
     samples : int, surface samples used for slicing.
     constants : AutoConstants, where joints sit relative to the measured geometry.
+    given : optional dict semantic name → (3,) known position (canonical frame, mesh
+        units; landmarks): the estimate takes them for those joints, and the joints
+        placed relative to them follow (the withers on the spine from the pelvis to the
+        neck base, the neck base along the head–neck line from the head).
 
     Returns
     -------
@@ -238,9 +252,10 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
         fy, fz = constants.torso[name]
         return base + fy * unit, z + fz * trunk
 
-    for name in ("pelvis", "withers", "neck_base", "tail_base"):
+    given = {n: np.asarray(p, dtype=np.float64) for n, p in (given or {}).items()}
+    for name in ("pelvis", "neck_base", "tail_base"):
         y, z = torso(name)
-        t[name] = np.array([0.0, y, z])
+        t[name] = given.get(name, np.array([0.0, y, z]))
     for part, front, left in _LEGS:
         s = "l" if left else "r"
         names = ("shoulder", "elbow", "wrist", "front_paw") if front else ("hip", "knee", "hock", "hind_paw")
@@ -249,7 +264,15 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
 
     # 3. Head, neck and tail along geodesic centrelines.
     head_line, tail_line, nose_v, tail_v = _head_tail_lines(V, F, S, fi, bary, legs, body, L, H)
-    t.update(_head_neck_joints(head_line, V[nose_v], t["withers"], body, constants.head_arc, constants.neck_arc, L))
+    t.update({n: p for n, p in _head_neck_joints(head_line, V[nose_v], t["neck_base"], body, constants.head_arc,
+                                                 constants.neck_arc, L, given.get("head")).items()
+              if n not in given})
+    # The scapulae's top is above the shoulder joints and not far from them along the
+    # body, whatever the spine does (a play bow, legs matched the wrong way).
+    sh = 0.5 * (t["shoulder_l"] + t["shoulder_r"])
+    w = _on_spine(t["pelvis"], t["neck_base"], *constants.spine["withers"])
+    t["withers"] = np.array([0.0, max(w[1], sh[1]), float(np.clip(w[2], sh[2] - 0.15 * L, sh[2] + 0.15 * L))])
+    t.update({n: p for n, p in given.items() if n in t})
     t.update(_tail_joints(tail_line, V[tail_v], t["tail_base"]))
     # The skeleton's head and tail bend only in the midline plane: targets off it (a
     # tail tip found on a haunch, a snout turned aside) would shift the whole fit.

@@ -94,23 +94,25 @@ def _head_tail_lines(V: np.ndarray, F: np.ndarray, S: np.ndarray, fi: np.ndarray
     return line_from(nose_v), line_from(tail_v), nose_v, tail_v
 
 
-def _head_neck_joints(head_line: np.ndarray, nose_tip: np.ndarray, withers: np.ndarray, body: dict,
-                      head_arc: float, neck_arc: float, L: float) -> dict:
+def _head_neck_joints(head_line: np.ndarray, nose_tip: np.ndarray, neck_base: np.ndarray, body: dict,
+                      head_arc: float, neck_arc: float, L: float, head: np.ndarray | None = None) -> dict:
     """"nose", "head" and (when the line reaches the trunk) "neck_base" (canonical (3,))
     along the head–neck centreline (arc length from the nose): the skull/atlas joint
     ``head_arc`` body lengths in, the neck base ``neck_arc`` of the way on to the point
     nearest the body's mid-depth above the front legs (`_neck_anchor`). The nose joint
-    sits inside the snout, one ring behind its tip (``nose_tip`` when there is no line)."""
+    sits inside the snout, one ring behind its tip (``nose_tip`` when there is no line);
+    without a line the head is halfway from the nose to ``neck_base``. A known ``head``
+    (a landmark) gives the head joint's arc instead (its nearest point on the line)."""
     t = {"nose": head_line[min(1, len(head_line) - 1)] if len(head_line) else nose_tip}
     if len(head_line) < 3:
-        t["head"] = 0.5 * (t["nose"] + withers)
+        t["head"] = 0.5 * (t["nose"] + neck_base)
         return t
     arc = _arc_lengths(head_line)
 
     def at_arc(a):
         return np.array([np.interp(a, arc, head_line[:, i]) for i in range(3)]) * [0.0, 1.0, 1.0]
 
-    a_head = min(head_arc * L, arc[-1])
+    a_head = min(head_arc * L, arc[-1]) if head is None else _arc_at(head_line, head)
     a_back = _arc_at(head_line, _neck_anchor(body))
     t["head"] = at_arc(a_head)
     if a_back > a_head:

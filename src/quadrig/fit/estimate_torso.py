@@ -13,7 +13,7 @@ import numpy as np
 from .estimate_legs import _at_height
 
 #: Torso joints measured over the front leg pair (the others over the hind pair).
-_FRONT_TORSO = ("withers", "shoulder", "neck_base")
+_FRONT_TORSO = ("shoulder", "neck_base")
 #: The leg roots, whose height is measured above the belly in body lengths.
 _LEG_ROOTS = ("hip", "shoulder")
 
@@ -29,8 +29,8 @@ def _torso_frame(body: dict, name: str, L: float) -> tuple[float, float, float, 
     """Where torso joint ``name``'s constants are measured from (`AutoConstants.torso`).
 
     Returns (height the constant starts from, its unit, z of the leg pair's top, the
-    forward unit `_trunk`), mesh units: the belly and the body depth for the pelvis,
-    withers and neck base, the floor (0) and the back's height for the tail base, the
+    forward unit `_trunk`), mesh units: the belly and the body depth for the pelvis
+    and neck base, the floor (0) and the back's height for the tail base, the
     belly and the body length ``L`` for the leg roots.
     """
     side = "front" if name in _FRONT_TORSO else "hind"
@@ -71,3 +71,26 @@ def _measure_body(S: np.ndarray, legs: dict, L: float, W: float, H: float) -> di
         body[f"back_{part}"] = float(np.percentile(band[:, 1], 98)) if len(band) else H
         body[f"z_{part}"] = z
     return body
+
+
+def _spine_frame(pelvis: np.ndarray, neck_base: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(chord length, unit along, unit perpendicular up) of the spine's chord from
+    ``pelvis`` to ``neck_base`` (canonical (3,)), in the midline plane (x = 0)."""
+    d = (np.asarray(neck_base) - np.asarray(pelvis)) * [0.0, 1.0, 1.0]
+    n = float(np.linalg.norm(d))
+    u = d / n if n > 0 else np.array([0.0, 0.0, 1.0])
+    return n, u, np.array([0.0, u[2], -u[1]])
+
+
+def _on_spine(pelvis: np.ndarray, neck_base: np.ndarray, along: float, up: float) -> np.ndarray:
+    """The midline point (canonical (3,)) ``along`` of the way from ``pelvis`` to ``neck_base``
+    and ``up`` of that chord's length above it (`SPINE_JOINTS`)."""
+    n, u, v = _spine_frame(pelvis, neck_base)
+    return (np.asarray(pelvis) + n * (along * u + up * v)) * [0.0, 1.0, 1.0]
+
+
+def _spine_coords(pelvis: np.ndarray, neck_base: np.ndarray, p: np.ndarray) -> tuple[float, float]:
+    """The inverse of `_on_spine`: (along, up) of point ``p``."""
+    n, u, v = _spine_frame(pelvis, neck_base)
+    w = np.asarray(p) - np.asarray(pelvis)
+    return float(w @ u) / n, float(w @ v) / n
