@@ -27,6 +27,7 @@ from .inside import inside_refit
 from .landmarks import SHAPE_PARAMS, FitResult, _check_names, fit_landmarks
 from .orient import detect_orientation
 from .orient_confirm import confirmed_fit
+from .pose import pose_to_mesh
 
 __all__ = ["fit_auto", "LANDMARK_WEIGHT", "estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANTS",
            "measure_constants", "calibrate_constants"]
@@ -128,4 +129,5 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     # Joints that end outside the mesh get new targets inside (see `inside_refit`);
     # a landmarked joint stays where the user put it, inside or not.
     fit = inside_refit(mesh, skeleton, fit, targets, weights, est, orient, kw, keep=marks)
+    fit = pose_to_mesh(mesh, fit, est, orient, keep=marks)  # the standing shape posed as the mesh is
     return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)

@@ -79,6 +79,9 @@ class FitResult:
     yaw : float, radians about canonical +Y. translation : (3,) canonical-frame offset.
     orientation : Orientation between file and canonical frames.
     targets : dict name → (3,) file-frame targets that were fitted.
+    standing : Skeleton or None, file frame: the skeleton the control parameters give
+        (standing, placed) when a pose stage (`quadrig.fit.pose`) posed ``skeleton`` to
+        the mesh; the same bones, only local rotations differ. None when no pose stage ran.
     """
 
     params: ControlParams
@@ -94,6 +97,7 @@ class FitResult:
     translation: np.ndarray
     orientation: Orientation
     targets: dict
+    standing: Skeleton | None = None
 
     def joints(self) -> dict[str, list[float]]:
         """Every joint's position in the file frame, name → [x, y, z]."""

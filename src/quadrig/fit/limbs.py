@@ -22,6 +22,8 @@ Frames: everything here is quadrig's canonical frame (+Y up, +Z forward, floor y
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -223,6 +225,12 @@ def _pieces(bands: np.ndarray, corners: np.ndarray, nv: int):
     return piece, np.unique(L, axis=0)
 
 
+#: Analyses of the last meshes asked for, by content (the estimate and the pose stage
+#: ask for the same mesh's limbs, with and without traced axes): key → {"plain", "tracer", "traced"}.
+_ANALYSES: dict = {}
+_CACHED = 2
+
+
 def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, trace: bool = True) -> Limbs:
     """Find the legs, head–neck and tail of a quadruped mesh (see the module docstring).
 
@@ -235,8 +243,25 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, t
 
     Returns
     -------
-    Limbs.
+    Limbs (shared with later calls for the same arrays: do not modify its arrays).
     """
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    key = (hashlib.blake2b(V.tobytes(), digest_size=16).digest(), V.shape,
+           hashlib.blake2b(F.tobytes(), digest_size=16).digest(), F.shape, repr(sorted(constants.items())))
+    entry = _ANALYSES.pop(key, None) or {}
+    if "plain" not in entry:
+        entry["plain"], entry["tracer"] = _analyse(V, F, constants)
+    if trace and "traced" not in entry:
+        entry["traced"] = entry["tracer"](entry["plain"])
+    _ANALYSES[key] = entry
+    while len(_ANALYSES) > _CACHED:
+        _ANALYSES.pop(next(iter(_ANALYSES)))
+    return entry["traced" if trace else "plain"]
+
+
+def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
+    """`find_limbs` without the traces: (Limbs, a function that returns them traced)."""
     c = constants
     L = float(np.ptp(V[:, 2]))
     H = float(V[:, 1].max())
@@ -328,26 +353,32 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, t
     legs = {k: redo.get(id(v), v) for k, v in legs.items()}
     head = redo[id(head)] if head is not None else None
     tail = redo[id(tail)] if tail is not None else None
-    # Each main limb's axis, traced from its own tip.
-    far = float(ds.max())
-
-    def traced(lb):
-        if lb is None or not trace:
-            return lb
-        tv = _tip_vertex(lb, S, F, fi, piece, ds, V)
-        ax, ar = _trace(G, F, S, fi, bary, tv, h, far, c)
-        return Limb(lb.line, lb.radius, lb.free, lb.tip, lb.pieces, ax, ar)
-
-    legs = {k: traced(v) if v.pieces is not None else v for k, v in legs.items()}
-    for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
-        if key in legs and pair in legs and legs[key].axis is None and legs[pair].axis is not None:
-            m = np.array([-1.0, 1.0, 1.0])
-            o = legs[pair]
-            legs[key] = Limb(legs[key].line, legs[key].radius, legs[key].free, legs[key].tip, None,
-                             o.axis * m, o.axis_radius)
-    head, tail = traced(head), traced(tail)
     node = np.where(keep[piece], piece, -1)
-    return Limbs(legs, head, tail, tuple(extras), V[root].copy(), S, ds, node, h)
+    plain = Limbs(legs, head, tail, tuple(extras), V[root].copy(), S, ds, node, h)
+
+    def tracer(limbs: Limbs) -> Limbs:
+        # Each main limb's axis, traced from its own tip far enough to cross the trunk's belt.
+        def traced(lb):
+            if lb is None:
+                return lb
+            tv = _tip_vertex(lb, S, F, fi, piece, ds, V)
+            ax, ar = _trace(G, F, S, fi, bary, tv, h, float(ds[piece == lb.pieces[0]].max()) + 2 * h, c)
+            return Limb(lb.line, lb.radius, lb.free, lb.tip, lb.pieces, ax, ar)
+
+        legs = {k: traced(v) if v.pieces is not None else v for k, v in limbs.legs.items()}
+        for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
+            if key in legs and pair in legs and legs[key].axis is None and legs[pair].axis is not None:
+                o = legs[pair]
+                legs[key] = Limb(legs[key].line, legs[key].radius, legs[key].free, legs[key].tip, None,
+                                 _mirror(o.axis), o.axis_radius)
+        return dataclasses.replace(limbs, legs=legs, head=traced(limbs.head), tail=traced(limbs.tail))
+
+    return plain, tracer
+
+
+def _mirror(P: np.ndarray) -> np.ndarray:
+    """Points (..., 3) mirrored across the canonical midline plane x = 0."""
+    return np.asarray(P, dtype=np.float64) * [-1.0, 1.0, 1.0]
 
 
 def _tip_vertex(lb: Limb, S, F, fi, piece, ds, V) -> int:
@@ -436,7 +467,6 @@ def _match(cands, S, H, L, c):
     extras = [lb for lb in rest if lb is not head and lb is not tail]
     for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
         if key not in legs and pair in legs:
-            m = np.array([-1.0, 1.0, 1.0])
             o = legs[pair]
-            legs[key] = Limb(o.line * m, o.radius, o.free, o.tip * m, None)
+            legs[key] = Limb(_mirror(o.line), o.radius, o.free, _mirror(o.tip), None)
     return legs, head, tail, extras

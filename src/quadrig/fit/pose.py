@@ -1,0 +1,261 @@
+"""The pose stage: the fitted skeleton turned, joint by joint, into the mesh's own pose.
+
+The control parameters describe the animal's *shape* standing (a symmetric skeleton,
+legs under the body, head and neck in the midline plane). `pose_to_mesh` then poses
+that skeleton to the mesh by local rotations only, so every bone keeps its length:
+
+- each **leg** along its branch of the curve skeleton (`find_limbs`, found whatever
+  the pose: raised, folded under a lying body, stretched forward in a play bow);
+- the **neck and head** along the head–neck centreline traced from the nose
+  (`AutoTargets.head_line`: centroids of rings of geodesic distance, so it follows a
+  turned or lowered head).
+
+A chain is posed from its root down. For each bone, when its child joint already lies
+in its limb (inside the mesh and within the limb's radius of the centre curve) the
+bone keeps the standing fit's rotation, so the shape fit's placement of a joint in a
+limb that is where the template expects it stays as it is. Otherwise the bone is
+turned (shortest arc, closed form) so that its child lands on the centre curve where
+a sphere of the bone's length about the bone's start first leaves it, further along
+the curve than the last joint placed (arc length down the limb); a curve that ends
+first points the bone at its tip.
+
+Frames: the skeleton is posed in the file frame (the frame of `FitResult.skeleton`);
+curves come in quadrig's canonical frame (+Y up, +Z forward) and are mapped there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from ..geometry import Mesh
+from ..ik import fabrik
+from ..skeleton import Skeleton
+from .errors import joint_errors
+from .landmarks import FitResult
+from .limbs import find_limbs
+from .orient import Orientation
+
+__all__ = ["pose_to_mesh", "LEG_CHAINS", "NECK_CHAIN", "turn_subtree", "sphere_exit"]
+
+#: Leg chains from the limb root down to the paw (joint names), by `find_limbs` leg key.
+LEG_CHAINS = {f"{end}_{s}": tuple(f"{j}_{s}" for j in joints)
+              for end, joints in (("front", ("shoulder", "elbow", "wrist", "front_paw")),
+                                  ("hind", ("hip", "knee", "hock", "hind_paw")))
+              for s in "lr"}
+#: The neck–head chain from the neck base to the nose.
+NECK_CHAIN = ("neck_base", "neck_upper", "head", "nose")
+#: A joint within this many limb radii of the centre curve is in its limb (a radius is
+#: the RMS distance of a ring's surface from its centre: a flattened limb reaches past it).
+IN_LIMB = 1.5
+
+
+def turn_subtree(skeleton: Skeleton, joint: int, R_world: np.ndarray) -> Skeleton:
+    """``skeleton`` with the subtree of ``joint`` turned by the world rotation ``R_world``
+    (3, 3) about the joint's own position: only that joint's local rotation changes."""
+    W = skeleton.world_rotation_matrices()
+    p = skeleton.parents[joint]
+    Wp = W[p] if p >= 0 else np.eye(3)
+    q = skeleton.rotations.copy()
+    local = Rotation.from_matrix(Wp.T @ R_world @ Wp) * Rotation.from_quat(q[joint])
+    q[joint] = local.as_quat()
+    return skeleton.with_locals(rotations=q)
+
+
+def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation taking direction a onto direction b about their common normal."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    s, c = float(np.linalg.norm(axis)), float(a @ b)
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        # Opposite: half a turn about any axis normal to a.
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        s = float(np.linalg.norm(axis))
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
+
+
+def sphere_exit(curve: np.ndarray, start: float, centre: np.ndarray, radius: float):
+    """Where the polyline ``curve`` (K, 3) first leaves the sphere (``centre``, ``radius``)
+    beyond arc length ``start``; returns (point (3,), its arc length) or None when the
+    curve ends inside the sphere (or never comes within it after ``start``)."""
+    seg = np.diff(curve, axis=0)
+    lens = np.linalg.norm(seg, axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(lens)])
+    for k in range(len(seg)):
+        if arc[k + 1] <= start or lens[k] == 0:
+            continue
+        t0 = max((start - arc[k]) / lens[k], 0.0)
+        a, d = curve[k] - centre, seg[k]
+        # |a + t d|² = r²: the larger root is where the segment leaves the sphere.
+        A, B, C = float(d @ d), 2.0 * float(a @ d), float(a @ a) - radius * radius
+        disc = B * B - 4 * A * C
+        if disc < 0:
+            continue
+        t = (-B + np.sqrt(disc)) / (2 * A)
+        if t0 <= t <= 1.0:
+            return curve[k] + t * d, float(arc[k] + t * lens[k])
+    return None
+
+
+def _project(curve: np.ndarray, p: np.ndarray, start: float = 0.0) -> tuple[float, float]:
+    """(arc length, distance) of the point of ``curve`` (K, 3) nearest to p, at or beyond ``start``."""
+    seg = np.diff(curve, axis=0)
+    lens = np.linalg.norm(seg, axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(lens)])
+    t = np.clip(np.einsum("kj,kj->k", p - curve[:-1], seg) / np.maximum(lens * lens, 1e-300), 0.0, 1.0)
+    s = arc[:-1] + t * lens
+    t = np.where(s < start, np.clip((start - arc[:-1]) / np.maximum(lens, 1e-300), 0.0, 1.0), t)
+    s = arc[:-1] + t * lens
+    d = np.linalg.norm(curve[:-1] + t[:, None] * seg - p, axis=1)
+    d = np.where(s + 1e-12 >= start, d, np.inf)
+    k = int(np.argmin(d))
+    return float(s[k]), float(d[k])
+
+
+def _at_arc(curve: np.ndarray, s: float, values: np.ndarray) -> float:
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
+    return float(np.interp(s, arc, values))
+
+
+def _in_limb(skeleton: Skeleton, idx, curve: np.ndarray, radius: np.ndarray, mesh: Mesh) -> bool:
+    """Do the joints ``idx`` below the chain's root all lie in their limb: inside the mesh
+    and within `IN_LIMB` radii of the centre curve, in order down it?"""
+    P = skeleton.world_positions()
+    s, _ = _project(curve, P[idx[0]])
+    for b in idx[1:]:
+        s, d = _project(curve, P[b], s)
+        if d > IN_LIMB * _at_arc(curve, s, radius):
+            return False
+    return bool(mesh.contains(P[idx[1:]]).all())
+
+
+def _pose_chain(skeleton: Skeleton, chain, curve: np.ndarray, end: np.ndarray) -> Skeleton:
+    """Pose one chain (joint names, root first) along ``curve`` (K, 3), file frame, from
+    its tip (row 0) into the trunk; ``end`` (3,) is where the chain's last joint belongs.
+
+    The joints are laid on the curve from ``end`` up, each a bone's length (chord)
+    from the one below it (`sphere_exit`); the bones are then aimed from the root at
+    those points, which keeps their lengths, and FABRIK (`quadrig.ik.fabrik`) closes the
+    chain onto ``end``; each bone turns (shortest arc) onto its solved direction."""
+    idx = [skeleton.index(n) for n in chain]
+    P = skeleton.world_positions()[idx]
+    lengths = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    s, _ = _project(curve, end)
+    Q = [end]
+    for k in range(len(idx) - 2, 0, -1):
+        hit = sphere_exit(curve, s, Q[-1], float(lengths[k]))
+        if hit is None:
+            break
+        Q.append(hit[0])
+        s = hit[1]
+    Q = Q[::-1]  # the curve's points for the last len(Q) joints
+    aim = P.copy()
+    first = len(idx) - len(Q)
+    for k in range(1, len(idx)):
+        goal = Q[k - first] if k >= first else P[k]
+        u = goal - aim[k - 1]
+        n = float(np.linalg.norm(u))
+        aim[k] = aim[k - 1] + lengths[k - 1] * (u / n if n > 1e-12 * lengths[k - 1] else (P[k] - P[k - 1]) / lengths[k - 1])
+    solved = fabrik(aim, end, tol=1e-4 * float(lengths.sum())).positions
+    for k in range(len(idx) - 1):
+        cur = skeleton.world_positions()[idx]
+        a, b = cur[k + 1] - cur[k], solved[k + 1] - cur[k]
+        if np.linalg.norm(b) > 1e-12 * lengths[k]:
+            skeleton = turn_subtree(skeleton, idx[k], _shortest_arc(a, b))
+    return skeleton
+
+
+def _standing_targets(est, posed: set, orientation: Orientation) -> tuple[dict, dict]:
+    """The estimate's targets and weights (file frame) for a shape fit of the animal
+    standing: a posed leg's joints below its root take the mirror image of its pair's
+    when that one stands (the shape is symmetric), and weigh nothing when both are posed."""
+    t = {n: p.copy() for n, p in est.targets.items()}
+    w = dict(est.weights)
+    for key, chain in LEG_CHAINS.items():
+        if key not in posed:
+            continue
+        pair = key[:-1] + ("r" if key.endswith("l") else "l")
+        other = LEG_CHAINS[pair]
+        for n, m in zip(chain[1:], other[1:]):
+            if n not in t:
+                continue
+            if pair not in posed and m in t:
+                t[n] = t[m] * [-1.0, 1.0, 1.0]  # across the canonical midline plane
+            else:
+                w[n] = 0.0
+    return {n: orientation.to_file(p) for n, p in t.items()}, w
+
+
+def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, resolve=None, keep=()) -> FitResult:
+    """Pose ``fit``'s skeleton to ``mesh`` (see the module docstring).
+
+    Parameters
+    ----------
+    mesh : Mesh, file frame. fit : FitResult of the shape fit (file frame).
+    est : AutoTargets of the mesh (canonical frame): its head–neck centreline and samples.
+    orientation : Orientation of the mesh (the one ``est`` was made in).
+    resolve : optional callable (targets, weights) → FitResult, the shape fit again with
+        other targets (file frame): when a leg is posed, the shape is fitted again to the
+        legs that stand (`_standing_targets`) before the pose.
+    keep : joint names not to move (landmarks): a chain holding one is left as it is.
+
+    Returns
+    -------
+    FitResult with ``skeleton`` posed, ``standing`` the skeleton before posing, and
+    ``errors`` measured again against ``fit.targets``.
+    """
+    if not isinstance(mesh, Mesh):
+        raise TypeError(f"mesh: expected a quadrig Mesh, got {type(mesh).__name__}")
+    if not isinstance(fit, FitResult):
+        raise TypeError(f"fit: expected a FitResult, got {type(fit).__name__}")
+    w = mesh.welded()
+    limbs = find_limbs(orientation.to_canonical(w.vertices), w.faces, trace=True)
+    surface = cKDTree(orientation.to_file(est.samples))
+    keep = set(keep)
+    chains = {}
+    for key, chain in LEG_CHAINS.items():
+        lb = limbs.legs.get(key)
+        if lb is not None and lb.axis is not None and len(lb.axis) >= 2:
+            # The axis traced from the paw up into the trunk, followed from the trunk out.
+            chains[key] = (chain, orientation.to_file(lb.axis), lb.axis_radius, est.targets.get(chain[-1]))
+    if len(est.head_line) >= 2:
+        line = orientation.to_file(est.head_line)
+        # The nose joint sits inside the snout, one ring behind its tip (as the estimate's).
+        chains["neck"] = (NECK_CHAIN, line, surface.query(line)[0], est.head_line[1])
+    chains = {k: c for k, c in chains.items() if not keep & set(c[0]) and all(fit.skeleton.has(n) for n in c[0])}
+
+    def posed(sk):
+        # The chains the standing shape does not hold in their limbs; and a head out of
+        # the skeleton's midline plane (the shape holds it there) is turned.
+        out = set()
+        for k, (chain, curve, radius, end) in chains.items():
+            if end is None:
+                continue
+            idx = [sk.index(n) for n in chain]
+            if not _in_limb(sk, idx, curve[::-1], radius[::-1], mesh):
+                out.add(k)
+            elif k == "neck":
+                left = sk.world_rotation_matrices()[idx[0]][:, 0]
+                e = orientation.to_file(end)
+                if abs((e - sk.world_positions()[idx[0]]) @ left) > float(surface.query(e)[0]):
+                    out.add(k)
+        return out
+
+    todo = posed(fit.skeleton)
+    if resolve is not None and todo - {"neck"}:
+        fit = resolve(*_standing_targets(est, todo - {"neck"}, orientation))
+        todo = posed(fit.skeleton)
+    skeleton = fit.skeleton
+    for k in todo:
+        chain, curve, _, end = chains[k]
+        skeleton = _pose_chain(skeleton, chain, curve, orientation.to_file(end))
+    P = skeleton.world_positions()
+    errs = joint_errors({n: P[skeleton.index(n)] for n in fit.targets}, fit.targets)
+    return dataclasses.replace(fit, skeleton=skeleton, standing=fit.skeleton, errors=errs,
+                               total_sum=errs.total_sum, total_rss=errs.total_rss)
