@@ -153,3 +153,45 @@ def test_posed_legs_end_inside(posed_fits):
         P = np.array([fit.skeleton.position(n) for n in legs])
         P0 = np.array([fit.standing.position(n) for n in legs])
         assert (~mesh.contains(P)).sum() <= (~mesh.contains(P0)).sum(), name
+
+
+# -- the pose carried into the rig ------------------------------------------------------
+def test_a_posed_rig_binds_posed_and_walks_standing(posed_fits, tmp_path, gltf_validator):
+    """The rig of a posed mesh binds in the mesh's pose (inverse bind matrices of the posed
+    skeleton), keeps the standing skeleton in its nodes' extras, and its gaits are made for
+    the standing one: the animated leg that the mesh raises walks on the floor."""
+    from quadrig.io.gltf import write_rigged_glb
+    from quadrig.io.gltf_anim import read_glb_skeleton
+    from quadrig.pipeline import animate_glb, rig_mesh
+
+    v, mesh, _ = posed_fits["fox.leg_raised"]
+    rig = rig_mesh(mesh, "auto", up=axis_name(v.up), forward=axis_name(v.forward))
+    assert rig.standing is not None and rig.standing == rig.fit.standing
+    out = tmp_path / "fox-leg-raised.glb"
+    write_rigged_glb(out, mesh, rig.skeleton, rig.weights, standing=rig.standing)
+    issues = gltf_validator(out)["issues"]
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, issues["messages"]
+    glb = read_glb_skeleton(out)
+    np.testing.assert_allclose(glb.skeleton.world_positions(), rig.skeleton.world_positions(), atol=1e-5)
+    np.testing.assert_allclose(glb.standing.world_positions(), rig.standing.world_positions(), atol=1e-5)
+    assert glb.animation_rest is glb.standing
+    animated = tmp_path / "fox-walk.glb"
+    clips = animate_glb(out, animated, ("walk",), duration=1.0, fps=15.0)
+    assert clips[0].foot_skating_per_hip_height < 0.05
+    assert gltf_validator(animated)["issues"]["numErrors"] == 0
+    # A rig written without a standing skeleton has none.
+    plain = tmp_path / "plain.glb"
+    write_rigged_glb(plain, mesh, rig.skeleton, rig.weights)
+    assert read_glb_skeleton(plain).standing is None
+
+
+def test_standing_must_have_the_same_bones(posed_fits, tmp_path):
+    from quadrig.io.gltf import GlbBuilder
+
+    _, _, fit = posed_fits["fox.leg_raised"]
+    other = reference_skeleton()
+    with pytest.raises(ValueError, match="standing"):
+        GlbBuilder().add_skeleton(fit.skeleton, other)
+    moved = fit.standing.with_locals(translations=fit.standing.translations * 1.1)
+    with pytest.raises(ValueError, match="bone offsets"):
+        GlbBuilder().add_skeleton(fit.skeleton, moved)

@@ -45,6 +45,8 @@ class RigResult:
     fit : FitResult of the automatic or landmark fit (None for "params" and "keep-skeleton").
     params : ControlParams of our skeleton (None for "keep-skeleton").
     fit_seconds, weight_seconds : float, wall times of the two stages.
+    standing : Skeleton or None, the same bones standing when the fit posed ``skeleton``
+        to the mesh (`FitResult.standing`): what the gaits animate.
     """
 
     skeleton: Skeleton
@@ -54,6 +56,7 @@ class RigResult:
     weight_seconds: float = field(compare=False)
     fit: object = None
     params: ControlParams | None = None
+    standing: Skeleton | None = None
 
 
 def check_mesh_size(mesh, label: str = "mesh") -> float:
@@ -201,7 +204,8 @@ def rig_mesh(mesh, mode: str = "auto", landmarks=None, params=None, up=None, for
     k = 2.0 ** -round(np.log2(check_mesh_size(mesh)))
     w = BoneHeatSolver(mesh.vertices * k, mesh.faces, progress=progress).solve(heads * k, tails * k)
     w = w.to_joints(joint_index, skeleton.num_joints)
-    return RigResult(skeleton, w, mode, t1 - t0, time.perf_counter() - t1, fit, params)
+    return RigResult(skeleton, w, mode, t1 - t0, time.perf_counter() - t1, fit, params,
+                     getattr(fit, "standing", None))
 
 
 @dataclass(frozen=True)
@@ -261,7 +265,7 @@ def animate_glb(rigged, out, gaits=DEFAULT_GAITS, duration: float = 3.0, fps: fl
     if not (hip_height_m > 0 and np.isfinite(hip_height_m)):
         raise ValueError(f"hip_height_m: expected metres > 0, got {hip_height_m!r}")
     glb = read_glb_skeleton(rigged)
-    canon, frame = to_canonical(glb.skeleton)
+    canon, frame = to_canonical(glb.animation_rest)  # a rig bound sitting still walks standing
     h = hip_height(canon)
     upm = h / hip_height_m
     root = canon.names[[j for j, p in enumerate(canon.parents) if p < 0][0]]
@@ -277,7 +281,7 @@ def animate_glb(rigged, out, gaits=DEFAULT_GAITS, duration: float = 3.0, fps: fl
         clips.append(clip_to_file(res.clip, frame, root))
     add_clips_to_glb(rigged, clips, out)
     if bvh is not None:
-        write_bvh(bvh, clips[0], glb.skeleton, inputs=[rigged, *inputs])
+        write_bvh(bvh, clips[0], glb.animation_rest, inputs=[rigged, *inputs])
     return summaries
 
 
@@ -369,7 +373,7 @@ def process_mesh(input_path, out_dir, *, gaits=DEFAULT_GAITS, fps: float = 30.0,
         t = time.perf_counter()
         save_params(outputs["params"], fit.params)
         write_skeleton_glb(outputs["skeleton"], fit.skeleton)
-        write_rigged_glb(outputs["rigged"], mesh, rig.skeleton, rig.weights)
+        write_rigged_glb(outputs["rigged"], mesh, rig.skeleton, rig.weights, standing=rig.standing)
         if report:
             from .fit.report import write_report
 

@@ -121,7 +121,7 @@ def _animate(args, speed, look) -> dict:
     with reading("RIGGED.glb", args.rigged):
         glb = read_glb_skeleton(args.rigged)
         try:
-            skel, frame = to_canonical(glb.skeleton)
+            skel, frame = to_canonical(glb.animation_rest)
         except ValueError as e:
             raise ValueError(f"RIGGED.glb {args.rigged!r}: {e}") from None
     root = skel.names[[j for j, p in enumerate(skel.parents) if p < 0][0]]
@@ -159,7 +159,7 @@ def _animate(args, speed, look) -> dict:
     file_clip = clip_to_file(clip, frame, root)
     add_clips_to_glb(args.rigged, [file_clip], args.out)
     if args.bvh:
-        write_bvh(args.bvh, file_clip, glb.skeleton)
+        write_bvh(args.bvh, file_clip, glb.animation_rest)
     if args.footfall:
         footfall_diagram(metrics, args.footfall, title=f"{clip.name}: footfalls (LH, LF, RH, RF)")
     if args.sheet:

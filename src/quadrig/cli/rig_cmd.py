@@ -58,7 +58,7 @@ def run(args) -> int:
             res = rig_mesh(mesh, mode, landmarks=args.landmarks, params=args.params, up=args.up,
                            forward=args.forward)
         t = time.perf_counter()
-        write_rigged_glb(out, mesh, res.skeleton, res.weights)
+        write_rigged_glb(out, mesh, res.skeleton, res.weights, standing=res.standing)
         write_seconds = time.perf_counter() - t
     # The orientation the skeleton was placed by (the artist's own skeleton needs none).
     orient = (res.fit.orientation if res.fit is not None

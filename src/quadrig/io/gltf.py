@@ -13,7 +13,11 @@ import pygltflib
 
 from ..files.atomic import atomic_write_bytes
 
-__all__ = ["GlbBuilder", "write_rigged_glb", "write_skeleton_glb"]
+__all__ = ["GlbBuilder", "STANDING_ROTATION", "write_rigged_glb", "write_skeleton_glb"]
+
+#: Node ``extras`` key of a joint's local rotation standing (xyzw), when the bind pose
+#: (the mesh's own pose) differs from it.
+STANDING_ROTATION = "quadrig_standing_rotation"
 
 _COMPONENT = {
     np.dtype(np.float32): pygltflib.FLOAT,
@@ -83,16 +87,24 @@ class GlbBuilder:
             self.gltf.scenes[0].nodes.append(i)
         return i
 
-    def add_skeleton(self, skeleton) -> list[int]:
+    def add_skeleton(self, skeleton, standing=None) -> list[int]:
         """Add the skeleton as a node hierarchy named after its joints, with local TRS.
+
+        ``standing`` (optional Skeleton with the same bones): the animal standing, whose
+        local rotations where they differ go into each node's ``extras`` as
+        `STANDING_ROTATION` (xyzw), for `read_glb_skeleton` and the gaits.
 
         Returns the node index of every joint, in skeleton order.
         """
+        if standing is not None:
+            _check_same_bones(skeleton, standing)
         nodes = []
         for j, name in enumerate(skeleton.names):
             t = [float(v) for v in skeleton.translations[j]]
             q = [float(v) for v in skeleton.rotations[j]]
             node = pygltflib.Node(name=name, translation=t, rotation=None if q == [0.0, 0.0, 0.0, 1.0] else q)
+            if standing is not None and not np.allclose(standing.rotations[j], skeleton.rotations[j], atol=1e-12, rtol=0):
+                node.extras = {STANDING_ROTATION: [float(v) for v in standing.rotations[j]]}
             p = skeleton.parents[j]
             nodes.append(self.add_node(node, root=p < 0))
             if p >= 0:
@@ -275,19 +287,32 @@ def _gltf_weights(indices: np.ndarray, weights: np.ndarray):
     return ji, w
 
 
-def write_rigged_glb(path, mesh, skeleton, weights, inputs=(), name: str = "mesh") -> None:
+def _check_same_bones(skeleton, standing) -> None:
+    """ValueError unless ``standing`` has ``skeleton``'s joints, parents and bone offsets
+    (a pose changes local rotations only)."""
+    if standing.names != skeleton.names or standing.parents != skeleton.parents:
+        raise ValueError("standing: expected the skeleton's own joints and parents, got a different hierarchy")
+    scale = float(np.abs(skeleton.translations).max()) or 1.0
+    if not np.allclose(standing.translations, skeleton.translations, atol=1e-9 * scale, rtol=0):
+        raise ValueError("standing: expected the skeleton's bone offsets (only local rotations may differ)")
+
+
+def write_rigged_glb(path, mesh, skeleton, weights, inputs=(), name: str = "mesh", standing=None) -> None:
     """Write a mesh skinned to a skeleton as a GLB (atomically).
 
     Parameters
     ----------
     mesh : `quadrig.geometry.Mesh` in the skeleton's frame, bind pose.
     skeleton : `quadrig.skeleton.Skeleton`, written as joint nodes in its rest pose,
-        which is the bind pose.
+        which is the bind pose (the mesh's own pose: sitting, lying, ...).
     weights : `quadrig.skin.SkinWeights` indexed by the skeleton's joints.
     inputs : paths that must not be overwritten (the input mesh).
+    standing : optional Skeleton, the same bones standing (`FitResult.standing`): kept
+        in the nodes' extras (`STANDING_ROTATION`) so the gaits animate the animal
+        standing, whatever pose the mesh was bound in.
     """
     b = GlbBuilder()
-    nodes = b.add_skeleton(skeleton)
+    nodes = b.add_skeleton(skeleton, standing)
     b.add_skinned_mesh(mesh, weights, nodes, np.linalg.inv(skeleton.world_matrices()), name=name)
     b.write(path, inputs=inputs)
 

@@ -24,6 +24,7 @@ from scipy.spatial.transform import Rotation
 from ..anim.clip import Clip
 from ..skeleton.skeleton import Skeleton
 from ..files.atomic import atomic_write_bytes
+from .gltf import STANDING_ROTATION
 
 __all__ = ["GlbSkeleton", "add_clips", "add_clips_to_glb", "read_glb_skeleton"]
 
@@ -115,10 +116,19 @@ class GlbSkeleton:
     skeleton : Skeleton of the joint nodes' local rest TRS (in the frame of the
         joint root's parent node, or the scene's for a top-level root).
     nodes : dict joint name → node index.
+    standing : Skeleton or None, the same bones standing, when the file keeps it
+        (quadrig's rigs of posed meshes: node extras `STANDING_ROTATION`); the rest
+        pose the gaits start from.
     """
 
     skeleton: Skeleton
     nodes: dict
+    standing: Skeleton | None = None
+
+    @property
+    def animation_rest(self) -> Skeleton:
+        """The skeleton clips are made for: ``standing`` when the file has it, else ``skeleton``."""
+        return self.standing if self.standing is not None else self.skeleton
 
 
 def _load_glb(path) -> pygltflib.GLTF2:
@@ -186,7 +196,7 @@ def read_glb_skeleton(path) -> GlbSkeleton:
         order.append(j)
         for c in children[j]:
             heapq.heappush(heap, c)
-    names, parents, ts, qs = [], [], [], []
+    names, parents, ts, qs, stand = [], [], [], [], []
     pos = {j: k for k, j in enumerate(order)}
     for j in order:
         name = nodes[j].name
@@ -197,11 +207,25 @@ def read_glb_skeleton(path) -> GlbSkeleton:
         t, q = _node_trs(nodes[j], name)
         ts.append(t)
         qs.append(q)
+        stand.append(_standing_rotation(nodes[j], name, q))
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise ValueError(f"GLB file {str(path)!r}: duplicate joint node names {dup}")
     sk = Skeleton(tuple(names), tuple(parents), np.array(ts), np.array(qs))
-    return GlbSkeleton(sk, {n: j for n, j in zip(names, order)})
+    standing = sk.with_locals(rotations=np.array(stand)) if not np.array_equal(stand, qs) else None
+    return GlbSkeleton(sk, {n: j for n, j in zip(names, order)}, standing)
+
+
+def _standing_rotation(node, name: str, q: np.ndarray) -> np.ndarray:
+    """The node's standing local rotation (extras `STANDING_ROTATION`), else its own ``q``."""
+    extras = node.extras if isinstance(node.extras, dict) else {}
+    if STANDING_ROTATION not in extras:
+        return q
+    s = np.asarray(extras[STANDING_ROTATION], dtype=np.float64)
+    if s.shape != (4,) or not np.isfinite(s).all() or abs(np.linalg.norm(s) - 1.0) > 1e-4:
+        raise ValueError(f"joint node {name!r}: extras {STANDING_ROTATION!r} is not a unit xyzw quaternion: "
+                         f"{extras[STANDING_ROTATION]!r:.80}")
+    return s / np.linalg.norm(s)
 
 
 def add_clips_to_glb(src, clips, dst) -> None:
