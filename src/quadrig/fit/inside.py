@@ -219,7 +219,8 @@ def _inside_rounds(stage: _Stage, start: _State, propose, mirror: bool, local: b
                     w2[m] = max(w2.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
         moved = [n for n in t2 if n not in stage.targets or not np.array_equal(t2[n], stage.targets[n])]
         kw = _local_refit(stage.kw, state.fit, moved) if local else stage.kw
-        fit = fit_landmarks(stage.skeleton, t2, w2, init=state.fit.params, **kw)
+        # A refit stays in the basin the shape fit's restarts chose (no restarts of its own).
+        fit = fit_landmarks(stage.skeleton, t2, w2, init=state.fit.params, restarts=False, **kw)
         before = len(state.out)
         state = _State(fit, stage.outside(fit), t2, w2)
         if len(state.out) < len(best.out):

@@ -43,7 +43,7 @@ from ..skeleton import PARAM_NAMES, ControlParams, Skeleton, param_model
 from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
 from .errors import JointErrors, joint_errors
 from .landmark_files import landmark_weights_from_json, landmarks_from_json, load_landmark_weights, load_landmarks
-from .lm_box import _forward_differences, _lm_box
+from .lm_box import _forward_differences, _lm_box, stall_fraction
 from .orient import Orientation
 
 __all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "load_landmark_weights",
@@ -427,7 +427,7 @@ def _check_names(names, skeleton: Skeleton, label: str):
 def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None, free=None, *,
                   init: ControlParams | None = None, orientation: Orientation | None = None,
                   root_free=ROOT_DOFS, root_fixed: dict | None = None, regularization: float = 0.0, tol: float = 1e-10,
-                  method: str = "lm", max_nfev: int | None = None) -> FitResult:
+                  method: str = "lm", max_nfev: int | None = None, restarts: bool = True) -> FitResult:
     """Fit control parameters and root placement to target joint positions (paper eq. 12).
 
     Parameters
@@ -455,6 +455,9 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
         out of known local minima, fast) or "trf" (scipy ``least_squares`` with a
         finite-difference Jacobian, from the start only: the reference).
     max_nfev : int or None, cap on objective evaluations.
+    restarts : bool, whether method "lm" then tries the known local minima
+        (`_restart_starts`); False for a refit from an ``init`` that already went
+        through them, which should stay in its basin.
 
     Returns
     -------
@@ -501,6 +504,8 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
     bad = [d for d in root_free if d not in ROOT_DOFS]
     if bad:
         raise ValueError(f"root_free: unknown placement dof(s) {bad}; expected a subset of {list(ROOT_DOFS)}")
+    if not isinstance(restarts, bool):
+        raise TypeError(f"restarts: expected a bool, got {type(restarts).__name__}")
     if method not in ("lm", "trf"):
         raise ValueError(f"method: expected 'lm' or 'trf', got {method!r}")
     if not (isinstance(regularization, (int, float)) and regularization >= 0):
@@ -556,7 +561,7 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
             cap = max_nfev or 200 * (len(x0) + 1)
             x, f, J = _lm_box(fun, x0, lo, hi, tol, cap, jac, J0, floor)
             cost = float(f @ f)
-            if cost > floor:
+            if restarts and cost > floor:
                 for xs, related in _restart_starts(prob, x, f, tail_rows, yaw0, tr0):
                     # The start differs from x in a few variables: only their columns (and
                     # those of the parameters they interact with) are measured again.
@@ -567,7 +572,9 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                     # A short trial first: most restarts do not lead below the cost
                     # already reached, and are dropped after `_TRIAL_NFEV` evaluations.
                     xr, fr, Jr = _lm_box(fun, xs, lo, hi, tol, _TRIAL_NFEV, jac, Js, floor, fs)
-                    if float(fr @ fr) < cost:
+                    # It must gain more than the LM's stopping leaves ungained: a trial that
+                    # falls back into the same minimum ties it to rounding, and is dropped.
+                    if float(fr @ fr) < cost * (1.0 - stall_fraction(tol)):
                         xr, fr, _ = _lm_box(fun, xr, lo, hi, tol, cap, jac, Jr, floor, fr)
                         x, cost = xr, float(fr @ fr)
         else:

@@ -42,6 +42,12 @@ _STALL_STEPS, _STALL_DROP, _STALL_PER_TOL = 5, 1e-3, 1e5
 _GTOL = 1e-4
 
 
+def stall_fraction(tol: float) -> float:
+    """The fraction of the cost that `_lm_box` may leave ungained when it stops on a
+    stall (see `_STALL_STEPS`): two runs into one minimum can end this far apart."""
+    return min(_STALL_DROP, _STALL_PER_TOL * tol)
+
+
 def _optimality(J: np.ndarray, f: np.ndarray) -> float:
     """Largest |cos| between the residual f (m,) and the columns of J (m, n): 0 at a
     stationary point, and scale-free (MINPACK's gtol measure)."""
@@ -93,7 +99,7 @@ def _lm_box(fun, x0, lo, hi, tol: float, max_nfev: int, jac=None, J0=None, cost_
     rejects = poor = 0
     recent = [cost]
     stalled = False
-    stall_drop = min(_STALL_DROP, _STALL_PER_TOL * tol)
+    stall_drop = stall_fraction(tol)
     while nfev < max_nfev and cost > cost_floor:
         g = J.T @ f
         held = ((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0))
