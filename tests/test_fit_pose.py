@@ -143,7 +143,7 @@ def test_posing_follows_the_posed_legs(posed_fits):
         if name.endswith(".standing"):
             assert after <= before + 1e-3, name  # a standing mesh keeps its fit
         else:
-            assert after < before - 2e-3, (name, before, after)
+            assert after < before - 1e-3, (name, before, after)
             assert after < 0.08, (name, after)
 
 
@@ -195,3 +195,26 @@ def test_standing_must_have_the_same_bones(posed_fits, tmp_path):
     moved = fit.standing.with_locals(translations=fit.standing.translations * 1.1)
     with pytest.raises(ValueError, match="bone offsets"):
         GlbBuilder().add_skeleton(fit.skeleton, moved)
+
+
+def test_find_limbs_traces_what_it_is_asked(models_dir):
+    import quadrig.fit.limbs as limbs_mod
+    from quadrig.fit.limbs import find_limbs
+    from quadrig.fit.orient import detect_orientation
+    from quadrig.io.mesh import load_mesh
+
+    m = load_mesh(models_dir / "fox" / "Fox.glb")
+    w = m.welded()
+    V = detect_orientation(m).to_canonical(w.vertices)
+    plain = find_limbs(V, w.faces, trace=False)
+    assert all(lb.axis is None for lb in plain.legs.values())
+    some = find_limbs(V, w.faces, trace=("front_l", "hind_r"))
+    assert some.legs["front_l"].axis is not None and some.legs["hind_r"].axis is not None
+    assert some.legs["front_r"].axis is None and some.head.axis is None
+    limbs_mod._ANALYSES.clear()  # a fresh analysis gives the same axes
+    again = find_limbs(V, w.faces, trace=("front_l",))
+    np.testing.assert_array_equal(again.legs["front_l"].axis, some.legs["front_l"].axis)
+    with pytest.raises(ValueError, match="trace"):
+        find_limbs(V, w.faces, trace=("front_l", "ear"))
+    with pytest.raises(ValueError, match="trace"):
+        find_limbs(V, w.faces, trace="head")

@@ -34,7 +34,7 @@ from trimesh.remesh import subdivide_to_size
 
 from .orient import surface_samples
 
-__all__ = ["Limb", "Limbs", "find_limbs", "surface_graph", "LIMB_CONSTANTS"]
+__all__ = ["Limb", "Limbs", "find_limbs", "surface_graph", "LIMB_CONSTANTS", "TRACEABLE"]
 
 #: Every constant of the structural analysis, in one place (fractions of the body
 #: length L unless said otherwise; none is fitted to a particular model).
@@ -231,20 +231,30 @@ _ANALYSES: dict = {}
 _CACHED = 2
 
 
-def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, trace: bool = True) -> Limbs:
+#: The limbs `find_limbs` can trace, for its ``trace`` argument.
+TRACEABLE = ("front_l", "front_r", "hind_l", "hind_r", "head", "tail")
+
+
+def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, trace=True) -> Limbs:
     """Find the legs, head–neck and tail of a quadruped mesh (see the module docstring).
 
     Parameters
     ----------
     V : (n, 3) float64 vertices in the canonical frame; F : (m, 3) int faces.
     constants : dict like `LIMB_CONSTANTS`.
-    trace : bool, also trace each main limb's axis from its tip (`Limb.axis`; six more
-        geodesic distances): without it the limbs carry their Reeb graph lines only.
+    trace : bool or collection of `TRACEABLE` names: also trace those main limbs' axes
+        from their tips (`Limb.axis`; one geodesic distance each; True: all six, a leg
+        whose pair was mirrored takes its pair's axis mirrored): without it the limbs
+        carry their Reeb graph lines only.
 
     Returns
     -------
     Limbs (shared with later calls for the same arrays: do not modify its arrays).
     """
+    names = TRACEABLE if trace is True else () if trace is False else tuple(trace)
+    bad = [n for n in names if n not in TRACEABLE]
+    if bad or isinstance(trace, str):
+        raise ValueError(f"trace: expected True, False or names among {TRACEABLE}, got {trace!r}")
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
     key = (hashlib.blake2b(V.tobytes(), digest_size=16).digest(), V.shape,
@@ -252,16 +262,34 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, t
     entry = _ANALYSES.pop(key, None) or {}
     if "plain" not in entry:
         entry["plain"], entry["tracer"] = _analyse(V, F, constants)
-    if trace and "traced" not in entry:
-        entry["traced"] = entry["tracer"](entry["plain"])
+    axes = entry.setdefault("axes", {})
+    for n in names:
+        if n not in axes:
+            axes[n] = entry["tracer"](entry["plain"], n)
     _ANALYSES[key] = entry
     while len(_ANALYSES) > _CACHED:
         _ANALYSES.pop(next(iter(_ANALYSES)))
-    return entry["traced" if trace else "plain"]
+    return _with_axes(entry["plain"], {n: axes[n] for n in names})
+
+
+def _with_axes(limbs: Limbs, axes: dict) -> Limbs:
+    """``limbs`` with the traced ``axes`` (name → (axis, radius) or None) on their limbs;
+    a mirrored leg takes its pair's axis mirrored when it has none of its own."""
+    def put(lb, ar):
+        return lb if lb is None or ar is None else dataclasses.replace(lb, axis=ar[0], axis_radius=ar[1])
+
+    legs = {k: put(v, axes.get(k)) for k, v in limbs.legs.items()}
+    for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
+        if key in legs and key in axes and pair in legs and legs[key].axis is None and legs[pair].axis is not None:
+            o = legs[pair]
+            legs[key] = dataclasses.replace(legs[key], axis=_mirror(o.axis), axis_radius=o.axis_radius)
+    return dataclasses.replace(limbs, legs=legs, head=put(limbs.head, axes.get("head")),
+                               tail=put(limbs.tail, axes.get("tail")))
 
 
 def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
-    """`find_limbs` without the traces: (Limbs, a function that returns them traced)."""
+    """`find_limbs` without the traces: (Limbs, a function (Limbs, name) → that limb's traced
+    (axis, radius) or None)."""
     c = constants
     L = float(np.ptp(V[:, 2]))
     H = float(V[:, 1].max())
@@ -356,22 +384,18 @@ def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
     node = np.where(keep[piece], piece, -1)
     plain = Limbs(legs, head, tail, tuple(extras), V[root].copy(), S, ds, node, h)
 
-    def tracer(limbs: Limbs) -> Limbs:
-        # Each main limb's axis, traced from its own tip far enough to cross the trunk's belt.
-        def traced(lb):
-            if lb is None:
-                return lb
-            tv = _tip_vertex(lb, S, F, fi, piece, ds, V)
-            ax, ar = _trace(G, F, S, fi, bary, tv, h, float(ds[piece == lb.pieces[0]].max()) + 2 * h, c)
-            return Limb(lb.line, lb.radius, lb.free, lb.tip, lb.pieces, ax, ar)
-
-        legs = {k: traced(v) if v.pieces is not None else v for k, v in limbs.legs.items()}
-        for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
-            if key in legs and pair in legs and legs[key].axis is None and legs[pair].axis is not None:
-                o = legs[pair]
-                legs[key] = Limb(legs[key].line, legs[key].radius, legs[key].free, legs[key].tip, None,
-                                 _mirror(o.axis), o.axis_radius)
-        return dataclasses.replace(limbs, legs=legs, head=traced(limbs.head), tail=traced(limbs.tail))
+    def tracer(limbs: Limbs, name: str):
+        # One main limb's axis (axis, radius) traced from its own tip (None for a limb not
+        # found or mirrored), out to twice its free length from the tip: past its root
+        # joint into the trunk (a leg's root sits within its own length of the junction).
+        lb = limbs.legs.get(name) if name in limbs.legs else getattr(limbs, name, None) if name in ("head", "tail") \
+            else None
+        if lb is None or lb.pieces is None:
+            return None
+        tip_ds = float(ds[piece == lb.pieces[0]].max())
+        free_len = tip_ds - float(ds[piece == lb.pieces[lb.free - 1]].min())
+        tv = _tip_vertex(lb, S, F, fi, piece, ds, V)
+        return _trace(G, F, S, fi, bary, tv, h, min(tip_ds, 2.0 * free_len) + 2 * h, c)
 
     return plain, tracer
 

@@ -215,7 +215,7 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, reso
     if not isinstance(fit, FitResult):
         raise TypeError(f"fit: expected a FitResult, got {type(fit).__name__}")
     w = mesh.welded()
-    limbs = find_limbs(orientation.to_canonical(w.vertices), w.faces, trace=True)
+    limbs = find_limbs(orientation.to_canonical(w.vertices), w.faces, trace=tuple(LEG_CHAINS))
     surface = cKDTree(orientation.to_file(est.samples))
     keep = set(keep)
     chains = {}
