@@ -35,7 +35,9 @@ detected forward axis) and given in percent. Sections:
    limb joint lies off its limb's middle (`_off_centre`).
 8. Posed and bushy-tail variants (`benchmarks/variants.py`: each rig posed by its own
    skeleton and weights, so every pose has its ground truth): mean error per pose,
-   with the orientation detected and with it given, and joints outside the mesh.
+   with the orientation detected and with it given, and joints outside the mesh; beside it
+   the shape fit before the pose stage, and the extra poses (other angles, a hind leg
+   raised, combined poses, rescaled copies) that nothing was built on.
 
 Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0 PixelMannen/tomkranis/Khronos),
 koala by Yahoo Japan (CC BY 3.0).
@@ -324,7 +326,9 @@ def main(argv=None) -> int:
 
 
 def _variants(sk) -> None:
-    """Section 8: the automatic fit on every posed and bushy-tail variant."""
+    """Section 8: the automatic fit on every posed and bushy-tail variant, and on the extra
+    poses (`variants.EXTRA_POSES`, rescaled copies); with the orientation given, also the
+    shape fit before the pose stage (`FitResult.standing`)."""
     try:
         import variants as vr  # benchmarks/variants.py, beside this script
     except ImportError:
@@ -332,35 +336,50 @@ def _variants(sk) -> None:
         return
     from quadrig.fit.orient import axis_name
 
-    print("\n8. posed and bushy-tail variants: mean error / body length (%), orientation detected | given")
-    per, wrong, outside, count = {}, 0, 0, 0
+    print("\n8. posed and bushy-tail variants: mean error / body length (%), orientation detected | given;"
+          "\n   'shape' is the same given-orientation fit before the pose stage (the standing shape unposed)")
+    per, wrong, outside, outside0, count, extra_kinds = {}, 0, 0, 0, 0, set()
     for path in vr.rigged_models(MODELS):
         rig = vr.load_rig(path)
         found = vr.posed(rig) + [v for v in (vr.bushy_tail(rig, False), vr.bushy_tail(rig, True)) if v is not None]
-        for v in found:
+        extra = vr.extra_variants(rig)
+        extra_ids = {id(v) for v in extra}
+        for v in found + extra:
             mesh = mesh_from_arrays(v.vertices, v.faces)
             body = float(np.ptp(v.vertices @ v.forward))
             kind = v.name.split(".", 1)[1]
+            if id(v) in extra_ids:
+                extra_kinds.add(kind)
+            names = [n for n in v.truth if sk.has(n)]
             row = []
             for given in (False, True):
                 kw = dict(up=axis_name(v.up), forward=axis_name(v.forward)) if given else {}
                 fit = fit_auto(mesh, sk, **kw)
-                names = [n for n in v.truth if sk.has(n)]
                 row.append(float(np.mean([np.linalg.norm(fit.skeleton.position(n) - v.truth[n]) for n in names])) / body)
                 if not given:
                     wrong += not (np.allclose(fit.orientation.up, v.up) and np.allclose(fit.orientation.forward, v.forward))
-                else:
+                elif id(v) not in extra_ids:
                     outside += int((~mesh.contains(np.array([fit.skeleton.position(n) for n in names]))).sum())
-            count += 1
+            shape = fit.standing if fit.standing is not None else fit.skeleton
+            row.append(float(np.mean([np.linalg.norm(shape.position(n) - v.truth[n]) for n in names])) / body)
+            if id(v) not in extra_ids:
+                outside0 += int((~mesh.contains(np.array([shape.position(n) for n in names]))).sum())
+                count += 1
             per.setdefault(kind, []).append(row)
-    print(f"{'variant':<24} {'models':>6} {'detected':>9} {'given':>6}")
+    print(f"{'variant':<24} {'models':>6} {'detected':>9} {'given':>6} {'shape':>6}")
     for kind, rows in per.items():
         R = np.array(rows)
-        print(f"{kind:<24} {len(R):>6} {_pct(R[:, 0].mean()):>9} {_pct(R[:, 1].mean()):>6}")
-    posed = np.array([r for k, rows in per.items() if not k.startswith("bushy") and k != "standing" for r in rows])
+        print(f"{kind:<24} {len(R):>6} {_pct(R[:, 0].mean()):>9} {_pct(R[:, 1].mean()):>6} {_pct(R[:, 2].mean()):>6}")
+    shared = [r for k, rows in per.items() if k not in extra_kinds and not k.startswith("bushy") and k != "standing"
+              for r in rows]
+    posed = np.array(shared)
     print(f"{'posed (not standing)':<24} {len(posed):>6} {_pct(posed[:, 0].mean()):>9} {_pct(posed[:, 1].mean()):>6}"
-          f"   (goal mean ≤ 4.5 %)")
-    print(f"{count} variants: orientation wrong on {wrong}; with it given, {outside} semantic joints outside the mesh")
+          f" {_pct(posed[:, 2].mean()):>6}   (goal mean ≤ 4.5 %)")
+    more = np.array([r for k, rows in per.items() if k in extra_kinds for r in rows])
+    print(f"{'extra poses, rescaled':<24} {len(more):>6} {_pct(more[:, 0].mean()):>9} {_pct(more[:, 1].mean()):>6}"
+          f" {_pct(more[:, 2].mean()):>6}")
+    print(f"{count} shared variants: orientation wrong on {wrong} (extras included); with it given, {outside} semantic "
+          f"joints outside the mesh ({outside0} before the pose stage)")
 
 
 def _anatomy_flags(mesh, orient, est, truth) -> list[str]:

@@ -20,6 +20,9 @@ read from the landmarks, never assumed):
 - **Bushy tails** (`bushy_tail`): every vertex is pushed away from the tail bone
   chain by ``1 + gain · w`` with w its skin weight on the tail joints, after the tail
   is posed horizontal or raised.
+- **Extra poses** (`EXTRA_POSES`, `extra_variants`): other angles, the other side, a
+  hind leg raised and combined poses, and a mid-stride rescaled by 0.01 and 100, so the
+  fit is also judged on poses it was not built on.
 - **Turns** (`ROTATIONS_24`): the 24 proper axis-aligned rotations, applied to the
   vertices, the truth and the up/forward axes; **rescaled** copies (`rescaled`).
 
@@ -223,6 +226,21 @@ POSES = {
 }
 
 
+#: Poses beyond the shared set, for what the fit was not built on: other angles, the other
+#: side, a hind leg raised, combinations. Same notation as `POSES`.
+EXTRA_POSES = {
+    # The other diagonal of a trot, reaching further, with the head up.
+    "stride_other_head_up": {"shoulder_r": [("lat", -18)], "elbow_r": [("lat", 55)], "hip_l": [("lat", 28)],
+                             "knee_l": [("lat", 20)], "neck_base": [("lat", -20)]},
+    # A hind leg drawn up and forward (scratching), the others planted.
+    "hind_leg_raised": {"hip_r": [("lat", -35)], "knee_r": [("lat", 70)], "hock_r": [("lat", -45)]},
+    # The head turned to the right and lowered together.
+    "head_turned_lowered": {"neck_base": [("up", -35), ("lat", 30)]},
+    # A raised foreleg with the head turned towards it.
+    "leg_raised_head_turned": {"shoulder_r": [("lat", -30)], "elbow_r": [("lat", 80)], "neck_base": [("up", -30)]},
+}
+
+
 def _leg_chain(rig: Rig, root: str, end: str) -> list:
     """Rig joints from a leg's root joint down to its lowest mapped one (effective hierarchy)."""
     names = LEGS[end]
@@ -340,8 +358,18 @@ def _variant(rig: Rig, label: str, V, P) -> Variant:
 
 
 def posed(rig: Rig, poses=None) -> list:
-    """A `Variant` per pose name in ``poses`` (default: all of `POSES`)."""
-    return [_variant(rig, name, *pose_rig(rig, POSES[name])) for name in (poses or POSES)]
+    """A `Variant` per pose name in ``poses`` (default: all of `POSES`); names come from
+    `POSES` or `EXTRA_POSES`."""
+    table = {**POSES, **EXTRA_POSES}
+    return [_variant(rig, name, *pose_rig(rig, table[name])) for name in (poses or POSES)]
+
+
+def extra_variants(rig: Rig) -> list:
+    """The `EXTRA_POSES` of ``rig``, and its mid-stride rescaled by 0.01 and by 100 (units
+    that the fit must not care about)."""
+    out = posed(rig, list(EXTRA_POSES))
+    stride = posed(rig, ["mid_stride"])[0]
+    return out + [rescaled(stride, 0.01), rescaled(stride, 100.0)]
 
 
 def tail_joints(rig: Rig) -> np.ndarray | None:
@@ -456,9 +484,14 @@ def main(argv=None) -> int:
     ap.add_argument("--render", action="store_true")
     ap.add_argument("--models", nargs="*")
     ap.add_argument("--turns", action="store_true", help="also write the 24 turns of each variant")
+    ap.add_argument("--extra", action="store_true", help="also write the extra poses and rescaled copies")
     a = ap.parse_args(argv)
     n = 0
-    for v in all_variants(MODELS, a.models):
+    found = all_variants(MODELS, a.models)
+    if a.extra:
+        found += [w for path in rigged_models(MODELS) if not a.models or path.parent.name in a.models
+                  for w in extra_variants(load_rig(path))]
+    for v in found:
         for w in ([turned(v, R) for R in ROTATIONS_24] if a.turns else [v]):
             write_variant(w, a.out)
             n += 1
