@@ -344,12 +344,12 @@ def test_limb_subdivision_of_long_slivers_is_bounded():
 
 
 def test_two_legged_shape_gets_axes_and_both_warnings():
-    """Detecting the axes of a two-legged shape confirms four hypotheses by fits; it is rigged,
-    with the orientation and the quadruped lines."""
+    """A two-legged shape is rigged, with the orientation and the quadruped lines; at most
+    the two head ends are fitted (an unsure up is warned about, not fitted)."""
     s = _two_legs()
     fit = fit_auto(mesh_from_arrays(s.vertices, s.faces))
     lines = orientation_lines(fit.orientation, "two-legs")
-    assert len(fit.orientation.hypotheses) >= 2
+    assert 1 <= len(fit.orientation.hypotheses) <= 2
     assert len(lines) == 2 and "--up" in lines[0] and "does not look like a quadruped" in lines[1]
 
 

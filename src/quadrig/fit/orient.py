@@ -1,27 +1,31 @@
-"""Orientation detection: which file axis is up (the side the feet stand on) and which is forward.
+"""Orientation detection: which file axis is up (the side the animal rests on) and which is forward.
 
 quadrig's canonical frame is glTF's: +Y up, +Z forward (the head end), +X the
 animal's left, floor y = 0. Files come in any axis-aligned orientation (the cat and
-koala files run along X or sit below y = 0), so `detect_orientation` picks, among
-the six signed file axes, from the structure of the surface:
+koala files run along X or sit below y = 0), and the animal in any pose (standing,
+sitting, lying, a play bow), so `detect_orientation` decides from structure that holds
+in every pose, not from where a standing animal's surface lies:
 
-- **up**: the down side is the one the animal stands on. Its lowest slab (4 % of the
-  extent) holds several separate contact patches (paws) whose convex hull covers a
-  large share of the footprint, and little of the surface lies near that floor
-  (legs are thin). Score = support ratio × min(patches, 4)/4 × (1 − ½ · low-fraction).
-- **forward**: the body runs along the longer horizontal axis. Which end is the head
-  is voted on (`head_evidence`): a thin raised tube at one end's top is a tail and
-  decides alone; otherwise the mean of two votes, the end whose surface sits higher
-  (head and neck rise above the legs) and the end the body's surface leans towards
-  over the floor contacts (head and neck load the forelegs more than a tail the hind
-  legs).
+- **lateral**: a quadruped is mirror-symmetric about its mid-plane; the lateral axis is
+  the file axis whose mirror maps the surface closest onto itself (`_mirror`).
+- **up**: the mid-plane cut (`sagittal`) separates the midline body (trunk, neck, head,
+  tail: inside the mesh on the mid-plane) from the paired limbs (legs, ears: seen from
+  the side, off the mid-plane). Among the four signed axes of that plane, up is the one
+  under which the midline body lies above the limbs, the limbs hang from it, and it
+  rests on separate floor contacts (`_up_score`). A sitting animal's legs are still
+  below its body, a lying one's still folded under it.
+- **forward**: the third axis. Which end is the head is voted on (`head_evidence`): a thin
+  raised tube at one end's top is a tail and decides alone; otherwise the mean of two
+  votes, the end whose surface sits higher and the end the body's surface leans towards
+  over the floor contacts.
 
-``Orientation.confidence`` is the lower of the up margin (1 − second/best score) and
-the head vote's strength (|vote|), times the quadruped confidence. `quadrig.fit.orient_confirm` fits the skeleton
-under each of ``Orientation.hypotheses`` when the confidence is low, keeps the best
-fit by its documented measure, and updates the confidence; the CLI prints one stderr
-line naming ``--up``/``--forward`` below its threshold. ``quadruped_confidence`` says
-how much the shape looks like a standing quadruped at all (`quadruped_confidence`).
+``Orientation.confidence`` is the lowest of the lateral margin, the up margin (1 −
+runner-up/best of each) and the head vote's strength (|vote|), times the quadruped
+confidence. `quadrig.fit.orient_confirm` fits the skeleton with the head at either end
+(``Orientation.hypotheses``), keeps the better fit by its documented measure, and
+updates the confidence; the CLI prints one stderr line naming ``--up``/``--forward``
+below its threshold. ``quadruped_confidence`` says how much the shape looks like a
+standing quadruped at all (`quadruped_confidence`).
 
 Both axes can be overridden (``up=``, ``forward=``, as ``"+y"``, ``"-x"``, …).
 """
@@ -32,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh, parse_axis
 
@@ -40,12 +44,16 @@ __all__ = ["CONFIRM_BELOW", "Orientation", "detect_orientation", "surface_sample
 
 _AXES = np.eye(3)
 _SLAB = 0.04  # contact slab, fraction of the up extent
+_GRID = 64  # side-view grid cells along its longer side
 _LOW = 0.3  # "near the floor" band, fraction of the up extent
 _END = 0.25  # end regions, fraction of the body length
 _THIN_TOP = 0.12  # a top narrower than this fraction of the height is a tail
 _BODY = 0.35  # the surface above this fraction of the height is the body (not the legs)
-#: Below this confidence in up (or in the head end) the alternatives become `Orientation.hypotheses`.
-CONFIRM_BELOW = 0.3
+#: Below this strength of the head vote the reversed head end joins `Orientation.hypotheses`
+#: (the votes cancel out; fitting both ends is then no worse than the vote).
+CONFIRM_BELOW = 0.1
+#: Every axis within this mirror margin of the most symmetric one is tried as the lateral axis.
+_MIRROR_UNSURE = 0.3
 
 
 def axis_name(v) -> str:
@@ -73,15 +81,17 @@ class Orientation:
         both were given): ``margin × quadruped_confidence``, since a shape that does not
         stand like a quadruped in the chosen frame may be in the wrong one (lying,
         sitting); `quadrig.fit.orient_confirm` raises or lowers it by fitting the
-        alternatives.
-    margin : float in [0, 1], the structure's certainty: the margin of the best up over
-        the next (1 − second/best score) or the strength of the head vote (|vote|),
-        whichever is lower.
+        reversed head end.
+    margin : float in [0, 1], the structure's certainty: the lowest of the lateral axis'
+        mirror margin, the best up's margin over the runner-up (1 − second/best score of
+        `_up_score`) and the strength of the head vote (|vote|).
     quadruped_confidence : float in [0, 1], how much the shape looks like a standing
         quadruped (`quadruped_confidence`).
     hypotheses : tuple of (up, forward) axis-name pairs worth fitting to confirm the
-        choice, the chosen one first: the head end reversed when the head vote is below
-        `CONFIRM_BELOW`, the second-best up (both head ends) when the up margin is.
+        choice, the chosen one first, then the head end reversed when the head vote is
+        below `CONFIRM_BELOW`. A doubt about up lowers ``confidence`` (the CLI warns) but
+        is not fitted: the fit's measure does not tell a sitting animal from one lying on
+        its chest, nor the shared cat's stretch from a begging pose.
     """
 
     up: np.ndarray
@@ -156,17 +166,95 @@ def _hull_area(Q: np.ndarray) -> float:
     return 0.0 if h is None else float(h.volume)
 
 
-def _patches(Q: np.ndarray, sel: np.ndarray, g: int = 32) -> int:
+def _grid(Q: np.ndarray, cell: float):
+    """Cells of side ``cell`` centred on the middle of the 2-D points ``Q`` (N, 2), so that a
+    turn or a mirror of the points turns or mirrors the grid with them: (N, 2) int cell of
+    each point, the grid's (2,) shape, and the (2,) lists of cell centres."""
+    mid = 0.5 * (Q.min(axis=0) + Q.max(axis=0))
+    half = np.ceil(np.abs(Q - mid).max(axis=0) / cell).astype(int) + 1
+    ij = np.rint((Q - mid) / cell).astype(int) + half
+    return ij, 2 * half + 1, [mid[d] + (np.arange(2 * half[d] + 1) - half[d]) * cell for d in range(2)]
+
+
+def _patches(Q: np.ndarray, sel: np.ndarray, g: int = 40) -> int:
     """Separate patches of the points ``Q[sel]`` on a coarse occupancy grid over all of ``Q`` (2-D)."""
-    lo = Q.min(axis=0)
-    cell = max(float((Q.max(axis=0) - lo).max()) / g, 1e-300)
-    grid = np.zeros((g + 3, g + 3), dtype=bool)
-    ij = np.clip(((Q[sel] - lo) / cell).astype(int) + 1, 0, g + 2)
-    grid[ij[:, 0], ij[:, 1]] = True
+    ij, shape, _ = _grid(Q, max(float(np.ptp(Q, axis=0).max()) / g, 1e-300))
+    grid = np.zeros(shape, dtype=bool)
+    grid[ij[sel, 0], ij[sel, 1]] = True
     return int(ndimage.label(ndimage.binary_dilation(grid))[1])
 
 
-def _up_score(P: np.ndarray, up: np.ndarray) -> float:
+def _mirror(P: np.ndarray, n: int = 1000):
+    """Bilateral symmetry of surface samples ``P`` (N, 3) about each file axis.
+
+    Returns (scores (3,), planes (3,)): for axis k, the mean distance from the samples
+    mirrored across the plane ⟂ k (at ``planes[k]``, refined once so that the mirror
+    maps the samples onto themselves) to their nearest sample, over the diagonal. The
+    lateral axis is the one the body is mirrored about; head, tail, legs and back break
+    the other two.
+    """
+    S = P[:n]
+    tree = cKDTree(P)
+    diag = max(float(np.linalg.norm(np.ptp(P, axis=0))), 1e-300)
+    scores, planes = np.zeros(3), np.zeros(3)
+    for k in range(3):
+        c = float(np.median(S[:, k]))
+        for _ in range(1):
+            Q = S.copy()
+            Q[:, k] = 2 * c - Q[:, k]
+            _, i = tree.query(Q)
+            c += 0.5 * float(np.median(P[i, k] - Q[:, k]))
+        Q[:, k] = 2 * c - S[:, k]
+        d, _ = tree.query(Q)
+        scores[k], planes[k] = float(d.mean()) / diag, c
+    return scores, planes
+
+
+@dataclass(frozen=True)
+class Sagittal:
+    """The body cut by its plane of symmetry, on a grid over the two other file axes.
+
+    Attributes
+    ----------
+    axes : (2,) int, the file axis of each grid dimension (the lateral axis is the third).
+    axial : (na, nb) bool, cells inside the mesh on the mid-plane: trunk, neck, head, tail.
+    limb : (na, nb) bool, cells of the side view (surface samples projected, holes filled)
+        that are not on the mid-plane: the paired limbs (legs, ears, horns).
+    """
+
+    axes: tuple
+    axial: np.ndarray
+    limb: np.ndarray
+
+    def heights(self, dim: int, sign: float):
+        """(axial heights, limb heights, all heights) of the cells along grid dimension
+        ``dim`` signed by ``sign``, each in [0, 1] over the side view's extent."""
+        sil = self.axial | self.limb
+        ij = np.nonzero(sil)
+        h = sign * ij[dim].astype(np.float64)
+        h = (h - h.min()) / max(float(np.ptp(h)), 1.0)
+        return h[self.axial[ij]], h[self.limb[ij]], h
+
+
+def sagittal(mesh: Mesh, P: np.ndarray, lateral: int, plane: float) -> Sagittal:
+    """The side view of ``mesh`` about its mid-plane (file axis ``lateral`` = ``plane``);
+    ``P`` (N, 3) surface samples, file frame (see `Sagittal`)."""
+    axes = tuple(k for k in range(3) if k != lateral)
+    Q = P[:, axes]
+    ij, shape, g = _grid(Q, max(float(np.ptp(Q, axis=0).max()) / _GRID, 1e-300))
+    sil = np.zeros(shape, dtype=bool)
+    sil[ij[:, 0], ij[:, 1]] = True
+    sil = ndimage.binary_fill_holes(ndimage.binary_closing(sil))
+    A, B = np.meshgrid(g[0], g[1], indexing="ij")
+    pts = np.empty((A.size, 3))
+    pts[:, axes[0]], pts[:, axes[1]], pts[:, lateral] = A.ravel(), B.ravel(), plane
+    axial = np.zeros(shape, dtype=bool)
+    axial[sil] = mesh.contains(pts[sil.ravel()])
+    # The side view's rim is a cell wider than the mid-plane's: not a limb.
+    return Sagittal(axes, axial, sil & ~ndimage.binary_dilation(axial))
+
+
+def _contact_score(P: np.ndarray, up: np.ndarray) -> float:
     """How well the mesh stands on the side opposite ``up`` (0 = not at all): the contact
     slab's hull over the footprint's × its separate patches (min(n, 4)/4, four paws) ×
     (1 − ½ · the share of the surface near that floor: legs are thin, a back is not)."""
@@ -181,6 +269,30 @@ def _up_score(P: np.ndarray, up: np.ndarray) -> float:
     support = float(hull.volume) / full if hull is not None and full > 0 else 0.0
     low = float((h < _LOW * ext).mean())
     return support * min(_patches(Q, sel), 4) / 4.0 * (1.0 - 0.5 * low)
+
+
+def _up_score(P: np.ndarray, sag: Sagittal, dim: int, sign: float) -> float:
+    """How well the body stands on the floor below grid dimension ``dim`` × ``sign`` of the
+    side view ``sag`` (higher is better), the sum of three principles that hold in any pose:
+
+    1. **dorsal**: the mid-plane body (trunk, neck, head, tail) lies above the paired limbs
+       (legs): its cells' mean height minus the limb cells' mean height, in [−1, 1];
+    2. **hanging**: column by column, limb cells with mid-plane body only above them minus
+       those with it only below them (ears, horns), over the limb cells, in [−1, 1];
+    3. **contact**: it stands on separate floor contacts (`_contact_score`, in [0, 1]).
+    """
+    ha, hl, _ = sag.heights(dim, sign)
+    A, L = (sag.axial, sag.limb) if dim == 0 else (sag.axial.T, sag.limb.T)
+    if sign < 0:
+        A, L = A[::-1], L[::-1]
+    above = np.flip(np.cumsum(np.flip(A, 0), 0), 0) > 0  # some mid-plane body at or above the cell
+    below = np.cumsum(A, 0) > 0
+    n = max(int(L.sum()), 1)
+    dorsal = float(ha.mean() - hl.mean()) if len(ha) and len(hl) else 0.0
+    hanging = float((L & above & ~below).sum() - (L & below & ~above).sum()) / n
+    u = np.zeros(3)
+    u[sag.axes[dim]] = sign
+    return dorsal + hanging + _contact_score(P, u)
 
 
 def _thin_top(P: np.ndarray, sel: np.ndarray, y: np.ndarray, H: float, lat: np.ndarray, ax: np.ndarray) -> bool:
@@ -276,37 +388,45 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
         raise ValueError(f"up, forward: expected two different axes, got up={axis_name(u)} and forward={axis_name(f)}")
     w = mesh.welded()
     P = surface_samples(w.vertices, w.faces, samples)
-    detected = []
-    conf_up = conf_fwd = 1.0
-    if u is None:
-        detected.append("up")
-        cands = [s * a for a in _AXES for s in (1.0, -1.0) if f is None or abs(a @ f) < 0.5]
-        scores = np.array([_up_score(P, c) for c in cands])
-        order = np.argsort(-scores, kind="stable")
-        u = cands[order[0]]
-        best, second = float(scores[order[0]]), float(scores[order[1]])
-        conf_up = 1.0 - second / best if best > 0 else 0.0
-        ups = [u] + ([cands[order[1]]] if conf_up < CONFIRM_BELOW and second > 0 else [])
-    else:
-        ups = [u]
-    f_given = f
-    if f is None:
-        detected.append("forward")
+    detected = tuple(n for n, a in (("up", u), ("forward", f)) if a is None)
+    conf_lat = conf_up = conf_fwd = 1.0
     hypotheses = []
-    for k, uu in enumerate(ups):
-        ff = f_given
-        if ff is None:
-            horiz = [a for a in _AXES if abs(a @ uu) < 0.5]
-            axis = max(horiz, key=lambda a: np.ptp(P @ a))
-            vote = _forward_vote(P, uu, axis)
-            ff = (1.0 if vote >= 0 else -1.0) * axis
-            if k == 0:
-                conf_fwd = abs(vote)
-        hypotheses.append((axis_name(uu), axis_name(ff)))
-        if f_given is None and (k > 0 or conf_fwd < CONFIRM_BELOW):
-            hypotheses.append((axis_name(uu), axis_name(-ff)))
-        if k == 0:
-            f = ff
+    if detected:
+        mirror, planes = _mirror(P)
+        fixed = [int(np.argmax(np.abs(a))) for a in (u, f) if a is not None]
+        lats = sorted((k for k in range(3) if k not in fixed), key=lambda k: mirror[k])
+        if len(lats) > 1:
+            conf_lat = 1.0 - float(mirror[lats[0]]) / float(mirror[lats[1]]) if mirror[lats[1]] > 0 else 0.0
+        cands = []  # (score, up, lateral axis)
+        for k in [a for a in lats if (1.0 - _MIRROR_UNSURE) * mirror[a] <= mirror[lats[0]]]:
+            sag = sagittal(mesh, P, k, planes[k]) if u is None else None
+            for dim in (0, 1):
+                for s in (1.0, -1.0):
+                    up_k = _AXES[(sag.axes if sag is not None else [a for a in range(3) if a != k])[dim]] * s
+                    if (u is not None and not np.allclose(up_k, u)) or (f is not None and abs(up_k @ f) > 0.5):
+                        continue
+                    cands.append((_up_score(P, sag, dim, s) if sag is not None else 1.0, up_k, k))
+        cands.sort(key=lambda c: -c[0])
+        best = cands[0]
+        rival = next((c for c in cands[1:] if not (np.allclose(c[1], best[1]) and c[2] == best[2])), None)
+        if u is None:
+            conf_up = float(np.clip(1.0 - rival[0] / best[0], 0.0, 1.0)) if best[0] > 0 and rival is not None else float(best[0] > 0)
+        elif rival is not None:
+            conf_up = conf_lat  # up given: which horizontal axis is lateral is the only doubt
+        _, u_best, k = best
+        if f is None:
+            axis = np.cross(_AXES[k], u_best)
+            vote = _forward_vote(P, u_best, axis)
+            f_best = (1.0 if vote >= 0 else -1.0) * axis
+            conf_fwd = abs(vote)
+        else:
+            f_best = f
+        hypotheses.append((axis_name(u_best), axis_name(f_best)))
+        if f is None and conf_fwd < CONFIRM_BELOW:
+            hypotheses.append((axis_name(u_best), axis_name(-f_best)))
+        u, f = best[1], parse_axis(hypotheses[0][1], "forward")
+    else:
+        hypotheses.append((axis_name(u), axis_name(f)))
     u = np.asarray(u, dtype=np.float64)
     f = np.asarray(f, dtype=np.float64)
     left = np.cross(u, f)
@@ -316,6 +436,6 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     t = np.array([-(lo[0] + hi[0]) / 2, -lo[1], -(lo[2] + hi[2]) / 2])
     floor = float((w.vertices @ u).min())
     q = quadruped_confidence(P, u, f)
-    margin = min(conf_up, conf_fwd)
+    margin = min(conf_lat, conf_up, conf_fwd)
     confidence = margin * q if detected else 1.0
-    return Orientation(u.copy(), f.copy(), R, t, floor, tuple(detected), confidence, q, tuple(hypotheses), margin)
+    return Orientation(u.copy(), f.copy(), R, t, floor, detected, confidence, q, tuple(hypotheses), margin)

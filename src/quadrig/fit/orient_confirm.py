@@ -1,17 +1,19 @@
-"""Confirm a detected orientation by fitting the skeleton under each hypothesis.
+"""Confirm a detected orientation by fitting the skeleton with the head at either end.
 
 `detect_orientation` decides up and the head end from structure and says how sure it
-is (`Orientation.confidence`). When it is not sure of up or of the head end (below
+is (`Orientation.confidence`). When the head vote is a coin toss (below
 `CONFIRM_BELOW`) the skeleton is fitted under each of its `Orientation.hypotheses`
-(the chosen one; the head end reversed; the second-best up with both head ends), and
-the fit that scores best is kept. The measure, higher is better:
+(the chosen one and the head end reversed), and the fit that scores best is kept. The
+measure, higher is better:
 
     score = (semantic joints inside the mesh) / (semantic joints)
             − (E of the fit to its own targets) / (body length)
 
-A skeleton fitted back to front or on its side puts joints outside the body (a head
-chain in a thin tail, legs in a back) and misses its targets more. An alternative
-hypothesis under which the fit fails (no legs found on that floor) drops out.
+A skeleton fitted back to front puts joints outside the body (a head chain in a thin
+tail) and misses its targets more. An alternative hypothesis under which the fit fails
+(no legs found on that floor) drops out. The measure is weak (on the posed variants it
+prefers the reversed fit about a third of the time), so it only decides where the
+structure cannot; an unsure up is warned about, not fitted.
 
 The confidence then reported combines both: with s the structure's margin
 (`Orientation.margin`) and m = (best − runner-up) / (|best| + |runner-up|) the fits'
