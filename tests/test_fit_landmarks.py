@@ -235,11 +235,11 @@ def test_staged_jacobian_equals_plain_differences():
 SIX = ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "head", "pelvis")
 # Mean error of the joints the six landmarks do not name, % of body length, as reached
 # (benchmarks/bench_fit.py section 2); the fit to the six alone is beside it there.
-SIX_REACHED = {"fox/Fox": 3.5, "quaternius-cow/Cow": 3.4, "quaternius-deer/Deer": 5.0,
-               "quaternius-farm-cow/Cow": 1.9, "quaternius-farm-horse/Horse": 3.4,
-               "quaternius-farm-llama/Llama": 5.2, "quaternius-farm-pig/Pig": 3.8,
-               "quaternius-farm-pug/Pug": 4.2, "quaternius-farm-sheep/Sheep": 5.4,
-               "quaternius-farm-zebra/Zebra": 3.5, "quaternius-horse/Horse": 3.7, "quaternius-husky/Husky": 4.3}
+SIX_REACHED = {"fox/Fox": 3.6, "quaternius-cow/Cow": 3.1, "quaternius-deer/Deer": 5.1,
+               "quaternius-farm-cow/Cow": 2.0, "quaternius-farm-horse/Horse": 3.5,
+               "quaternius-farm-llama/Llama": 4.7, "quaternius-farm-pig/Pig": 2.9,
+               "quaternius-farm-pug/Pug": 4.3, "quaternius-farm-sheep/Sheep": 5.4,
+               "quaternius-farm-zebra/Zebra": 3.4, "quaternius-horse/Horse": 3.5, "quaternius-husky/Husky": 4.1}
 
 
 @pytest.mark.parametrize("rel", sorted(SIX_REACHED))

@@ -48,10 +48,10 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
             base, unit, z, trunk = _torso_frame(b, n, L)
             out[f"torso.{n}.0"] = (T[n][1] - base) / unit
             out[f"torso.{n}.1"] = (T[n][2] - z) / trunk
-    for n in SPINE_JOINTS:
-        # The rig's own spine: its joint between its own pelvis and neck base.
-        if n in T and "pelvis" in T and "neck_base" in T:
-            out[f"spine.{n}.0"], out[f"spine.{n}.1"] = _spine_coords(T["pelvis"], T["neck_base"], T[n])
+    for n, end in zip(SPINE_JOINTS, ("neck_base", "head")):
+        # The rig's own spine: its joint between its own pelvis and neck base (head).
+        if n in T and "pelvis" in T and end in T:
+            out[f"spine.{n}.0"], out[f"spine.{n}.1"] = _spine_coords(T["pelvis"], T[end], T[n])
     for n in LEG_JOINTS:
         root = "shoulder" if n in _FRONT_LEG else "hip"
         if n in T and root in T and T[root][1] > 0:

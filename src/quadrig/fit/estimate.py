@@ -16,14 +16,16 @@ through `detect_orientation`.
    so the joints sit centred in the limb. The paw joint lies on the leg's axis just
    above the sole.
 2. **Torso.** Over each leg pair the back's top and the belly bound the body; the
-   pelvis, withers and neck base are placed at fractions of that depth, the tail
-   base at a fraction of the back's height, the hips and shoulders at a fraction of
-   the body length above the belly.
+   pelvis is placed at a fraction of that depth, the tail base at a fraction of the
+   back's height, the hips and shoulders at a fraction of the body length above the
+   belly. The withers sits on the spine's chord from the pelvis to the neck base
+   (`SPINE_JOINTS`).
 3. **Head, neck and tail**, from geodesic distances on the surface graph. The nose
    is the most forward point above the front legs, the tail tip the rear vertex
    farthest from the torso and off the floor; rings of equal geodesic distance from
    each tip have centroids that trace the head–neck and tail centrelines. Head and
-   neck base sit at arc lengths along it. Any target that falls outside the mesh
+   neck base sit at arc lengths along it; the neck base also at its place on the
+   chord from the pelvis to the head (the mean of both, put back on the line). Any target that falls outside the mesh
    slides towards its limb's axis.
 
 Where joints sit relative to these measures is an `AutoConstants` (see its docstring
@@ -41,7 +43,7 @@ import numpy as np
 from ..geometry import Mesh
 from .estimate_legs import _LEGS, _at_height, _leg_joints, _trace_legs
 from .estimate_legs import _structure_paws  # noqa: F401  (tests reach the legs' stage through this module)
-from .estimate_neck import _head_tail_lines, _head_neck_joints, _tail_joints
+from .estimate_neck import _head_neck_joints, _head_tail_lines, _on_line, _tail_joints
 from .estimate_torso import _measure_body, _mid_depth, _on_spine, _torso_frame
 from .orient import Orientation, surface_samples
 
@@ -56,12 +58,15 @@ __all__ = ["estimate_targets", "AutoTargets", "AutoConstants", "DEFAULT_CONSTANT
 #: body is. Forward offsets scale with the trunk rather than the whole body, whose
 #: length a long neck, head or tail adds to.
 TORSO_JOINTS = ("pelvis", "hip", "shoulder", "neck_base", "tail_base")
-#: Joints placed on the spine from the pelvis to the neck base (`_on_spine`): at a
-#: fraction of that chord along it and a fraction of its length perpendicular to it
-#: (up, in the midline plane). A rig's spine joints keep their proportions along it
-#: whatever its artist's depth convention, so the withers follow the pelvis and the
-#: neck base rather than the trunk's depth.
-SPINE_JOINTS = ("withers",)
+#: Joints placed on a spine chord (`_on_spine`): at a fraction of the chord along it
+#: and a fraction of its length perpendicular to it (up, in the midline plane); the
+#: withers on the chord from the pelvis to the neck base, the neck base on the chord
+#: from the pelvis to the head. A rig's spine joints keep their proportions along it
+#: whatever its artist's depth convention (withers 0.73-0.85 of the way on the twelve
+#: rigs, where its depth over the front legs spreads over the trunk's whole length).
+#: The neck base is the mean of that and its place along the head–neck line
+#: (`AutoConstants.neck_arc`), put back on the line: two measures whose errors differ.
+SPINE_JOINTS = ("withers", "neck_base")
 #: Leg joints: (fraction of the leg root's height, forward offset from the leg
 #: column's centre at that height, fraction of the body length).
 LEG_JOINTS = ("knee", "hock", "elbow", "wrist")
@@ -88,8 +93,9 @@ class AutoConstants:
         height as `TORSO_JOINTS` says (a fraction of the body depth above the belly,
         of the back's height for the tail base, of the body length above the belly for
         the hip and shoulder).
-    spine : dict name (`SPINE_JOINTS`) → (fraction of the pelvis → neck base chord along
-        it, fraction of its length above it), see `_on_spine`.
+    spine : dict name (`SPINE_JOINTS`) → (fraction of its chord along it, fraction of
+        the chord's length above it), see `_on_spine`; the withers' chord runs from the
+        pelvis to the neck base, the neck base's from the pelvis to the head.
     leg : dict name (`LEG_JOINTS`) → (fraction of the leg root's height, forward offset
         from the leg column / body length).
     head_arc : float, the head joint's arc length behind the nose along the head–neck
@@ -103,7 +109,7 @@ class AutoConstants:
     torso: dict = dataclasses.field(default_factory=lambda: {
         "pelvis": (0.56, 0.146), "hip": (0.073, 0.099),
         "shoulder": (0.069, 0.0), "neck_base": (0.63, 0.139), "tail_base": (0.91, 0.013)})
-    spine: dict = dataclasses.field(default_factory=lambda: {"withers": (0.76, -0.13)})
+    spine: dict = dataclasses.field(default_factory=lambda: {"withers": (0.76, -0.13), "neck_base": (0.75, -0.14)})
     leg: dict = dataclasses.field(default_factory=lambda: {
         "knee": (0.73, 0.107), "hock": (0.43, -0.027), "elbow": (0.53, 0.018), "wrist": (0.2, 0.0)})
     head_arc: float = 0.21
@@ -267,6 +273,10 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     t.update({n: p for n, p in _head_neck_joints(head_line, V[nose_v], t["neck_base"], body, constants.head_arc,
                                                  constants.neck_arc, L, given.get("head")).items()
               if n not in given})
+    t.update({n: given[n] for n in ("nose", "head") if n in given})
+    if "neck_base" not in given:
+        nb_chord = _on_spine(t["pelvis"], t["head"], *constants.spine["neck_base"])
+        t["neck_base"] = _on_line(head_line, 0.5 * (t["neck_base"] + nb_chord))
     # The scapulae's top is above the shoulder joints and not far from them along the
     # body, whatever the spine does (a play bow, legs matched the wrong way).
     sh = 0.5 * (t["shoulder_l"] + t["shoulder_r"])

@@ -44,6 +44,15 @@ def _arc_at(line: np.ndarray, p: np.ndarray) -> float:
 
 
 
+def _on_line(line: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The point of polyline ``line`` (K, 3) nearest ``p``, on the midline (x = 0); ``p`` itself
+    for a line of fewer than two points."""
+    if len(line) < 2:
+        return np.asarray(p, dtype=np.float64)
+    a, arc = _arc_at(line, p), _arc_lengths(line)
+    return np.array([0.0, np.interp(a, arc, line[:, 1]), np.interp(a, arc, line[:, 2])])
+
+
 def _head_tail_lines(V: np.ndarray, F: np.ndarray, S: np.ndarray, fi: np.ndarray, bary: np.ndarray, legs: dict,
                      body: dict, L: float, H: float) -> tuple:
     """The head–neck and tail centrelines, (K, 3) each from the nose / the tail tip inwards,
