@@ -254,7 +254,20 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, reso
     skeleton = fit.skeleton
     for k in todo:
         chain, curve, _, end = chains[k]
-        skeleton = _pose_chain(skeleton, chain, curve, orientation.to_file(end))
+        if k == "neck":
+            # The neck and head turn as one about the neck base's up axis, the nose towards
+            # the centreline's snout: the shape fit's head (the skull joint high at the back
+            # of the skull, off the centreline) keeps its place in the head, and its pitch
+            # (the neck bend; a lowered head's most forward point is its brow, not its nose).
+            a, b = skeleton.index(chain[0]), skeleton.index(chain[-1])
+            P = skeleton.world_positions()
+            up = skeleton.world_rotation_matrices()[a][:, 1]
+            u, v = P[b] - P[a], orientation.to_file(end) - P[a]
+            u, v = u - (u @ up) * up, v - (v @ up) * up
+            if min(np.linalg.norm(u), np.linalg.norm(v)) > 1e-12 * np.linalg.norm(P[b] - P[a]):
+                skeleton = turn_subtree(skeleton, a, _shortest_arc(u, v))
+        else:
+            skeleton = _pose_chain(skeleton, chain, curve, orientation.to_file(end))
     P = skeleton.world_positions()
     errs = joint_errors({n: P[skeleton.index(n)] for n in fit.targets}, fit.targets)
     return dataclasses.replace(fit, skeleton=skeleton, standing=fit.skeleton, errors=errs,
