@@ -171,28 +171,7 @@ def _pose_chain(skeleton: Skeleton, chain, curve: np.ndarray, end: np.ndarray) -
     return skeleton
 
 
-def _standing_targets(est, posed: set, orientation: Orientation) -> tuple[dict, dict]:
-    """The estimate's targets and weights (file frame) for a shape fit of the animal
-    standing: a posed leg's joints below its root take the mirror image of its pair's
-    when that one stands (the shape is symmetric), and weigh nothing when both are posed."""
-    t = {n: p.copy() for n, p in est.targets.items()}
-    w = dict(est.weights)
-    for key, chain in LEG_CHAINS.items():
-        if key not in posed:
-            continue
-        pair = key[:-1] + ("r" if key.endswith("l") else "l")
-        other = LEG_CHAINS[pair]
-        for n, m in zip(chain[1:], other[1:]):
-            if n not in t:
-                continue
-            if pair not in posed and m in t:
-                t[n] = t[m] * [-1.0, 1.0, 1.0]  # across the canonical midline plane
-            else:
-                w[n] = 0.0
-    return {n: orientation.to_file(p) for n, p in t.items()}, w
-
-
-def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, resolve=None, keep=()) -> FitResult:
+def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep=()) -> FitResult:
     """Pose ``fit``'s skeleton to ``mesh`` (see the module docstring).
 
     Parameters
@@ -200,9 +179,6 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, reso
     mesh : Mesh, file frame. fit : FitResult of the shape fit (file frame).
     est : AutoTargets of the mesh (canonical frame): its head–neck centreline and samples.
     orientation : Orientation of the mesh (the one ``est`` was made in).
-    resolve : optional callable (targets, weights) → FitResult, the shape fit again with
-        other targets (file frame): when a leg is posed, the shape is fitted again to the
-        legs that stand (`_standing_targets`) before the pose.
     keep : joint names not to move (landmarks): a chain holding one is left as it is.
 
     Returns
@@ -248,9 +224,6 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, reso
         return out
 
     todo = posed(fit.skeleton)
-    if resolve is not None and todo - {"neck"}:
-        fit = resolve(*_standing_targets(est, todo - {"neck"}, orientation))
-        todo = posed(fit.skeleton)
     skeleton = fit.skeleton
     for k in todo:
         chain, curve, _, end = chains[k]
