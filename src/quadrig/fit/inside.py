@@ -25,10 +25,9 @@ from .orient import Orientation
 #: per rule, the new targets with this weight factor; the second rule targets the
 #: centroid of the surface within this fraction of the body length.
 _INSIDE_ROUNDS, _INSIDE_WEIGHT, _CENTRE_RADIUS = 5, 3.0, 0.06
-#: Rounds in a row that leave no fewer joints outside than the best after which a rule
-#: gives up (its targets cannot be met, or not without pushing others out; the next
-#: rule proposes others).
-_STALL = 2
+#: Rounds in a row that bring no joint inside after which a local rule gives up (its
+#: few parameters are at a bound or cannot reach the targets; the next rule frees all).
+_LOCAL_STALL = 2
 #: Points tested along each chord of the first rule.
 _CHORD_SAMPLES = 21
 #: Parameters that move a joint without moving the joints around it much (the paw
@@ -194,13 +193,14 @@ def _inside_rounds(stage: _Stage, start: _State, propose, mirror: bool, local: b
     `_INSIDE_WEIGHT`; with ``mirror`` its mirror joint gets the mirrored target, so the
     fit stays symmetric. A landmark keeps its weight's ratio to the heaviest inside
     target, so the user's joints stay where they were put. With ``local`` only the
-    parameters local to the joints whose targets moved move (`_local_refit`). Targets
-    and weights accumulate over at most `_INSIDE_ROUNDS` rounds (a target proposed
-    again gets a heavier weight), stopping after `_STALL` in a row without a better
-    state; the state with the fewest joints outside wins (ties: the earlier).
+    parameters local to the joints whose targets moved move (`_local_refit`), and the
+    rounds stop after `_LOCAL_STALL` in a row that bring no joint inside. Targets and
+    weights accumulate over at most `_INSIDE_ROUNDS` rounds (a target proposed again
+    gets a heavier weight); the state with the fewest joints outside wins (ties: the
+    earlier).
     """
     best = state = start
-    stalled = 0  # rounds in a row that left no fewer joints outside than the best
+    stalled = 0  # rounds in a row that brought no joint inside
     for _ in range(_INSIDE_ROUNDS):
         if not state.out:
             break
@@ -221,12 +221,13 @@ def _inside_rounds(stage: _Stage, start: _State, propose, mirror: bool, local: b
         kw = _local_refit(stage.kw, state.fit, moved) if local else stage.kw
         # A refit stays in the basin the shape fit's restarts chose (no restarts of its own).
         fit = fit_landmarks(stage.skeleton, t2, w2, init=state.fit.params, restarts=False, **kw)
+        before = len(state.out)
         state = _State(fit, stage.outside(fit), t2, w2)
-        stalled = 0 if len(state.out) < len(best.out) else stalled + 1
-        if not stalled:
+        if len(state.out) < len(best.out):
             best = state
-        elif stalled >= _STALL:
-            break  # heavier weights on these targets bring no more joints in
+        stalled = stalled + 1 if len(state.out) >= before else 0
+        if local and stalled >= _LOCAL_STALL:
+            break  # heavier weights on the local parameters bring no joint in
     return best
 
 
