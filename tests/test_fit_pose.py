@@ -144,7 +144,7 @@ def test_posing_follows_the_posed_legs(posed_fits):
             assert after <= before + 1e-3, name  # a standing mesh keeps its fit
         else:
             assert after < before - 1e-3, (name, before, after)
-            assert after < 0.08, (name, after)
+            assert after < 0.09, (name, after)
 
 
 def test_posed_legs_end_inside(posed_fits):

@@ -10,14 +10,15 @@ that skeleton to the mesh by local rotations only, so every bone keeps its lengt
   (`AutoTargets.head_line`: centroids of rings of geodesic distance, so it follows a
   turned or lowered head).
 
-A chain is posed from its root down. For each bone, when its child joint already lies
-in its limb (inside the mesh and within the limb's radius of the centre curve) the
-bone keeps the standing fit's rotation, so the shape fit's placement of a joint in a
-limb that is where the template expects it stays as it is. Otherwise the bone is
-turned (shortest arc, closed form) so that its child lands on the centre curve where
-a sphere of the bone's length about the bone's start first leaves it, further along
-the curve than the last joint placed (arc length down the limb); a curve that ends
-first points the bone at its tip.
+A chain whose joints already lie in their limb (inside the mesh, within `IN_LIMB`
+radii of the centre curve, in order down it) keeps the shape fit's rotations, so a
+standing mesh keeps its fit. A leg that does not is laid on its axis from the paw up:
+the paw joint its toe bone's length up the axis from the tip, each joint above it a
+bone's length (chord) from the one below (`sphere_exit`); the bones are aimed from the
+root at those points (which keeps their lengths) and FABRIK (`quadrig.ik.fabrik`)
+closes the chain onto the paw; a posed leg that would leave more joints outside the
+mesh than the standing one is not posed. The neck and head turn as one about the neck
+base's up axis when the snout leaves the skeleton's midline plane.
 
 Frames: the skeleton is posed in the file frame (the frame of `FitResult.skeleton`);
 curves come in quadrig's canonical frame (+Y up, +Z forward) and are mapped there.
@@ -199,7 +200,14 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
         lb = limbs.legs.get(key)
         if lb is not None and lb.axis is not None and len(lb.axis) >= 2:
             # The axis traced from the paw up into the trunk, followed from the trunk out.
-            chains[key] = (chain, orientation.to_file(lb.axis), lb.axis_radius, est.targets.get(chain[-1]))
+            # The paw joint sits its toe bone's length up the axis from the tip.
+            sk = fit.skeleton
+            toe = sk.children(sk.index(chain[-1])) if sk.has(chain[-1]) else []
+            lt = float(sk.bone_lengths()[toe[0]]) if toe else 0.0
+            ax = orientation.to_file(lb.axis)
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ax, axis=0), axis=1))])
+            end = np.array([np.interp(lt, arc, ax[:, i]) for i in range(3)])
+            chains[key] = (chain, ax, lb.axis_radius, orientation.to_canonical(end[None])[0])
     if len(est.head_line) >= 2:
         line = orientation.to_file(est.head_line)
         # The nose joint sits inside the snout, one ring behind its tip (as the estimate's).
@@ -240,7 +248,12 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
             if min(np.linalg.norm(u), np.linalg.norm(v)) > 1e-12 * np.linalg.norm(P[b] - P[a]):
                 skeleton = turn_subtree(skeleton, a, _shortest_arc(u, v))
         else:
-            skeleton = _pose_chain(skeleton, chain, curve, orientation.to_file(end))
+            posed_chain = _pose_chain(skeleton, chain, curve, orientation.to_file(end))
+            # Do no harm: a leg the pose would leave with more joints outside the mesh stays.
+            idx = [skeleton.index(n) for n in chain]
+            inside = mesh.contains(np.vstack([posed_chain.world_positions()[idx], skeleton.world_positions()[idx]]))
+            if inside[:len(idx)].sum() >= inside[len(idx):].sum():
+                skeleton = posed_chain
     P = skeleton.world_positions()
     errs = joint_errors({n: P[skeleton.index(n)] for n in fit.targets}, fit.targets)
     return dataclasses.replace(fit, skeleton=skeleton, standing=fit.skeleton, errors=errs,
