@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from quadrig.fit.auto import fit_auto
 from quadrig.fit.orient import axis_name
-from quadrig.fit.pose import IN_LIMB, _in_limb, _pose_chain, pose_to_mesh, sphere_exit, turn_subtree
+from quadrig.fit.pose import IN_LIMB, _in_limb, _pose_chain, _reaches, pose_to_mesh, sphere_exit, turn_subtree
 from quadrig.geometry import mesh_from_arrays
 from quadrig.skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
 
@@ -96,6 +96,14 @@ def test_in_limb():
     assert not _in_limb(stand, [0, 1, 2, 3], curve, np.full(4, 0.29 / IN_LIMB), box)
     # Inside its limb but outside the mesh is not in the limb.
     assert not _in_limb(stand, [0, 1, 2, 3], curve, np.full(4, 1.0), _box([-1, 0.5, -1], [1, 4, 1]))
+
+
+def test_a_chain_reaches_only_what_its_length_allows():
+    stand = _chain([[0, 3, 0], [0, 2, 0], [0, 1, 0], [0, 0, 0]])  # 3 units long
+    curve = np.array([[0, 0, 0], [0, 3, 0]], dtype=float)
+    assert _reaches(stand, [0, 1, 2, 3], curve, np.array([0.0, 0.0, 0.0]))
+    assert _reaches(stand, [0, 1, 2, 3], curve, np.array([0.0, 3.0, 3.0]))
+    assert not _reaches(stand, [0, 1, 2, 3], curve, np.array([0.0, 3.0, 3.01]))
 
 
 def test_pose_to_mesh_checks_its_arguments():

@@ -17,7 +17,8 @@ the paw joint its toe bone's length up the axis from the tip, each joint above i
 bone's length (chord) from the one below (`sphere_exit`); the bones are aimed from the
 root at those points (which keeps their lengths) and FABRIK (`quadrig.ik.fabrik`)
 closes the chain onto the paw; a posed leg that would leave more joints outside the
-mesh than the standing one is not posed. The neck and head turn as one about the neck
+mesh than the standing one is not posed, nor a leg too short to reach the end of its
+branch (the branch is another limb's: an ear, a horn). The neck and head turn as one about the neck
 base's up axis when the snout leaves the skeleton's midline plane.
 
 Frames: the skeleton is posed in the file frame (the frame of `FitResult.skeleton`);
@@ -136,6 +137,13 @@ def _in_limb(skeleton: Skeleton, idx, curve: np.ndarray, radius: np.ndarray, mes
     return bool(mesh.contains(P[idx[1:]]).all())
 
 
+def _reaches(skeleton: Skeleton, idx, curve: np.ndarray, end: np.ndarray) -> bool:
+    """Can the chain ``idx`` (root first) reach ``end`` (3,), the end of its ``curve``
+    (K, 3)? (A chain too short for it lies along another branch: an ear, a horn.)"""
+    P = skeleton.world_positions()[idx]
+    return float(np.linalg.norm(end - P[0])) <= float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
+
+
 def _pose_chain(skeleton: Skeleton, chain, curve: np.ndarray, end: np.ndarray) -> Skeleton:
     """Pose one chain (joint names, root first) along ``curve`` (K, 3), file frame, from
     its tip (row 0) into the trunk; ``end`` (3,) is where the chain's last joint belongs.
@@ -222,6 +230,8 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
             if end is None:
                 continue
             idx = [sk.index(n) for n in chain]
+            if k != "neck" and not _reaches(sk, idx, curve, orientation.to_file(end)):
+                continue  # a branch this leg cannot lie along is not this leg (an ear, a horn)
             if not _in_limb(sk, idx, curve[::-1], radius[::-1], mesh):
                 out.add(k)
             elif k == "neck":
