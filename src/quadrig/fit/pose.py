@@ -139,8 +139,16 @@ def _in_limb(skeleton: Skeleton, idx, curve: np.ndarray, radius: np.ndarray, mes
 
 def _reaches(skeleton: Skeleton, idx, curve: np.ndarray, end: np.ndarray) -> bool:
     """Can the chain ``idx`` (root first) reach ``end`` (3,), the end of its ``curve``
-    (K, 3)? (A chain too short for it lies along another branch: an ear, a horn.)"""
+    (K, 3), on its own side? (A chain too short for it lies along another branch: an
+    ear, a horn; an end across the midline plane of the root's parent is the other
+    leg's.)"""
     P = skeleton.world_positions()[idx]
+    parent = skeleton.parents[idx[0]]
+    if parent >= 0:
+        left = skeleton.world_rotation_matrices()[parent][:, 0]
+        mid = skeleton.world_positions()[parent]
+        if float((end - mid) @ left) * float((P[0] - mid) @ left) < 0:
+            return False
     return float(np.linalg.norm(end - P[0])) <= float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
 
 
