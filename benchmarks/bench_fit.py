@@ -46,6 +46,7 @@ koala by Yahoo Japan (CC BY 3.0).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -262,7 +263,7 @@ def main(argv=None) -> int:
                   f"{fit.total_sum / body:8.4f} {fit.total_rss / body:8.4f}")
     print("(Σe and E also divided by body length; 'paper 3' keeps the scale of the best similarity fit)")
 
-    print("\n4. timing")
+    print(f"\n4. timing (load average {' '.join(f'{x:.2f}' for x in os.getloadavg())})")
     model = param_model(sk)
     rng = np.random.default_rng(0)
     twenty = SEMANTIC_JOINTS[:20]
@@ -301,7 +302,8 @@ def main(argv=None) -> int:
         t0, c0 = time.perf_counter(), time.process_time()
         fit_auto(holed, sk)
         print(f"automatic fit on koala.obj with 10 triangles removed (open mesh): {time.perf_counter() - t0:.3f} s "
-              f"(CPU {time.process_time() - c0:.3f} s; goal ≤ 1 s)")
+              f"(CPU {time.process_time() - c0:.3f} s; goal ≤ 1 s; load average now "
+              f"{' '.join(f'{x:.2f}' for x in os.getloadavg())})")
 
     print("\n5. per joint, mean over the models that map it (error / body length, %)")
     print("   target: the estimated target itself; auto: the automatic fit; loo: the same, leave-one-out;")
@@ -489,7 +491,6 @@ def _per_file(sk, quick: bool) -> None:
     """Section 7: fit_auto's time on every shared file, its profile's top stages, and
     whether every joint ends inside the mesh and centred in its limb."""
     import cProfile
-    import os
 
     files = sorted(p for p in MODELS.glob("*/*") if p.suffix in (".glb", ".gltf", ".obj"))
     reps = 1 if quick else 3
