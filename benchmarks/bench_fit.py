@@ -16,7 +16,8 @@ detected forward axis) and given in percent. Sections:
    farm animals, Quaternius' animals; the Fox has no sibling and keeps 1b's). A
    diagnostic of the benchmark, not something `fit_auto` can use on a new mesh.
 2. Six landmarks (4 paws, head, pelvis) added to the automatic fit (`fit_auto(...,
-   landmarks=)`), error on the other joints; beside it the same six fitted alone.
+   landmarks=, rigs=)`, the rigs that condition its constants being the other eleven:
+   leave-one-out), error on the other joints; beside it the same six fitted alone.
 3. The paper's failure case (a horse too long and narrow for the skeleton): fit to all
    landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
 4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), synthetic
@@ -199,13 +200,6 @@ def main(argv=None) -> int:
         rows.append((np.mean(list(ea.values())), max(ea.values()), np.mean(list(ef.values())), max(ef.values()), sec))
         print(f"{name:<24} {len(mesh.vertices):>6} {sec:6.3f} {cpu:6.3f} {_pct(rows[-1][0]):>6} {_pct(rows[-1][1]):>6}  "
               f"{worst + ' ' + _pct(ea[worst]).strip():<16}{_pct(rows[-1][2]):>11} {_pct(rows[-1][3]):>10}")
-        # 2. six landmarks only.
-        six = {n: truth[n] for n in SIX if n in truth}
-        rest = [n for n in names if n not in six]
-        e6 = _errors(fit_auto(mesh, sk, landmarks=six), truth, rest, body)
-        alone = _errors(fit_landmarks(sk, six, orientation=orient, regularization=1e-2), truth, rest, body)
-        six_rows.append((name, len(six), np.mean(list(e6.values())), max(e6.values()), max(e6, key=e6.get),
-                         np.mean(list(alone.values())), max(alone.values())))
         anatomy_rows.append((name, _anatomy_flags(mesh, orient, est, truth)))
     R = np.array(rows)
     print(f"{'average over ' + str(len(R)) + ' models':<45} {_pct(R[:, 0].mean()):>6} {_pct(R[:, 1].mean()):>6}  "
@@ -238,13 +232,26 @@ def main(argv=None) -> int:
     print(f"defaults vs a calibration on all {len(loo_cases)} rigs: largest difference {drift:.3f} (rounding)")
     _convention_diagnostic(sk, loo_cases, Lo)
 
-    print("\n2. 6 landmarks (4 paws, head, pelvis) added to the automatic fit: error on the other joints (%)")
+    # 2. Six landmarks, the rigs that condition the constants being the other ones (leave-one-out).
+    for k, (name, mesh, truth, names, body, _, _, _) in enumerate(loo_cases):
+        six = {n: truth[n] for n in SIX if n in truth}
+        rest = [n for n in names if n not in six]
+        others = [case[5] for i, case in enumerate(loo_cases) if i != k]
+        e6 = _errors(fit_auto(mesh, sk, landmarks=six, rigs=others), truth, rest, body)
+        alone = _errors(fit_landmarks(sk, six, orientation=detect_orientation(mesh), regularization=1e-2), truth, rest,
+                        body)
+        six_rows.append((name, len(six), np.mean(list(e6.values())), max(e6.values()), max(e6, key=e6.get),
+                         np.mean(list(alone.values())), max(alone.values())))
+    print("\n2. 6 landmarks (4 paws, head, pelvis) added to the automatic fit: error on the other joints (%);")
+    print("   constants from the other rigs nearest the landmarks' conventions (conditioned_constants, leave-one-out)")
     print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  {'worst':<12} {'(landmarks alone: mean':>23} {'max)':>5}")
     for name, k, mean, mx, worst, a_mean, a_max in six_rows:
         print(f"{name:<24} {k:>5} {_pct(mean):>6} {_pct(mx):>6}  {worst:<12} {_pct(a_mean):>23} {_pct(a_max):>5}")
     print(f"{'average':<24} {'':>5} {_pct(np.mean([r[2] for r in six_rows])):>6} "
           f"{_pct(np.mean([r[3] for r in six_rows])):>6}  {'':<12} {_pct(np.mean([r[5] for r in six_rows])):>23} "
           f"{_pct(np.mean([r[6] for r in six_rows])):>5}")
+    six_mean = np.mean([r[2] for r in six_rows])
+    print(f"goal: other joints ≤ 2.5 % -> {'met' if six_mean <= 0.025 else 'NOT met'} ({_pct(six_mean).strip()} %)")
 
     print("\n3. the paper's failure case: fit to all landmarks, paper's 3 params vs all params (%)")
     print(f"{'model':<24} {'params':<8} {'mean':>6} {'max':>6} {'Σe':>8} {'E':>8}")

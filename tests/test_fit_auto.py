@@ -411,3 +411,56 @@ def test_several_parts_and_open_and_non_manifold_meshes_fit(models_dir):
         fit = fit_auto(mesh, SK)
         param_model(SK).validate(fit.params)
         assert np.isfinite(fit.skeleton.world_positions()).all()
+
+
+def test_conditioned_constants_take_the_nearer_half_of_the_rigs():
+    """Exact small case: four rigs, the landmarks' paw lift matches two of them; their medians win."""
+    from quadrig.fit.calibrate import conditioned_constants
+
+    rigs = [{"paw_lift": 0.01, "head_arc": 0.20}, {"paw_lift": 0.012, "head_arc": 0.22},
+            {"paw_lift": 0.09, "head_arc": 0.30}, {"paw_lift": 0.10, "head_arc": 0.32}]
+    c = conditioned_constants({"paw_lift": 0.095}, rigs)
+    assert c.head_arc == pytest.approx(0.31) and c.paw_lift == pytest.approx(0.095)
+    c = conditioned_constants({"paw_lift": 0.011}, rigs)
+    assert c.head_arc == pytest.approx(0.21)
+    # No key that every rig measures: all of them.
+    assert conditioned_constants({"torso.pelvis.0": 0.5}, rigs) == calibrate_constants(rigs)
+    with pytest.raises(ValueError, match="rigs: expected at least 2"):
+        conditioned_constants({"paw_lift": 0.01}, rigs[:1])
+
+
+def test_shared_rig_measures_are_the_rigs_own_and_give_the_defaults(models_dir):
+    """fit/data/rig_measures.json is current (scripts/measure_rigs.py); its medians are DEFAULT_CONSTANTS (rounded)."""
+    from quadrig.fit.calibrate import shared_rig_measures
+
+    table = list(shared_rig_measures().values())
+    assert len(table) == 12
+    rel = "quaternius-husky/Husky"
+    mesh = load_mesh(models_dir / f"{rel}.glb")
+    o = detect_orientation(mesh)
+    truth = {n: o.to_canonical(p) for n, p in load_landmarks(models_dir / f"{rel}.landmarks.json").items()}
+    m = measure_constants(estimate_targets(mesh, o), truth)
+    assert any(set(m) == set(r) and all(abs(m[k] - r[k]) < 1e-5 for k in m) for r in table)
+    full = calibrate_constants(table)
+    for group in ("torso", "spine", "leg"):
+        for n, v in getattr(full, group).items():
+            np.testing.assert_allclose(v, getattr(DEFAULT_CONSTANTS, group)[n], atol=0.01, err_msg=f"{group}.{n}")
+    for f in ("head_arc", "neck_arc", "paw_lift"):
+        assert getattr(full, f) == pytest.approx(getattr(DEFAULT_CONSTANTS, f), abs=0.01)
+
+
+def test_landmarks_condition_the_constants_unless_no_rigs(models_dir):
+    """With landmarks, the default rigs change the joints they do not name; rigs=() keeps `constants`."""
+    rel = "quaternius-horse/Horse"
+    mesh = load_mesh(models_dir / f"{rel}.glb")
+    truth = load_landmarks(models_dir / f"{rel}.landmarks.json")
+    six = {n: truth[n] for n in ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "head", "pelvis")}
+    body = float(np.ptp(mesh.vertices @ detect_orientation(mesh).forward))
+    rest = [n for n in truth if n not in six]
+
+    def err(f):
+        return np.mean([np.linalg.norm(f.skeleton.position(n) - truth[n]) for n in rest]) / body
+
+    plain, conditioned = fit_auto(mesh, SK, landmarks=six, rigs=()), fit_auto(mesh, SK, landmarks=six)
+    # The horse's paws sit at its fetlocks, as its series' rigs put them: their conventions place the rest.
+    assert err(conditioned) < err(plain) - 0.005

@@ -235,16 +235,17 @@ def test_staged_jacobian_equals_plain_differences():
 SIX = ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "head", "pelvis")
 # Mean error of the joints the six landmarks do not name, % of body length, as reached
 # (benchmarks/bench_fit.py section 2); the fit to the six alone is beside it there.
-SIX_REACHED = {"fox/Fox": 3.6, "quaternius-cow/Cow": 3.1, "quaternius-deer/Deer": 5.1,
-               "quaternius-farm-cow/Cow": 2.0, "quaternius-farm-horse/Horse": 3.5,
-               "quaternius-farm-llama/Llama": 4.7, "quaternius-farm-pig/Pig": 2.9,
-               "quaternius-farm-pug/Pug": 4.3, "quaternius-farm-sheep/Sheep": 5.4,
-               "quaternius-farm-zebra/Zebra": 3.4, "quaternius-horse/Horse": 3.5, "quaternius-husky/Husky": 4.1}
+SIX_REACHED = {"fox/Fox": 3.5, "quaternius-cow/Cow": 2.9, "quaternius-deer/Deer": 4.3,
+               "quaternius-farm-cow/Cow": 1.7, "quaternius-farm-horse/Horse": 3.6,
+               "quaternius-farm-llama/Llama": 5.1, "quaternius-farm-pig/Pig": 3.5,
+               "quaternius-farm-pug/Pug": 4.6, "quaternius-farm-sheep/Sheep": 5.3,
+               "quaternius-farm-zebra/Zebra": 3.3, "quaternius-horse/Horse": 2.8, "quaternius-husky/Husky": 5.1}
 
 
 @pytest.mark.parametrize("rel", sorted(SIX_REACHED))
 def test_six_landmarks_add_to_the_mesh_estimate(models_dir, rel):
     from quadrig.fit.auto import fit_auto
+    from quadrig.fit.calibrate import shared_rig_measures
 
     mesh = load_mesh(models_dir / f"{rel}.glb")
     truth = load_landmarks(models_dir / f"{rel}.landmarks.json")
@@ -252,7 +253,10 @@ def test_six_landmarks_add_to_the_mesh_estimate(models_dir, rel):
     body = float(np.ptp(mesh.vertices @ orient.forward))
     six = {n: truth[n] for n in SIX if n in truth}
     others = [n for n in truth if SK.has(n) and n not in six]
-    fit = fit_auto(mesh, SK, landmarks=six)
+    # The rigs that condition the constants are the others (leave-one-out, as bench_fit's section 2).
+    rigs = [m for name, m in shared_rig_measures().items() if name != rel.split("/")[0]]
+    assert len(rigs) == 11
+    fit = fit_auto(mesh, SK, landmarks=six, rigs=rigs)
 
     def err(f, names):
         return np.array([np.linalg.norm(f.skeleton.position(n) - truth[n]) for n in names]) / body

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..geometry import Mesh
 from ..skeleton import Skeleton, reference_skeleton
-from .calibrate import calibrate_constants, measure_constants
+from .calibrate import calibrate_constants, conditioned_constants, measure_constants, shared_rig_measures
 from .estimate import DEFAULT_CONSTANTS, AutoConstants, AutoTargets, estimate_targets
 from .inside import inside_refit
 from .landmarks import SHAPE_PARAMS, FitResult, _check_names, fit_landmarks
@@ -66,7 +66,7 @@ def _check_landmarks(landmarks, landmark_weights, skeleton: Skeleton) -> tuple[d
 def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None, *,
              samples: int = 8000, regularization: float = 0.02,
              constants: AutoConstants = DEFAULT_CONSTANTS, landmarks: dict | None = None,
-             landmark_weights: dict | None = None) -> FitResult:
+             landmark_weights: dict | None = None, rigs=None) -> FitResult:
     """Fit the skeleton to ``mesh``: from the mesh alone, or with a few landmarks added.
 
     Parameters
@@ -83,6 +83,10 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
         name); joints they do not name still come from the mesh.
     landmark_weights : optional dict landmark name → weight ≥ 0 (default
         `LANDMARK_WEIGHT` each).
+    rigs : optional sequence of `measure_constants` dicts of artist rigs (default
+        `shared_rig_measures()`'s values): with landmarks, the constants come from the rigs
+        whose conventions are nearest theirs (`conditioned_constants`) instead of
+        ``constants``; an empty sequence keeps ``constants``.
 
     Returns
     -------
@@ -105,13 +109,22 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
         # Detected axes are confirmed by fits under each hypothesis when unsure (orient_confirm).
         fit = confirmed_fit(mesh, lambda u, f: fit_auto(mesh, skeleton, u, f, samples=samples,
                                                         regularization=regularization, constants=constants,
-                                                        landmarks=landmarks, landmark_weights=landmark_weights),
+                                                        landmarks=landmarks, landmark_weights=landmark_weights,
+                                                        rigs=rigs),
                             up, forward)
         return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
     marks, mark_w = _check_landmarks(landmarks, landmark_weights, skeleton) if landmarks is not None else ({}, {})
     orient = detect_orientation(mesh, up, forward)
     # The landmarks join the estimate itself: joints placed relative to them follow them.
-    est = estimate_targets(mesh, orient, samples, constants, {n: orient.to_canonical(p) for n, p in marks.items()})
+    given = {n: orient.to_canonical(p) for n, p in marks.items()}
+    rigs = tuple(shared_rig_measures().values()) if rigs is None else tuple(rigs)
+    if marks and rigs:
+        # Where the landmarks sit relative to the mesh says which rigs' conventions they
+        # follow; those rigs place the joints the landmarks do not name.
+        est = estimate_targets(mesh, orient, samples,
+                               lambda geo: conditioned_constants(measure_constants(geo, given), rigs), given)
+    else:
+        est = estimate_targets(mesh, orient, samples, constants, given)
     # Only the joints this skeleton has (a custom one may lack the mid-tail joint).
     targets = {n: orient.to_file(p) for n, p in est.targets.items() if skeleton.has(n)}
     weights = {n: est.weights[n] for n in targets}

@@ -15,7 +15,7 @@ from .estimate_legs import _at_height
 from .estimate_neck import _arc_at
 from .estimate_torso import _neck_anchor, _spine_coords, _torso_frame
 
-__all__ = ["measure_constants", "calibrate_constants", "MIN_RIGS"]
+__all__ = ["measure_constants", "calibrate_constants", "conditioned_constants", "shared_rig_measures", "MIN_RIGS"]
 
 #: A constant is calibrated only when at least this many rigs measure it.
 MIN_RIGS = 2
@@ -109,3 +109,54 @@ def calibrate_constants(measurements, base: AutoConstants = DEFAULT_CONSTANTS) -
 
     return AutoConstants(**{g: pairs(g, names) for g, names in _PAIR_FIELDS},
                          **{f: med.get(f, getattr(base, f)) for f in _NUMBER_FIELDS})
+
+
+def shared_rig_measures() -> dict:
+    """The `measure_constants` of each artist rig `DEFAULT_CONSTANTS` was calibrated on:
+    dict rig folder name → measures (``fit/data/rig_measures.json``, written by
+    ``scripts/measure_rigs.py`` from ``../shared/models``), in the order of the names."""
+    import json
+    from importlib import resources
+
+    data = json.loads(resources.files("quadrig.fit").joinpath("data/rig_measures.json").read_text())
+    return {name: data["rigs"][name] for name in sorted(data["rigs"])}
+
+
+def conditioned_constants(given: dict, rigs, base: AutoConstants = DEFAULT_CONSTANTS) -> AutoConstants:
+    """AutoConstants from the rigs whose conventions are nearest what a few landmarks imply.
+
+    A landmark says where its rig puts that joint relative to the mesh (``given``: the
+    `measure_constants` of the landmarks alone); rigs that agree there tend to agree on
+    the joints it does not name (a rig that lifts its paw joints to the fetlock also
+    puts its pelvis over the tail base). The nearer half of ``rigs``, by the RMS of the
+    keys both measure, each divided by its spread over the rigs, gives the medians
+    (`calibrate_constants`).
+
+    Parameters
+    ----------
+    given : dict key → float, `measure_constants` of the landmarks on this mesh.
+    rigs : sequence of `measure_constants` dicts (e.g. `shared_rig_measures()`'s values), at least
+        `MIN_RIGS`.
+    base : AutoConstants for what fewer than `MIN_RIGS` of the nearer rigs measure.
+
+    Returns
+    -------
+    AutoConstants; `calibrate_constants` of all ``rigs`` when no key of ``given`` is
+    measured by every rig.
+
+    Raises
+    ------
+    ValueError for fewer than `MIN_RIGS` rigs.
+    """
+    rigs = list(rigs)
+    if len(rigs) < MIN_RIGS:
+        raise ValueError(f"rigs: expected at least {MIN_RIGS} measure_constants dicts, got {len(rigs)}")
+    keys = [k for k in given if all(k in m for m in rigs)]
+    if not keys:
+        return calibrate_constants(rigs, base)
+    A = np.array([[m[k] for k in keys] for m in rigs])
+    spread = A.std(axis=0)
+    spread[spread == 0] = 1.0
+    d = np.sqrt((((A - np.array([given[k] for k in keys])) / spread) ** 2).mean(axis=1))
+    near = np.argsort(d, kind="stable")[:max(MIN_RIGS, (len(rigs) + 1) // 2)]
+    return calibrate_constants([rigs[i] for i in near], base)

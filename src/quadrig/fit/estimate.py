@@ -213,14 +213,15 @@ def _pull_inside(mesh: Mesh, orientation: Orientation, targets: dict, anchors: d
 
 # -- estimation -------------------------------------------------------------------------
 def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
-                     constants: AutoConstants = DEFAULT_CONSTANTS, given: dict | None = None) -> AutoTargets:
+                     constants=DEFAULT_CONSTANTS, given: dict | None = None) -> AutoTargets:
     """Estimate semantic joint targets from the geometry (see the module docstring).
 
     Parameters
     ----------
     mesh : Mesh, file frame. orientation : Orientation of that mesh.
     samples : int, surface samples used for slicing.
-    constants : AutoConstants, where joints sit relative to the measured geometry.
+    constants : AutoConstants, where joints sit relative to the measured geometry; or a
+        function of the measures (an AutoTargets without targets) that returns them.
     given : optional dict semantic name → (3,) known position (canonical frame, mesh
         units; landmarks): the estimate takes them for those joints, and the joints
         placed relative to them follow (the withers on the spine from the pelvis to the
@@ -251,6 +252,14 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     # 2. Torso: the trunk over each leg pair, joints at `constants.torso` fractions of it.
     body = _measure_body(S, legs, L, W, H)
     z_h, z_f = body["z_hind"], body["z_front"]
+    # 3. Head, neck and tail: geodesic centrelines (their joints placed below).
+    head_line, tail_line, nose_v, tail_v = _head_tail_lines(V, F, S, fi, bary, legs, body, L, H)
+    tops = {k: v[2] for k, v in legs.items()}
+    columns = {k: v[1] for k, v in legs.items()}
+    if callable(constants):  # constants that depend on the measures (no targets yet)
+        constants = constants(AutoTargets({}, {}, tops, L, H, head_line, tail_line, body, S, columns))
+    if not isinstance(constants, AutoConstants):
+        raise TypeError(f"constants: expected AutoConstants (or a function giving them), got {type(constants).__name__}")
     t = {}
 
     def torso(name):
@@ -268,8 +277,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
         joints = _leg_joints(legs[f"{part}_{s}"], names, torso(names[0]), constants.leg, constants.paw_lift, L, H)
         t.update({f"{n}_{s}": p for n, p in joints.items()})
 
-    # 3. Head, neck and tail along geodesic centrelines.
-    head_line, tail_line, nose_v, tail_v = _head_tail_lines(V, F, S, fi, bary, legs, body, L, H)
+    # 3. Head, neck and tail joints along the centrelines.
     t.update({n: p for n, p in _head_neck_joints(head_line, V[nose_v], t["neck_base"], body, constants.head_arc,
                                                  constants.neck_arc, L, given.get("head")).items()
               if n not in given})
@@ -307,6 +315,4 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     weights = {}
     for n in t:
         weights[n] = _WEIGHTS[_side(n)[0]]
-    tops = {k: v[2] for k, v in legs.items()}
-    columns = {k: v[1] for k, v in legs.items()}
     return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S, columns)
