@@ -6,10 +6,12 @@ Run: ``.venv/bin/python benchmarks/bench_orient.py [--quick] [--no-fit]``
    every posed and bushy-tail variant (`benchmarks/variants.py`), each in all 24
    axis-aligned orientations (``--quick``: 4 of them): right / wrong per file and per
    pose, and the time per detection.
-2. The whole fit (`fit_auto`, which confirms an unsure detection by fitting its
-   hypotheses) on each variant as it is: right or wrong after the confirm, the
-   orientation confidence, whether the CLI would warn, and the fit's time; on the
-   shared files the same.
+2. The whole fit (`fit_auto`: structure, the limbs' head vote, the confirm by fits
+   when the head is a coin toss) on each shared file and variant as it is: right or
+   wrong, the orientation confidence, whether the CLI would warn (wrong and not warned
+   is what must never happen; right and warned is a false alarm), how many hypotheses
+   were fitted, and the wall and CPU time of the fit with the axes detected against
+   the same fit with the true axes given (the baseline, in the same run).
 3. Quadruped confidence on the shared files and on shapes that are not quadrupeds.
 
 Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0), shiba by zixisun02 (CC BY 4.0),
@@ -31,6 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import variants  # noqa: E402
 
+from quadrig.fit import limbs  # noqa: E402
 from quadrig.fit.auto import fit_auto  # noqa: E402
 from quadrig.fit.orient import axis_name, detect_orientation  # noqa: E402
 from quadrig.fit.orient_confirm import QUADRUPED_WARN_BELOW, WARN_BELOW  # noqa: E402
@@ -79,6 +82,54 @@ def structural(items, turns):
     return per, wrong_names, t_total / max(n, 1)
 
 
+def _timed(fn):
+    """(result or the exception, wall seconds, CPU seconds of this process)."""
+    limbs._ANALYSES.clear()  # no Reeb graph carried over from the other fit of the same mesh
+    t, c = time.perf_counter(), time.process_time()
+    try:
+        out = fn()
+    except (ValueError, KeyError, IndexError) as e:  # the estimator's failures are reported, not fatal
+        out = e
+    return out, time.perf_counter() - t, time.process_time() - c
+
+
+def fits(items) -> None:
+    """Section 2: each item fitted with its axes detected (structure, the limbs' head vote,
+    the confirm by fits) and, as the baseline in the same run, with its true axes given."""
+    print(f"\n2. fit_auto with the axes detected vs given (the baseline), each item as it is; "
+          f"load average {os.getloadavg()[0]:.2f}")
+    print(f"{'item':48s} {'fit':>5s} {'conf':>5s} {'warns':>5s} {'hyp':>3s} {'wall':>6s} {'cpu':>6s} "
+          f"{'given wall':>10s} {'cpu':>6s}")
+    per = collections.defaultdict(lambda: np.zeros(4, dtype=int))
+    times = collections.defaultdict(list)
+    for name, group, V, F, up, fw in items:
+        m = mesh_from_arrays(V, F)
+        fit, wall, cpu = _timed(lambda: fit_auto(m))
+        given, gwall, gcpu = _timed(lambda: fit_auto(mesh_from_arrays(V, F), up=axis_name(up), forward=axis_name(fw)))
+        if isinstance(fit, Exception):
+            print(f"  {name}: fit failed ({type(fit).__name__}: {fit})")
+            ok, conf, nh = False, float("nan"), 0
+        else:
+            fo = fit.orientation
+            ok, conf, nh = np.allclose(fo.up, up) and np.allclose(fo.forward, fw), fo.confidence, len(fo.hypotheses)
+        warns = not conf >= WARN_BELOW
+        per[group] += (ok, ok or warns, ok and warns, 1)
+        times["large" if len(V) > 10000 else "small"].append((wall, cpu, gwall, gcpu))
+        print(f"{name:48s} {'ok' if ok else 'WRONG':>5s} {conf:5.2f} {'yes' if warns else 'no':>5s} {nh:3d} "
+              f"{wall:6.2f} {cpu:6.2f} {gwall:10.2f} {gcpu:6.2f}")
+    print(f"\n{'group':24s} {'right':>6s} {'right or warned':>16s} {'false alarms':>13s} {'of':>4s}")
+    for g, (ok, safe, fa, n) in sorted(per.items()):
+        print(f"{g:24s} {ok:6d} {safe:16d} {fa:13d} {n:4d}")
+    tot = sum(per.values())
+    print(f"{'all':24s} {tot[0]:6d} {tot[1]:16d} {tot[2]:13d} {tot[3]:4d}   (wrong and not warned: {tot[3] - tot[1]})")
+    for size, rows in sorted(times.items()):
+        t = np.array(rows)
+        print(f"{size} meshes ({'> 10k' if size == 'large' else '<= 10k'} vertices, {len(t)}): wall median {np.median(t[:, 0]):.3f} "
+              f"max {t[:, 0].max():.3f} s, CPU median {np.median(t[:, 1]):.3f} s; axes given: wall median "
+              f"{np.median(t[:, 2]):.3f} max {t[:, 2].max():.3f} s, CPU median {np.median(t[:, 3]):.3f} s")
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="4 of the 24 turns")
@@ -96,31 +147,7 @@ def main(argv=None) -> int:
         print(f"  mean {1e3 * dt:.1f} ms per detection; wrong: " + (", ".join(f"{k} ({c})" for k, c in
                                                                          sorted(wrong.items())) or "none"))
     if not a.no_fit:
-        print("\n2. fit_auto (structure + confirm by fits), each item as it is")
-        print(f"{'item':48s} {'struct':>6s} {'fit':>4s} {'conf':>5s} {'warns':>5s} {'quad':>5s} {'s':>6s}")
-        per = collections.defaultdict(lambda: [0, 0, 0])
-        for name, group, V, F, up, fw in shared + posed:
-            m = mesh_from_arrays(V, F)
-            o = detect_orientation(m)
-            s_ok = np.allclose(o.up, up) and np.allclose(o.forward, fw)
-            t = time.perf_counter()
-            try:
-                fo = fit_auto(m).orientation
-                f_ok = np.allclose(fo.up, up) and np.allclose(fo.forward, fw)
-                conf = fo.confidence
-            except (ValueError, KeyError, IndexError) as e:  # the estimator's failures are reported, not fatal
-                f_ok, conf = False, float("nan")
-                print(f"  {name}: fit failed ({type(e).__name__}: {e})")
-            dt = time.perf_counter() - t
-            warns = conf < WARN_BELOW
-            per[group][0] += f_ok
-            per[group][1] += f_ok or warns
-            per[group][2] += 1
-            print(f"{name:48s} {'ok' if s_ok else 'WRONG':>6s} {'ok' if f_ok else 'WRONG':>4s} {conf:5.2f} "
-                  f"{'yes' if warns else 'no':>5s} {o.quadruped_confidence:5.2f} {dt:6.2f}")
-        print(f"\n{'group':24s} {'right':>6s} {'right or warned':>16s} {'of':>4s}")
-        for g, (ok, safe, n) in sorted(per.items()):
-            print(f"{g:24s} {ok:6d} {safe:16d} {n:4d}")
+        fits(shared + posed)
     print("\n3. quadruped confidence (warns below", QUADRUPED_WARN_BELOW, ")")
     import trimesh
 

@@ -87,6 +87,9 @@ class Orientation:
         `_up_score`) and the strength of the head vote (|vote|).
     quadruped_confidence : float in [0, 1], how much the shape looks like a standing
         quadruped (`quadruped_confidence`).
+    up_margin : float in [0, 1], the lower of the lateral and the up margins (1 when up was given).
+    head_vote : float in [0, 1], the strength of the vote for the head at +``forward`` (1
+        when forward was given); ``margin`` = min(up_margin, head_vote).
     hypotheses : tuple of (up, forward) axis-name pairs worth fitting to confirm the
         choice, the chosen one first, then the head end reversed when the head vote is
         below `CONFIRM_BELOW`. A doubt about up lowers ``confidence`` (the CLI warns) but
@@ -104,6 +107,8 @@ class Orientation:
     quadruped_confidence: float = 1.0
     hypotheses: tuple = ()
     margin: float = 1.0
+    up_margin: float = 1.0
+    head_vote: float = 1.0
 
     @property
     def R_file_canon(self) -> np.ndarray:
@@ -438,4 +443,5 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     q = quadruped_confidence(P, u, f)
     margin = min(conf_lat, conf_up, conf_fwd)
     confidence = margin * q if detected else 1.0
-    return Orientation(u.copy(), f.copy(), R, t, floor, detected, confidence, q, tuple(hypotheses), margin)
+    return Orientation(u.copy(), f.copy(), R, t, floor, detected, confidence, q, tuple(hypotheses), margin,
+                       min(conf_lat, conf_up), conf_fwd)

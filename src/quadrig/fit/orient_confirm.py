@@ -1,25 +1,30 @@
-"""Confirm a detected orientation by fitting the skeleton with the head at either end.
+"""Confirm a detected orientation: the head end from the limbs, then by fits where still unsure.
 
-`detect_orientation` decides up and the head end from structure and says how sure it
-is (`Orientation.confidence`). When the head vote is a coin toss (below
-`CONFIRM_BELOW`) the skeleton is fitted under each of its `Orientation.hypotheses`
-(the chosen one and the head end reversed), and the fit that scores best is kept. The
-measure, higher is better:
+`detect_orientation` decides up and the head end from the surface's structure and says
+how sure it is (`Orientation.confidence`). `confirmed_fit` then
 
-    score = (semantic joints inside the mesh) / (semantic joints)
-            − (E of the fit to its own targets) / (body length)
+1. **asks the limbs** (`limb_head_vote`): `find_limbs` in the detected frame (the same
+   analysis the estimate uses next, so it costs nothing when the frame stands) matches a
+   head–neck branch at one end and a tail branch at the other; a neck is thick where it
+   leaves the trunk, a tail root thin. The head end is the sign of the mean of this vote
+   and the detection's; its strength is the head vote's new confidence.
+2. **fits both head ends** when that mean is still a coin toss (below `CONFIRM_BELOW`),
+   keeping the fit that scores better by
 
-A skeleton fitted back to front puts joints outside the body (a head chain in a thin
-tail) and misses its targets more. An alternative hypothesis under which the fit fails
-(no legs found on that floor) drops out. The measure is weak (on the posed variants it
-prefers the reversed fit about a third of the time), so it only decides where the
-structure cannot; an unsure up is warned about, not fitted.
+       score = (semantic joints inside the mesh) / (semantic joints)
+               − (E of the fit to its own targets) / (body length)
 
-The confidence then reported combines both: with s the structure's margin
-(`Orientation.margin`) and m = (best − runner-up) / (|best| + |runner-up|) the fits'
-margin, it is 1 − (1 − s)(1 − m) when the fits agree with the structure and
-m · (1 − s) when they overrule it, times the quadruped confidence (as the detection's).
-Below `WARN_BELOW` the CLI prints `orientation_warning`.
+   A skeleton fitted back to front puts joints outside the body and misses its targets
+   more; an alternative under which the fit fails (no legs found on that floor) drops
+   out. The measure is weak (fitting both ends of every shared file and posed variant, it
+   prefers the reversed fit on about a third), so it only decides where the structure
+   cannot. An unsure up is warned about, not fitted.
+
+The confidence then reported: with s the structure's margin (`Orientation.margin`) and
+m = (best − runner-up) / (|best| + |runner-up|) the fits' margin, 1 − (1 − s)(1 − m)
+when the fits agree with the structure and m · (1 − s) when they overrule it, times the
+quadruped confidence (as the detection's). Below `WARN_BELOW` the CLI prints
+`orientation_warning`.
 """
 
 from __future__ import annotations
@@ -28,17 +33,20 @@ import dataclasses
 
 import numpy as np
 
-from ..geometry import Mesh
+from ..geometry import Mesh, parse_axis
 from ..skeleton import SEMANTIC_JOINTS
-from .orient import CONFIRM_BELOW, Orientation, detect_orientation
+from .limbs import find_limbs
+from .orient import CONFIRM_BELOW, Orientation, axis_name, detect_orientation
 
 __all__ = ["CONFIRM_BELOW", "WARN_BELOW", "QUADRUPED_WARN_BELOW", "confidence_json", "confirmed_fit", "fit_score",
-           "orientation_lines", "orientation_warning", "quadruped_warning"]
+           "limb_head_vote", "orientation_lines", "orientation_warning", "quadruped_warning"]
 
 #: Orientation confidence below which the CLI warns (names --up / --forward).
 WARN_BELOW = 0.25
 #: Quadruped confidence below which the CLI says the shape does not look like a quadruped.
 QUADRUPED_WARN_BELOW = 0.5
+#: The share of a branch's free part, at its trunk end, whose ring radius is its root radius.
+_ROOT = 0.3
 
 
 def fit_score(mesh: Mesh, fit) -> float:
@@ -65,7 +73,7 @@ def confirmed_fit(mesh: Mesh, fit_oriented, up=None, forward=None, score=fit_sco
     FitResult whose ``orientation`` carries ``detected``, ``confidence``,
     ``quadruped_confidence`` and ``hypotheses`` of the detection (and the confirm).
     """
-    o = detect_orientation(mesh, up, forward)
+    o = _head_by_limbs(mesh, detect_orientation(mesh, up, forward))
     if len(o.hypotheses) < 2:
         return _with(fit_oriented(*o.hypotheses[0]), o, o.confidence)
     scored = []
@@ -89,6 +97,45 @@ def confirmed_fit(mesh: Mesh, fit_oriented, up=None, forward=None, score=fit_sco
     s = o.margin
     conf = (1.0 - (1.0 - s) * (1.0 - m) if same else m * (1.0 - s)) * o.quadruped_confidence
     return _with(fit, o, conf)
+
+
+def limb_head_vote(mesh: Mesh, orientation: Orientation) -> float:
+    """Vote in [−1, 1] for the head at the canonical +Z end of ``orientation``, from the
+    limbs `find_limbs` matches there: its head–neck branch against its tail branch, by their
+    ring radius where they leave the trunk (the mean over the last `_ROOT` of each free
+    part): a neck is thick where it joins the body, a tail root thin, however bushy the
+    tail further out or wherever the head is carried. tanh of the log ratio; 0 unless both
+    branches are found. (The limbs are those the estimate asks for in the same frame.)"""
+    w = mesh.welded()
+    limbs = find_limbs(orientation.to_canonical(w.vertices), w.faces, trace=False)
+    if limbs.head is None or limbs.tail is None:
+        return 0.0
+
+    def root(lb):
+        r = lb.radius[:max(lb.free, 1)]
+        return float(np.mean(r[-max(1, int(np.ceil(_ROOT * len(r)))):]))
+
+    rh, rt = root(limbs.head), root(limbs.tail)
+    return float(np.tanh(np.log(max(rh, 1e-300) / max(rt, 1e-300)))) if rh > 0 and rt > 0 else 0.0
+
+
+def _head_by_limbs(mesh: Mesh, o: Orientation) -> Orientation:
+    """``o`` with its head end decided by the mean of its own vote and `limb_head_vote`
+    (reversed when that mean is negative), its head vote, margin, confidence and
+    hypotheses updated; unchanged when forward was given."""
+    if "forward" not in o.detected:
+        return o
+    c = 0.5 * o.head_vote + 0.5 * limb_head_vote(mesh, o)
+    u, f = axis_name(o.up), axis_name(o.forward if c >= 0 else -o.forward)
+    if c < 0:
+        given = detect_orientation(mesh, u, f)  # the same frame as the fit's (and its limbs)
+        o = dataclasses.replace(given, detected=o.detected, quadruped_confidence=o.quadruped_confidence,
+                                up_margin=o.up_margin)
+    head = abs(c)
+    margin = min(o.up_margin, head)
+    hyp = ((u, f),) + (((u, axis_name(-parse_axis(f, "forward"))),) if head < CONFIRM_BELOW else ())
+    return dataclasses.replace(o, head_vote=head, margin=margin, confidence=margin * o.quadruped_confidence,
+                               hypotheses=hyp)
 
 
 def _with(fit, detected: Orientation, confidence: float):

@@ -1,0 +1,148 @@
+"""The structure orientation is decided from: the mirror plane, the side view's midline body
+and limbs, the limbs' head vote; on exact small shapes and on the posed shared rigs.
+
+Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0); see each folder's SOURCE.txt.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from quadrig.fit import orient as O
+from quadrig.fit.orient import axis_name, detect_orientation
+from quadrig.fit.orient_confirm import WARN_BELOW, _head_by_limbs, limb_head_vote
+from quadrig.geometry import mesh_from_arrays
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import variants  # noqa: E402  (benchmarks/variants.py: posed rigs with ground truth)
+
+
+def _toy(head_up: float = 0.6, tail_r: float = 0.05):
+    """A box trunk on four legs facing +Z, a thick neck rising to a head at +Z, a thin tail at −Z."""
+    parts = [trimesh.creation.box((0.8, 0.7, 2.0)).apply_translation([0, 1.35, 0])]
+    for x in (-0.28, 0.28):
+        for z in (-0.8, 0.8):
+            parts.append(trimesh.creation.cylinder(0.11, 1.05, sections=16).apply_transform(
+                trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])).apply_translation([x, 0.525, z]))
+    neck = trimesh.creation.cylinder(0.25, 0.9, sections=16)
+    neck.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 4, [1, 0, 0]))
+    parts.append(neck.apply_translation([0, 1.5 + 0.3 * head_up, 1.2]))
+    parts.append(trimesh.creation.icosphere(2, radius=0.3).apply_translation([0, 1.6 + head_up, 1.6]))
+    tail = trimesh.creation.cylinder(tail_r, 0.9, sections=12).apply_transform(
+        trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    parts.append(tail.apply_translation([0, 1.55, -1.4]))
+    s = trimesh.util.concatenate(parts)
+    return np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces)
+
+
+def test_mirror_finds_the_plane_of_a_mirrored_point_set():
+    rng = np.random.default_rng(3)
+    half = rng.random((600, 3)) * [1.0, 2.0, 3.0] + [0.2, 0.0, 0.0]
+    P = np.concatenate([half, half * [-1, 1, 1] + [1.4, 0, 0]])  # mirrored about x = 0.7
+    rng.shuffle(P)
+    scores, planes = O._mirror(P)
+    assert planes[0] == pytest.approx(0.7, abs=1e-9)
+    assert scores[0] == pytest.approx(0.0, abs=1e-12)
+    assert scores[0] < 0.1 * min(scores[1], scores[2])
+
+
+def test_grid_turns_with_the_points():
+    """A mirrored or swapped point set falls into the mirrored or swapped cells."""
+    Q = np.random.default_rng(1).random((500, 2)) * [3.0, 1.0]
+    ij, shape, centres = O._grid(Q, 0.1)
+    ij2, shape2, _ = O._grid(Q * [-1, 1], 0.1)
+    np.testing.assert_array_equal(shape, shape2)
+    np.testing.assert_array_equal(ij2[:, 0], shape[0] - 1 - ij[:, 0])
+    ij3, shape3, _ = O._grid(Q[:, ::-1], 0.1)
+    np.testing.assert_array_equal(ij3, ij[:, ::-1])
+    assert np.all(np.abs(centres[0][ij[:, 0]] - Q[:, 0]) <= 0.05 + 1e-12)
+
+
+def test_side_view_separates_midline_body_from_limbs():
+    V, F = _toy()
+    m = mesh_from_arrays(V, F)
+    P = O.surface_samples(m.welded().vertices, m.welded().faces, 6000)
+    sag = O.sagittal(m, P, 0, 0.0)
+    assert sag.axes == (1, 2)
+    _, _, (gy, gz) = O._grid(P[:, [1, 2]], float(np.ptp(P[:, [1, 2]], axis=0).max()) / O._GRID)
+
+    def cell(y, z):
+        return int(np.argmin(np.abs(gy - y))), int(np.argmin(np.abs(gz - z)))
+
+    assert sag.axial[cell(1.35, 0.0)]  # the trunk's middle
+    assert sag.axial[cell(1.55, -1.4)]  # the tail, on the mid-plane
+    assert sag.limb[cell(0.5, 0.8)] and sag.limb[cell(0.5, -0.8)]  # the legs, off it
+    scores = {(d, s): O._up_score(P, sag, d, s) for d in (0, 1) for s in (1.0, -1.0)}
+    assert max(scores, key=scores.get) == (0, 1.0)  # +y: standing on its legs
+
+
+@pytest.mark.parametrize("k", range(24))
+def test_toy_quadruped_in_every_axis_turn(k):
+    V, F = _toy()
+    R = variants.ROTATIONS_24[k]
+    o = detect_orientation(mesh_from_arrays(V @ R.T + [1.0, -4.0, 2.0], F))
+    assert (axis_name(o.up), axis_name(o.forward)) == (axis_name(R @ [0, 1, 0]), axis_name(R @ [0, 0, 1]))
+    assert o.confidence > WARN_BELOW
+
+
+def test_limb_head_vote_is_thick_neck_against_thin_tail():
+    """Head carried level with the back (the height vote has little to go on): the limbs'
+    vote still says the head is at +Z, and against it when the frame is reversed."""
+    V, F = _toy(head_up=0.0, tail_r=0.04)
+    m = mesh_from_arrays(V, F)
+    ahead = limb_head_vote(m, detect_orientation(m, "+y", "+z"))
+    behind = limb_head_vote(m, detect_orientation(m, "+y", "-z"))
+    assert ahead > 0.3 and behind < -0.3
+
+
+def test_reversed_head_is_turned_back_by_the_limbs():
+    """A detection given the head at the wrong end with a weak vote is turned round by the
+    limbs, and its frame is the one a fit with those axes given would use."""
+    import dataclasses
+
+    V, F = _toy(head_up=0.0, tail_r=0.04)
+    m = mesh_from_arrays(V, F)
+    wrong = dataclasses.replace(detect_orientation(m, "+y", "-z"), detected=("up", "forward"), head_vote=0.05,
+                                up_margin=0.9)
+    o = _head_by_limbs(m, wrong)
+    assert axis_name(o.forward) == "+z" and o.hypotheses[0] == ("+y", "+z")
+    np.testing.assert_array_equal(o.R_canon_file, detect_orientation(m, "+y", "+z").R_canon_file)
+    assert 0.0 < o.head_vote <= 1.0 and o.confidence == pytest.approx(min(0.9, o.head_vote) * o.quadruped_confidence)
+
+
+@pytest.fixture(scope="module")
+def posed_variants(models_dir):
+    return variants.all_variants(models_dir)
+
+
+def test_up_is_right_or_warned_on_every_posed_variant(posed_variants):
+    """Standing, mid-stride, a raised leg, head lowered or turned, sitting, lying, a play bow
+    and bushy tails, each rig posed by its own skeleton: up is right, or the detection says
+    it is unsure (and the CLI warns)."""
+    wrong = []
+    for v in posed_variants:
+        o = detect_orientation(mesh_from_arrays(v.vertices, v.faces))
+        if not np.allclose(o.up, v.up) and o.confidence >= WARN_BELOW:
+            wrong.append((v.name, o.describe(), round(o.confidence, 2)))
+    assert wrong == []
+    assert len(posed_variants) >= 8 * len(variants.rigged_models())
+
+
+def test_posed_variants_turned_and_rescaled(posed_variants):
+    """Own variants beyond the shared ones: each pose turned by an axis turn and rescaled
+    gets the same axes (turned) and confidence as the pose as it is."""
+    rng = np.random.default_rng(7)
+    for v in posed_variants[::5]:
+        a = detect_orientation(mesh_from_arrays(v.vertices, v.faces))
+        k = int(rng.integers(24))
+        w = variants.rescaled(variants.turned(v, variants.ROTATIONS_24[k]), float(10.0 ** rng.uniform(-3, 3)))
+        b = detect_orientation(mesh_from_arrays(w.vertices + rng.normal(size=3), w.faces))
+        R = variants.ROTATIONS_24[k]
+        np.testing.assert_allclose(b.up, R @ a.up, err_msg=w.name)
+        np.testing.assert_allclose(b.forward, R @ a.forward, err_msg=w.name)
+        assert b.confidence == pytest.approx(a.confidence, abs=0.1), w.name
