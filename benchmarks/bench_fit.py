@@ -29,7 +29,8 @@ detected forward axis) and given in percent. Sections:
    (the fit cannot meet its targets together) or from what the parameters can express.
 6. Anatomy against the rigs: where a rig's landmark breaks the convention of
    docs/anatomy.md (outside the mesh, off its limb's axis, a paw above its ground
-   contact, a pelvis on the tail base, a withers or pelvis below the trunk's middle).
+   contact, a pelvis on the tail base, a withers or pelvis below the trunk's middle, a
+   neck base up the neck rather than over the shoulder joints).
 7. Every shared file: the automatic fit's wall and CPU time (goals: ≤ 0.3 s up to 10k
    vertices, ≤ 1 s above), its profile's top stages (what fit_auto calls, by
    cumulative time), the semantic joints it leaves outside the mesh, and how far each
@@ -426,6 +427,11 @@ def _anatomy_flags(mesh, orient, est, truth) -> list[str]:
             mid = 0.5 * (b[f"belly_{side}"] + b[f"back_{side}"])
             if T[n][1] < mid:
                 flags.append(f"{n} below the trunk's middle ({(T[n][1] - b[f'belly_{side}']) / max(b[f'back_{side}'] - b[f'belly_{side}'], 1e-12) * 100:.0f}% of its depth; the convention: upper third)")
+    if "neck_base" in T and "shoulder_l" in T and "shoulder_r" in T:
+        ahead = (T["neck_base"][2] - 0.5 * (T["shoulder_l"][2] + T["shoulder_r"][2])) / L
+        if ahead > 0.05:
+            flags.append(f"neck_base up the neck, {100 * ahead:.0f}% of the body length ahead of the shoulder joints "
+                         "(C7/T1 is over them)")
     if "neck_base" in T and len(est.head_line) >= 2:
         d = float(np.min(np.linalg.norm(est.head_line * [0.0, 1.0, 1.0] - T["neck_base"], axis=1)))
         if d > 0.05 * L:
