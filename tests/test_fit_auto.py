@@ -464,3 +464,29 @@ def test_landmarks_condition_the_constants_unless_no_rigs(models_dir):
     plain, conditioned = fit_auto(mesh, SK, landmarks=six, rigs=()), fit_auto(mesh, SK, landmarks=six)
     # The horse's paws sit at its fetlocks, as its series' rigs put them: their conventions place the rest.
     assert err(conditioned) < err(plain) - 0.005
+
+
+def test_given_joints_replace_the_estimate_and_move_their_neighbours(models_dir):
+    """estimate_targets(given=): a given pelvis and head are the targets, and the withers and
+    neck base are placed from them (the spine chords), not from the estimated ones."""
+    mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    o = detect_orientation(mesh)
+    base = estimate_targets(mesh, o)
+    L = base.body_length
+    given = {"pelvis": base.targets["pelvis"] + [0.0, 0.02 * L, -0.03 * L],
+             "head": base.targets["head"] + [0.0, 0.02 * L, 0.0]}
+    est = estimate_targets(mesh, o, given=given)
+    for n, p in given.items():
+        np.testing.assert_array_equal(est.targets[n], p)
+    assert np.linalg.norm(est.targets["neck_base"] - base.targets["neck_base"]) > 1e-3 * L
+    w = _on_spine(given["pelvis"], est.targets["neck_base"], *DEFAULT_CONSTANTS.spine["withers"])
+    np.testing.assert_allclose(est.targets["withers"], w, atol=1e-9 * L)
+    # Joints that depend on neither stay.
+    for n in ("hip_l", "shoulder_r", "front_paw_l", "tail_base"):
+        np.testing.assert_array_equal(est.targets[n], base.targets[n])
+    # A given hip: its knee and hock at their fractions of its height.
+    hip = base.targets["hip_l"] + [0.0, 0.05 * L, 0.0]
+    legs = estimate_targets(mesh, o, given={"hip_l": hip}).targets
+    for n in ("knee", "hock"):
+        assert legs[f"{n}_l"][1] == pytest.approx(DEFAULT_CONSTANTS.leg[n][0] * hip[1])
+        np.testing.assert_array_equal(legs[f"{n}_r"], base.targets[f"{n}_r"])

@@ -225,7 +225,8 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     given : optional dict semantic name → (3,) known position (canonical frame, mesh
         units; landmarks): the estimate takes them for those joints, and the joints
         placed relative to them follow (the withers on the spine from the pelvis to the
-        neck base, the neck base along the head–neck line from the head).
+        neck base, the neck base along the head–neck line from the head, a leg's joints
+        at fractions of its given root's height).
 
     Returns
     -------
@@ -274,7 +275,9 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     for part, front, left in _LEGS:
         s = "l" if left else "r"
         names = ("shoulder", "elbow", "wrist", "front_paw") if front else ("hip", "knee", "hock", "hind_paw")
-        joints = _leg_joints(legs[f"{part}_{s}"], names, torso(names[0]), constants.leg, constants.paw_lift, L, H)
+        root = f"{names[0]}_{s}"  # a given leg root: the joints below sit at fractions of its height
+        joints = _leg_joints(legs[f"{part}_{s}"], names, tuple(given[root][1:]) if root in given else torso(names[0]),
+                             constants.leg, constants.paw_lift, L, H)
         t.update({f"{n}_{s}": p for n, p in joints.items()})
 
     # 3. Head, neck and tail joints along the centrelines.
