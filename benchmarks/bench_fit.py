@@ -500,6 +500,13 @@ def _stages(prof, top: int = 4) -> list:
     return sorted(rows, reverse=True)[:top]
 
 
+def _forget_limbs() -> None:
+    """Empty `find_limbs`' memo of the last meshes, so that a timed fit is a user's first."""
+    from quadrig.fit import limbs
+
+    getattr(limbs, "_ANALYSES", {}).clear()
+
+
 def _per_file(sk, quick: bool) -> None:
     """Section 7: fit_auto's time on every shared file, its profile's top stages, and
     whether every joint ends inside the mesh and centred in its limb."""
@@ -507,7 +514,7 @@ def _per_file(sk, quick: bool) -> None:
 
     files = sorted(p for p in MODELS.glob("*/*") if p.suffix in (".glb", ".gltf", ".obj"))
     reps = 1 if quick else 3
-    print(f"\n7. fit_auto per shared file: wall and CPU s (median of {reps}, loading excluded; load average "
+    print(f"\n7. fit_auto per shared file: wall and CPU s (median of {reps} first fits, loading excluded; load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}), the profile's top stages (cumulative s under cProfile), "
           f"semantic joints outside the mesh, limb joints off their limb's middle by more than 0.5 laterally and in the bone's vertical plane (_off_centre)")
     print(f"{'file':<46} {'verts':>6} {'wall':>6} {'cpu':>6} {'out':>4} {'lat':>4} {'sag':>4} "
@@ -517,10 +524,12 @@ def _per_file(sk, quick: bool) -> None:
         mesh = load_mesh(path)
         runs = []
         for _ in range(reps):
+            _forget_limbs()
             t0, c0 = time.perf_counter(), time.process_time()
             fit = fit_auto(mesh, sk)
             runs.append((time.perf_counter() - t0, time.process_time() - c0))
         wall, cpu = (statistics.median(r[k] for r in runs) for k in (0, 1))
+        _forget_limbs()
         prof = cProfile.Profile()
         prof.enable()
         fit_auto(mesh, sk)
