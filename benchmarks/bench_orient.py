@@ -13,6 +13,11 @@ Run: ``.venv/bin/python benchmarks/bench_orient.py [--quick] [--no-fit]``
    were fitted, and the wall and CPU time of the fit with the axes detected against
    the same fit with the true axes given (the baseline, in the same run).
 3. Quadruped confidence on the shared files and on shapes that are not quadrupeds.
+4. Own variants beyond the shared ones (``--own``): the extra poses of
+   `variants.extra_variants`, thicker bushy tails (0.4), bodies inflated along their
+   vertex normals by 8 % of the height (standing, sitting, lying), and a play bow turned
+   by a random axis turn and rescaled by 1e-3; the detection and the limbs' head vote
+   (`orient_confirm._head_by_limbs`, no fits): right, wrong and not warned, false alarms.
 
 Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0), shiba by zixisun02 (CC BY 4.0),
 Spot by Keenan Crane (public domain), koala by Yahoo Japan (CC BY 3.0), cat by BillyD
@@ -26,6 +31,7 @@ import collections
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +42,7 @@ import variants  # noqa: E402
 from quadrig.fit import limbs  # noqa: E402
 from quadrig.fit.auto import fit_auto  # noqa: E402
 from quadrig.fit.orient import axis_name, detect_orientation  # noqa: E402
-from quadrig.fit.orient_confirm import QUADRUPED_WARN_BELOW, WARN_BELOW  # noqa: E402
+from quadrig.fit.orient_confirm import QUADRUPED_WARN_BELOW, WARN_BELOW, _head_by_limbs  # noqa: E402
 from quadrig.geometry import mesh_from_arrays  # noqa: E402
 from quadrig.io.mesh import load_mesh  # noqa: E402
 
@@ -130,10 +136,48 @@ def fits(items) -> None:
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
 
 
+def own_variants() -> list:
+    """Section 4's variants (see the module docstring), each with its true axes."""
+    import trimesh
+
+    rng = np.random.default_rng(11)
+    out = []
+    for path in variants.rigged_models():
+        rig = variants.load_rig(path)
+        out += variants.extra_variants(rig)
+        b = variants.bushy_tail(rig, False, thickness=0.4)
+        if b is not None:
+            out.append(replace(b, name=b.name + "_thick"))
+        for v in variants.posed(rig, ["standing", "sitting", "lying"]):
+            n = trimesh.Trimesh(v.vertices, v.faces, process=False).vertex_normals
+            out.append(replace(v, name=v.name + "_inflated", vertices=v.vertices + 0.08 * float(np.ptp(v.vertices @ v.up)) * n))
+        v = variants.posed(rig, ["play_bow"])[0]
+        out.append(variants.rescaled(variants.turned(v, variants.ROTATIONS_24[int(rng.integers(24))]), 1e-3))
+    return out
+
+
+def own(items) -> None:
+    """Section 4: the structure and the limbs' head vote on own variants."""
+    print(f"\n4. own variants: structure and the limbs' head vote (no fits); load average {os.getloadavg()[0]:.2f}")
+    bad = unwarned = false_alarms = 0
+    for v in items:
+        m = mesh_from_arrays(v.vertices, v.faces)
+        o = _head_by_limbs(m, detect_orientation(m))
+        ok = np.allclose(o.up, v.up) and np.allclose(o.forward, v.forward)
+        warns = o.confidence < WARN_BELOW
+        bad += not ok
+        unwarned += not ok and not warns
+        false_alarms += ok and warns
+        if not ok or warns:
+            print(f"  {v.name:55s} {'ok' if ok else 'WRONG':>5s} confidence {o.confidence:.2f} ({o.describe()})")
+    print(f"{len(items)} own variants: wrong {bad}, wrong and not warned {unwarned}, false alarms {false_alarms}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="4 of the 24 turns")
     ap.add_argument("--no-fit", action="store_true", help="skip section 2 (the fits)")
+    ap.add_argument("--own", action="store_true", help="also section 4 (own variants)")
     a = ap.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.2f}")
     turns = variants.ROTATIONS_24[[0, 5, 13, 22]] if a.quick else variants.ROTATIONS_24
@@ -163,6 +207,8 @@ def main(argv=None) -> int:
         o = detect_orientation(mesh_from_arrays(V, F))
         print(f"  {name:46s} quadruped {o.quadruped_confidence:.2f}  orientation {o.confidence:.2f} "
               f"({axis_name(o.up)}, {axis_name(o.forward)})")
+    if a.own:
+        own(own_variants())
     return 0
 
 

@@ -146,3 +146,26 @@ def test_posed_variants_turned_and_rescaled(posed_variants):
         np.testing.assert_allclose(b.up, R @ a.up, err_msg=w.name)
         np.testing.assert_allclose(b.forward, R @ a.forward, err_msg=w.name)
         assert b.confidence == pytest.approx(a.confidence, abs=0.1), w.name
+
+
+@pytest.mark.parametrize("pose", ["play_bow", "sitting", "head_lowered"])
+def test_cli_rig_of_a_posed_file_warns_exactly_when_unsure(models_dir, tmp_path, capsys, pose):
+    """`quadrig rig` on posed files as a user gets them: one stderr line naming --up and
+    --forward exactly when the reported orientation confidence is below `WARN_BELOW`, and
+    the rig faces the reported way. (How often a wrong rig goes unwarned is measured on
+    every variant by benchmarks/bench_orient.py, section 2.)"""
+    import json
+
+    from quadrig.cli import main
+
+    for path in variants.rigged_models(models_dir)[::4]:
+        v = variants.posed(variants.load_rig(path), [pose])[0]
+        obj = variants.write_variant(v, tmp_path)
+        assert main(["rig", str(obj), "-o", str(tmp_path / f"{v.name}.glb"), "--json"]) == 0
+        out, err = capsys.readouterr()
+        doc = json.loads(out)
+        warned = [ln for ln in err.splitlines() if "orientation unsure" in ln]
+        assert (doc["orientation_confidence"] < WARN_BELOW) == bool(warned), (v.name, doc["orientation_confidence"], err)
+        assert all("--up" in ln and "--forward" in ln for ln in warned) and len(warned) <= 1
+        fit = detect_orientation(mesh_from_arrays(v.vertices, v.faces))
+        assert doc["orientation"].startswith(f"up {axis_name(fit.up)}")  # up as the structure has it
