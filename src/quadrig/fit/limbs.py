@@ -265,11 +265,31 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, t
     axes = entry.setdefault("axes", {})
     for n in names:
         if n not in axes:
-            axes[n] = entry["tracer"](entry["plain"], n)
+            ar = entry["tracer"](entry["plain"], n)
+            if ar is not None:
+                for a in ar:
+                    a.flags.writeable = False
+            axes[n] = ar
     _ANALYSES[key] = entry
     while len(_ANALYSES) > _CACHED:
         _ANALYSES.pop(next(iter(_ANALYSES)))
     return _with_axes(entry["plain"], {n: axes[n] for n in names})
+
+
+def _frozen(limbs: Limbs) -> Limbs:
+    """``limbs`` with every array read-only (the analysis is shared between callers)."""
+    def lock(a):
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+        return a
+
+    for lb in [*limbs.legs.values(), limbs.head, limbs.tail, *limbs.extras]:
+        if lb is not None:
+            for f in dataclasses.fields(lb):
+                lock(getattr(lb, f.name))
+    for f in dataclasses.fields(limbs):
+        lock(getattr(limbs, f.name))
+    return limbs
 
 
 def _with_axes(limbs: Limbs, axes: dict) -> Limbs:
@@ -382,7 +402,7 @@ def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
     head = redo[id(head)] if head is not None else None
     tail = redo[id(tail)] if tail is not None else None
     node = np.where(keep[piece], piece, -1)
-    plain = Limbs(legs, head, tail, tuple(extras), V[root].copy(), S, ds, node, h)
+    plain = _frozen(Limbs(legs, head, tail, tuple(extras), V[root].copy(), S, ds, node, h))
 
     def tracer(limbs: Limbs, name: str):
         # One main limb's axis (axis, radius) traced from its own tip (None for a limb not
