@@ -223,11 +223,11 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
             ax = orientation.to_file(lb.axis)
             arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ax, axis=0), axis=1))])
             end = np.array([np.interp(lt, arc, ax[:, i]) for i in range(3)])
-            chains[key] = (chain, ax, lb.axis_radius, orientation.to_canonical(end[None])[0])
+            chains[key] = (chain, ax, lb.axis_radius, end)
     if len(est.head_line) >= 2:
         line = orientation.to_file(est.head_line)
         # The nose joint sits inside the snout, one ring behind its tip (as the estimate's).
-        chains["neck"] = (NECK_CHAIN, line, surface.query(line)[0], est.head_line[1])
+        chains["neck"] = (NECK_CHAIN, line, surface.query(line)[0], line[1])
     chains = {k: c for k, c in chains.items() if not keep & set(c[0]) and all(fit.skeleton.has(n) for n in c[0])}
 
     def posed(sk):
@@ -235,23 +235,20 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
         # the skeleton's midline plane (the shape holds it there) is turned.
         out = set()
         for k, (chain, curve, radius, end) in chains.items():
-            if end is None:
-                continue
             idx = [sk.index(n) for n in chain]
-            if k != "neck" and not _reaches(sk, idx, curve, orientation.to_file(end)):
+            if k != "neck" and not _reaches(sk, idx, curve, end):
                 continue  # a branch this leg cannot lie along is not this leg (an ear, a horn)
             if not _in_limb(sk, idx, curve[::-1], radius[::-1], mesh):
                 out.add(k)
             elif k == "neck":
                 left = sk.world_rotation_matrices()[idx[0]][:, 0]
-                e = orientation.to_file(end)
-                if abs((e - sk.world_positions()[idx[0]]) @ left) > float(surface.query(e)[0]):
+                if abs((end - sk.world_positions()[idx[0]]) @ left) > float(surface.query(end)[0]):
                     out.add(k)
         return out
 
     todo = posed(fit.skeleton)
     skeleton = fit.skeleton
-    for k in todo:
+    for k in sorted(todo):
         chain, curve, _, end = chains[k]
         if k == "neck":
             # The neck and head turn as one about the neck base's up axis, the nose towards
@@ -261,12 +258,12 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
             a, b = skeleton.index(chain[0]), skeleton.index(chain[-1])
             P = skeleton.world_positions()
             up = skeleton.world_rotation_matrices()[a][:, 1]
-            u, v = P[b] - P[a], orientation.to_file(end) - P[a]
+            u, v = P[b] - P[a], end - P[a]
             u, v = u - (u @ up) * up, v - (v @ up) * up
             if min(np.linalg.norm(u), np.linalg.norm(v)) > 1e-12 * np.linalg.norm(P[b] - P[a]):
                 skeleton = turn_subtree(skeleton, a, _shortest_arc(u, v))
         else:
-            posed_chain = _pose_chain(skeleton, chain, curve, orientation.to_file(end))
+            posed_chain = _pose_chain(skeleton, chain, curve, end)
             # Do no harm: a leg the pose would leave with more joints outside the mesh stays.
             idx = [skeleton.index(n) for n in chain]
             inside = mesh.contains(np.vstack([posed_chain.world_positions()[idx], skeleton.world_positions()[idx]]))
