@@ -1,6 +1,6 @@
 """Orientation benchmark: up and head end over every shared file and variant, turned 24 ways.
 
-Run: ``.venv/bin/python benchmarks/bench_orient.py [--quick] [--no-fit]``
+Run: ``.venv/bin/python benchmarks/bench_orient.py [--quick] [--no-fit] [--own]``
 
 1. Structural detection (`detect_orientation`) on every file of ../shared/models and on
    every posed and bushy-tail variant (`benchmarks/variants.py`), each in all 24
