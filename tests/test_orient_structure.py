@@ -169,3 +169,32 @@ def test_cli_rig_of_a_posed_file_warns_exactly_when_unsure(models_dir, tmp_path,
         assert all("--up" in ln and "--forward" in ln for ln in warned) and len(warned) <= 1
         fit = detect_orientation(mesh_from_arrays(v.vertices, v.faces))
         assert doc["orientation"].startswith(f"up {axis_name(fit.up)}")  # up as the structure has it
+
+
+def test_head_end_is_right_or_warned_on_every_posed_variant(posed_variants):
+    """The structure's head end with the limbs' vote (what the fit takes before any confirm
+    by fits) is right, or its confidence is below `WARN_BELOW`: a play bow breaks the
+    standing-posture cues (the farm sheep's gave 0.36 on the wrong end when their
+    disagreement did not lower the head vote's strength)."""
+    wrong = []
+    for v in posed_variants:
+        m = mesh_from_arrays(v.vertices, v.faces)
+        o = _head_by_limbs(m, detect_orientation(m))
+        if not (np.allclose(o.up, v.up) and np.allclose(o.forward, v.forward)) and o.confidence >= WARN_BELOW:
+            wrong.append((v.name, o.describe(), round(o.confidence, 2)))
+    assert wrong == []
+
+
+def test_up_is_right_or_warned_on_inflated_sitting_rigs(models_dir):
+    """A sitting body inflated along its normals (thick legs, folded under it) scores weakly
+    under every up; a lead between two weak scores is no certainty (the fox's gave 0.46 on
+    the wrong up when the up margin was the runner-up/best ratio)."""
+    wrong = []
+    for path in variants.rigged_models(models_dir):
+        v = variants.posed(variants.load_rig(path), ["sitting"])[0]
+        n = trimesh.Trimesh(v.vertices, v.faces, process=False).vertex_normals
+        V = v.vertices + 0.08 * float(np.ptp(v.vertices @ v.up)) * n
+        o = detect_orientation(mesh_from_arrays(V, v.faces))
+        if not np.allclose(o.up, v.up) and o.confidence >= WARN_BELOW:
+            wrong.append((v.name, o.describe(), round(o.confidence, 2)))
+    assert wrong == []

@@ -19,8 +19,9 @@ in every pose, not from where a standing animal's surface lies:
   votes, the end whose surface sits higher and the end the body's surface leans towards
   over the floor contacts.
 
-``Orientation.confidence`` is the lowest of the lateral margin, the up margin (1 −
-runner-up/best of each) and the head vote's strength (|vote|), times the quadruped
+``Orientation.confidence`` is the lowest of the lateral margin (1 − runner-up/best), the
+up margin (the best's lead over the runner-up over max(best, `_UP_FULL`)) and the head
+vote's strength (|vote| × its cues' agreement, `_forward_vote`), times the quadruped
 confidence. `quadrig.fit.orient_confirm` fits the skeleton with the head at either end
 (``Orientation.hypotheses``), keeps the better fit by its documented measure, and
 updates the confidence; the CLI prints one stderr line naming ``--up``/``--forward``
@@ -54,6 +55,10 @@ _BODY = 0.35  # the surface above this fraction of the height is the body (not t
 CONFIRM_BELOW = 0.1
 #: Every axis within this mirror margin of the most symmetric one is tried as the lateral axis.
 _MIRROR_UNSURE = 0.3
+#: `_up_score` of the dorsal and hanging principles both at full strength: the up margin is
+#: the best's lead over the runner-up over the larger of the best and this (a ratio of two
+#: weak scores, as an inflated or folded body gives, is no certainty).
+_UP_FULL = 2.0
 
 
 def axis_name(v) -> str:
@@ -83,13 +88,17 @@ class Orientation:
         sitting); `quadrig.fit.orient_confirm` raises or lowers it by fitting the
         reversed head end.
     margin : float in [0, 1], the structure's certainty: the lowest of the lateral axis'
-        mirror margin, the best up's margin over the runner-up (1 − second/best score of
-        `_up_score`) and the strength of the head vote (|vote|).
+        mirror margin, the best up's lead over the runner-up ((best − second) /
+        max(best, `_UP_FULL`) of `_up_score`) and the head vote's strength
+        (``head_vote × head_agreement``).
     quadruped_confidence : float in [0, 1], how much the shape looks like a standing
         quadruped (`quadruped_confidence`).
     up_margin : float in [0, 1], the lower of the lateral and the up margins (1 when up was given).
     head_vote : float in [0, 1], the strength of the vote for the head at +``forward`` (1
-        when forward was given); ``margin`` = min(up_margin, head_vote).
+        when forward was given); it decides the end and whether to fit both.
+    head_agreement : float in [0, 1], how far the standing-posture cues that made the
+        vote agree (`_forward_vote`; 1 when a thin tail decided or forward was given);
+        ``margin`` = min(up_margin, head_vote × head_agreement).
     hypotheses : tuple of (up, forward) axis-name pairs worth fitting to confirm the
         choice, the chosen one first, then the head end reversed when the head vote is
         below `CONFIRM_BELOW`. A doubt about up lowers ``confidence`` (the CLI warns) but
@@ -109,6 +118,7 @@ class Orientation:
     margin: float = 1.0
     up_margin: float = 1.0
     head_vote: float = 1.0
+    head_agreement: float = 1.0
 
     @property
     def R_file_canon(self) -> np.ndarray:
@@ -336,11 +346,16 @@ def head_evidence(P: np.ndarray, up: np.ndarray, axis: np.ndarray) -> np.ndarray
     return np.array([thin, height, weight])
 
 
-def _forward_vote(P: np.ndarray, up: np.ndarray, axis: np.ndarray) -> float:
-    """Signed vote in [−1, 1] for the head at +axis: a thin raised tail decides alone;
-    otherwise the mean of the height and weight votes of `head_evidence`."""
+def _forward_vote(P: np.ndarray, up: np.ndarray, axis: np.ndarray):
+    """(signed vote in [−1, 1] for the head at +axis, its cues' agreement in [0, 1]): a thin
+    raised tail decides alone (agreement 1); otherwise the mean of the height and weight
+    votes of `head_evidence`, with agreement 1 − |height − weight| / 2. Both cues read a
+    standing posture; where a pose breaks one (a play bow lowers the head end, a swept
+    tail shifts the weight) they disagree, and their mean is no surer than that."""
     thin, height, weight = head_evidence(P, up, axis)
-    return float(thin) if thin else 0.5 * (height + weight)
+    if thin:
+        return float(thin), 1.0
+    return 0.5 * (height + weight), 1.0 - 0.5 * abs(height - weight)
 
 
 def quadruped_confidence(P: np.ndarray, up: np.ndarray, forward: np.ndarray) -> float:
@@ -394,7 +409,7 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     w = mesh.welded()
     P = surface_samples(w.vertices, w.faces, samples)
     detected = tuple(n for n, a in (("up", u), ("forward", f)) if a is None)
-    conf_lat = conf_up = conf_fwd = 1.0
+    conf_lat = conf_up = conf_fwd = agree = 1.0
     hypotheses = []
     if detected:
         mirror, planes = _mirror(P)
@@ -415,13 +430,14 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
         best = cands[0]
         rival = next((c for c in cands[1:] if not (np.allclose(c[1], best[1]) and c[2] == best[2])), None)
         if u is None:
-            conf_up = float(np.clip(1.0 - rival[0] / best[0], 0.0, 1.0)) if best[0] > 0 and rival is not None else float(best[0] > 0)
+            conf_up = (float(np.clip((best[0] - rival[0]) / max(best[0], _UP_FULL), 0.0, 1.0))
+                       if best[0] > 0 and rival is not None else float(best[0] > 0))
         elif rival is not None:
             conf_up = conf_lat  # up given: which horizontal axis is lateral is the only doubt
         _, u_best, k = best
         if f is None:
             axis = np.cross(_AXES[k], u_best)
-            vote = _forward_vote(P, u_best, axis)
+            vote, agree = _forward_vote(P, u_best, axis)
             f_best = (1.0 if vote >= 0 else -1.0) * axis
             conf_fwd = abs(vote)
         else:
@@ -441,7 +457,7 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     t = np.array([-(lo[0] + hi[0]) / 2, -lo[1], -(lo[2] + hi[2]) / 2])
     floor = float((w.vertices @ u).min())
     q = quadruped_confidence(P, u, f)
-    margin = min(conf_lat, conf_up, conf_fwd)
+    margin = min(conf_lat, conf_up, conf_fwd * agree)
     confidence = margin * q if detected else 1.0
     return Orientation(u.copy(), f.copy(), R, t, floor, detected, confidence, q, tuple(hypotheses), margin,
-                       min(conf_lat, conf_up), conf_fwd)
+                       min(conf_lat, conf_up), conf_fwd, agree)

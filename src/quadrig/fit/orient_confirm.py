@@ -121,8 +121,9 @@ def limb_head_vote(mesh: Mesh, orientation: Orientation) -> float:
 
 def _head_by_limbs(mesh: Mesh, o: Orientation) -> Orientation:
     """``o`` with its head end decided by the mean of its own vote and `limb_head_vote`
-    (reversed when that mean is negative), its head vote, margin, confidence and
-    hypotheses updated; unchanged when forward was given."""
+    (reversed when that mean is negative), its head vote, margin (its strength times the
+    detection's ``head_agreement``), confidence and hypotheses updated; unchanged when
+    forward was given."""
     if "forward" not in o.detected:
         return o
     c = 0.5 * o.head_vote + 0.5 * limb_head_vote(mesh, o)
@@ -130,9 +131,9 @@ def _head_by_limbs(mesh: Mesh, o: Orientation) -> Orientation:
     if c < 0:
         given = detect_orientation(mesh, u, f)  # the same frame as the fit's (and its limbs)
         o = dataclasses.replace(given, detected=o.detected, quadruped_confidence=o.quadruped_confidence,
-                                up_margin=o.up_margin)
+                                up_margin=o.up_margin, head_agreement=o.head_agreement)
     head = abs(c)
-    margin = min(o.up_margin, head)
+    margin = min(o.up_margin, head * o.head_agreement)
     hyp = ((u, f),) + (((u, axis_name(-parse_axis(f, "forward"))),) if head < CONFIRM_BELOW else ())
     return dataclasses.replace(o, head_vote=head, margin=margin, confidence=margin * o.quadruped_confidence,
                                hypotheses=hyp)
