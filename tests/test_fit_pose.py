@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 
 from quadrig.fit.auto import fit_auto
 from quadrig.fit.orient import axis_name
-from quadrig.fit.pose import IN_LIMB, _in_limb, _pose_chain, _reaches, pose_to_mesh, sphere_exit, turn_subtree
+from quadrig.fit.pose import IN_LIMB, LEG_CHAINS, _in_limb, _pose_chain, _reaches, pose_to_mesh, sphere_exit, turn_subtree
 from quadrig.geometry import mesh_from_arrays
 from quadrig.skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
 
@@ -229,3 +229,56 @@ def test_find_limbs_traces_what_it_is_asked(models_dir):
         find_limbs(V, w.faces, trace=("front_l", "ear"))
     with pytest.raises(ValueError, match="trace"):
         find_limbs(V, w.faces, trace="head")
+
+
+def test_a_head_turned_aside_leaves_the_legs_and_the_midline(models_dir):
+    # The turned head widens the bounding box on one side: the legs of the other side are
+    # still found (off the surface's midline, not the box's), and the fitted skeleton is
+    # moved onto the legs' midline.
+    from quadrig.fit.limbs import find_limbs
+    from quadrig.fit.orient import detect_orientation
+    from quadrig.fit.pose import legs_midline
+
+    done = 0
+    for path in variants.rigged_models(models_dir):
+        if path.parent.name not in ("fox", "quaternius-horse"):
+            continue
+        (v,) = variants.posed(variants.load_rig(path), ("head_turned",))
+        mesh = mesh_from_arrays(v.vertices, v.faces)
+        kw = dict(up=axis_name(v.up), forward=axis_name(v.forward))
+        orient = detect_orientation(mesh, **kw)
+        w = mesh.welded()
+        limbs = find_limbs(orient.to_canonical(w.vertices), w.faces)
+        paws = {k: orient.to_canonical(v.truth[c[-1]][None])[0] for k, c in LEG_CHAINS.items() if c[-1] in v.truth}
+        assert len(paws) >= 2 and sorted(limbs.legs) == sorted(LEG_CHAINS), v.name
+        for k, lb in limbs.legs.items():
+            assert lb.pieces is not None, (v.name, k)  # found, not mirrored from its pair
+            if k in paws:
+                assert min(paws, key=lambda o: np.linalg.norm(paws[o] - lb.tip)) == k, (v.name, k)
+        x_legs, radius = legs_midline(limbs)
+        fit = fit_auto(mesh, reference_skeleton(), **kw)
+        x = {}
+        for who, P in (("fit", fit.skeleton.position), ("truth", v.truth.__getitem__)):
+            x[who] = orient.to_canonical(np.array([P("pelvis"), (P("hip_l") + P("hip_r")) / 2]))[:, 0]
+        assert np.all(np.abs(x["fit"] - x["truth"]) < 0.5 * radius), (v.name, x, radius)
+        done += 1
+    assert done == 2
+
+
+def test_legs_midline_from_whole_agreeing_pairs():
+    from types import SimpleNamespace
+
+    from quadrig.fit.limbs import Limb
+    from quadrig.fit.pose import legs_midline
+
+    def leg(x, r=0.15, mirrored=False):
+        line = np.array([[x, 0.0, 0.0], [x, 1.0, 0.0], [0.0, 1.5, 0.0]])
+        return Limb(line, np.full(3, r), 2, line[0], None if mirrored else np.arange(3))
+
+    legs = {"front_l": leg(0.5), "front_r": leg(-0.3), "hind_l": leg(0.6), "hind_r": leg(-0.2)}
+    x, r = legs_midline(SimpleNamespace(legs=legs))
+    assert x == pytest.approx(0.15) and r == pytest.approx(0.15)
+    # The pairs' midpoints 0.1 and 0.2 apart: more than the radius 0.05 is no measure.
+    assert legs_midline(SimpleNamespace(legs={k: leg(float(v.line[0, 0]), 0.05) for k, v in legs.items()})) is None
+    assert legs_midline(SimpleNamespace(legs={**legs, "hind_r": leg(-0.2, mirrored=True)})) is None
+    assert legs_midline(SimpleNamespace(legs={k: v for k, v in legs.items() if k != "front_l"})) is None

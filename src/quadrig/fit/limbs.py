@@ -302,7 +302,9 @@ def _with_axes(limbs: Limbs, axes: dict) -> Limbs:
     for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
         if key in legs and key in axes and pair in legs and legs[key].axis is None and legs[pair].axis is not None:
             o = legs[pair]
-            legs[key] = dataclasses.replace(legs[key], axis=_mirror(o.axis), axis_radius=o.axis_radius)
+            # The mirrored leg's tip is its pair's mirrored across the midline: halfway between them.
+            x_mid = float(legs[key].tip[0] + o.tip[0]) / 2
+            legs[key] = dataclasses.replace(legs[key], axis=_mirror(o.axis, x_mid), axis_radius=o.axis_radius)
     return dataclasses.replace(limbs, legs=legs, head=put(limbs.head, axes.get("head")),
                                tail=put(limbs.tail, axes.get("tail")))
 
@@ -420,9 +422,11 @@ def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
     return plain, tracer
 
 
-def _mirror(P: np.ndarray) -> np.ndarray:
-    """Points (..., 3) mirrored across the canonical midline plane x = 0."""
-    return np.asarray(P, dtype=np.float64) * [-1.0, 1.0, 1.0]
+def _mirror(P: np.ndarray, x_mid: float) -> np.ndarray:
+    """Points (..., 3) mirrored across the midline plane x = ``x_mid`` (canonical frame)."""
+    P = np.asarray(P, dtype=np.float64) * [-1.0, 1.0, 1.0]
+    P[..., 0] += 2.0 * x_mid
+    return P
 
 
 def _tip_vertex(lb: Limb, S, F, fi, piece, ds, V) -> int:
@@ -474,8 +478,12 @@ def _match(cands, S, H, L, c):
     """Assign candidate branches to legs, head, tail and extras (see the module docstring)."""
     low = []
     W = float(np.ptp(S[:, 0]))
+    # The midline plane is the surface's median x, not the box's centre: a head turned
+    # to one side widens the box on that side only.
+    x_mid = float(np.median(S[:, 0]))
     # A paw is off the midline (a tail hanging low, or lying on the floor, is on it).
-    feet = (lb for lb in cands if lb.tip[1] < c["leg_tip_height"] * H and abs(lb.tip[0]) > c["leg_off_midline"] * W)
+    feet = (lb for lb in cands
+            if lb.tip[1] < c["leg_tip_height"] * H and abs(lb.tip[0] - x_mid) > c["leg_off_midline"] * W)
     for lb in sorted(feet, key=lambda lb: lb.tip[1]):
         # Two tips in one foot (a split sole) are one leg.
         if all(np.linalg.norm(lb.tip - o.tip) > c["same_leg"] * L for o in low):
@@ -491,7 +499,7 @@ def _match(cands, S, H, L, c):
         if len(pair) == 2:
             legs[f"{end}_l"], legs[f"{end}_r"] = pair
         elif len(pair) == 1:
-            legs[f"{end}_{'l' if pair[0].tip[0] > 0 else 'r'}"] = pair[0]
+            legs[f"{end}_{'l' if pair[0].tip[0] > x_mid else 'r'}"] = pair[0]
     z_mid = float(np.median(S[:, 2]))
     rest = [lb for lb in cands if all(lb is not v for v in legs.values())]
     zf = [legs[k].line[legs[k].free - 1][2] for k in ("front_l", "front_r") if k in legs]
@@ -504,7 +512,7 @@ def _match(cands, S, H, L, c):
     if front:
         # The snout leads: it is the most forward tip; ears, antlers and horns rise from
         # the skull behind it.
-        head = max(front, key=lambda lb: (lb.tip[2], -abs(lb.tip[0])))
+        head = max(front, key=lambda lb: (lb.tip[2], -abs(lb.tip[0] - x_mid)))
     tail = None
     if back:
         tail = max(back, key=lambda lb: (z_hind - lb.tip[2]) + 0.5 * np.linalg.norm(lb.tip - _junction(lb)))
@@ -512,5 +520,5 @@ def _match(cands, S, H, L, c):
     for key, pair in (("front_l", "front_r"), ("front_r", "front_l"), ("hind_l", "hind_r"), ("hind_r", "hind_l")):
         if key not in legs and pair in legs:
             o = legs[pair]
-            legs[key] = Limb(_mirror(o.line), o.radius, o.free, _mirror(o.tip), None)
+            legs[key] = Limb(_mirror(o.line, x_mid), o.radius, o.free, _mirror(o.tip, x_mid), None)
     return legs, head, tail, extras
