@@ -235,9 +235,9 @@ def test_staged_jacobian_equals_plain_differences():
 SIX = ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "head", "pelvis")
 # Mean error of the joints the six landmarks do not name, % of body length, as reached
 # (benchmarks/bench_fit.py section 2); the fit to the six alone is beside it there.
-SIX_REACHED = {"fox/Fox": 3.5, "quaternius-cow/Cow": 2.9, "quaternius-deer/Deer": 4.3,
+SIX_REACHED = {"fox/Fox": 3.5, "quaternius-cow/Cow": 3.1, "quaternius-deer/Deer": 4.3,
                "quaternius-farm-cow/Cow": 1.7, "quaternius-farm-horse/Horse": 3.6,
-               "quaternius-farm-llama/Llama": 5.1, "quaternius-farm-pig/Pig": 3.5,
+               "quaternius-farm-llama/Llama": 5.1, "quaternius-farm-pig/Pig": 4.0,
                "quaternius-farm-pug/Pug": 4.6, "quaternius-farm-sheep/Sheep": 5.3,
                "quaternius-farm-zebra/Zebra": 3.3, "quaternius-horse/Horse": 2.8, "quaternius-husky/Husky": 5.1}
 

@@ -25,7 +25,8 @@ through `detect_orientation`.
    farthest from the torso and off the floor; rings of equal geodesic distance from
    each tip have centroids that trace the head–neck and tail centrelines. Head and
    neck base sit at arc lengths along it; the neck base also at its place on the
-   chord from the pelvis to the head (the mean of both, put back on the line). Any target that falls outside the mesh
+   chord from the pelvis to the head and over the front legs (the mean of the three,
+   put back on the line). Any target that falls outside the mesh
    slides towards its limb's axis.
 
 Where joints sit relative to these measures is an `AutoConstants` (see its docstring
@@ -64,8 +65,9 @@ TORSO_JOINTS = ("pelvis", "hip", "shoulder", "neck_base", "tail_base")
 #: from the pelvis to the head. A rig's spine joints keep their proportions along it
 #: whatever its artist's depth convention (withers 0.73-0.85 of the way on the twelve
 #: rigs, where its depth over the front legs spreads over the trunk's whole length).
-#: The neck base is the mean of that and its place along the head–neck line
-#: (`AutoConstants.neck_arc`), put back on the line: two measures whose errors differ.
+#: The neck base is the mean of that, its place along the head–neck line
+#: (`AutoConstants.neck_arc`) and its place over the front legs (`AutoConstants.torso`),
+#: put back on the line: three measures from different references, whose errors differ.
 SPINE_JOINTS = ("withers", "neck_base")
 #: Leg joints: (fraction of the leg root's height, forward offset from the leg
 #: column's centre at that height, fraction of the body length).
@@ -281,13 +283,14 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
         t.update({f"{n}_{s}": p for n, p in joints.items()})
 
     # 3. Head, neck and tail joints along the centrelines.
+    nb_torso = t["neck_base"].copy()
     t.update({n: p for n, p in _head_neck_joints(head_line, V[nose_v], t["neck_base"], body, constants.head_arc,
                                                  constants.neck_arc, L, given.get("head")).items()
               if n not in given})
     t.update({n: given[n] for n in ("nose", "head") if n in given})
     if "neck_base" not in given:
         nb_chord = _on_spine(t["pelvis"], t["head"], *constants.spine["neck_base"])
-        t["neck_base"] = _on_line(head_line, 0.5 * (t["neck_base"] + nb_chord))
+        t["neck_base"] = _on_line(head_line, (t["neck_base"] + nb_chord + nb_torso) / 3)
     # The scapulae's top is above the shoulder joints and not far from them along the
     # body, whatever the spine does (a play bow, legs matched the wrong way).
     sh = 0.5 * (t["shoulder_l"] + t["shoulder_r"])
