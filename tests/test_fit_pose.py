@@ -231,13 +231,11 @@ def test_find_limbs_traces_what_it_is_asked(models_dir):
         find_limbs(V, w.faces, trace="head")
 
 
-def test_a_head_turned_aside_leaves_the_legs_and_the_midline(models_dir):
+def test_a_head_turned_aside_hides_no_leg(models_dir):
     # The turned head widens the bounding box on one side: the legs of the other side are
-    # still found (off the surface's midline, not the box's), and the fitted skeleton is
-    # moved onto the legs' midline.
+    # still found (off the surface's midline, not the box's), each at its own paw.
     from quadrig.fit.limbs import find_limbs
     from quadrig.fit.orient import detect_orientation
-    from quadrig.fit.pose import legs_midline
 
     done = 0
     for path in variants.rigged_models(models_dir):
@@ -255,30 +253,6 @@ def test_a_head_turned_aside_leaves_the_legs_and_the_midline(models_dir):
             assert lb.pieces is not None, (v.name, k)  # found, not mirrored from its pair
             if k in paws:
                 assert min(paws, key=lambda o: np.linalg.norm(paws[o] - lb.tip)) == k, (v.name, k)
-        x_legs, radius = legs_midline(limbs)
-        fit = fit_auto(mesh, reference_skeleton(), **kw)
-        x = {}
-        for who, P in (("fit", fit.skeleton.position), ("truth", v.truth.__getitem__)):
-            x[who] = orient.to_canonical(np.array([P("pelvis"), (P("hip_l") + P("hip_r")) / 2]))[:, 0]
-        assert np.all(np.abs(x["fit"] - x["truth"]) < 0.5 * radius), (v.name, x, radius)
         done += 1
     assert done == 2
 
-
-def test_legs_midline_from_whole_agreeing_pairs():
-    from types import SimpleNamespace
-
-    from quadrig.fit.limbs import Limb
-    from quadrig.fit.pose import legs_midline
-
-    def leg(x, r=0.15, mirrored=False):
-        line = np.array([[x, 0.0, 0.0], [x, 1.0, 0.0], [0.0, 1.5, 0.0]])
-        return Limb(line, np.full(3, r), 2, line[0], None if mirrored else np.arange(3))
-
-    legs = {"front_l": leg(0.5), "front_r": leg(-0.3), "hind_l": leg(0.6), "hind_r": leg(-0.2)}
-    x, r = legs_midline(SimpleNamespace(legs=legs))
-    assert x == pytest.approx(0.15) and r == pytest.approx(0.15)
-    # The pairs' midpoints 0.1 and 0.2 apart: more than the radius 0.05 is no measure.
-    assert legs_midline(SimpleNamespace(legs={k: leg(float(v.line[0, 0]), 0.05) for k, v in legs.items()})) is None
-    assert legs_midline(SimpleNamespace(legs={**legs, "hind_r": leg(-0.2, mirrored=True)})) is None
-    assert legs_midline(SimpleNamespace(legs={k: v for k, v in legs.items() if k != "front_l"})) is None

@@ -1,11 +1,8 @@
 """The pose stage: the fitted skeleton turned, joint by joint, into the mesh's own pose.
 
 The control parameters describe the animal's *shape* standing (a symmetric skeleton,
-legs under the body, head and neck in the midline plane). `pose_to_mesh` first moves
-that skeleton sideways onto the legs' midline when it lies more than a leg's radius off
-it (`legs_midline`: a head turned aside widens the bounding box the shape fit is
-centred on), then poses it to the mesh by local rotations only, so every bone keeps
-its length:
+legs under the body, head and neck in the midline plane). `pose_to_mesh` then poses
+that skeleton to the mesh by local rotations only, so every bone keeps its length:
 
 - each **leg** along its branch of the curve skeleton (`find_limbs`, found whatever
   the pose: raised, folded under a lying body, stretched forward in a play bow);
@@ -44,7 +41,7 @@ from .landmarks import FitResult
 from .limbs import find_limbs
 from .orient import Orientation
 
-__all__ = ["pose_to_mesh", "LEG_CHAINS", "NECK_CHAIN", "turn_subtree", "sphere_exit", "legs_midline"]
+__all__ = ["pose_to_mesh", "LEG_CHAINS", "NECK_CHAIN", "turn_subtree", "sphere_exit"]
 
 #: Leg chains from the limb root down to the paw (joint names), by `find_limbs` leg key.
 LEG_CHAINS = {f"{end}_{s}": tuple(f"{j}_{s}" for j in joints)
@@ -155,42 +152,6 @@ def _reaches(skeleton: Skeleton, idx, curve: np.ndarray, end: np.ndarray) -> boo
     return float(np.linalg.norm(end - P[0])) <= float(np.linalg.norm(np.diff(P, axis=0), axis=1).sum())
 
 
-def legs_midline(limbs) -> tuple[float, float] | None:
-    """(x, radius): the canonical x of the midline plane between the legs (the mean of the
-    front and the hind pair's junction midpoints) and the legs' mean ring radius at their
-    junctions; None unless all four legs were found (a mirrored leg is no measure) and the
-    two pairs' midpoints agree within that radius (a branch taken for a leg breaks a pair)."""
-    mids, radii = [], []
-    for end in ("front", "hind"):
-        pair = [limbs.legs.get(f"{end}_{s}") for s in "lr"]
-        if not all(lb is not None and lb.pieces is not None for lb in pair):
-            return None
-        mids.append(float(np.mean([lb.line[lb.free - 1][0] for lb in pair])))
-        radii += [float(lb.radius[lb.free - 1]) for lb in pair]
-    radius = float(np.mean(radii))
-    return (float(np.mean(mids)), radius) if abs(mids[0] - mids[1]) <= radius else None
-
-
-def _centre_on_legs(skeleton: Skeleton, limbs, orientation: Orientation) -> Skeleton:
-    """``skeleton`` moved sideways onto the legs' midline (`legs_midline`) when its own
-    midline (its leg roots' midpoint) lies more than a leg's radius off it: the shape fit
-    centres the skeleton on the bounding box, which a head turned aside widens on one side."""
-    mid = legs_midline(limbs)
-    roots = [c[0] for c in LEG_CHAINS.values()]
-    if mid is None or not all(skeleton.has(n) for n in roots):
-        return skeleton
-    P = skeleton.world_positions()
-    here = orientation.to_canonical(np.mean([P[skeleton.index(n)] for n in roots], axis=0)[None])[0]
-    dx = mid[0] - float(here[0])
-    if abs(dx) <= mid[1]:
-        return skeleton
-    shift = orientation.to_file((here + [dx, 0.0, 0.0])[None])[0] - orientation.to_file(here[None])[0]
-    t = skeleton.translations.copy()
-    for r in np.flatnonzero(np.asarray(skeleton.parents) < 0):
-        t[r] += shift
-    return skeleton.with_locals(translations=t)
-
-
 def _pose_chain(skeleton: Skeleton, chain, curve: np.ndarray, end: np.ndarray) -> Skeleton:
     """Pose one chain (joint names, root first) along ``curve`` (K, 3), file frame, from
     its tip (row 0) into the trunk; ``end`` (3,) is where the chain's last joint belongs.
@@ -285,9 +246,8 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
                     out.add(k)
         return out
 
-    # Landmarks pin the skeleton where they are: it is not moved as a whole then.
-    skeleton = fit.skeleton if keep else _centre_on_legs(fit.skeleton, limbs, orientation)
-    todo = posed(skeleton)
+    todo = posed(fit.skeleton)
+    skeleton = fit.skeleton
     for k in sorted(todo):
         chain, curve, _, end = chains[k]
         if k == "neck":
