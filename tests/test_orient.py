@@ -203,9 +203,13 @@ class _FakeFit:  # what confirmed_fit reads and replaces
     total_rss: float
 
 
-def test_confirm_keeps_the_better_scoring_hypothesis():
+def test_confirm_keeps_the_better_scoring_hypothesis(monkeypatch):
     """confirmed_fit fits every hypothesis and keeps the best score; an alternative whose fit
-    fails (ValueError: no legs on that floor) drops out; the detection's fields are kept."""
+    fails (ValueError: no legs on that floor) drops out; the detection's fields are kept.
+    (The limbs' head vote is silenced: on a capsule it reads sampling noise.)"""
+    from quadrig.fit import orient_confirm
+
+    monkeypatch.setattr(orient_confirm, "limb_head_vote", lambda mesh, orientation: 0.0)
     cap = _capsule()
     mesh = mesh_from_arrays(cap.vertices, cap.faces)
     o = detect_orientation(mesh)
@@ -354,9 +358,13 @@ def test_two_legged_shape_gets_axes_and_both_warnings():
 
 
 def test_a_leg_pair_the_structure_misses_comes_from_the_floor(models_dir):
-    """On the deer with its head turned, find_limbs matches no hind leg (both tips rejected):
-    a reported case (``missing``), whose paws then come from the floor contacts, not from the
-    template's footprint (which put them 20 % of the body length off and a front paw 60 %)."""
+    """On the deer with its head turned, in a frame whose lateral origin is the bounding
+    box's centre (pulled aside by the head), find_limbs matches no hind leg (both tips
+    rejected): a reported case (``missing``), whose paws then come from the floor contacts,
+    not from the template's footprint (which put them 20 % of the body length off and a
+    front paw 60 %)."""
+    import dataclasses
+
     from quadrig.fit.estimate import DEFAULT_CONSTANTS, _structure_paws, estimate_targets
 
     rig = variants.load_rig(models_dir / "quaternius-deer" / "Deer.glb")
@@ -364,6 +372,8 @@ def test_a_leg_pair_the_structure_misses_comes_from_the_floor(models_dir):
     m = mesh_from_arrays(v.vertices, v.faces)
     o = detect_orientation(m, axis_name(v.up), axis_name(v.forward))
     w = m.welded()
+    x = w.vertices @ o.R_canon_file[0]
+    o = dataclasses.replace(o, t_canon_file=np.array([-0.5 * (x.min() + x.max()), *o.t_canon_file[1:]]))
     V = o.to_canonical(w.vertices)
     H, W, L = float(V[:, 1].max()), float(np.ptp(V[:, 0])), float(np.ptp(V[:, 2]))
     assert set(_structure_paws(V, w.faces, W, L, H)["missing"]) == {"hind_l", "hind_r"}
@@ -373,3 +383,22 @@ def test_a_leg_pair_the_structure_misses_comes_from_the_floor(models_dir):
         p, t = est.targets[n], o.to_canonical(v.truth[n][None])[0]
         assert np.min(np.hypot(floor[:, 0] - p[0], floor[:, 2] - p[2])) < 0.02 * L, n
         assert np.linalg.norm(p - t) < 0.1 * L, n
+
+
+def test_lateral_origin_is_the_midline_not_the_bounding_box_centre():
+    """A head turned to one side pulls the bounding box's centre off the animal's midline;
+    the canonical x = 0 stays on the mirror plane (the trunk's midline), in any file frame."""
+    import trimesh
+
+    parts = [trimesh.creation.box((0.8, 0.7, 2.0)).apply_translation([0, 1.35, 0])]
+    for x in (-0.28, 0.28):
+        for z in (-0.8, 0.8):
+            parts.append(trimesh.creation.box((0.2, 1.0, 0.2)).apply_translation([x, 0.5, z]))
+    parts.append(trimesh.creation.icosphere(2, radius=0.25).apply_translation([0.9, 1.6, 1.2]))  # the turned head
+    s = trimesh.util.concatenate(parts)
+    V, F = np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces)
+    R = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # file: up +z, forward +x, left +y
+    for Vf, up, fw in ((V, "+y", "+z"), (V @ R.T, "+z", "+x")):
+        o = detect_orientation(mesh_from_arrays(Vf + 3.0, F), up, fw)
+        trunk = o.to_canonical((R @ [0.0, 1.35, 0.0] if up == "+z" else np.array([0.0, 1.35, 0.0])) + 3.0)
+        assert abs(trunk[0]) < 0.02, (up, trunk)

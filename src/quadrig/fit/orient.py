@@ -59,6 +59,8 @@ _MIRROR_UNSURE = 0.3
 #: the best's lead over the runner-up over the larger of the best and this (a ratio of two
 #: weak scores, as an inflated or folded body gives, is no certainty).
 _UP_FULL = 2.0
+#: The share of the mirrored samples, the closest, that `midline` asks to land on the surface.
+_PAIRED = 0.8
 
 
 def axis_name(v) -> str:
@@ -73,7 +75,8 @@ class Orientation:
     """A rigid map between the file frame and quadrig's canonical frame.
 
     ``p_canonical = R_canon_file @ p_file + t_canon_file``; canonical is +Y up, +Z
-    forward, +X the animal's left, floor at y = 0, the bounding box centred on x = z = 0.
+    forward, +X the animal's left, floor at y = 0, the mirror plane (the midline) at x = 0,
+    the bounding box centred on z = 0.
 
     Attributes
     ----------
@@ -208,21 +211,54 @@ def _mirror(P: np.ndarray, n: int = 1000):
     lateral axis is the one the body is mirrored about; head, tail, legs and back break
     the other two.
     """
-    S = P[:n]
     tree = cKDTree(P)
-    diag = max(float(np.linalg.norm(np.ptp(P, axis=0))), 1e-300)
     scores, planes = np.zeros(3), np.zeros(3)
     for k in range(3):
-        c = float(np.median(S[:, k]))
-        for _ in range(1):
-            Q = S.copy()
-            Q[:, k] = 2 * c - Q[:, k]
-            _, i = tree.query(Q)
-            c += 0.5 * float(np.median(P[i, k] - Q[:, k]))
-        Q[:, k] = 2 * c - S[:, k]
-        d, _ = tree.query(Q)
-        scores[k], planes[k] = float(d.mean()) / diag, c
+        scores[k], planes[k] = _mirror_plane(P, k, n, tree)
     return scores, planes
+
+
+def _mirror_plane(P: np.ndarray, k: int, n: int = 1000, tree=None):
+    """(score, plane) of `_mirror` for file axis ``k`` alone: the plane ⟂ k (file coordinate,
+    mesh units) the surface samples ``P`` (N, 3) mirror best onto, from their median
+    refined once by half the mirrored samples' median offset to their nearest samples,
+    and the mean distance so left over the diagonal."""
+    S = P[:n]
+    tree = cKDTree(P) if tree is None else tree
+    diag = max(float(np.linalg.norm(np.ptp(P, axis=0))), 1e-300)
+    c = float(np.median(S[:, k]))
+    Q = S.copy()
+    Q[:, k] = 2 * c - S[:, k]
+    _, i = tree.query(Q)
+    c += 0.5 * float(np.median(P[i, k] - Q[:, k]))
+    Q[:, k] = 2 * c - S[:, k]
+    d, _ = tree.query(Q)
+    return float(d.mean()) / diag, c
+
+
+def midline(P: np.ndarray, k: int, n: int = 1000) -> float:
+    """The file coordinate along axis ``k`` (mesh units) of the plane that mirrors the
+    surface samples ``P`` (N, 3) best onto themselves: the minimum, within a quarter of the
+    extent of `_mirror_plane`'s estimate, of the mirrored samples' mean distance to their
+    nearest samples over the closest `_PAIRED` of them (an unpaired part, a turned head or
+    a raised leg, has no mirror image and would pull a plain mean)."""
+    from scipy.optimize import minimize_scalar
+
+    S = P[:n]
+    tree = cKDTree(P)
+    c0 = _mirror_plane(P, k, n, tree)[1]
+    half = 0.25 * float(np.ptp(P[:, k]))
+    if not half > 0:  # flat along k: its plane is the one the samples lie in
+        return c0
+    Q = S.copy()
+
+    def cost(c):
+        Q[:, k] = 2 * c - S[:, k]
+        d = np.sort(tree.query(Q)[0])
+        return float(d[:max(1, int(_PAIRED * len(d)))].mean())
+
+    return float(minimize_scalar(cost, bounds=(c0 - half, c0 + half), method="bounded",
+                                 options={"xatol": 1e-4 * half}).x)
 
 
 @dataclass(frozen=True)
@@ -454,7 +490,10 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     R = np.stack([left, u, f])
     V = w.vertices @ R.T
     lo, hi = V.min(axis=0), V.max(axis=0)
-    t = np.array([-(lo[0] + hi[0]) / 2, -lo[1], -(lo[2] + hi[2]) / 2])
+    # x = 0 on the mirror plane (the midline), which a turned head or a raised leg does not
+    # pull aside as it does the bounding box's centre.
+    k = int(np.argmax(np.abs(left)))
+    t = np.array([-left[k] * midline(P, k), -lo[1], -(lo[2] + hi[2]) / 2])
     floor = float((w.vertices @ u).min())
     q = quadruped_confidence(P, u, f)
     margin = min(conf_lat, conf_up, conf_fwd * agree)
