@@ -357,26 +357,19 @@ def test_two_legged_shape_gets_axes_and_both_warnings():
     assert len(lines) == 2 and "--up" in lines[0] and "does not look like a quadruped" in lines[1]
 
 
-def test_a_leg_pair_the_structure_misses_comes_from_the_floor(models_dir):
-    """On the deer with its head turned, in a frame whose lateral origin is the bounding
-    box's centre (pulled aside by the head), find_limbs matches no hind leg (both tips
-    rejected): a reported case (``missing``), whose paws then come from the floor contacts,
-    not from the template's footprint (which put them 20 % of the body length off and a
-    front paw 60 %)."""
-    import dataclasses
-
-    from quadrig.fit.estimate import DEFAULT_CONSTANTS, _structure_paws, estimate_targets
+def test_paws_of_the_deer_with_its_head_turned_are_on_the_floor(models_dir):
+    """On the deer with its head turned (which once hid both hind legs from find_limbs, and
+    the template's footprint then put the paws 20 % of the body length off and a front paw
+    60 %), every paw target lies on a floor contact and near the rig's paw."""
+    from quadrig.fit.estimate import DEFAULT_CONSTANTS, estimate_targets
 
     rig = variants.load_rig(models_dir / "quaternius-deer" / "Deer.glb")
     v = variants.posed(rig, {"head_turned": variants.POSES["head_turned"]})[0]
     m = mesh_from_arrays(v.vertices, v.faces)
     o = detect_orientation(m, axis_name(v.up), axis_name(v.forward))
     w = m.welded()
-    x = w.vertices @ o.R_canon_file[0]
-    o = dataclasses.replace(o, t_canon_file=np.array([-0.5 * (x.min() + x.max()), *o.t_canon_file[1:]]))
     V = o.to_canonical(w.vertices)
-    H, W, L = float(V[:, 1].max()), float(np.ptp(V[:, 0])), float(np.ptp(V[:, 2]))
-    assert set(_structure_paws(V, w.faces, W, L, H)["missing"]) == {"hind_l", "hind_r"}
+    H, L = float(V[:, 1].max()), float(np.ptp(V[:, 2]))
     est = estimate_targets(m, o, 8000, DEFAULT_CONSTANTS)
     floor = V[V[:, 1] < 0.05 * H]
     for n in ("hind_paw_l", "hind_paw_r", "front_paw_l", "front_paw_r"):
