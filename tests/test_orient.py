@@ -23,6 +23,7 @@ from quadrig.io.mesh import load_mesh
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import variants  # noqa: E402  (benchmarks/variants.py: posed rigs with ground truth)
+from shapes import two_legged  # noqa: E402  (tests/shapes.py)
 
 # Up and forward of each file, read off its *.qa.png views: the cat runs along X with
 # its head at -X, Spot faces -Z, every other model faces +Z; all stand on -Y.
@@ -312,25 +313,13 @@ def test_detected_on_rescaled_variants(standing_variants, scale):
     assert b.confidence == pytest.approx(a.confidence, abs=0.05)
 
 
-def _two_legs():
-    import trimesh
-
-    body = trimesh.creation.capsule(height=2.0, radius=0.4)
-    body.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-    body.apply_translation([0, 1.6, 0])
-    legs = [trimesh.creation.capsule(height=1.0, radius=0.15) for _ in range(2)]
-    for x, leg in zip((-0.3, 0.3), legs):
-        leg.apply_translation([x, 0.65, 0])
-    return trimesh.util.concatenate([body, *legs])
-
-
 def test_limb_subdivision_of_long_slivers_is_bounded():
     """A low-poly capsule's sides are slivers as long as the body: split to a band's edge they
     became 587k faces (the two-legged shape's confirm fitted four hypotheses on that). The split
     keeps the surface, shares its midpoints, and stops at the face budget."""
     from quadrig.fit.limbs import _subdivide
 
-    s = _two_legs()
+    s = two_legged()
     V, F = np.asarray(s.vertices, dtype=np.float64), np.asarray(s.faces)
     area = float(s.area)
     h = 0.02 * float(np.ptp(V[:, 2]))
@@ -350,7 +339,7 @@ def test_limb_subdivision_of_long_slivers_is_bounded():
 def test_two_legged_shape_gets_axes_and_both_warnings():
     """A two-legged shape is rigged, with the orientation and the quadruped lines; at most
     the two head ends are fitted (an unsure up is warned about, not fitted)."""
-    s = _two_legs()
+    s = two_legged()
     fit = fit_auto(mesh_from_arrays(s.vertices, s.faces))
     lines = orientation_lines(fit.orientation, "two-legs")
     assert 1 <= len(fit.orientation.hypotheses) <= 2

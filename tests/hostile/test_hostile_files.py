@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from .conftest import HUSKY
+from shapes import two_legged  # tests/shapes.py (tests/ is on the path: pytest rootdir-based import)
 
 
 def _glb_parts(data: bytes):
@@ -201,13 +202,7 @@ def _not_quadrupeds(tmp):
 
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     sphere.apply_translation([0, 1, 0])
-    body = trimesh.creation.capsule(height=2.0, radius=0.4)
-    body.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-    body.apply_translation([0, 1.6, 0])
-    legs = [trimesh.creation.capsule(height=1.0, radius=0.15) for _ in range(2)]
-    for x, leg in zip((-0.3, 0.3), legs):
-        leg.apply_translation([x, 0.65, 0])
-    return {"sphere": sphere, "two-legs": trimesh.util.concatenate([body, *legs])}
+    return {"sphere": sphere, "two-legs": two_legged()}
 
 
 @pytest.mark.parametrize("shape, command", [("sphere", "fit"), ("sphere", "rig"), ("two-legs", "fit")])
