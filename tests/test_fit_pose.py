@@ -256,3 +256,30 @@ def test_a_head_turned_aside_hides_no_leg(models_dir):
         done += 1
     assert done == 2
 
+
+
+def test_a_head_turned_aside_is_followed(models_dir):
+    # The shape fit holds the turned head straightened into the midline plane (not
+    # collapsed onto the withers), and the pose stage turns it back into the mesh's head;
+    # a standing head is not straightened at all.
+    from quadrig.fit.estimate import estimate_targets
+    from quadrig.fit.orient import detect_orientation
+
+    done = 0
+    for path in variants.rigged_models(models_dir):
+        if path.parent.name not in ("quaternius-horse", "quaternius-farm-zebra"):
+            continue
+        for v in variants.posed(variants.load_rig(path), ("standing", "head_turned")):
+            mesh = mesh_from_arrays(v.vertices, v.faces)
+            kw = dict(up=axis_name(v.up), forward=axis_name(v.forward))
+            est = estimate_targets(mesh, detect_orientation(mesh, **kw))
+            if v.name.endswith(".standing"):
+                assert est.head_yaw == 0.0, v.name
+                continue
+            fit = fit_auto(mesh, reference_skeleton(), **kw)
+            body = float(np.ptp(v.vertices @ v.forward))
+            err = {n: np.linalg.norm(fit.skeleton.position(n) - v.truth[n]) / body for n in ("head", "nose") if n in v.truth}
+            assert err and max(err.values()) < 0.1, (v.name, err)
+            assert abs(est.head_yaw) > 0.3, (v.name, est.head_yaw)
+            done += 1
+    assert done == 2

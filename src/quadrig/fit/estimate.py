@@ -44,7 +44,7 @@ import numpy as np
 from ..geometry import Mesh
 from .estimate_legs import _LEGS, _at_height, _leg_joints, _trace_legs
 from .estimate_legs import _structure_paws  # noqa: F401  (tests reach the legs' stage through this module)
-from .estimate_neck import _head_neck_joints, _head_tail_lines, _on_line, _tail_joints
+from .estimate_neck import _head_neck_joints, _head_tail_lines, _head_yaw, _on_line, _straightened, _tail_joints, _yawed
 from .estimate_torso import _measure_body, _mid_depth, _on_spine, _torso_frame
 from .orient import Orientation, surface_samples
 
@@ -145,6 +145,10 @@ _WEIGHTS = {
 }
 
 
+#: Joints of the head that a head turned aside has straightened into the midline plane.
+HEAD_TURNED = ("nose", "head")
+
+
 @dataclass(frozen=True)
 class AutoTargets:
     """Targets estimated from the mesh, in the canonical frame (+Y up, +Z forward, floor 0).
@@ -162,6 +166,12 @@ class AutoTargets:
         "belly_front", "back_front", "z_front" (canonical heights and z, mesh units).
     leg_columns : dict leg ("front_l", …) → (K, 4) float64 rows (height, x, z, radius)
         of the leg's traced cross-sections, from the paw up to the belly.
+    head_pivot : (3,) float64, head_yaw : float radians. A head turned aside (its
+        snout straightened into the midline plane falls outside the mesh) has its
+        "nose" and "head" targets (`HEAD_TURNED`) straightened: they are where the turned
+        head's are after turning them by ``-head_yaw`` about the vertical axis through
+        ``head_pivot`` (the head–neck line's point at the neck base). ``head_yaw`` is
+        0.0 for a head not turned aside; (None, 0.0) when not estimated.
     """
 
     targets: dict
@@ -174,6 +184,8 @@ class AutoTargets:
     body: dict
     samples: np.ndarray
     leg_columns: dict
+    head_pivot: np.ndarray | None = None
+    head_yaw: float = 0.0
 
 
 #: Leg joints below the root, which sit in their leg's column of cross-sections.
@@ -284,13 +296,20 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
 
     # 3. Head, neck and tail joints along the centrelines.
     nb_torso = t["neck_base"].copy()
-    t.update({n: p for n, p in _head_neck_joints(head_line, V[nose_v], t["neck_base"], body, constants.head_arc,
+    # The shape holds the head in the midline plane: a head turned aside is straightened
+    # about the neck base (arc lengths kept) for its targets, and the pose stage turns it back.
+    pivot, yaw = _head_yaw(head_line, nb_torso)
+    straight = _straightened(head_line, pivot, yaw)
+    if len(straight) < 2 or mesh.contains(orientation.to_file(straight[1:2]))[0]:
+        # The mesh holds the head where the straightened one is: not turned aside.
+        yaw, straight = 0.0, head_line
+    t.update({n: p for n, p in _head_neck_joints(straight, V[nose_v], t["neck_base"], body, constants.head_arc,
                                                  constants.neck_arc, L, given.get("head")).items()
               if n not in given})
     t.update({n: given[n] for n in ("nose", "head") if n in given})
     if "neck_base" not in given:
         nb_chord = _on_spine(t["pelvis"], t["head"], *constants.spine["neck_base"])
-        t["neck_base"] = _on_line(head_line, (t["neck_base"] + nb_chord + nb_torso) / 3)
+        t["neck_base"] = _on_line(straight, (t["neck_base"] + nb_chord + nb_torso) / 3)
     # The scapulae's top is above the shoulder joints and not far from them along the
     # body, whatever the spine does (a play bow, legs matched the wrong way).
     sh = 0.5 * (t["shoulder_l"] + t["shoulder_r"])
@@ -300,8 +319,11 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     t.update(_tail_joints(tail_line, V[tail_v], t["tail_base"]))
     # The skeleton's head and tail bend only in the midline plane: targets off it (a
     # tail tip found on a haunch, a snout turned aside) would shift the whole fit.
+    # The straightened head's targets are kept inside the mesh where the head is.
+    turned = [n for n in HEAD_TURNED if n in t and n not in given]
+    t.update({n: _yawed(t[n], pivot, yaw) for n in turned})
     for n in ("nose", "tail_2", "tail_tip"):
-        if n in t:
+        if n in t and n not in turned:
             t[n] = t[n] * [0.0, 1.0, 1.0]
 
     # Every target inside the mesh: one that is not slides towards an anchor that is
@@ -317,8 +339,9 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
     for n, q in t.items():
         anchors.setdefault(n, np.array([0.0, mid_y, float(np.clip(q[2], min(z_h, z_f), max(z_h, z_f)))]))
     _pull_inside(mesh, orientation, t, anchors)
+    t.update({n: _yawed(t[n], pivot, -yaw) * [0.0, 1.0, 1.0] for n in turned})
 
     weights = {}
     for n in t:
         weights[n] = _WEIGHTS[_side(n)[0]]
-    return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S, columns)
+    return AutoTargets(t, weights, tops, L, H, head_line, tail_line, body, S, columns, pivot, yaw)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial.transform import Rotation
 
 from .estimate_torso import _mid_depth, _neck_anchor
 from .limbs import surface_graph
@@ -51,6 +52,38 @@ def _on_line(line: np.ndarray, p: np.ndarray) -> np.ndarray:
         return np.asarray(p, dtype=np.float64)
     a, arc = _arc_at(line, p), _arc_lengths(line)
     return np.array([0.0, np.interp(a, arc, line[:, 1]), np.interp(a, arc, line[:, 2])])
+
+
+def _head_yaw(head_line: np.ndarray, near: np.ndarray) -> tuple:
+    """The head's turn aside: (pivot (3,), angle radians about +Y, canonical), the pivot
+    the point of ``head_line`` (K, 3, from the nose) nearest ``near`` (the neck base)
+    and the angle the snout (the line's first point) lies off the midline plane seen
+    from it; (``near``, 0.0) for a line of fewer than two points."""
+    if len(head_line) < 2:
+        return np.asarray(near, dtype=np.float64), 0.0
+    arc = _arc_lengths(head_line)
+    a = _arc_at(head_line, near)
+    pivot = np.array([np.interp(a, arc, head_line[:, i]) for i in range(3)])
+    d = head_line[0] - pivot
+    return pivot, float(np.arctan2(d[0], d[2])) if d[2] > 0 else 0.0
+
+
+def _yawed(P: np.ndarray, pivot: np.ndarray, angle: float) -> np.ndarray:
+    """Points ``P`` (..., 3) turned by ``angle`` radians about the vertical (+Y) axis
+    through ``pivot`` (3,); canonical frame."""
+    return Rotation.from_rotvec([0.0, angle, 0.0]).apply(np.reshape(P, (-1, 3)) - pivot).reshape(np.shape(P)) + pivot
+
+
+def _straightened(head_line: np.ndarray, pivot: np.ndarray, angle: float) -> np.ndarray:
+    """``head_line`` (K, 3) with its part from the nose to ``pivot`` turned by ``-angle``
+    about the vertical axis through ``pivot`` (`_head_yaw`): the head as the standing
+    shape holds it, in the midline plane, with the line's arc lengths kept."""
+    if len(head_line) < 2 or angle == 0.0:
+        return head_line
+    out = head_line.copy()
+    front = _arc_lengths(head_line) <= _arc_at(head_line, pivot)
+    out[front] = _yawed(head_line[front], pivot, -angle)
+    return out
 
 
 def _head_tail_lines(V: np.ndarray, F: np.ndarray, S: np.ndarray, fi: np.ndarray, bary: np.ndarray, legs: dict,

@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 
 from ..geometry import Mesh
 from ..skeleton import SEMANTIC_JOINTS, Skeleton, mirror_name
-from .estimate import AutoTargets, _at_height, _leg_column, _mid_depth, _side
+from .estimate import HEAD_TURNED, AutoTargets, _at_height, _leg_column, _mid_depth, _side
 from .landmarks import FitResult, fit_landmarks
 from .orient import Orientation
 
@@ -248,6 +248,9 @@ def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, 
     free, the surface centroid, the nearest inside point of the limb's axis. A rule's
     fit is kept when it leaves fewer joints outside (ties: the earlier).
     """
+    # A head turned aside is outside the mesh until the pose stage turns it: its
+    # straightened targets stay (`AutoTargets.head_yaw`).
+    keep = tuple(keep) + (HEAD_TURNED if est.head_yaw else ())
     names = [n for n in SEMANTIC_JOINTS if skeleton.has(n) and n not in keep]
 
     def outside(f):
