@@ -261,7 +261,12 @@ def test_six_landmarks_add_to_the_mesh_estimate(models_dir, rel):
     def err(f, names):
         return np.array([np.linalg.norm(f.skeleton.position(n) - truth[n]) for n in names]) / body
 
-    assert err(fit, list(six)).max() < 0.025  # the landmarks are met
+    # The landmarks are met as closely as the parameters can meet this rig at all: within
+    # half a percent of the largest miss of a fit to every one of its landmarks (the llama's
+    # long neck leaves that at 2.8 %, the others 0.3-1.3 %).
+    names = [n for n in truth if SK.has(n)]
+    floor = fit_landmarks(SK, {n: truth[n] for n in names}, orientation=orient, regularization=1e-2)
+    assert err(fit, list(six)).max() <= err(floor, names).max() + 0.005
     assert 100 * err(fit, others).mean() <= SIX_REACHED[rel]
 
 
