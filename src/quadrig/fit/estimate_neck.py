@@ -34,6 +34,12 @@ def _arc_lengths(line: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(line, axis=0), axis=1))])
 
 
+def _point_at_arc(line: np.ndarray, a: float) -> np.ndarray:
+    """(3,) point of a (K, 3) polyline at arc length ``a`` from its first point (clamped to its ends)."""
+    arc = _arc_lengths(line)
+    return np.array([np.interp(a, arc, line[:, i]) for i in range(3)])
+
+
 def _arc_at(line: np.ndarray, p: np.ndarray) -> float:
     """Arc length along a (K, 3) polyline (K ≥ 2) of its point nearest ``p``."""
     a, d = line[:-1], np.diff(line, axis=0)
@@ -61,9 +67,7 @@ def _head_yaw(head_line: np.ndarray, near: np.ndarray) -> tuple:
     from it; (``near``, 0.0) for a line of fewer than two points."""
     if len(head_line) < 2:
         return np.asarray(near, dtype=np.float64), 0.0
-    arc = _arc_lengths(head_line)
-    a = _arc_at(head_line, near)
-    pivot = np.array([np.interp(a, arc, head_line[:, i]) for i in range(3)])
+    pivot = _point_at_arc(head_line, _arc_at(head_line, near))
     d = head_line[0] - pivot
     return pivot, float(np.arctan2(d[0], d[2])) if d[2] > 0 else 0.0
 
@@ -152,7 +156,7 @@ def _head_neck_joints(head_line: np.ndarray, nose_tip: np.ndarray, neck_base: np
     arc = _arc_lengths(head_line)
 
     def at_arc(a):
-        return np.array([np.interp(a, arc, head_line[:, i]) for i in range(3)]) * [0.0, 1.0, 1.0]
+        return _point_at_arc(head_line, a) * [0.0, 1.0, 1.0]
 
     a_head = min(head_arc * L, arc[-1]) if head is None else _arc_at(head_line, head)
     a_back = _arc_at(head_line, _neck_anchor(body))

@@ -37,6 +37,7 @@ from ..geometry import Mesh
 from ..ik import fabrik
 from ..skeleton import Skeleton
 from .errors import joint_errors
+from .estimate_neck import _arc_lengths, _point_at_arc
 from .landmarks import FitResult
 from .limbs import find_limbs
 from .orient import Orientation
@@ -121,8 +122,7 @@ def _project(curve: np.ndarray, p: np.ndarray, start: float = 0.0) -> tuple[floa
 
 
 def _at_arc(curve: np.ndarray, s: float, values: np.ndarray) -> float:
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve, axis=0), axis=1))])
-    return float(np.interp(s, arc, values))
+    return float(np.interp(s, _arc_lengths(curve), values))
 
 
 def _in_limb(skeleton: Skeleton, idx, curve: np.ndarray, radius: np.ndarray, mesh: Mesh) -> bool:
@@ -221,8 +221,7 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
             toe = sk.children(sk.index(chain[-1])) if sk.has(chain[-1]) else []
             lt = float(sk.bone_lengths()[toe[0]]) if toe else 0.0
             ax = orientation.to_file(lb.axis)
-            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ax, axis=0), axis=1))])
-            end = np.array([np.interp(lt, arc, ax[:, i]) for i in range(3)])
+            end = _point_at_arc(ax, lt)
             chains[key] = (chain, ax, lb.axis_radius, end)
     if len(est.head_line) >= 2:
         line = orientation.to_file(est.head_line)
