@@ -169,3 +169,35 @@ def test_cli_contact_sheet(husky_rig, tmp_path):
     panels = [img[28 + r * 260: 28 + (r + 1) * 260, c * 360:(c + 1) * 360] for r in range(2) for c in range(4)]
     assert all((p < 200).mean() > 0.05 for p in panels)  # every panel shows the shaded animal
     assert any(not np.array_equal(panels[0], p) for p in panels[1:])
+
+
+def test_a_clip_of_one_stride_has_a_contact_sheet(tmp_path):
+    from quadrig.anim.metrics import contact_events
+    from quadrig.anim.pose import poses_world
+    from quadrig.anim.sheet import contact_sheet, cycle_time, stride_times
+    from quadrig.ik.leg import leg_chains
+
+    res = generate_gait(SK, "walk", 0.6, 1.2, in_place=True)  # about one stride: one left-hind touchdown
+    clip = res.clip
+    ch = leg_chains(SK)[0]
+    times = clip.times()
+    _, P = poses_world(SK, clip.sample(SK, times))
+    _, td, _ = contact_events(P[:, ch.joints[3], 1], times, 1e-3 * 0.025 * ch.length)
+    assert clip.loop and td.size == 1
+    ts = stride_times(clip, SK, 8)
+    # The cycle is the stride: it starts at the touchdown and wraps past the clip's end.
+    assert ts[0] == pytest.approx(td[0]) and np.allclose(np.diff(ts), clip.duration / 8)
+    assert cycle_time(clip, ts).max() < clip.duration and (ts > clip.duration).any()
+    contact_sheet(clip, SK, tmp_path / "one.png")
+    root = generate_gait(SK, "walk", 0.6, 1.2).clip  # root motion: the phases span the clip
+    assert np.allclose(stride_times(root, SK, 4), root.duration * np.arange(4) / 4)
+
+
+def test_cli_sheet_of_a_short_walk(husky_rig, tmp_path):
+    from quadrig.cli import main
+
+    for extra in ([], ["--in-place"]):
+        sheet = tmp_path / f"walk{len(extra)}.png"
+        assert main(["animate", str(husky_rig), "--gait", "walk", "--duration", "2", "-o", str(tmp_path / "w.glb"),
+                     "--sheet", str(sheet), *extra]) == 0
+        assert sheet.stat().st_size > 0

@@ -20,7 +20,7 @@ from .clip import Clip
 from .metrics import contact_events
 from .pose import poses_world
 
-__all__ = ["SheetMesh", "contact_sheet", "stride_times"]
+__all__ = ["SheetMesh", "contact_sheet", "stride_times", "cycle_time"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,15 +42,32 @@ class SheetMesh:
 
 
 def stride_times(clip: Clip, skeleton, phases: int = 8) -> np.ndarray:
-    """``phases`` evenly spaced times (s) over the whole stride nearest the clip's middle."""
+    """``phases`` evenly spaced times (s) over the whole stride nearest the clip's middle.
+
+    A looping clip shorter than two left-hind touchdowns is one whole stride (a cycle
+    holds whole strides): its stride starts at its touchdown and wraps past the end
+    (sample it with `cycle_time`). Any other clip shorter than a stride gives its
+    phases over the whole clip.
+    """
+    return _stride(clip, skeleton, phases)[0]
+
+
+def _stride(clip: Clip, skeleton, phases: int) -> tuple[np.ndarray, bool]:
+    """`stride_times` and whether they span a whole stride (not a shorter clip)."""
     times = clip.times()
     _, P = poses_world(skeleton, clip.sample(skeleton, times))
     ch = leg_chains(skeleton)[0]
     _, td, _ = contact_events(P[:, ch.joints[3], 1], times, 1e-3 * 0.025 * ch.length)
-    if td.size < 2:
-        raise ValueError(f"clip {clip.name!r}: expected a whole stride (two left-hind touchdowns), got {td.size}")
-    k = int(np.argmin(np.abs(0.5 * (td[:-1] + td[1:]) - 0.5 * times[-1])))
-    return td[k] + (td[k + 1] - td[k]) * np.arange(phases) / phases
+    if td.size >= 2:
+        k = int(np.argmin(np.abs(0.5 * (td[:-1] + td[1:]) - 0.5 * times[-1])))
+        return td[k] + (td[k + 1] - td[k]) * np.arange(phases) / phases, True
+    start = float(td[0]) if td.size and clip.loop else 0.0
+    return start + clip.duration * np.arange(phases) / phases, clip.loop
+
+
+def cycle_time(clip: Clip, t: np.ndarray) -> np.ndarray:
+    """Times ``t`` (s) taken into the clip: a looping clip's wrap around its duration."""
+    return np.mod(t, clip.duration) if clip.loop and clip.duration > 0 else np.minimum(t, clip.duration)
 
 
 def contact_sheet(clip: Clip, skeleton, out, *, mesh: SheetMesh | None = None, phases: int = 8,
@@ -62,7 +79,8 @@ def contact_sheet(clip: Clip, skeleton, out, *, mesh: SheetMesh | None = None, p
         raise TypeError(f"clip: expected a Clip, got {type(clip).__name__}")
     if not (isinstance(phases, int) and 1 <= phases <= 32):
         raise ValueError(f"phases: expected an integer in [1, 32], got {phases!r}")
-    ts = stride_times(clip, skeleton, phases)
+    ts, whole = _stride(clip, skeleton, phases)
+    ts = cycle_time(clip, ts)
     R, P = poses_world(skeleton, clip.sample(skeleton, ts))
     times = clip.times()
     _, P_all = poses_world(skeleton, clip.sample(skeleton, times))
@@ -122,6 +140,6 @@ def contact_sheet(clip: Clip, skeleton, out, *, mesh: SheetMesh | None = None, p
             if planted[k, i]:
                 d.ellipse([X[j] - 4, Y[j] - 4, X[j] + 4, Y[j] + 4], fill=(220, 30, 30))
         legs = " ".join(key if planted[k, i] else key.lower() for i, key in enumerate(LEGS))
-        d.text((ox + 6, oy + 4), f"{k}/{ts.size} of the stride   ground: {legs}", fill="black")
+        d.text((ox + 6, oy + 4), f"{k}/{ts.size} of the {'stride' if whole else 'clip'}   ground: {legs}", fill="black")
     with atomic_path(out) as tmp:
         img.save(tmp, format="PNG")

@@ -194,4 +194,4 @@ def _write_sheet(args, clip, skel, frame) -> None:
                 W[:, skel.index(name)] += dense[:, c]
                 IB[skel.index(name)] = rig.inverse_bind[c] @ M_inv
         sheet_mesh = SheetMesh((np.asarray(mesh.vertices) - o) @ Rc, np.asarray(mesh.faces), W, IB)
-    contact_sheet(clip, skel, args.sheet, mesh=sheet_mesh, title=f"{clip.name}: one stride, seen from the left")
+    contact_sheet(clip, skel, args.sheet, mesh=sheet_mesh, title=f"{clip.name}, seen from the left")
