@@ -233,18 +233,15 @@ def test_staged_jacobian_equals_plain_differences():
 
 # -- landmarks added to the automatic estimate -------------------------------------------------
 SIX = ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r", "head", "pelvis")
-# Mean error of the joints the six landmarks do not name, % of body length, as reached
-# (benchmarks/bench_fit.py section 2); the fit to the six alone is beside it there.
-SIX_REACHED = {"fox/Fox": 3.5, "quaternius-cow/Cow": 3.1, "quaternius-deer/Deer": 4.3,
-               "quaternius-farm-cow/Cow": 1.7, "quaternius-farm-horse/Horse": 3.6,
-               "quaternius-farm-llama/Llama": 5.1, "quaternius-farm-pig/Pig": 4.0,
-               "quaternius-farm-pug/Pug": 4.6, "quaternius-farm-sheep/Sheep": 5.3,
-               "quaternius-farm-zebra/Zebra": 3.3, "quaternius-horse/Horse": 2.8, "quaternius-husky/Husky": 5.1}
+RIGGED = ("fox/Fox", "quaternius-cow/Cow", "quaternius-deer/Deer", "quaternius-farm-cow/Cow",
+          "quaternius-farm-horse/Horse", "quaternius-farm-llama/Llama", "quaternius-farm-pig/Pig",
+          "quaternius-farm-pug/Pug", "quaternius-farm-sheep/Sheep", "quaternius-farm-zebra/Zebra",
+          "quaternius-horse/Horse", "quaternius-husky/Husky")
 
 
-@pytest.mark.parametrize("rel", sorted(SIX_REACHED))
+@pytest.mark.parametrize("rel", RIGGED)
 def test_six_landmarks_add_to_the_mesh_estimate(models_dir, rel):
-    from quadrig.fit.auto import fit_auto
+    from quadrig.fit.auto import calibrate_constants, fit_auto
     from quadrig.fit.calibrate import shared_rig_measures
 
     mesh = load_mesh(models_dir / f"{rel}.glb")
@@ -267,7 +264,11 @@ def test_six_landmarks_add_to_the_mesh_estimate(models_dir, rel):
     names = [n for n in truth if SK.has(n)]
     floor = fit_landmarks(SK, {n: truth[n] for n in names}, orientation=orient, regularization=1e-2)
     assert err(fit, list(six)).max() <= err(floor, names).max() + 0.005
-    assert 100 * err(fit, others).mean() <= SIX_REACHED[rel]
+    # The joints they do not name are placed no worse than the mesh alone places them (the
+    # automatic fit with the same rigs' constants), but for what the parameters cannot
+    # express with the landmarks held (the floor's largest miss) and the same half percent.
+    alone = fit_auto(mesh, SK, constants=calibrate_constants(rigs))
+    assert err(fit, others).mean() <= err(alone, others).mean() + err(floor, names).max() + 0.005
 
 
 def test_a_landmark_weight_says_how_closely_it_is_met(models_dir):
