@@ -280,6 +280,32 @@ def test_report_table_and_png(models_dir, tmp_path):
         write_report(tmp_path / "file", mesh, fit)
 
 
+def test_report_shows_a_turned_head_where_the_mesh_holds_it(models_dir, tmp_path):
+    """A head turned aside: the shape fit holds it straightened, but the result's targets (the
+    report's "ideal") and errors are the mesh's head, which the pose stage turned back to."""
+    import sys
+    from pathlib import Path
+
+    from quadrig.fit.orient import axis_name
+    from quadrig.fit.report import write_report
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import variants  # benchmarks/variants.py: posed rigs with ground truth
+
+    path = next(p for p in variants.rigged_models(models_dir) if p.parent.name == "quaternius-farm-zebra")
+    (v,) = variants.posed(variants.load_rig(path), ("head_turned",))
+    mesh = mesh_from_arrays(v.vertices, v.faces)
+    fit = fit_auto(mesh, SK, up=axis_name(v.up), forward=axis_name(v.forward))
+    body = float(np.ptp(v.vertices @ v.forward))
+    # The straightened head target lay ~10 % of the body length from the turned head, the nose's ~20 %.
+    assert np.linalg.norm(fit.targets["head"] - v.truth["head"]) < 0.05 * body
+    errors = dict(zip(fit.errors.names, fit.errors.per_joint))
+    assert max(errors["head"], errors["nose"]) < 0.03 * body
+    table = open(write_report(tmp_path, mesh, fit, name="zebra")["table"]).read()
+    ideal = next(line for line in table.splitlines() if line.split()[:1] == ["head"]).split()[1:4]
+    np.testing.assert_allclose([float(x.strip("(),")) for x in ideal], fit.targets["head"], atol=1e-3 * body)
+
+
 def _cli(capsys, *args):
     from quadrig.cli import main
 

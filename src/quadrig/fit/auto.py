@@ -25,7 +25,8 @@ import numpy as np
 from ..geometry import Mesh
 from ..skeleton import Skeleton, reference_skeleton
 from .calibrate import calibrate_constants, conditioned_constants, measure_constants, shared_rig_measures
-from .estimate import DEFAULT_CONSTANTS, AutoConstants, AutoTargets, estimate_targets
+from .estimate import DEFAULT_CONSTANTS, HEAD_TURNED, AutoConstants, AutoTargets, estimate_targets
+from .estimate_neck import _yawed
 from .inside import inside_refit
 from .landmarks import SHAPE_PARAMS, FitResult, _check_names, fit_landmarks
 from .orient import detect_orientation
@@ -93,7 +94,9 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
 
     Returns
     -------
-    FitResult in the file frame; ``targets`` holds the estimated targets (file frame).
+    FitResult in the file frame; ``targets`` holds the estimated targets (file frame),
+    those of a head turned aside where the mesh's head is (the shape fit held it
+    straightened, `AutoTargets.head_yaw`).
     The scale is held at the size of the best similarity fit of the rest skeleton to
     the targets (see `SHAPE_PARAMS`).
 
@@ -145,5 +148,11 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     # Joints that end outside the mesh get new targets inside (see `inside_refit`);
     # a landmarked joint stays where the user put it, inside or not.
     fit = inside_refit(mesh, skeleton, fit, targets, weights, est, orient, kw, keep=marks)
+    if est.head_yaw:
+        # The shape was solved for a turned head straightened into the midline plane; the
+        # pose stage turns it back, so the result's targets (a report's "ideal") are the mesh's head.
+        turned = {n: orient.to_file(_yawed(est.targets[n], est.head_pivot, est.head_yaw))
+                  for n in HEAD_TURNED if n in fit.targets and n not in marks}
+        fit = dataclasses.replace(fit, targets={**fit.targets, **turned})
     fit = pose_to_mesh(mesh, fit, est, orient, keep=marks)  # the standing shape posed as the mesh is
     return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
