@@ -5,15 +5,25 @@ Models: Quaternius (CC0).
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from quadrig.fit.auto import estimate_targets, fit_auto
-from quadrig.fit.inside import _centred_inside, _in_plane
+from quadrig.fit.inside import _centred_inside, _in_plane, _swing_joint, _swings, _turns
 from quadrig.fit.landmarks import fit_landmarks
+from quadrig.fit.orient import axis_name
+from quadrig.fit.pose import LEG_CHAINS
+from quadrig.geometry import mesh_from_arrays
 from quadrig.io.mesh import load_mesh
 from quadrig.skeleton import SEMANTIC_JOINTS, reference_skeleton
 from test_fit_landmarks import placed_targets, random_params
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import variants  # noqa: E402  (benchmarks/variants.py: posed rigs with ground truth)
 
 SK = reference_skeleton()
 
@@ -66,3 +76,45 @@ def test_chord_targets_of_midline_joints_are_inside_and_on_the_midline(models_di
     tip = {"tail_tip": np.array([-3e-4, 0.4911, -0.5751])}
     for n, q in _centred_inside(mesh, orient, est, tip).items():
         assert q[0] == 0.0 and mesh.contains(orient.to_file(q[None]))[0]
+
+
+def test_a_swing_moves_one_joint_and_keeps_the_bones():
+    """The elbow swings a quarter turn about the shoulder–wrist line: it lands where the
+    rotation puts it, and every other joint (the paw and toes below included) stays."""
+    chain = LEG_CHAINS["front_l"]
+    idx = [SK.index(n) for n in chain]
+    P0 = SK.world_positions()
+    axis = P0[idx[2]] - P0[idx[0]]
+    R = Rotation.from_rotvec(0.5 * np.pi * axis / np.linalg.norm(axis)).as_matrix()
+    swung = _swing_joint(SK, idx, 1, R)
+    P = swung.world_positions()
+    np.testing.assert_allclose(P[idx[1]], P0[idx[0]] + R @ (P0[idx[1]] - P0[idx[0]]), atol=1e-12)
+    others = np.ones(len(P0), dtype=bool)
+    others[idx[1]] = False
+    np.testing.assert_allclose(P[others], P0[others], atol=1e-12)
+    np.testing.assert_allclose(swung.bone_lengths(), SK.bone_lengths(), rtol=1e-12)
+
+
+def test_swings_and_turns_start_nearest():
+    P = SK.world_positions()[[SK.index(n) for n in LEG_CHAINS["hind_r"]]]
+    for R in (_swings(P, 1), _turns(P, 3)):
+        angles = np.linalg.norm(R.as_rotvec(), axis=1)
+        assert angles[0] > 0 and np.all(np.diff(angles) >= -1e-12)
+    # A swing keeps the distance to both neighbours; a turn the distance to the ankle.
+    R = _swings(P, 2)
+    Q = P[1] + R.apply(P[2] - P[1])
+    np.testing.assert_allclose(np.linalg.norm(Q - P[1], axis=1), np.linalg.norm(P[2] - P[1]), rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(Q - P[3], axis=1), np.linalg.norm(P[2] - P[3]), rtol=1e-12)
+
+
+def test_leg_joints_the_pose_leaves_outside_come_inside(models_dir):
+    """The cow in mid-stride: the pose stage left its front paw and a knee outside the
+    mesh; the final inside check swings them in, by rotations only."""
+    rig = variants.load_rig(models_dir / "quaternius-cow" / "Cow.glb")
+    v = next(x for x in variants.posed(rig) if x.name.endswith(".mid_stride"))
+    mesh = mesh_from_arrays(v.vertices, v.faces)
+    fit = fit_auto(mesh, SK, up=axis_name(v.up), forward=axis_name(v.forward))
+    legs = [n for c in LEG_CHAINS.values() for n in c[1:]]
+    assert mesh.contains(np.array([fit.skeleton.position(n) for n in legs])).all()
+    np.testing.assert_allclose(fit.skeleton.bone_lengths(), fit.standing.bone_lengths(), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(fit.skeleton.translations[1:], fit.standing.translations[1:])

@@ -27,7 +27,7 @@ from ..skeleton import Skeleton, reference_skeleton
 from .calibrate import calibrate_constants, conditioned_constants, measure_constants, shared_rig_measures
 from .estimate import DEFAULT_CONSTANTS, HEAD_TURNED, AutoConstants, AutoTargets, estimate_targets
 from .estimate_neck import _yawed
-from .inside import inside_refit
+from .inside import inside_posed, inside_refit
 from .landmarks import SHAPE_PARAMS, FitResult, _check_names, fit_landmarks
 from .orient import detect_orientation
 from .orient_confirm import confirmed_fit
@@ -155,4 +155,5 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
                   for n in HEAD_TURNED if n in fit.targets and n not in marks}
         fit = dataclasses.replace(fit, targets={**fit.targets, **turned})
     fit = pose_to_mesh(mesh, fit, est, orient, keep=marks)  # the standing shape posed as the mesh is
+    fit = inside_posed(mesh, fit, est, orient, keep=marks)  # leg joints the pose leaves outside
     return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)

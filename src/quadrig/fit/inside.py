@@ -6,20 +6,28 @@ middle of the chord from the joint through its limb's axis (leg column, head or 
 centreline, torso midline), with only the parameters local to that joint free and
 then with all free; the centroid of the surface around the joint; the nearest point
 of its limb's axis that is inside.
+
+After the pose stage (`pose_to_mesh`), `inside_posed` moves the leg joints the posed
+skeleton still leaves outside, by rotations only: a joint between two others swings
+about the line through them, a paw turns about its ankle.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from ..geometry import Mesh
 from ..skeleton import SEMANTIC_JOINTS, Skeleton, mirror_name
+from .errors import joint_errors
 from .estimate import HEAD_TURNED, AutoTargets, _at_height, _leg_column, _mid_depth, _side
 from .landmarks import FitResult, fit_landmarks
 from .orient import Orientation
+from .pose import LEG_CHAINS, _shortest_arc, turn_subtree
 
 #: Refits that pull joints found outside the mesh back in: at most this many rounds
 #: per rule, the new targets with this weight factor; the second rule targets the
@@ -47,6 +55,9 @@ _LOCAL = {
 }
 #: Semantic joints on a centreline (see `_joint_line`), and which one.
 _ON_CENTRELINE = {"nose": "head", "head": "head", "neck_base": "head", "tail_base": "tail", "tail_tip": "tail"}
+#: `inside_posed`: a joint swings at most this far (radians) from where the pose put it,
+#: tried at this many angles each way.
+_SWING, _SWING_STEPS = 0.5 * np.pi, 24
 
 
 def _in_plane(name: str, p: np.ndarray) -> np.ndarray:
@@ -174,6 +185,21 @@ class _Stage(NamedTuple):
     marks: dict  # landmark name -> its weight
     orient: Orientation
     kw: dict  # the fit_landmarks options
+    solved: dict  # refits already solved: `_refit`'s key -> FitResult
+
+
+def _refit(stage: _Stage, targets: dict, weights: dict, init, kw: dict) -> FitResult:
+    """`fit_landmarks` of ``targets`` / ``weights`` from ``init`` with options ``kw``, solved
+    once per stage: two rules can propose the same targets and weights from the same
+    fit (a local rule whose joints have no local parameters frees them all), and the
+    solve is a pure function of them."""
+    key = (tuple((n, np.asarray(targets[n], dtype=np.float64).tobytes(), weights.get(n)) for n in targets), np.array(init.to_vector()).tobytes(),
+           kw.get("free"), kw.get("root_free"), tuple(sorted(kw.get("root_fixed", {}).items())))
+    fit = stage.solved.get(key)
+    if fit is None:
+        # A refit stays in the basin the shape fit's restarts chose (no restarts of its own).
+        fit = stage.solved[key] = fit_landmarks(stage.skeleton, targets, weights, init=init, restarts=False, **kw)
+    return fit
 
 
 class _State(NamedTuple):
@@ -219,8 +245,7 @@ def _inside_rounds(stage: _Stage, start: _State, propose, mirror: bool, local: b
                     w2[m] = max(w2.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
         moved = [n for n in t2 if n not in stage.targets or not np.array_equal(t2[n], stage.targets[n])]
         kw = _local_refit(stage.kw, state.fit, moved) if local else stage.kw
-        # A refit stays in the basin the shape fit's restarts chose (no restarts of its own).
-        fit = fit_landmarks(stage.skeleton, t2, w2, init=state.fit.params, restarts=False, **kw)
+        fit = _refit(stage, t2, w2, state.fit.params, kw)
         before = len(state.out)
         state = _State(fit, stage.outside(fit), t2, w2)
         if len(state.out) < len(best.out):
@@ -276,7 +301,7 @@ def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, 
         return _nearest_axis_inside(mesh, orient, est, joints)
 
     rules = ((centred, True, True), (centred, True, False), (centroid, False, False), (on_axis, True, False))
-    stage = _Stage(skeleton, outside, targets, {n: weights[n] for n in keep}, orient, kw)
+    stage = _Stage(skeleton, outside, targets, {n: weights[n] for n in keep}, orient, kw, {})
     best = _State(fit, outside(fit), targets, weights)
     carry = False
     while best.out:
@@ -295,3 +320,98 @@ def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, 
             break
         carry = True
     return best.fit
+
+
+def _swing_angles() -> np.ndarray:
+    """The angles a joint is tried at (`_SWING`, `_SWING_STEPS`), 0 first, then nearest first."""
+    a = np.linspace(_SWING / _SWING_STEPS, _SWING, _SWING_STEPS)
+    return np.concatenate([[0.0], np.ravel(np.column_stack([a, -a]))])
+
+
+def _swings(P: np.ndarray, k: int) -> Rotation:
+    """Rotations about the line from P[k − 1] to P[k + 1] (leg chain P (4, 3), root first)
+    that move joint k and keep its bones' lengths and every other joint; nearest first."""
+    axis = P[k + 1] - P[k - 1]
+    return Rotation.from_rotvec(np.outer(_swing_angles()[1:], axis / np.linalg.norm(axis)))
+
+
+def _turns(P: np.ndarray, k: int) -> Rotation:
+    """Rotations about joint P[k − 1] that turn its bone to joint k (the paw: k = 3 of the
+    leg chain P (4, 3)) about two axes normal to the bone and both; nearest first."""
+    b = P[k] - P[k - 1]
+    b = b / np.linalg.norm(b)
+    e1 = np.cross(b, [1.0, 0.0, 0.0] if abs(b[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(b, e1)
+    g1, g2 = np.meshgrid(_swing_angles(), _swing_angles(), indexing="ij")
+    order = np.argsort(np.hypot(g1, g2).ravel(), kind="stable")[1:]
+    return Rotation.from_rotvec(g1.ravel()[order, None] * e1 + g2.ravel()[order, None] * e2)
+
+
+def _pick(ok: np.ndarray, depth: np.ndarray) -> int | None:
+    """The first (nearest) candidate that ``ok`` (M,) allows whose ``depth`` (M,) is at
+    least half the deepest allowed one's; None when none is allowed."""
+    if not ok.any():
+        return None
+    d = np.where(ok, depth, -np.inf)
+    return int(np.flatnonzero(ok & (d >= 0.5 * d.max()))[0])
+
+
+def _swing_joint(sk: Skeleton, idx: list, k: int, R: np.ndarray) -> Skeleton:
+    """``sk`` with joint idx[k] of a chain turned by R (3, 3) about the line through its
+    chain neighbours, by local rotations: its parent's bone turns onto the new place, then
+    its own bone onto the next joint's old place, and that joint's subtree turns back."""
+    P = sk.world_positions()
+    W = sk.world_rotation_matrices()
+    a, j, c = idx[k - 1], idx[k], idx[k + 1]
+    q = P[a] + R @ (P[j] - P[a])
+    sk = turn_subtree(sk, a, _shortest_arc(P[j] - P[a], q - P[a]))
+    sk = turn_subtree(sk, j, _shortest_arc(sk.world_positions()[c] - q, P[c] - q))
+    return turn_subtree(sk, c, W[c] @ sk.world_rotation_matrices()[c].T)
+
+
+def inside_posed(mesh: Mesh, fit: FitResult, est: AutoTargets, orient: Orientation, keep=()) -> FitResult:
+    """``fit`` (posed by `pose_to_mesh`) with the leg joints below the roots that lie outside
+    ``mesh`` moved inside by rotations, so every bone keeps its length.
+
+    Parameters
+    ----------
+    mesh : Mesh, file frame. fit : FitResult, its ``skeleton`` posed (file frame).
+    est : AutoTargets (canonical frame): its surface samples measure depth.
+    orient : Orientation of ``est``. keep : joint names not to move (the user's landmarks).
+
+    Each leg chain, from the root down: a joint outside between two others swings about
+    the line through them (`_swings`), a paw turns about its ankle (`_turns`); it takes
+    the place nearest its own that lies inside and at least half as deep in the mesh as
+    the deepest place tried (`_pick`). A joint with no place inside stays. (Turning a
+    joint with what hangs below it brought more in, but moved the paws off the floor.) Returns ``fit`` itself when
+    no joint moves, else with ``skeleton`` and ``errors`` (against ``fit.targets``) anew.
+    """
+    sk = fit.skeleton
+    keep = set(keep)
+    chains = [c for c in LEG_CHAINS.values() if all(sk.has(n) for n in c) and not keep & set(c)]
+    if not chains:
+        return fit
+    out = dict(zip([n for c in chains for n in c[1:]], ~mesh.contains(np.array(
+        [sk.position(n) for c in chains for n in c[1:]]))))
+    if not any(out.values()):
+        return fit
+    surface = cKDTree(orient.to_file(est.samples))
+    moved = False
+    for chain in chains:
+        idx = [sk.index(n) for n in chain]
+        # Moving one joint leaves the others where they are, so only those outside move.
+        for k in (k for k in range(1, len(chain)) if out[chain[k]]):
+            P = sk.world_positions()[idx]
+            last = k + 1 == len(chain)
+            R = _turns(P, k) if last else _swings(P, k)
+            cand = P[k - 1] + R.apply(P[k] - P[k - 1])
+            j = _pick(mesh.contains(cand), surface.query(cand)[0])
+            if j is not None:
+                sk = turn_subtree(sk, idx[k - 1], R[j].as_matrix()) if last else _swing_joint(sk, idx, k, R[j].as_matrix())
+                moved = True
+    if not moved:
+        return fit
+    P = sk.world_positions()
+    errs = joint_errors({n: P[sk.index(n)] for n in fit.targets}, fit.targets)
+    return dataclasses.replace(fit, skeleton=sk, errors=errs, total_sum=errs.total_sum, total_rss=errs.total_rss)
