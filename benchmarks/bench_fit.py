@@ -17,7 +17,8 @@ detected forward axis) and given in percent. Sections:
    diagnostic of the benchmark, not something `fit_auto` can use on a new mesh.
 2. Six landmarks (4 paws, head, pelvis) added to the automatic fit (`fit_auto(...,
    landmarks=, rigs=)`, the rigs that condition its constants being the other eleven:
-   leave-one-out), error on the other joints; beside it the same six fitted alone.
+   leave-one-out), error on the other joints; beside it the same six fitted alone, and
+   the mesh alone on those joints (1b's fit): together they should beat both.
 3. The paper's failure case (a horse too long and narrow for the skeleton): fit to all
    landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
 4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), synthetic
@@ -210,7 +211,7 @@ def main(argv=None) -> int:
 
     print("\n1b. leave-one-out: fit_auto's constants calibrated (medians) on the other rigs, error on this one (%)")
     print(f"{'model':<24} {'mean':>6} {'max':>6}  {'worst joint':<16} {'(with defaults: mean':>21} {'max)':>5}")
-    loo = []
+    loo, loo_errors = [], []
     for k, (name, mesh, truth, names, body, _, d_mean, d_max) in enumerate(loo_cases):
         c = calibrate_constants([case[5] for i, case in enumerate(loo_cases) if i != k])
         e = _errors(fit_auto(mesh, sk, constants=c), truth, names, body)
@@ -218,6 +219,7 @@ def main(argv=None) -> int:
             per_joint[n]["loo"].append(e[n])
         worst = max(e, key=e.get)
         loo.append((np.mean(list(e.values())), max(e.values())))
+        loo_errors.append(e)
         print(f"{name:<24} {_pct(loo[-1][0]):>6} {_pct(loo[-1][1]):>6}  {worst + ' ' + _pct(e[worst]).strip():<16} "
               f"{_pct(d_mean):>21} {_pct(d_max):>5}")
     Lo = np.array(loo)
@@ -242,15 +244,21 @@ def main(argv=None) -> int:
         alone = _errors(fit_landmarks(sk, six, orientation=detect_orientation(mesh), regularization=1e-2), truth, rest,
                         body)
         six_rows.append((name, len(six), np.mean(list(e6.values())), max(e6.values()), max(e6, key=e6.get),
-                         np.mean(list(alone.values())), max(alone.values())))
+                         np.mean(list(alone.values())), max(alone.values()),
+                         np.mean([loo_errors[k][n] for n in rest])))
     print("\n2. 6 landmarks (4 paws, head, pelvis) added to the automatic fit: error on the other joints (%);")
     print("   constants from the other rigs nearest the landmarks' conventions (conditioned_constants, leave-one-out)")
-    print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  {'worst':<12} {'(landmarks alone: mean':>23} {'max)':>5}")
-    for name, k, mean, mx, worst, a_mean, a_max in six_rows:
-        print(f"{name:<24} {k:>5} {_pct(mean):>6} {_pct(mx):>6}  {worst:<12} {_pct(a_mean):>23} {_pct(a_max):>5}")
+    print("   beside it the mesh alone on the same joints: 1b's leave-one-out fit, without the landmarks")
+    print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  {'worst':<12} {'(landmarks alone: mean':>23} {'max)':>5}"
+          f" {'(mesh alone: mean)':>19}")
+    for name, k, mean, mx, worst, a_mean, a_max, m_mean in six_rows:
+        print(f"{name:<24} {k:>5} {_pct(mean):>6} {_pct(mx):>6}  {worst:<12} {_pct(a_mean):>23} {_pct(a_max):>5}"
+              f" {_pct(m_mean):>19}")
     print(f"{'average':<24} {'':>5} {_pct(np.mean([r[2] for r in six_rows])):>6} "
           f"{_pct(np.mean([r[3] for r in six_rows])):>6}  {'':<12} {_pct(np.mean([r[5] for r in six_rows])):>23} "
-          f"{_pct(np.mean([r[6] for r in six_rows])):>5}")
+          f"{_pct(np.mean([r[6] for r in six_rows])):>5} {_pct(np.mean([r[7] for r in six_rows])):>19}")
+    better = sum(r[2] < min(r[5], r[7]) for r in six_rows)
+    print(f"landmarks and mesh together beat both alone on {better}/{len(six_rows)} models")
     six_mean = np.mean([r[2] for r in six_rows])
     print(f"goal: other joints ≤ 2.5 % -> {'met' if six_mean <= 0.025 else 'NOT met'} ({_pct(six_mean).strip()} %)")
 
