@@ -24,6 +24,7 @@ import numpy as np
 
 from ..geometry import Mesh
 from ..skeleton import Skeleton, reference_skeleton
+from .align import animal_axes, turned_back, turned_mesh
 from .calibrate import calibrate_constants, conditioned_constants, measure_constants, shared_rig_measures
 from .estimate import DEFAULT_CONSTANTS, HEAD_TURNED, AutoConstants, AutoTargets, estimate_targets
 from .estimate_neck import _yawed
@@ -111,6 +112,16 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     if not isinstance(constants, AutoConstants):
         raise TypeError(f"constants: expected AutoConstants, got {type(constants).__name__}")
     skeleton = skeleton or reference_skeleton()
+    if (up if up is not None else mesh.up) is None and (forward if forward is not None else mesh.forward) is None:
+        R = animal_axes(mesh)  # a file turned off the animal's axes (a scan) is fitted turned onto them
+        if R is not None:
+            if landmarks is not None:
+                _check_landmarks(landmarks, landmark_weights, skeleton)
+                landmarks = {n: R @ np.asarray(p, dtype=np.float64) for n, p in landmarks.items()}
+            fit = fit_auto(turned_mesh(mesh, R), skeleton, samples=samples,
+                           regularization=regularization, constants=constants, landmarks=landmarks,
+                           landmark_weights=landmark_weights, rigs=rigs)
+            return dataclasses.replace(turned_back(fit, R), seconds=time.perf_counter() - t_start)
     if (up if up is not None else mesh.up) is None or (forward if forward is not None else mesh.forward) is None:
         # Detected axes are confirmed by fits under each hypothesis when unsure (orient_confirm).
         fit = confirmed_fit(mesh, lambda u, f: fit_auto(mesh, skeleton, u, f, samples=samples,

@@ -142,7 +142,10 @@ class Orientation:
         return (p - self.t_canon_file) @ self.R_canon_file
 
     def describe(self) -> str:
-        return f"up {axis_name(self.up)}, forward {axis_name(self.forward)}"
+        """``"up +y, forward -x"``; axes off the file's (a turned scan) as vectors."""
+        def name(v):
+            return axis_name(v) if np.abs(v).max() > 1.0 - 1e-9 else "(" + ", ".join(f"{c:.3f}" for c in v) + ")"
+        return f"up {name(self.up)}, forward {name(self.forward)}"
 
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int = 6000, seed: int = 0,
@@ -305,14 +308,15 @@ def sagittal(mesh: Mesh, P: np.ndarray, lateral: int, plane: float) -> Sagittal:
     return Sagittal(axes, axial, sil & ~ndimage.binary_dilation(axial))
 
 
-def _contact_score(P: np.ndarray, up: np.ndarray) -> float:
+def _contact_score(P: np.ndarray, up: np.ndarray, floor_axes: np.ndarray | None = None) -> float:
     """How well the mesh stands on the side opposite ``up`` (0 = not at all): the contact
     slab's hull over the footprint's × its separate patches (min(n, 4)/4, four paws) ×
-    (1 − ½ · the share of the surface near that floor: legs are thin, a back is not)."""
+    (1 − ½ · the share of the surface near that floor: legs are thin, a back is not).
+    ``floor_axes`` (2, 3): the floor's axes, ⟂ ``up`` (default: the file axes ⟂ an axis ``up``)."""
     h = P @ up
     h = h - h.min()
     ext = h.max()
-    others = [a for a in _AXES if abs(a @ up) < 0.5]
+    others = [a for a in _AXES if abs(a @ up) < 0.5] if floor_axes is None else floor_axes
     Q = P @ np.array(others).T
     full = _hull_area(Q)
     sel = h < _SLAB * ext

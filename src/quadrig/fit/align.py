@@ -1,0 +1,232 @@
+"""The animal's own axes in a file whose axes are not them (a scan or a sculpture turned any way).
+
+Orientation detection (`quadrig.fit.orient`) chooses up and forward among the six signed
+file axes, as game assets are modelled. A scan comes turned any way, so before that the
+file is turned onto the animal's axes, both read from structure that holds in any pose:
+
+- **the mid-plane**: a quadruped mirrors onto itself across it. Its normal is the
+  direction whose mirror maps the surface samples closest onto themselves (the closest
+  `PAIRED` of them, since a turned head or a raised leg has no mirror image), refined
+  continuously from the file axes and the samples' principal axes (`mirror_normal`);
+- **the floor**: an animal at rest, standing, sitting or lying, rests on the floor, so
+  seen from the side the floor is an edge of the outline's convex hull: the longest
+  one under the animal, facing within 45° of the way down the file-axis detection gives
+  once the mid-plane is turned onto a file axis (`animal_axes`).
+
+`animal_axes` returns the rotation onto those axes, or None when the file's own axes
+already are the animal's within `AXIS_TOLERANCE`, so files modelled on their axes are
+fitted exactly as before. `turned_mesh` and `turned_back` carry a mesh into the turned
+frame and a fit back out of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.optimize import minimize
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from ..geometry import Mesh
+from .orient import _MIRROR_UNSURE, _PAIRED as PAIRED
+from .orient import _contact_score, detect_orientation, surface_samples
+
+__all__ = ["animal_axes", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE", "PAIRED"]
+
+#: A mid-plane or floor within this angle (degrees) of a file axis is that axis: the
+#: axis-aligned detection reads heights and side views that a few degrees do not change.
+AXIS_TOLERANCE = 5.0
+#: Mirrored samples (of the surface samples) per evaluation of the mirror measure.
+_QUERIES = 400
+#: The floor is an edge facing within this angle (degrees) of the approximate down: that
+#: down is the outline's principal axis nearest it, and four axes 90° apart leave 45° at most.
+_FLOOR_CONE = 45.0
+
+
+def _mirror_cost(S: np.ndarray, tree: cKDTree, n: np.ndarray, c: float) -> float:
+    """Mean distance of the closest `PAIRED` of ``S`` mirrored across {p·n = c} to the surface."""
+    Q = S - 2.0 * (S @ n - c)[:, None] * n
+    d = np.sort(tree.query(Q)[0])
+    return float(d[: max(1, int(PAIRED * len(d)))].mean())
+
+
+def _plane_cost(S: np.ndarray, P: np.ndarray, tree: cKDTree, n: np.ndarray) -> tuple[float, float]:
+    """(`_mirror_cost`, offset) of the plane ⟂ ``n`` through the samples' median, moved once
+    by half the mirrored samples' median offset to their nearest samples (as `_mirror` does)."""
+    c = float(np.median(S @ n))
+    Q = S - 2.0 * (S @ n - c)[:, None] * n
+    c += 0.5 * float(np.median((P[tree.query(Q)[1]] - Q) @ n))
+    return _mirror_cost(S, tree, n, c), c
+
+
+def _tangents(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.eye(3)[int(np.argmin(np.abs(n)))]
+    u = np.cross(n, a)
+    u /= np.linalg.norm(u)
+    return u, np.cross(n, u)
+
+
+def mirror_normal(P: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """The unit normal (3,) of the plane that mirrors surface samples ``P`` (N, 3) best onto
+    themselves, its measure (mean distance over the samples' diagonal) and the plane's
+    offset along it (mesh units).
+
+    Each file axis and principal axis of ``P`` is tried; the two best are refined by
+    Nelder–Mead over the normal's tilt and the plane's offset, unless a file axis that
+    mirrors about as well as the best start does better than its tilts by `AXIS_TOLERANCE`
+    every way. A file axis that mirrors within orient's margin (`_MIRROR_UNSURE`) of the
+    refined plane is returned instead of it.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    S = P[:: max(1, len(P) // _QUERIES)]
+    tree = cKDTree(P)
+    diag = max(float(np.linalg.norm(np.ptp(P, axis=0))), 1e-300)
+    _, E = np.linalg.eigh(np.cov((P - P.mean(axis=0)).T))
+    starts = sorted(((_plane_cost(S, P, tree, n)[0], tuple(n)) for n in np.concatenate([np.eye(3), E.T])))
+    for cost0, n0 in starts:
+        n0 = np.array(n0)
+        if cost0 > starts[0][0] / (1.0 - _MIRROR_UNSURE):
+            break
+        if _off_axis(n0) > AXIS_TOLERANCE:
+            continue
+        # A file axis that mirrors about as well as the best start, and better than every
+        # tilt by the tolerance, has the mid-plane's normal within it: no refinement needed
+        # (the modelled case; a turned head can make another plane mirror as well).
+        n0 = np.eye(3)[int(np.argmax(np.abs(n0)))]
+        c0, plane = _plane_cost(S, P, tree, n0)
+        u, v = _tangents(n0)
+        t = np.tan(np.radians(AXIS_TOLERANCE))
+        if all(_plane_cost(S, P, tree, (n0 + t * d) / np.linalg.norm(n0 + t * d))[0] > c0 for d in (u, -u, v, -v)):
+            return n0, c0 / diag, plane
+    best = None
+    for _, n0 in starts[:2]:
+        n0 = np.array(n0)
+        u, v = _tangents(n0)
+        c0 = _plane_cost(S, P, tree, n0)[1]
+
+        def cost(x, n0=n0, u=u, v=v, c0=c0):
+            n = n0 + x[0] * u + x[1] * v
+            return _mirror_cost(S, tree, n / np.linalg.norm(n), c0 + x[2] * diag)
+
+        simplex = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.02]], dtype=np.float64)
+        r = minimize(cost, np.zeros(3), method="Nelder-Mead",
+                     options={"initial_simplex": simplex, "xatol": 1e-4, "fatol": 1e-6 * diag, "maxfev": 300})
+        n = n0 + r.x[0] * u + r.x[1] * v
+        if best is None or r.fun < best[1]:
+            best = (n / np.linalg.norm(n), float(r.fun), c0 + r.x[2] * diag)
+    axis_cost, k = min((_plane_cost(S, P, tree, a)[0], k) for k, a in enumerate(np.eye(3)))
+    if axis_cost * (1.0 - _MIRROR_UNSURE) <= best[1]:
+        # A file axis within orient's margin of the best plane is as sure a mid-plane.
+        c, plane = _plane_cost(S, P, tree, np.eye(3)[k])
+        return np.eye(3)[k], c / diag, plane
+    return best[0], best[1] / diag, best[2]
+
+
+def _off_axis(v: np.ndarray) -> float:
+    """Degrees between unit vector ``v`` and its nearest file axis."""
+    return float(np.degrees(np.arccos(np.clip(np.abs(v).max(), -1.0, 1.0))))
+
+
+def _frame(lateral: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Rotation (3, 3) whose rows are ``lateral``, ``up`` (made ⟂) and their cross: file → turned."""
+    x = lateral / np.linalg.norm(lateral)
+    y = up - (up @ x) * x
+    y /= np.linalg.norm(y)
+    return np.stack([x, y, np.cross(x, y)])
+
+
+def _hull_edges(Q: np.ndarray):
+    """(outward unit normals (E, 2), lengths (E,)) of the 2-D convex hull of ``Q``'s edges,
+    or None when the points span no area."""
+    try:
+        hull = ConvexHull(Q)
+    except QhullError:
+        return None
+    ends = Q[hull.simplices]
+    return hull.equations[:, :2], np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1)
+
+
+def _floor_normal(P: np.ndarray, V: np.ndarray, lateral: np.ndarray, down: np.ndarray | None) -> np.ndarray | None:
+    """The outward normal (3,) of the side-view hull edge the animal rests on, or None when
+    the outline has no hull.
+
+    Among the sample hull's edges facing within `_FLOOR_CONE` of ``down`` (any edge when
+    None), the one the mesh stands on best by orient's contact measure: a wide footprint
+    of four separate paws, a sitting rump or a lying belly with its legs (a line along
+    the back of the hind legs touches two limbs, not four paws). Then, since a sample
+    rarely lies on a sole's lowest corner, the longest edge of the vertex hull (``V``,
+    (N, 3)) within `AXIS_TOLERANCE` of it: the line from the front paws to the hind ones,
+    not a toe's bevel. ``P`` (M, 3) are surface samples.
+    """
+    u, v = _tangents(lateral)
+    edges = _hull_edges(np.column_stack([P @ u, P @ v]))
+    if edges is None:
+        return None
+    d2 = None if down is None else np.array([down @ u, down @ v])
+    best, best_score = None, -1.0
+    for a, b in edges[0]:
+        if d2 is not None and float(np.dot([a, b], d2)) < np.cos(np.radians(_FLOOR_CONE)):
+            continue
+        out = a * u + b * v
+        score = _contact_score(P, -out, np.stack([lateral, np.cross(lateral, out)]))
+        if score > best_score:
+            best, best_score = np.array([a, b]), score
+    if best is None:
+        return None
+    fine = _hull_edges(np.column_stack([V @ u, V @ v]))
+    if fine is not None:
+        near = fine[0] @ best >= np.cos(np.radians(AXIS_TOLERANCE))
+        if near.any():
+            best = fine[0][near][int(np.argmax(fine[1][near]))]
+    out = best[0] * u + best[1] * v
+    return out / np.linalg.norm(out)
+
+
+def animal_axes(mesh: Mesh, samples: int = 6000) -> np.ndarray | None:
+    """The rotation R (3, 3) that turns ``mesh``'s file frame (``p ↦ R @ p``) onto the
+    animal's axes (the mid-plane's normal and the floor's on file axes), or None when the
+    file's axes already are the animal's within `AXIS_TOLERANCE`.
+
+    Which turned axis is up and which end is the head is left to `detect_orientation`.
+    """
+    if not isinstance(mesh, Mesh):
+        raise TypeError(f"mesh: expected a quadrig Mesh (load_mesh), got {type(mesh).__name__}")
+    w = mesh.welded()
+    P = surface_samples(w.vertices, w.faces, samples)
+    n, _, _ = mirror_normal(P)
+    if _off_axis(n) <= AXIS_TOLERANCE:
+        return None
+    # The mid-plane onto file X, the outline's principal axes onto Y and Z; the file-axis
+    # detection then says which of them is about up.
+    u, v = _tangents(n)
+    Q = np.column_stack([P @ u, P @ v])
+    _, E = np.linalg.eigh(np.cov((Q - Q.mean(axis=0)).T))
+    R1 = _frame(n, E[0, 1] * u + E[1, 1] * v)
+    up1 = R1.T @ detect_orientation(turned_mesh(mesh, R1), samples=samples).up
+    if abs(float(up1 @ n)) > 0.5:  # the detection took the mid-plane's normal for up: any edge may be the floor
+        up1 = None
+    floor = _floor_normal(P, w.vertices, n, None if up1 is None else -up1)
+    if floor is None:
+        return R1 if up1 is None else _frame(n, up1)
+    return _frame(n, -floor)
+
+
+def turned_mesh(mesh: Mesh, R: np.ndarray) -> Mesh:
+    """``mesh`` with its vertices turned by rotation ``R`` (p ↦ R @ p), no axes given."""
+    V = np.ascontiguousarray(np.asarray(mesh.vertices, dtype=np.float64) @ R.T)
+    return dataclasses.replace(mesh, vertices=V, up=None, forward=None)
+
+
+def turned_back(fit, R: np.ndarray):
+    """A `FitResult` made in the frame ``mesh`` was turned into by ``R`` (`turned_mesh`),
+    in the file's own frame: every file-frame position and axis turned by ``R.T``."""
+    from .landmarks import place_skeleton
+
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    o = fit.orientation
+    orientation = dataclasses.replace(o, up=R.T @ o.up, forward=R.T @ o.forward, R_canon_file=o.R_canon_file @ R)
+    return dataclasses.replace(
+        fit, skeleton=place_skeleton(fit.skeleton, T), T_file_skel=T @ fit.T_file_skel, orientation=orientation,
+        targets={k: R.T @ np.asarray(p) for k, p in fit.targets.items()},
+        standing=None if fit.standing is None else place_skeleton(fit.standing, T))
