@@ -85,3 +85,24 @@ def test_a_turned_model_is_fitted_as_the_upright_one(models_dir, seed):
                                                        ("front_paw_l", "front_paw_r", "hind_paw_l", "hind_paw_r")]))
     assert np.allclose(paws[:, 1], paws0[:, 1], atol=0.005 * L)
     assert "(" in fit.orientation.describe()  # a turned file's axes are given as vectors
+
+
+def test_cli_rig_of_a_turned_file_is_valid_and_in_its_frame(models_dir, tmp_path, gltf_validator):
+    import trimesh
+
+    from quadrig.cli import main
+    from quadrig.io.gltf_anim import read_glb_skeleton
+
+    mesh = load_mesh(models_dir / "fox" / "Fox.glb")
+    R = Rotation.from_euler("xyz", [25.0, 40.0, -15.0], degrees=True).as_matrix()
+    joints = {}
+    for name, M in (("upright", np.eye(3)), ("turned", R)):
+        src = tmp_path / f"fox_{name}.obj"
+        trimesh.Trimesh(np.asarray(mesh.vertices) @ M.T, mesh.faces, process=False).export(src)
+        out = tmp_path / f"fox_{name}.glb"
+        assert main(["rig", str(src), "-o", str(out)]) == 0
+        assert gltf_validator(out)["issues"]["numErrors"] == 0
+        joints[name] = read_glb_skeleton(out).skeleton.world_positions()
+    # The turned file's rig is the upright one's turned with it: written in the file's own frame.
+    L = float(np.ptp(mesh.vertices, axis=0).max())
+    assert np.linalg.norm(joints["turned"] @ R - joints["upright"], axis=1).max() < 0.005 * L
