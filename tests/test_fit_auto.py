@@ -516,3 +516,10 @@ def test_given_joints_replace_the_estimate_and_move_their_neighbours(models_dir)
     for n in ("knee", "hock"):
         assert legs[f"{n}_l"][1] == pytest.approx(DEFAULT_CONSTANTS.leg[n][0] * hip[1])
         np.testing.assert_array_equal(legs[f"{n}_r"], base.targets[f"{n}_r"])
+    # A given paw: its leg's joints move sideways with it (towards the midline here, so they stay inside).
+    paw = base.targets["front_paw_l"] - [0.01 * L, 0.0, 0.0]
+    legs = estimate_targets(mesh, o, given={"front_paw_l": paw}).targets
+    for n in ("shoulder_l", "elbow_l", "wrist_l"):
+        np.testing.assert_allclose(legs[n], base.targets[n] - [0.01 * L, 0.0, 0.0], atol=1e-9 * L, err_msg=n)
+    for n in ("shoulder_r", "elbow_r", "hip_l", "knee_l"):
+        np.testing.assert_array_equal(legs[n], base.targets[n])

@@ -3,13 +3,15 @@
 1. **Estimate** (`estimate_targets`): joint targets from the mesh alone, canonical frame.
 2. **Landmarks add to the mesh**: given landmarks, they replace the estimate of the
    joints they name, and the joints placed relative to them follow (the withers on
-   the spine from a given pelvis, the neck base from a given head). They also say
-   which conventions the rig follows: the constants come from the artist rigs whose
-   own conventions are nearest the landmarks' (`conditioned_constants`). Then they
-   join the targets as heavy ones (`LANDMARK_WEIGHT`), so the solve pulls the
-   estimated skeleton onto them while the mesh still places every other joint.
-   (Moving the other estimates by the landmarks' offsets, blended by distance, made
-   them worse: an offset is its rig's convention for that joint alone.)
+   the spine from a given pelvis, the neck base from a given head, a leg sideways
+   with its given paw). They also say which conventions the rig follows: the
+   constants come from the artist rigs whose own conventions are nearest the
+   landmarks' (`conditioned_constants`). Then they join the targets as heavy ones
+   (`LANDMARK_WEIGHT`), so the solve pulls the estimated skeleton onto them while the
+   mesh still places every other joint. (Moving the other estimates by the
+   landmarks' offsets, blended by distance, made them worse: an offset is its rig's
+   convention for that joint alone. Sideways a leg is one: every rig's leg joints
+   share their paw's x.)
 3. **Solve** `fit_landmarks` with per-joint weights, the root kept on the floor.
 4. **Inside** (`inside.py`): joints that end outside the mesh get new targets inside,
    over up to four rules; the fit with the fewest joints outside is kept.

@@ -240,7 +240,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
         units; landmarks): the estimate takes them for those joints, and the joints
         placed relative to them follow (the withers on the spine from the pelvis to the
         neck base, the neck base along the head–neck line from the head, a leg's joints
-        at fractions of its given root's height).
+        at fractions of its given root's height and moved sideways with its given paw).
 
     Returns
     -------
@@ -292,6 +292,12 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
         root = f"{names[0]}_{s}"  # a given leg root: the joints below sit at fractions of its height
         joints = _leg_joints(legs[f"{part}_{s}"], names, tuple(given[root][1:]) if root in given else torso(names[0]),
                              constants.leg, constants.paw_lift, L, H)
+        paw = f"{names[3]}_{s}"
+        if paw in given:
+            # A given paw says where its rig puts the leg's axis across the body: the joints
+            # above it keep the leg's shape, moved sideways with it.
+            dx = float(given[paw][0] - joints[names[3]][0])
+            joints = {n: p + [dx, 0.0, 0.0] for n, p in joints.items()}
         t.update({f"{n}_{s}": p for n, p in joints.items()})
 
     # 3. Head, neck and tail joints along the centrelines.
