@@ -167,6 +167,8 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
         turned = {n: orient.to_file(_yawed(est.targets[n], est.head_pivot, est.head_yaw))
                   for n in HEAD_TURNED if n in fit.targets and n not in marks}
         fit = dataclasses.replace(fit, targets={**fit.targets, **turned})
-    fit = pose_to_mesh(mesh, fit, est, orient, keep=marks)  # the standing shape posed as the mesh is
+    # The standing shape posed as the mesh is (a trunk that is not level: shape fitted again with it).
+    fit = pose_to_mesh(mesh, fit, est, orient, keep=marks, trunk=None if marks else (
+        skeleton, lambda o: estimate_targets(mesh, o, samples, constants), kw))
     fit = inside_posed(mesh, fit, est, orient, keep=marks)  # leg joints the pose leaves outside
     return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)

@@ -121,6 +121,8 @@ class Limbs:
     distance: np.ndarray
     node: np.ndarray
     band: float
+    spine: np.ndarray | None = None
+    spine_radius: np.ndarray | None = None
 
 
 def surface_graph(V: np.ndarray, F: np.ndarray):
@@ -232,7 +234,7 @@ _CACHED = 2
 
 
 #: The limbs `find_limbs` can trace, for its ``trace`` argument.
-TRACEABLE = ("front_l", "front_r", "hind_l", "hind_r", "head", "tail")
+TRACEABLE = ("front_l", "front_r", "hind_l", "hind_r", "head", "tail", "spine")
 
 
 def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, trace=True) -> Limbs:
@@ -251,14 +253,13 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, t
     -------
     Limbs (shared with later calls for the same arrays: do not modify its arrays).
     """
-    names = TRACEABLE if trace is True else () if trace is False else tuple(trace)
+    names = TRACEABLE[:6] if trace is True else () if trace is False else tuple(trace)
     bad = [n for n in names if n not in TRACEABLE]
     if bad or isinstance(trace, str):
         raise ValueError(f"trace: expected True, False or names among {TRACEABLE}, got {trace!r}")
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
-    key = (hashlib.blake2b(V.tobytes(), digest_size=16).digest(), V.shape,
-           hashlib.blake2b(F.tobytes(), digest_size=16).digest(), F.shape, repr(sorted(constants.items())))
+    key = _key(V, F, constants)
     entry = _ANALYSES.pop(key, None) or {}
     if "plain" not in entry:
         entry["plain"], entry["tracer"] = _analyse(V, F, constants)
@@ -274,6 +275,52 @@ def find_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS, t
     while len(_ANALYSES) > _CACHED:
         _ANALYSES.pop(next(iter(_ANALYSES)))
     return _with_axes(entry["plain"], {n: axes[n] for n in names})
+
+
+def _key(V: np.ndarray, F: np.ndarray, constants: dict) -> tuple:
+    """The memo key of an analysis: the arrays' contents and the constants."""
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    return (hashlib.blake2b(V.tobytes(), digest_size=16).digest(), V.shape,
+            hashlib.blake2b(F.tobytes(), digest_size=16).digest(), F.shape, repr(sorted(constants.items())))
+
+
+def _moved(limbs: Limbs, R: np.ndarray, t: np.ndarray) -> Limbs:
+    """``limbs`` with every point mapped by p → R p + t (a rigid change of frame)."""
+    def mv(a):
+        return None if a is None else np.asarray(a) @ R.T + t
+
+    def limb(lb):
+        return None if lb is None else dataclasses.replace(lb, line=mv(lb.line), tip=mv(lb.tip), axis=mv(lb.axis))
+
+    return _frozen(dataclasses.replace(limbs, legs={k: limb(v) for k, v in limbs.legs.items()}, head=limb(limbs.head),
+                                       tail=limb(limbs.tail), extras=tuple(limb(e) for e in limbs.extras),
+                                       centre=mv(limbs.centre), samples=mv(limbs.samples), spine=mv(limbs.spine)))
+
+
+def match_limbs_as(V: np.ndarray, F: np.ndarray, V_from: np.ndarray, R: np.ndarray, t: np.ndarray,
+                   constants: dict = LIMB_CONSTANTS) -> None:
+    """Make `find_limbs` of (V, F) the analysis of (V_from, F) moved by p → R p + t
+    (V = V_from @ R.T + t): the limbs matched in the frame where the animal stands, seen
+    in another (a sitting trunk's levelled frame, where its folded legs no longer hang
+    lowest). The analysis of (V_from, F) is made first if it is not known."""
+    find_limbs(V_from, F, constants, trace=False)
+    src = _ANALYSES[_key(V_from, F, constants)]
+    tracer = src["tracer"]
+
+    def moved_tracer(limbs, name):
+        ar = tracer(src["plain"], name)
+        return None if ar is None else (ar[0] @ R.T + t, ar[1])
+
+    axes = {n: None if a is None else (a[0] @ R.T + t, a[1]) for n, a in src.get("axes", {}).items()}
+    _ANALYSES[_key(V, F, constants)] = {"plain": _moved(src["plain"], R, t), "tracer": moved_tracer, "axes": axes}
+    while len(_ANALYSES) > _CACHED:
+        _ANALYSES.pop(next(iter(_ANALYSES)))
+
+
+def forget_limbs(V: np.ndarray, F: np.ndarray, constants: dict = LIMB_CONSTANTS) -> None:
+    """Drop the analysis of (V, F) from the memo (`find_limbs` makes it again)."""
+    _ANALYSES.pop(_key(V, F, constants), None)
 
 
 def _frozen(limbs: Limbs) -> Limbs:
@@ -305,8 +352,10 @@ def _with_axes(limbs: Limbs, axes: dict) -> Limbs:
             # The mirrored leg's tip is its pair's mirrored across the midline: halfway between them.
             x_mid = float(legs[key].tip[0] + o.tip[0]) / 2
             legs[key] = dataclasses.replace(legs[key], axis=_mirror(o.axis, x_mid), axis_radius=o.axis_radius)
+    sp = axes.get("spine")
     return dataclasses.replace(limbs, legs=legs, head=put(limbs.head, axes.get("head")),
-                               tail=put(limbs.tail, axes.get("tail")))
+                               tail=put(limbs.tail, axes.get("tail")),
+                               spine=None if sp is None else sp[0], spine_radius=None if sp is None else sp[1])
 
 
 def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
@@ -410,6 +459,8 @@ def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
         # One main limb's axis (axis, radius) traced from its own tip (None for a limb not
         # found or mirrored), out to twice its free length from the tip: past its root
         # joint into the trunk (a leg's root sits within its own length of the junction).
+        if name == "spine":
+            return _spine(limbs)
         lb = limbs.legs.get(name) if name in limbs.legs else getattr(limbs, name, None) if name in ("head", "tail") \
             else None
         if lb is None or lb.pieces is None:
@@ -418,6 +469,15 @@ def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
         free_len = tip_ds - float(ds[piece == lb.pieces[lb.free - 1]].min())
         tv = _tip_vertex(lb, S, F, fi, piece, ds, V)
         return _trace(G, F, S, fi, bary, tv, h, min(tip_ds, 2.0 * free_len) + 2 * h, c)
+
+    def _spine(limbs: Limbs):
+        # Rings of geodesic distance from the nose through the whole body: past the neck
+        # they slice the trunk across, whatever its pitch; their centroids are the spine.
+        lb = limbs.head
+        if lb is None or lb.pieces is None:
+            return None
+        tv = _tip_vertex(lb, S, F, fi, piece, ds, V)
+        return _trace(G, F, S, fi, bary, tv, h, np.inf, c)
 
     return plain, tracer
 

@@ -41,6 +41,7 @@ from .estimate_neck import _arc_lengths, _point_at_arc
 from .landmarks import FitResult
 from .limbs import find_limbs
 from .orient import Orientation
+from .trunk import levelled_fit
 
 __all__ = ["pose_to_mesh", "LEG_CHAINS", "NECK_CHAIN", "turn_subtree", "sphere_exit"]
 
@@ -188,7 +189,7 @@ def _pose_chain(skeleton: Skeleton, chain, curve: np.ndarray, end: np.ndarray) -
     return skeleton
 
 
-def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep=()) -> FitResult:
+def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep=(), trunk=None) -> FitResult:
     """Pose ``fit``'s skeleton to ``mesh`` (see the module docstring).
 
     Parameters
@@ -197,11 +198,14 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
     est : AutoTargets of the mesh (canonical frame): its head–neck centreline and samples.
     orientation : Orientation of the mesh (the one ``est`` was made in).
     keep : joint names not to move (landmarks): a chain holding one is left as it is.
+    trunk : optional (rest Skeleton, function Orientation → AutoTargets, shape fit
+        keyword arguments): read the trunk's pitch and, when it is not level, make the
+        shape fit again in the trunk's levelled frame first (`quadrig.fit.trunk`).
 
     Returns
     -------
-    FitResult with ``skeleton`` posed, ``standing`` the skeleton before posing, and
-    ``errors`` measured again against ``fit.targets``.
+    FitResult with ``skeleton`` posed, ``standing`` the skeleton before posing (standing
+    on the floor), and ``errors`` measured again against ``fit.targets``.
     """
     if not isinstance(mesh, Mesh):
         raise TypeError(f"mesh: expected a quadrig Mesh, got {type(mesh).__name__}")
@@ -209,7 +213,31 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
         raise TypeError(f"fit: expected a FitResult, got {type(fit).__name__}")
     w = mesh.welded()
     limbs = find_limbs(orientation.to_canonical(w.vertices), w.faces, trace=tuple(LEG_CHAINS))
-    surface = cKDTree(orientation.to_file(est.samples))
+    if trunk is not None:
+        # A trunk that is not level, or legs folded under it: the shape fitted again in the
+        # trunk's levelled frame, its legs from their lengths (`quadrig.fit.trunk`), once
+        # with the limbs matched where the animal stands and once matched there; the fit
+        # that meets its own targets best is posed (E over the same mesh: the frame where
+        # a standing skeleton explains the estimate best is the one the trunk stands in).
+        best = (float(fit.total_rss), fit, est, orientation)
+        for matched in (True, False):
+            got = levelled_fit(mesh, *trunk, limbs=limbs, orientation=orientation,
+                               floor_y=float(fit.translation[1]), matched=matched)
+            if got is None:
+                break
+            if float(got[0].total_rss) < best[0]:
+                best = (float(got[0].total_rss), *got)
+        _, fit, est, frame = best
+        return _posed(mesh, fit, est, frame, orientation, limbs, keep)
+    return _posed(mesh, fit, est, orientation, orientation, limbs, keep)
+
+
+def _posed(mesh: Mesh, fit: FitResult, est, frame: Orientation, orientation: Orientation, limbs, keep) -> FitResult:
+    """`pose_to_mesh` of one shape fit: ``est`` in ``frame``, ``limbs`` in ``orientation``'s
+    canonical frame."""
+    # Legs the trunk's turn carried with it hang where no leg is: they follow their axes.
+    hung = frame is not orientation
+    surface = cKDTree(frame.to_file(est.samples))
     keep = set(keep)
     chains = {}
     for key, chain in LEG_CHAINS.items():
@@ -224,7 +252,7 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
             end = _point_at_arc(ax, lt)
             chains[key] = (chain, ax, lb.axis_radius, end)
     if len(est.head_line) >= 2:
-        line = orientation.to_file(est.head_line)
+        line = frame.to_file(est.head_line)
         # The nose joint sits inside the snout, one ring behind its tip (as the estimate's).
         chains["neck"] = (NECK_CHAIN, line, surface.query(line)[0], line[1])
     chains = {k: c for k, c in chains.items() if not keep & set(c[0]) and all(fit.skeleton.has(n) for n in c[0])}
@@ -235,7 +263,7 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
         out = set()
         for k, (chain, curve, radius, end) in chains.items():
             idx = [sk.index(n) for n in chain]
-            if k != "neck" and not _reaches(sk, idx, curve, end):
+            if k != "neck" and not hung and not _reaches(sk, idx, curve, end):
                 continue  # a branch this leg cannot lie along is not this leg (an ear, a horn)
             if not _in_limb(sk, idx, curve[::-1], radius[::-1], mesh):
                 out.add(k)
@@ -266,9 +294,10 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
             # Do no harm: a leg the pose would leave with more joints outside the mesh stays.
             idx = [skeleton.index(n) for n in chain]
             inside = mesh.contains(np.vstack([posed_chain.world_positions()[idx], skeleton.world_positions()[idx]]))
-            if inside[:len(idx)].sum() >= inside[len(idx):].sum():
+            if hung or inside[:len(idx)].sum() >= inside[len(idx):].sum():
                 skeleton = posed_chain
     P = skeleton.world_positions()
     errs = joint_errors({n: P[skeleton.index(n)] for n in fit.targets}, fit.targets)
-    return dataclasses.replace(fit, skeleton=skeleton, standing=fit.skeleton, errors=errs,
+    return dataclasses.replace(fit, skeleton=skeleton, standing=fit.skeleton if fit.standing is None else fit.standing,
+                               errors=errs,
                                total_sum=errs.total_sum, total_rss=errs.total_rss)

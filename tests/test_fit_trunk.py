@@ -1,0 +1,166 @@
+"""The trunk's pose (`quadrig.fit.trunk`): exact small cases for the pitch reading, the
+levelled frame and the hung legs; the automatic fit on sitting and lying variants of the
+shared rigs, and the standing rigs left alone.
+
+Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0 PixelMannen/tomkranis/Khronos);
+see each folder's SOURCE.txt.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from quadrig.fit.auto import fit_auto
+from quadrig.fit.limbs import Limb, Limbs, find_limbs
+from quadrig.fit.orient import Orientation, axis_name, detect_orientation
+from quadrig.fit.pose import LEG_CHAINS
+from quadrig.fit.trunk import GATE, NOISE, folded_legs, levelled, trunk_pitch, unposed_legs
+from quadrig.geometry import mesh_from_arrays
+from quadrig.skeleton import reference_skeleton
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import variants  # noqa: E402  (benchmarks/variants.py: posed rigs with ground truth)
+
+
+def _line(a, b, k=6):
+    return np.linspace(a, b, k)
+
+
+def _limbs(head_line, head_free, tail_line, tail_free, legs=None) -> Limbs:
+    def limb(line, free):
+        return Limb(np.asarray(line, float), np.full(len(line), 0.1), free, np.asarray(line[0], float))
+
+    S = np.zeros((4, 3))
+    return Limbs(legs or {}, limb(head_line, head_free), limb(tail_line, tail_free), (), np.zeros(3), S,
+                 np.zeros(4), np.zeros(4, dtype=int), 0.1)
+
+
+def _pitched(deg):
+    """Head and tail branches of a trunk rising ``deg`` degrees from the rump to the chest."""
+    u = np.array([0.0, np.sin(np.radians(deg)), np.cos(np.radians(deg))])
+    centre = np.array([0.0, 1.0, 0.0])
+    head = np.vstack([centre + 2.0 * u + [0, 0.8, 0.3], _line(centre + u, centre, 5)])  # nose, then junction → centre
+    tail = np.vstack([centre - 2.0 * u - [0, 0.3, 0.5], _line(centre - u, centre, 5)])
+    return _limbs(head, 2, tail, 2)
+
+
+def test_the_trunks_pitch_is_read_from_its_end_branches():
+    for deg in (40.0, -25.0):
+        tp = trunk_pitch(_pitched(deg))
+        np.testing.assert_allclose(np.degrees([tp.chord, tp.axis, tp.pitch]), [deg, deg, deg], atol=1e-9)
+        assert not tp.level and tp.noise == NOISE
+
+
+def test_a_pitch_within_the_noise_or_readings_that_disagree_read_level():
+    assert trunk_pitch(_pitched(0.9 * np.degrees(GATE * NOISE))).level
+    assert not trunk_pitch(_pitched(1.1 * np.degrees(GATE * NOISE))).level
+    # The chord rises 34°, the trunk's centre line lies nearly flat: their disagreement is the noise.
+    head = np.vstack([[0, 3, 3], [0, 1.0 + np.sin(np.radians(40)), 1.0], _line([0, 1, 0.9], [0, 1, 0], 30)])
+    tail = np.vstack([[0, 0.5, -3], [0, 1.0 - np.sin(np.radians(40)), -1.0], _line([0, 1, -0.9], [0, 1, 0], 30)])
+    tp = trunk_pitch(_limbs(head, 2, tail, 2))
+    assert tp.level and tp.noise > np.radians(10)
+    # No tail branch: nothing to read the trunk between.
+    assert trunk_pitch(Limbs({}, _pitched(30).head, None, (), np.zeros(3), np.zeros((1, 3)), np.zeros(1),
+                             np.zeros(1, dtype=int), 0.1)).level
+
+
+def test_trunk_pitch_refuses_what_is_not_limbs():
+    with pytest.raises(TypeError, match="limbs"):
+        trunk_pitch({"head": None})
+
+
+def test_a_folded_leg_is_told_from_a_hanging_one():
+    def leg(axis, free_top):
+        axis = np.asarray(axis, float)
+        line = np.vstack([axis[:free_top + 1], [[0.3, 1.5, 0.0]]])
+        return Limb(line, np.full(len(line), 0.05), free_top + 1, axis[0], None, axis, np.full(len(axis), 0.05))
+
+    hanging = leg(_line([0.3, 0, 0], [0.3, 1.0, 0], 6), 5)
+    # Folded under the body: up a little, then forward along the floor.
+    folded = leg(np.vstack([_line([0.3, 0, 0], [0.3, 0.2, 0.0], 3), _line([0.3, 0.2, 0.1], [0.3, 0.3, 0.8], 4)]), 6)
+    base = _pitched(0.0)
+    assert folded_legs(Limbs({"front_l": hanging, "hind_l": hanging}, *[getattr(base, f) for f in
+                                                                          ("head", "tail", "extras", "centre", "samples",
+                                                                           "distance", "node", "band")])) == 0
+    assert folded_legs(Limbs({"front_l": hanging, "hind_l": folded, "hind_r": folded},
+                             *[getattr(base, f) for f in ("head", "tail", "extras", "centre", "samples", "distance",
+                                                          "node", "band")])) == 2
+
+
+def test_the_levelled_frame_lays_a_pitched_trunk_flat_on_its_floor():
+    # A box trunk rising 35° (file frame = canonical), its lowest corner the floor.
+    R = Rotation.from_euler("x", -35, degrees=True).as_matrix()  # - about +X raises +Z
+    V = np.array([[x, y, z] for x in (-0.3, 0.3) for y in (0.0, 0.5) for z in (-1.0, 1.0)]) @ R.T + [0.2, 2.0, 0.5]
+    F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    mesh = mesh_from_arrays(V, F)
+    o = Orientation(np.array([0.0, 1, 0]), np.array([0.0, 0, 1]), np.eye(3), np.array([-0.2, 0.0, 0.0]), 0.0)
+    lev = levelled(o, np.radians(35.0), mesh)
+    C = lev.to_canonical(V)
+    assert C[:, 1].min() == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose(np.sort(np.unique(np.round(C[:, 1], 9))), [0.0, 0.5], atol=1e-9)  # level
+    np.testing.assert_allclose(C[:, 0], V[:, 0] - 0.2, atol=1e-12)  # the midline kept
+    assert C[:, 2].min() == pytest.approx(-C[:, 2].max())
+    np.testing.assert_allclose(lev.to_file(C), V, atol=1e-12)
+    np.testing.assert_allclose(lev.up, R[:, 1], atol=1e-12)
+
+
+def test_unposed_legs_hang_the_rest_leg_at_the_measured_length():
+    sk = reference_skeleton()
+    root = np.array([0.1, 2.0, -0.5])
+    out = unposed_legs(sk, {"hind_l": root}, {"hind_l": 3.0})
+    names = ["hip_l", "knee_l", "hock_l", "hind_paw_l"]
+    assert set(out) == set(names)
+    np.testing.assert_allclose(out["hip_l"], root)
+    P = sk.world_positions()
+    toe = P[sk.index("hind_toe_l")] - P[sk.index("hind_paw_l")]
+    chain = np.vstack([out[n] for n in names])
+    rest = np.vstack([P[sk.index(n)] for n in names])
+    k = 3.0 / (np.linalg.norm(np.diff(rest, axis=0), axis=1).sum() + np.linalg.norm(toe))
+    np.testing.assert_allclose(chain - root, k * (rest - rest[0]), atol=1e-12)
+
+
+def _rig(model):
+    return variants.load_rig(next(p for p in variants.rigged_models() if p.parent.name == model))
+
+
+def _mean_error(fit, v) -> float:
+    names = [n for n in v.truth if fit.skeleton.has(n)]
+    body = float(np.ptp(v.vertices @ v.forward))
+    return float(np.mean([np.linalg.norm(fit.skeleton.position(n) - v.truth[n]) for n in names])) / body
+
+
+@pytest.mark.parametrize("model, bound", [("fox", 0.12), ("quaternius-farm-cow", 0.07)])
+def test_a_sitting_animal_is_fitted_with_its_trunk(model, bound):
+    # Standing-frame measures put the sitting fox's hind paws on its tail (25.6 %) and the
+    # farm cow's head in its chest (9.2 %).
+    v = variants.posed(_rig(model), ["sitting"])[0]
+    mesh = mesh_from_arrays(v.vertices, v.faces)
+    fit = fit_auto(mesh, up=axis_name(v.up), forward=axis_name(v.forward))
+    assert _mean_error(fit, v) < bound
+    # The standing skeleton shares every bone with the posed one and stands on the floor.
+    st, sk = fit.standing, fit.skeleton
+    np.testing.assert_allclose(st.translations, sk.translations, atol=1e-9 * np.abs(sk.translations).max())
+    np.testing.assert_allclose(st.bone_lengths(), sk.bone_lengths(), rtol=1e-9)
+    o = fit.orientation
+    paws = o.to_canonical(np.array([st.position(n) for n in ("front_paw_l", "front_paw_r", "hind_paw_l",
+                                                             "hind_paw_r")]))
+    height = float(np.ptp(o.to_canonical(mesh.vertices)[:, 1]))
+    assert np.abs(paws[:, 1]).max() < 0.1 * height
+
+
+def test_standing_rigs_keep_a_level_trunk_at_any_scale():
+    for path in variants.rigged_models():
+        st = variants.posed(variants.load_rig(path), ["standing"])[0]
+        for v in (st, variants.rescaled(st, 0.01)):
+            mesh = mesh_from_arrays(v.vertices, v.faces)
+            o = detect_orientation(mesh, axis_name(v.up), axis_name(v.forward))
+            w = mesh.welded()
+            limbs = find_limbs(o.to_canonical(w.vertices), w.faces, trace=tuple(LEG_CHAINS))
+            assert trunk_pitch(limbs).level, v.name
+            assert folded_legs(limbs) < 2, v.name
