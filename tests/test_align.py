@@ -36,8 +36,12 @@ def test_mirror_normal_of_a_turned_mirrored_point_set(R):
     rng.shuffle(P)
     n, cost, plane = mirror_normal(P @ R.T)
     truth = R @ [1.0, 0.0, 0.0]
-    assert min(_angle(n, truth), _angle(-n, truth)) < 0.5
-    assert plane * np.sign(n @ truth) == pytest.approx(0.7, abs=0.01)
+    off = min(_angle(n, truth), _angle(-n, truth))
+    if np.abs(n).max() == 1.0:  # a file axis is kept when the plane lies within the tolerance of it
+        assert off <= AXIS_TOLERANCE
+    else:
+        assert off < 0.5
+        assert plane * np.sign(n @ truth) == pytest.approx(0.7, abs=0.01)
 
 
 def test_a_file_on_the_animal_axes_is_not_turned():
@@ -52,8 +56,8 @@ def test_a_toy_turned_any_way_is_turned_back_upright(R):
     mesh = mesh_from_arrays(V @ R.T, F)
     A = animal_axes(mesh)
     up, forward = R @ [0.0, 1.0, 0.0], R @ [0.0, 0.0, 1.0]
-    if A is None:  # R itself keeps the animal's axes on the file's
-        assert min(np.abs(R).max(axis=0)) > np.cos(np.radians(AXIS_TOLERANCE))
+    if A is None:  # R keeps the mid-plane on a file axis (a pitch alone is not turned back)
+        assert np.abs(R[:, 0]).max() > np.cos(np.radians(AXIS_TOLERANCE))
         return
     o = detect_orientation(turned_mesh(mesh, A))
     assert _angle(A.T @ o.up, up) < 2.0

@@ -13,9 +13,12 @@ file is turned onto the animal's axes, both read from structure that holds in an
   one under the animal, facing within 45° of the way down the file-axis detection gives
   once the mid-plane is turned onto a file axis (`animal_axes`).
 
-`animal_axes` returns the rotation onto those axes, or None when the file's own axes
-already are the animal's within `AXIS_TOLERANCE`, so files modelled on their axes are
-fitted exactly as before. `turned_mesh` and `turned_back` carry a mesh into the turned
+`animal_axes` returns the rotation onto those axes, or None when the mid-plane already
+lies on a file axis within `AXIS_TOLERANCE`, so files modelled on their axes are fitted
+exactly as before. A file turned only about the mid-plane's normal (pitched) is left to
+the file-axis detection: without a first guess at down, the floor line is not told
+from a posed animal's other hull edges (tried: 74 of 184 posed axis-aligned files were
+turned off their floors). `turned_mesh` and `turned_back` carry a mesh into the turned
 frame and a fit back out of it.
 """
 
