@@ -118,3 +118,23 @@ def test_leg_joints_the_pose_leaves_outside_come_inside(models_dir):
     assert mesh.contains(np.array([fit.skeleton.position(n) for n in legs])).all()
     np.testing.assert_allclose(fit.skeleton.bone_lengths(), fit.standing.bone_lengths(), rtol=1e-9, atol=1e-12)
     np.testing.assert_array_equal(fit.skeleton.translations[1:], fit.standing.translations[1:])
+
+
+def test_the_cat_ends_inside_under_last_bit_changes(models_dir):
+    """The stretching cat: its withers and elbows start outside, and last-bit changes to
+    its vertices send the inside rounds down different paths. With the fallback rules
+    leaving the legs to the pose stage, at most one of 20 paths leaves a joint outside
+    (4 of these 20 did when every rule moved the legs)."""
+    from quadrig.fit import limbs
+
+    w = load_mesh(models_dir / "cat-billyd-thingiverse" / "cat-low-resolution.obj").welded()
+    rng = np.random.default_rng(0)
+    left = []
+    for k in range(20):
+        V = w.vertices * (1.0 + (rng.uniform(-1, 1, w.vertices.shape) * 4e-16 if k else 0.0))
+        mesh = mesh_from_arrays(V, w.faces)
+        limbs._ANALYSES.clear()
+        fit = fit_auto(mesh, SK)
+        P = np.array([fit.skeleton.position(n) for n in SEMANTIC_JOINTS])
+        left += [(k, n) for n, ok in zip(SEMANTIC_JOINTS, mesh.contains(P)) if not ok]
+    assert len({k for k, _ in left}) <= 1, left

@@ -55,6 +55,8 @@ _LOCAL = {
 }
 #: Semantic joints on a centreline (see `_joint_line`), and which one.
 _ON_CENTRELINE = {"nose": "head", "head": "head", "neck_base": "head", "tail_base": "tail", "tail_tip": "tail"}
+#: The leg joints below the roots: the pose stage lays them along their limb.
+_POSED = frozenset(n for chain in LEG_CHAINS.values() for n in chain[1:])
 #: `inside_posed`: a joint swings at most this far (radians) from where the pose put it,
 #: tried at this many angles each way.
 _SWING, _SWING_STEPS = 0.5 * np.pi, 24
@@ -271,7 +273,10 @@ def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, 
     Four rules in turn (`_inside_rounds` each), from the best fit so far: the chord
     middle with the local parameters free and mirrored, the chord middle with all
     free, the surface centroid, the nearest inside point of the limb's axis. A rule's
-    fit is kept when it leaves fewer joints outside (ties: the earlier).
+    fit is kept when it leaves fewer joints outside (ties: the earlier). The last two
+    move only joints the pose stage does not (`_POSED`): a leg joint that the chords
+    cannot bring inside belongs to a leg the shape fit cannot hold (raised, folded,
+    stretched), which `pose_to_mesh` lays along its limb and `inside_posed` checks.
     """
     # A head turned aside is outside the mesh until the pose stage turns it: its
     # straightened targets stay (`AutoTargets.head_yaw`).
@@ -300,7 +305,11 @@ def inside_refit(mesh: Mesh, skeleton: Skeleton, fit: FitResult, targets: dict, 
     def on_axis(joints):
         return _nearest_axis_inside(mesh, orient, est, joints)
 
-    rules = ((centred, True, True), (centred, True, False), (centroid, False, False), (on_axis, True, False))
+    def unposed(propose):
+        return lambda joints: propose({n: p for n, p in joints.items() if n not in _POSED})
+
+    rules = ((centred, True, True), (centred, True, False), (unposed(centroid), False, False),
+             (unposed(on_axis), True, False))
     stage = _Stage(skeleton, outside, targets, {n: weights[n] for n in keep}, orient, kw, {})
     best = _State(fit, outside(fit), targets, weights)
     carry = False
