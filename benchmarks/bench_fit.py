@@ -301,6 +301,19 @@ def main(argv=None) -> int:
     print(f"landmark fit, all {len(model.rest_params().to_dict())} params + placement, 20 targets: "
           f"median {1e3 * statistics.median(times):.2f} ms, p90 {1e3 * np.percentile(times, 90):.2f} ms "
           f"(CPU median {1e3 * statistics.median(cpu):.2f} ms) over {reps} fits (goal ≤ 10 ms)")
+    # The shape fit's Jacobian: exact through the linear and rotation edits, the leg IK
+    # (`LegEdits.solve_one`) differenced once per variant that moves or shapes a leg.
+    shape = [n for n in PARAM_NAMES if n != "scale"]
+    v = np.array(model.rest_params(1.0).to_vector())
+    steps = np.full(len(shape), 1e-7)
+    jac = []
+    for _ in range(50 if args.quick else 200):
+        c0 = time.process_time()
+        model.derivatives(v, shape, steps)
+        jac.append(time.process_time() - c0)
+    print(f"Jacobian of the shape fit (ParamModel.derivatives, {len(shape)} parameters, "
+          f"{len(model._derivative_plan(tuple(shape)).ik_variants)} leg-IK variants): "
+          f"CPU median {1e6 * statistics.median(jac):.0f} us")
     _drag(args.quick)
     # The landmark fit's robustness: the unit test's synthetic recovery on many seeds.
     print(f"synthetic recovery (random valid params, every joint a target, random placement): "

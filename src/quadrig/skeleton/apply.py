@@ -52,8 +52,9 @@ class _DerivativePlan(NamedTuple):
     ik_lin: np.ndarray  # those of them whose edit moves a leg joint
     D_ik: np.ndarray  # their displacement fields
     ik_par: np.ndarray  # the names the leg IK reads
-    ik_fields: list  # for each, its row of `_leg_values` (ankle angle, ratios, stretch)
+    ik_fields: list  # for each, the value it is (0 ankle angle, 1 upper ratio, 2 lower ratio, 3 stretch)
     ik_legs: list  # for each, a (4,) mask of the legs it is read by
+    ik_affected: np.ndarray  # (len(ik_variants), 4): the legs each IK variant changes
     ik_variants: np.ndarray  # ik_lin then ik_par: the IK batch's variants after the first
     ik_rows: np.ndarray  # the joints the leg IK writes
     moved: np.ndarray  # lin ∪ ik_variants: the fields that go through the rotation edits
@@ -151,12 +152,12 @@ def _rest_values(sk: Skeleton, P0: np.ndarray, leg_edits: LegEdits) -> dict[str,
     neck = sk.chain("neck_base", "head")
     nb = neck[0]
     tail = sk.chain("tail_base", "tail_tip")
-    s = leg_edits.measure(P0[None])
+    front, hind = (leg_edits.shape_one(P0, k) for k in (0, 2))  # shoulder_l's and hip_l's legs
     r = {
         "scale": 1.0,
         "pelvis_height": float(P0[p_, 1]),
         "neck_bend": 0.0,
-        "ankle_angle": float(s.phi[0, 2]),  # hip_l's leg
+        "ankle_angle": hind[0],
         "body_length": float(z_w - z_p),
         "withers_rise": float(P0[w_, 1] - P0[p_, 1]),
         "front_stance_width": float(P0[ix("front_paw_l"), 0] - P0[ix("front_paw_r"), 0]),
@@ -165,7 +166,7 @@ def _rest_values(sk: Skeleton, P0: np.ndarray, leg_edits: LegEdits) -> dict[str,
         "head_length": float(np.linalg.norm(P0[ix("nose")] - P0[ix("head")])),
         "tail_length": _chain_length(P0, tail),
         "tail_curl": 0.0,
-        "front_ankle_angle": float(s.phi[0, 0]),  # shoulder_l's leg
+        "front_ankle_angle": front[0],
         "hip_drop": float(P0[p_, 1] - P0[ix("hip_l"), 1]),
         "hip_forward": float(P0[ix("hip_l"), 2] - z_p),
         "hind_splay": float((P0[ix("hip_l"), 0] - P0[ix("hip_r"), 0])
@@ -174,8 +175,8 @@ def _rest_values(sk: Skeleton, P0: np.ndarray, leg_edits: LegEdits) -> dict[str,
         "shoulder_forward": float(P0[ix("shoulder_l"), 2] - z_w),
         "front_splay": float((P0[ix("shoulder_l"), 0] - P0[ix("shoulder_r"), 0])
                              - (P0[ix("front_paw_l"), 0] - P0[ix("front_paw_r"), 0])),
-        "femur_ratio": float(s.l1[0, 2] / (s.l1[0, 2] + s.l2[0, 2])),
-        "humerus_ratio": float(s.l1[0, 0] / (s.l1[0, 0] + s.l2[0, 0])),
+        "femur_ratio": hind[1] / (hind[1] + hind[2]),
+        "humerus_ratio": front[1] / (front[1] + front[2]),
         "tail_drop": float(P0[p_, 1] - P0[ix("tail_base"), 1]),
         "tail_back": float(z_p - P0[ix("tail_base"), 2]),
         "tail_pitch": 0.0,
@@ -185,8 +186,8 @@ def _rest_values(sk: Skeleton, P0: np.ndarray, leg_edits: LegEdits) -> dict[str,
         "neck_base_offset": float(np.linalg.norm(P0[nb] - P0[w_])),
         "front_reach": float(P0[ix("front_paw_l"), 2] - P0[ix("shoulder_l"), 2]),
         "hind_reach": float(P0[ix("hind_paw_l"), 2] - P0[ix("hip_l"), 2]),
-        "metacarpus_ratio": float(s.l3[0, 0] / (s.l1[0, 0] + s.l2[0, 0] + s.l3[0, 0])),
-        "metatarsus_ratio": float(s.l3[0, 2] / (s.l1[0, 2] + s.l2[0, 2] + s.l3[0, 2])),
+        "metacarpus_ratio": front[3] / (front[1] + front[2] + front[3]),
+        "metatarsus_ratio": hind[3] / (hind[1] + hind[2] + hind[3]),
     }
     for name in ("pelvis_height", "body_length", "neck_length", "head_length", "tail_length", "neck_base_offset"):
         if not r[name] > 0:
@@ -370,7 +371,7 @@ class ParamModel:
         exactly (their displacement field), the rotation edits exactly too (they are
         linear in the positions they turn, so a displacement field goes through them),
         and only the leg IK (for the parameters that move or shape a leg, one batched
-        solve, `LegEdits.solve`) and the rotation angles by forward differences of
+        solve per variant, `LegEdits.solve_one`) and the rotation angles by forward differences of
         their own stage.
 
         Parameters
@@ -403,17 +404,28 @@ class ParamModel:
         steps = np.asarray(steps, dtype=np.float64)
         if len(lin):
             dP[lin] = plan.D
-        # The leg IK, as one batch: variant 0 is params itself (so rounding cancels),
-        # then the linear edits that move a leg, then the parameters the IK reads.
+        # The leg IK on the variants: the linear edits that move a leg, then the
+        # parameters the IK reads; differenced against params itself (P_ik, the same
+        # solve, so rounding cancels).
         if len(rows):
             n_lin = len(ik_lin)
-            X = np.broadcast_to(P_lin, (1 + n_lin + len(ik_par), J, 3)).copy()
-            X[1:1 + n_lin] += steps[ik_lin, None, None] * plan.D_ik
-            vals = self._leg_values(v, len(X))
-            for r, (i, field, legs) in enumerate(zip(ik_par, plan.ik_fields, plan.ik_legs), start=1 + n_lin):
-                vals[field][r, legs] += steps[i]
-            self._leg_edits.solve(X, *vals)
-            dP[rows[:, None], ik_rows[None, :]] = (X[1:, ik_rows] - X[0, ik_rows]) / steps[rows, None, None]
+            X = np.broadcast_to(P_lin, (n_lin + len(ik_par), J, 3)).copy()
+            X[:n_lin] += steps[ik_lin, None, None] * plan.D_ik
+            vals = v[self._leg_value_ix]  # (4 fields, 4 legs)
+            base = vals.T.tolist()
+            for r, X_r in enumerate(X):
+                if r < n_lin:
+                    self._leg_edits.solve_one(X_r, base, plan.ik_affected[r])
+                else:
+                    i, field, legs = ik_par[r - n_lin], plan.ik_fields[r - n_lin], plan.ik_legs[r - n_lin]
+                    w = vals.copy()
+                    w[field, legs] += steps[i]
+                    self._leg_edits.solve_one(X_r, w.T.tolist(), legs)
+            # A leg a variant leaves as it is solves as params' own: its joints are P_ik's.
+            r_un, leg_un = np.nonzero(~plan.ik_affected)
+            written = self._leg_edits.ix[1:3].T  # (4 legs, 2): the joints the leg IK writes
+            X[r_un[:, None], written[leg_un]] = P_ik[written[leg_un]]
+            dP[rows[:, None], ik_rows[None, :]] = (X[:, ik_rows] - P_ik[ik_rows]) / steps[rows, None, None]
         # Then through the rotation edits, which are linear in what they turn.
         moved = plan.moved
         if angles is not None and len(moved):
@@ -451,16 +463,15 @@ class ParamModel:
             angle_ix = [i for i, n in enumerate(names) if n not in self._lin_pos and n not in self._leg_edits.params]
             ik_par = np.array(ik_par, dtype=int)
             variants = np.concatenate([ik_lin, ik_par]).astype(int)
-            plan = _DerivativePlan(lin, D, ik_lin, D[np.searchsorted(lin, ik_lin)], ik_par, fields, legs, variants,
+            D_ik = D[np.searchsorted(lin, ik_lin)]
+            # A linear edit changes the legs whose root, upper joint, ankle or paw it moves.
+            ix = self._leg_edits.ix  # (4 joints, 4 legs)
+            affected = np.concatenate([(D_ik[:, ix] != 0).any(axis=(1, 3)).reshape(len(ik_lin), 4),
+                                       np.array(legs, dtype=bool).reshape(len(ik_par), 4)])
+            plan = _DerivativePlan(lin, D, ik_lin, D_ik, ik_par, fields, legs, affected, variants,
                                    ik_rows, np.union1d(lin, variants).astype(int), angle_ix)
             cache[names] = plan
         return plan
-
-    def _leg_values(self, v: np.ndarray, k: int) -> list:
-        """The (k, 4) values, per leg, of the parameters the leg IK reads, in the order
-        of `LegEdits.solve`: ankle angle, upper-bone ratio, lower ratio, stretch."""
-        rows = v[self._leg_value_ix]
-        return list(rows[:, None] if k == 1 else np.broadcast_to(rows[:, None], (4, k, 4)).copy())
 
     def _stage_classes(self):
         """Which parameters can skip the leg IK (`derivatives`), found once per model.
