@@ -18,7 +18,9 @@ Robustness. The LM stops on first-order optimality and relative progress (see
 minima the model is known to have (`_restart_starts`): a tail curled the wrong way
 (when the tail fits worse than the rest) and an ankle angle beyond its leg's reach
 (where the cost is flat in it). Each restart is a short trial, kept only if it gets
-below the cost already reached.
+below the cost already reached; after one is kept, the minima are looked for again
+from its solution (`_RESTART_ROUNDS`), since a leg brought into reach may still lie
+beyond it at the end.
 
 Speed (the 10 ms goal for a live drag): the placement and scale columns of the
 Jacobian are analytic, the others come from `ParamModel.derivatives` (exact through
@@ -351,6 +353,8 @@ def _rest_derivatives(model) -> np.ndarray:
 #: Evaluations (a Jacobian counting one) a restart may take before it must have gone
 #: below the cost already reached.
 _TRIAL_NFEV = 15
+#: Rounds of restarts: after one gains, the known minima are looked for again from there.
+_RESTART_ROUNDS = 3
 #: Tail curls (radians) `fit_landmarks` restarts from when the tail fits worse than the
 #: rest (a raised tail can be reached curling either way: two basins).
 _CURL_STARTS = (-1.5, 1.5)
@@ -383,7 +387,8 @@ def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: n
     - Out-of-reach ankle angles: an ankle angle beyond its leg's reach leaves the leg
       straight at the nearest reachable angle, so the cost is flat in it and the LM
       cannot bring it back; it restarts `_REACH_MARGIN` inside the reach. A leg too
-      short to reach at all restarts lengthened (its stretch) until `_REACH_SPAN` is.
+      short to reach at all restarts lengthened (its stretch) until `_REACH_SPAN` is,
+      its angle in the middle of that reach (at its edge the leg is straight again).
     """
     starts = []
     e2 = (f[: 3 * len(tail_rows)].reshape(-1, 3) ** 2).sum(axis=1)
@@ -408,6 +413,9 @@ def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: n
                 p = p.replace(**{stretch: min(getattr(p, stretch) * 1.05, top)})
                 lo, hi = prob.model.ankle_reach(p, leg)
             moved[stretch] = getattr(p, stretch)
+            if hi > lo:
+                moved[name] = 0.5 * (lo + hi)  # the middle of the reach it now has
+                continue
         phi, m = getattr(params, name), _REACH_MARGIN * max(hi - lo, 0.0)
         if hi > lo and not lo - 1e-9 <= phi <= hi + 1e-9:
             moved[name] = min(max(phi, lo + m), hi - m)
@@ -561,7 +569,10 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
             cap = max_nfev or 200 * (len(x0) + 1)
             x, f, J = _lm_box(fun, x0, lo, hi, tol, cap, jac, J0, floor)
             cost = float(f @ f)
-            if restarts and cost > floor:
+            for _ in range(_RESTART_ROUNDS if restarts else 0):
+                if cost <= floor:
+                    break
+                gained = False
                 for xs, related in _restart_starts(prob, x, f, tail_rows, yaw0, tr0):
                     # The start differs from x in a few variables: only their columns (and
                     # those of the parameters they interact with) are measured again.
@@ -575,8 +586,12 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                     # It must gain more than the LM's stopping leaves ungained: a trial that
                     # falls back into the same minimum ties it to rounding, and is dropped.
                     if float(fr @ fr) < cost * (1.0 - stall_fraction(tol)):
-                        xr, fr, _ = _lm_box(fun, xr, lo, hi, tol, cap, jac, Jr, floor, fr)
-                        x, cost = xr, float(fr @ fr)
+                        xr, fr, Jr = _lm_box(fun, xr, lo, hi, tol, cap, jac, Jr, floor, fr)
+                        x, f, J, cost = xr, fr, Jr, float(fr @ fr)
+                        gained = True
+                        break  # the known minima are looked for again from the new solution
+                if not gained:
+                    break
         else:
             x = least_squares(fun, x0, bounds=(lo, hi), method="trf", x_scale="jac",
                               ftol=tol, xtol=tol, gtol=tol, max_nfev=max_nfev).x
