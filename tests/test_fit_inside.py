@@ -107,17 +107,36 @@ def test_swings_and_turns_start_nearest():
     np.testing.assert_allclose(np.linalg.norm(Q - P[3], axis=1), np.linalg.norm(P[2] - P[3]), rtol=1e-12)
 
 
-def test_leg_joints_the_pose_leaves_outside_come_inside(models_dir):
-    """The cow in mid-stride: the pose stage left its front paw and a knee outside the
-    mesh; the final inside check swings them in, by rotations only."""
-    rig = variants.load_rig(models_dir / "quaternius-cow" / "Cow.glb")
-    v = next(x for x in variants.posed(rig) if x.name.endswith(".mid_stride"))
-    mesh = mesh_from_arrays(v.vertices, v.faces)
-    fit = fit_auto(mesh, SK, up=axis_name(v.up), forward=axis_name(v.forward))
+def test_leg_joints_the_pose_leaves_outside_come_inside(models_dir, monkeypatch):
+    """Posed variants whose pose stage leaves leg joints outside the mesh: the final
+    inside check brings some in and none out, by rotations only, and leaves every leg
+    joint that was inside where it was."""
+    import quadrig.fit.auto as auto
+    from quadrig.fit.inside import inside_posed
+    from quadrig.fit.orient import detect_orientation
+
+    monkeypatch.setattr(auto, "inside_posed", lambda mesh, fit, *a, **k: fit)
     legs = [n for c in LEG_CHAINS.values() for n in c[1:]]
-    assert mesh.contains(np.array([fit.skeleton.position(n) for n in legs])).all()
-    np.testing.assert_allclose(fit.skeleton.bone_lengths(), fit.standing.bone_lengths(), rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(fit.skeleton.translations[1:], fit.standing.translations[1:])
+    before_all = after_all = 0
+    for model, pose in (("quaternius-cow", "mid_stride"), ("quaternius-husky", "mid_stride"),
+                        ("quaternius-horse", "lying"), ("quaternius-deer", "leg_raised")):
+        rig = variants.load_rig(next(p for p in variants.rigged_models(models_dir) if p.parent.name == model))
+        v = next(x for x in variants.posed(rig) if x.name.endswith("." + pose))
+        mesh = mesh_from_arrays(v.vertices, v.faces)
+        up, forward = axis_name(v.up), axis_name(v.forward)
+        fit = fit_auto(mesh, SK, up=up, forward=forward)
+        orient = detect_orientation(mesh, up, forward)
+        checked = inside_posed(mesh, fit, estimate_targets(mesh, orient), orient)
+        P0 = np.array([fit.skeleton.position(n) for n in legs])
+        P1 = np.array([checked.skeleton.position(n) for n in legs])
+        in0, in1 = mesh.contains(P0), mesh.contains(P1)
+        assert (in1 | ~in0).all(), v.name  # none goes out
+        np.testing.assert_allclose(P1[in0], P0[in0], rtol=0, atol=1e-12 * float(np.ptp(v.vertices)))
+        np.testing.assert_allclose(checked.skeleton.bone_lengths(), fit.skeleton.bone_lengths(), rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(checked.skeleton.translations[1:], fit.skeleton.translations[1:])
+        before_all += int((~in0).sum())
+        after_all += int((~in1).sum())
+    assert before_all > 0 and after_all < before_all, (before_all, after_all)
 
 
 def test_the_cat_ends_inside_under_last_bit_changes(models_dir):
