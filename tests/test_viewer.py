@@ -139,7 +139,8 @@ def test_a_fit_placed_in_the_session_is_its_params_skeleton_bit_for_bit(husky_se
     from quadrig.skeleton import apply_params
 
     s = husky_session
-    for fit in (s.auto_fit(), s.fit_to_landmarks(s.landmark_targets())):
+    for make in (s.auto_fit, lambda: s.fit_to_landmarks(s.landmark_targets())):
+        fit = make()  # each fit checked right after it is placed (not both made first)
         assert s.params == fit.params and s.skeleton == apply_params(s.rest, fit.params)
         assert np.array_equal(s.joint_positions(), s.joint_positions(apply_params(s.rest, fit.params)))
     s.reset()
