@@ -15,7 +15,7 @@ import trimesh
 
 from quadrig.fit import orient as O
 from quadrig.fit.orient import axis_name, detect_orientation
-from quadrig.fit.orient_confirm import WARN_BELOW, _head_by_limbs, limb_head_vote
+from quadrig.fit.orient_confirm import WARN_BELOW, _head_by_limbs, limb_head_votes
 from quadrig.geometry import mesh_from_arrays
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -95,9 +95,55 @@ def test_limb_head_vote_is_thick_neck_against_thin_tail():
     vote still says the head is at +Z, and against it when the frame is reversed."""
     V, F = _toy(head_up=0.0, tail_r=0.04)
     m = mesh_from_arrays(V, F)
-    ahead = limb_head_vote(m, detect_orientation(m, "+y", "+z"))
-    behind = limb_head_vote(m, detect_orientation(m, "+y", "-z"))
+    ahead = limb_head_votes(m, detect_orientation(m, "+y", "+z"))[0]
+    behind = limb_head_votes(m, detect_orientation(m, "+y", "-z"))[0]
     assert ahead > 0.3 and behind < -0.3
+
+
+def _legs(legs: dict, band: float = 0.05):
+    """A `Limbs` stand-in for `_feet_vote`: name → (samples (n, 3), free line (K, 3) from the tip)."""
+    from types import SimpleNamespace
+
+    from quadrig.fit.limbs import Limb
+
+    S = np.concatenate([P for P, _ in legs.values()] + [[[0.0, 1.0, 0.0]]])
+    node = np.concatenate([np.full(len(P), i) for i, (P, _) in enumerate(legs.values())] + [[-1]])
+    out = {k: Limb(np.asarray(line, dtype=float), np.ones(len(line)), len(line), np.asarray(line[0], dtype=float),
+                   np.full(len(line), i)) for i, (k, (_, line)) in enumerate(legs.items())}
+    return SimpleNamespace(samples=S, node=node, band=band, legs=out)
+
+
+def _standing_leg(z: float, toe: float):
+    """A column at ``z`` from the floor to y = 1 whose sole reaches ``toe`` ahead of it (behind if negative)."""
+    col = np.column_stack([np.zeros(200), np.linspace(0.06, 1.0, 200), np.full(200, z)])
+    sole = np.column_stack([np.zeros(40), np.full(40, 0.01), z + np.linspace(-0.05, 0.05 + 2 * toe, 40)])
+    return np.concatenate([col, sole]), [[0, 0.0, z + toe], [0, 0.5, z], [0, 1.0, z]]
+
+
+def test_feet_vote_is_the_way_the_toes_point():
+    """Soles that reach forward of their legs vote for the head at +Z, soles behind them
+    against it, soles under their columns next to nothing."""
+    from quadrig.fit.orient_confirm import _feet_vote
+
+    ahead = _legs({"front_l": _standing_leg(0.5, 0.05), "hind_l": _standing_leg(-0.5, 0.05)})
+    behind = _legs({"front_l": _standing_leg(0.5, -0.05), "hind_l": _standing_leg(-0.5, -0.05)})
+    under = _legs({"front_l": _standing_leg(0.5, 0.0), "hind_l": _standing_leg(-0.5, 0.0)})
+    assert _feet_vote(ahead) > 0.5 and _feet_vote(behind) < -0.5 and abs(_feet_vote(under)) < 0.1
+
+
+def test_feet_vote_ignores_folded_and_raised_legs():
+    """A leg that lies along the floor (its free part runs more than it rises) or whose foot
+    is off the floor does not vote, wherever its foot points; a standing leg does."""
+    from quadrig.fit.orient_confirm import _feet_vote
+
+    stand = _standing_leg(0.5, 0.05)
+    fold = (np.column_stack([np.zeros(200), np.linspace(0.0, 0.3, 200), np.linspace(0.0, -1.0, 200)]),
+            [[0, 0.0, 0.0], [0, 0.15, -0.5], [0, 0.3, -1.0]])
+    P, line = _standing_leg(-0.5, -0.05)
+    raised = (P + [0, 0.3, 0], [[a, b + 0.3, c] for a, b, c in line])
+    assert _feet_vote(_legs({"front_l": fold})) == 0.0
+    assert _feet_vote(_legs({"front_l": stand, "hind_l": fold})) == _feet_vote(_legs({"front_l": stand})) > 0.5
+    assert _feet_vote(_legs({"front_l": stand, "hind_l": raised})) == _feet_vote(_legs({"front_l": stand}))
 
 
 def test_reversed_head_is_turned_back_by_the_limbs():
@@ -183,6 +229,41 @@ def test_head_end_is_right_or_warned_on_every_posed_variant(posed_variants):
         if not (np.allclose(o.up, v.up) and np.allclose(o.forward, v.forward)) and o.confidence >= WARN_BELOW:
             wrong.append((v.name, o.describe(), round(o.confidence, 2)))
     assert wrong == []
+
+
+#: Variants whose head end the structure got wrong while the thin-tail cue decided alone and
+#: the feet had no vote (a play bow lowers the head end, a bushy tail is thick at its root,
+#: a raised head on its neck reads as a thin raised tube).
+_HEAD_END_CASES = ["fox.play_bow", "fox.bushy_tail_horizontal", "fox.bushy_tail_raised",
+                   "quaternius-farm-llama.play_bow", "quaternius-farm-pig.head_lowered", "quaternius-farm-sheep.play_bow",
+                   "quaternius-horse.bushy_tail_horizontal", "quaternius-husky.sitting"]
+
+
+def test_head_end_follows_the_feet_in_bows_sitting_and_bushy_tails(posed_variants):
+    """On these posed variants the head end (structure and limbs, before any confirm by fits)
+    is right: the feet vote with the neck's root and the posture, none decides alone."""
+    by_name = {v.name: v for v in posed_variants}
+    wrong = []
+    for name in _HEAD_END_CASES:
+        v = by_name[name]
+        m = mesh_from_arrays(v.vertices, v.faces)
+        o = _head_by_limbs(m, detect_orientation(m))
+        if not (np.allclose(o.up, v.up) and np.allclose(o.forward, v.forward)):
+            wrong.append((name, o.describe(), np.round(o.head_cues, 2).tolist()))
+    assert wrong == []
+
+
+def test_head_end_follows_the_feet_turned_and_rescaled(posed_variants):
+    """The same on a play bow and a bushy tail turned by an axis turn and rescaled (a frame and
+    a size the shared files do not have)."""
+    by_name = {v.name: v for v in posed_variants}
+    for name, k, s in (("fox.play_bow", 3, 1e-3), ("quaternius-farm-sheep.play_bow", 11, 1e2),
+                       ("fox.bushy_tail_horizontal", 17, 1e-2)):
+        R = variants.ROTATIONS_24[k]
+        w = variants.rescaled(variants.turned(by_name[name], R), s)
+        m = mesh_from_arrays(w.vertices, w.faces)
+        o = _head_by_limbs(m, detect_orientation(m))
+        assert np.allclose(o.up, w.up) and np.allclose(o.forward, w.forward), (w.name, o.describe())
 
 
 def test_up_is_right_or_warned_on_inflated_sitting_rigs(models_dir):

@@ -14,14 +14,15 @@ in every pose, not from where a standing animal's surface lies:
   under which the midline body lies above the limbs, the limbs hang from it, and it
   rests on separate floor contacts (`_up_score`). A sitting animal's legs are still
   below its body, a lying one's still folded under it.
-- **forward**: the third axis. Which end is the head is voted on (`head_evidence`): a thin
-  raised tube at one end's top is a tail and decides alone; otherwise the mean of two
-  votes, the end whose surface sits higher and the end the body's surface leans towards
-  over the floor contacts.
+- **forward**: the third axis. Which end is the head is voted on (`head_evidence`): the
+  mean of a thin raised tube at one end's top (a tail), the end whose surface sits
+  higher and the end the body's surface leans towards over the floor contacts;
+  `quadrig.fit.orient_confirm` adds the limbs' votes (the neck's root against the
+  tail's, the feet that point forward) to that mean.
 
 ``Orientation.confidence`` is the lowest of the lateral margin (1 − runner-up/best), the
 up margin (the best's lead over the runner-up over max(best, `_UP_FULL`)) and the head
-vote's strength (|vote| × its cues' agreement, `_forward_vote`), times the quadruped
+vote's strength (|mean vote|, `_forward_vote`), times the quadruped
 confidence. `quadrig.fit.orient_confirm` fits the skeleton with the head at either end
 (``Orientation.hypotheses``), keeps the better fit by its documented measure, and
 updates the confidence; the CLI prints one stderr line naming ``--up``/``--forward``
@@ -41,7 +42,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh, parse_axis
 
-__all__ = ["CONFIRM_BELOW", "Orientation", "detect_orientation", "surface_samples", "axis_name", "head_evidence", "quadruped_confidence"]
+__all__ = ["CONFIRM_BELOW", "Orientation", "detect_orientation", "surface_samples", "axis_name", "head_evidence",
+           "mean_vote", "quadruped_confidence", "vote_agreement"]
 
 _AXES = np.eye(3)
 _SLAB = 0.04  # contact slab, fraction of the up extent
@@ -92,16 +94,18 @@ class Orientation:
         reversed head end.
     margin : float in [0, 1], the structure's certainty: the lowest of the lateral axis'
         mirror margin, the best up's lead over the runner-up ((best − second) /
-        max(best, `_UP_FULL`) of `_up_score`) and the head vote's strength
-        (``head_vote × head_agreement``).
+        max(best, `_UP_FULL`) of `_up_score`) and the head vote's strength ``head_vote``.
     quadruped_confidence : float in [0, 1], how much the shape looks like a standing
         quadruped (`quadruped_confidence`).
     up_margin : float in [0, 1], the lower of the lateral and the up margins (1 when up was given).
-    head_vote : float in [0, 1], the strength of the vote for the head at +``forward`` (1
-        when forward was given); it decides the end and whether to fit both.
-    head_agreement : float in [0, 1], how far the standing-posture cues that made the
-        vote agree (`_forward_vote`; 1 when a thin tail decided or forward was given);
-        ``margin`` = min(up_margin, head_vote × head_agreement).
+    head_vote : float in [0, 1], the strength of the vote for the head at +``forward``: |the
+        mean of the votes that vote| (`mean_vote`; 1 when forward was given); it decides
+        the end and whether to fit both; ``margin`` = min(up_margin, head_vote).
+    head_agreement : float in [0, 1], how far those votes agree (`vote_agreement`; 1 when
+        forward was given).
+    head_cues : tuple of float in [−1, 1], the votes for the head at +``forward`` (the
+        detection's: the thin tail and the mean of height and weight of `head_evidence`;
+        the confirm appends the limbs'); empty when forward was given.
     hypotheses : tuple of (up, forward) axis-name pairs worth fitting to confirm the
         choice, the chosen one first, then the head end reversed when the head vote is
         below `CONFIRM_BELOW`. A doubt about up lowers ``confidence`` (the CLI warns) but
@@ -122,6 +126,7 @@ class Orientation:
     up_margin: float = 1.0
     head_vote: float = 1.0
     head_agreement: float = 1.0
+    head_cues: tuple = ()
 
     @property
     def R_file_canon(self) -> np.ndarray:
@@ -387,15 +392,30 @@ def head_evidence(P: np.ndarray, up: np.ndarray, axis: np.ndarray) -> np.ndarray
 
 
 def _forward_vote(P: np.ndarray, up: np.ndarray, axis: np.ndarray):
-    """(signed vote in [−1, 1] for the head at +axis, its cues' agreement in [0, 1]): a thin
-    raised tail decides alone (agreement 1); otherwise the mean of the height and weight
-    votes of `head_evidence`, with agreement 1 − |height − weight| / 2. Both cues read a
-    standing posture; where a pose breaks one (a play bow lowers the head end, a swept
-    tail shifts the weight) they disagree, and their mean is no surer than that."""
-    thin, height, weight = head_evidence(P, up, axis)
-    if thin:
-        return float(thin), 1.0
-    return 0.5 * (height + weight), 1.0 - 0.5 * abs(height - weight)
+    """(signed vote in [−1, 1] for the head at +axis, the votes as a tuple): the mean of the
+    votes of `head_evidence` that vote (the thin tail only where exactly one end has one;
+    height and weight as one, their mean).
+    No cue decides alone: a head raised on a vertical neck is a thin raised tube too, a
+    play bow lowers the head end, a swept tail shifts the weight; where one breaks, the
+    others outvote it or the mean falls towards 0 (and the CLI warns)."""
+    thin, height, weight = (float(v) for v in head_evidence(P, up, axis))
+    # Height and weight both read a standing posture and fail together (a play bow, a
+    # stretch): one vote between them, beside the structural cues.
+    cues = (thin, 0.5 * (height + weight))
+    return mean_vote(cues), cues
+
+
+def mean_vote(votes) -> float:
+    """The mean of the votes in [−1, 1] that vote (a thin-tail cue of 0 and a missing vote
+    abstain); 0 when none does."""
+    v = [x for x in votes if x]
+    return float(np.mean(v)) if v else 0.0
+
+
+def vote_agreement(votes) -> float:
+    """How far the votes agree, in [0, 1]: |Σ v| / Σ |v| (1 when all lean one way, 0 when they cancel)."""
+    total = sum(abs(x) for x in votes)
+    return abs(sum(votes)) / total if total > 0 else 0.0
 
 
 def quadruped_confidence(P: np.ndarray, up: np.ndarray, forward: np.ndarray) -> float:
@@ -450,6 +470,7 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     P = surface_samples(w.vertices, w.faces, samples)
     detected = tuple(n for n, a in (("up", u), ("forward", f)) if a is None)
     conf_lat = conf_up = conf_fwd = agree = 1.0
+    cues = ()
     hypotheses = []
     if detected:
         mirror, planes = _mirror(P)
@@ -477,9 +498,10 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
         _, u_best, k = best
         if f is None:
             axis = np.cross(_AXES[k], u_best)
-            vote, agree = _forward_vote(P, u_best, axis)
+            vote, cues = _forward_vote(P, u_best, axis)
             f_best = (1.0 if vote >= 0 else -1.0) * axis
-            conf_fwd = abs(vote)
+            cues = tuple(c if vote >= 0 else -c for c in cues)
+            conf_fwd, agree = abs(vote), vote_agreement(cues)
         else:
             f_best = f
         hypotheses.append((axis_name(u_best), axis_name(f_best)))
@@ -500,7 +522,7 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     t = np.array([-left[k] * midline(P, k), -lo[1], -(lo[2] + hi[2]) / 2])
     floor = float((w.vertices @ u).min())
     q = quadruped_confidence(P, u, f)
-    margin = min(conf_lat, conf_up, conf_fwd * agree)
+    margin = min(conf_lat, conf_up, conf_fwd)
     confidence = margin * q if detected else 1.0
     return Orientation(u.copy(), f.copy(), R, t, floor, detected, confidence, q, tuple(hypotheses), margin,
-                       min(conf_lat, conf_up), conf_fwd, agree)
+                       min(conf_lat, conf_up), conf_fwd, agree, cues)

@@ -3,11 +3,12 @@
 `detect_orientation` decides up and the head end from the surface's structure and says
 how sure it is (`Orientation.confidence`). `confirmed_fit` then
 
-1. **asks the limbs** (`limb_head_vote`): `find_limbs` in the detected frame (the same
+1. **asks the limbs** (`limb_head_votes`): `find_limbs` in the detected frame (the same
    analysis the estimate uses next, so it costs nothing when the frame stands) matches a
-   head–neck branch at one end and a tail branch at the other; a neck is thick where it
-   leaves the trunk, a tail root thin. The head end is the sign of the mean of this vote
-   and the detection's; its strength is the head vote's new confidence.
+   head–neck branch at one end, a tail branch at the other and the legs; a neck is thick
+   where it leaves the trunk, a tail root thin, and a planted foot extends forward of
+   the leg above it. The head end is the sign of the mean of these votes and the
+   detection's (`mean_vote`); its strength, |mean|, is the head vote's new confidence.
 2. **fits both head ends** when that mean is still a coin toss (below `CONFIRM_BELOW`),
    keeping the fit that scores better by
 
@@ -36,10 +37,10 @@ import numpy as np
 from ..geometry import Mesh, parse_axis
 from ..skeleton import SEMANTIC_JOINTS
 from .limbs import find_limbs
-from .orient import CONFIRM_BELOW, Orientation, axis_name, detect_orientation
+from .orient import CONFIRM_BELOW, Orientation, axis_name, detect_orientation, mean_vote, vote_agreement
 
 __all__ = ["CONFIRM_BELOW", "WARN_BELOW", "QUADRUPED_WARN_BELOW", "confidence_json", "confirmed_fit", "fit_score",
-           "limb_head_vote", "orientation_lines", "orientation_warning", "quadruped_warning"]
+           "limb_head_votes", "orientation_lines", "orientation_warning", "quadruped_warning"]
 
 #: Orientation confidence below which the CLI warns (names --up / --forward).
 WARN_BELOW = 0.25
@@ -47,6 +48,10 @@ WARN_BELOW = 0.25
 QUADRUPED_WARN_BELOW = 0.5
 #: The share of a branch's free part, at its trunk end, whose ring radius is its root radius.
 _ROOT = 0.3
+#: The leg's column a foot is judged against, as fractions of the height above the sole:
+#: the lower leg (metacarpus, metatarsus, pastern), below the carpus and hock of any
+#: quadruped, above a paw's or a hoof's own height.
+_COLUMN = (0.05, 0.15)
 
 
 def fit_score(mesh: Mesh, fit) -> float:
@@ -99,15 +104,24 @@ def confirmed_fit(mesh: Mesh, fit_oriented, up=None, forward=None, score=fit_sco
     return _with(fit, o, conf)
 
 
-def limb_head_vote(mesh: Mesh, orientation: Orientation) -> float:
-    """Vote in [−1, 1] for the head at the canonical +Z end of ``orientation``, from the
-    limbs `find_limbs` matches there: its head–neck branch against its tail branch, by their
-    ring radius where they leave the trunk (the mean over the last `_ROOT` of each free
-    part): a neck is thick where it joins the body, a tail root thin, however bushy the
-    tail further out or wherever the head is carried. tanh of the log ratio; 0 unless both
-    branches are found. (The limbs are those the estimate asks for in the same frame.)"""
+def limb_head_votes(mesh: Mesh, orientation: Orientation) -> tuple:
+    """(root, feet): two votes in [−1, 1] for the head at the canonical +Z end of
+    ``orientation``, from the limbs `find_limbs` matches in that frame (the analysis the
+    estimate asks for next); 0 where a vote has nothing to go on.
+
+    - **root** (`_root_vote`): a neck is thick where it leaves the trunk, a tail root thin.
+    - **feet** (`_feet_vote`): a planted foot extends forward of the leg above it.
+    """
     w = mesh.welded()
     limbs = find_limbs(orientation.to_canonical(w.vertices), w.faces, trace=False)
+    return _root_vote(limbs), _feet_vote(limbs)
+
+
+def _root_vote(limbs) -> float:
+    """The head–neck branch against the tail branch by their ring radius where they leave
+    the trunk (the mean over the last `_ROOT` of each free part), however bushy the tail
+    further out or wherever the head is carried: tanh of the log ratio; 0 unless both
+    branches are found."""
     if limbs.head is None or limbs.tail is None:
         return 0.0
 
@@ -119,24 +133,63 @@ def limb_head_vote(mesh: Mesh, orientation: Orientation) -> float:
     return float(np.tanh(np.log(max(rh, 1e-300) / max(rt, 1e-300)))) if rh > 0 and rt > 0 else 0.0
 
 
+def _feet_vote(limbs) -> float:
+    """Toes point forward. For each leg found (not mirrored) that
+
+    - stands on the floor: its lowest sample within a foot's height (`_COLUMN`'s lower
+      bound) of the lowest foot's (a raised foot, or a stub taken for a leg, is not);
+    - stands upright: its free part rises more than it runs, within 45° of upright on
+      the whole (a leg folded under a lying or sitting body, or raised, is not);
+    - has its foot under it: the column `_COLUMN` of the height above the sole is steeper
+      than 45° from it;
+
+    the offset along +Z of the sole's centroid (its samples within a band of its lowest)
+    from the column's, in band widths. The vote is the mean of tanh of those offsets, 0
+    when no leg qualifies. Paws, hooves and a hind foot's metatarsus all run forward-down
+    to the ground, whether the animal stands, sits or bows."""
+    S = limbs.samples
+    H = float(S[:, 1].max())
+    legs = []
+    for lb in limbs.legs.values():
+        P = S[np.isin(limbs.node, lb.pieces[:lb.free])] if lb.pieces is not None else S[:0]
+        if len(P):
+            legs.append((float(P[:, 1].min()), P, lb.free_line))
+    floor = min((y0 for y0, _, _ in legs), default=0.0)
+    votes = []
+    for y0, P, line in legs:
+        if y0 > floor + _COLUMN[0] * H or \
+                (line[-1, 1] - line[0, 1]) * np.sqrt(2.0) < np.linalg.norm(np.diff(line, axis=0), axis=1).sum():
+            continue
+        sole = P[P[:, 1] < y0 + limbs.band]
+        col = P[(P[:, 1] > y0 + _COLUMN[0] * H) & (P[:, 1] < y0 + _COLUMN[1] * H)]
+        if len(sole) < 3 or len(col) < 3:
+            continue
+        dz = float(sole[:, 2].mean() - col[:, 2].mean())
+        if abs(dz) < float(col[:, 1].mean() - sole[:, 1].mean()):
+            votes.append(np.tanh(dz / limbs.band))
+    return float(np.mean(votes)) if votes else 0.0
+
+
 def _head_by_limbs(mesh: Mesh, o: Orientation) -> Orientation:
-    """``o`` with its head end decided by the mean of its own vote and `limb_head_vote`
-    (reversed when that mean is negative), its head vote, margin (its strength times the
-    detection's ``head_agreement``), confidence and hypotheses updated; unchanged when
-    forward was given."""
+    """``o`` with its head end decided by the mean of its own votes (``head_cues``) and
+    `limb_head_votes` (`mean_vote`; reversed when that mean is negative), its head vote
+    (|mean|), agreement, margin, confidence and hypotheses updated; unchanged when forward
+    was given."""
     if "forward" not in o.detected:
         return o
-    c = 0.5 * o.head_vote + 0.5 * limb_head_vote(mesh, o)
+    cues = tuple(o.head_cues) + tuple(limb_head_votes(mesh, o))
+    c = mean_vote(cues)
     u, f = axis_name(o.up), axis_name(o.forward if c >= 0 else -o.forward)
     if c < 0:
         given = detect_orientation(mesh, u, f)  # the same frame as the fit's (and its limbs)
         o = dataclasses.replace(given, detected=o.detected, quadruped_confidence=o.quadruped_confidence,
-                                up_margin=o.up_margin, head_agreement=o.head_agreement)
+                                up_margin=o.up_margin)
+        cues = tuple(-v for v in cues)
     head = abs(c)
-    margin = min(o.up_margin, head * o.head_agreement)
+    margin = min(o.up_margin, head)
     hyp = ((u, f),) + (((u, axis_name(-parse_axis(f, "forward"))),) if head < CONFIRM_BELOW else ())
-    return dataclasses.replace(o, head_vote=head, margin=margin, confidence=margin * o.quadruped_confidence,
-                               hypotheses=hyp)
+    return dataclasses.replace(o, head_vote=head, head_agreement=vote_agreement(cues), head_cues=cues, margin=margin,
+                               confidence=margin * o.quadruped_confidence, hypotheses=hyp)
 
 
 def _with(fit, detected: Orientation, confidence: float):
