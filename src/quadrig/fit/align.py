@@ -9,16 +9,16 @@ file is turned onto the animal's axes, both read from structure that holds in an
   `PAIRED` of them, since a turned head or a raised leg has no mirror image), refined
   continuously from the file axes and the samples' principal axes (`mirror_normal`);
 - **the floor**: an animal at rest, standing, sitting or lying, rests on the floor, so
-  seen from the side the floor is an edge of the outline's convex hull: the longest
-  one under the animal, facing within 45° of the way down the file-axis detection gives
-  once the mid-plane is turned onto a file axis (`animal_axes`).
+  seen from the side the floor is an edge of the outline's convex hull. The edges with
+  the best floor contacts are candidates, and the one under which the mesh stands best
+  by orient's own up score is the floor (`animal_axes`).
 
 `animal_axes` returns the rotation onto those axes, or None when the mid-plane already
 lies on a file axis within `AXIS_TOLERANCE`, so files modelled on their axes are fitted
 exactly as before. A file turned only about the mid-plane's normal (pitched) is left to
-the file-axis detection: without a first guess at down, the floor line is not told
-from a posed animal's other hull edges (tried: 74 of 184 posed axis-aligned files were
-turned off their floors). `turned_mesh` and `turned_back` carry a mesh into the turned
+the file-axis detection: judging the candidate floors costs a side view each, and by
+contact alone a posed animal's other hull edges beat its floor (tried: 74 of 184 posed
+axis-aligned files were turned off their floors). `turned_mesh` and `turned_back` carry a mesh into the turned
 frame and a fit back out of it.
 """
 
@@ -32,7 +32,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh
 from .orient import _MIRROR_UNSURE, _PAIRED as PAIRED
-from .orient import _contact_score, detect_orientation, surface_samples
+from .orient import _contact_score, _up_score, sagittal, surface_samples
 
 __all__ = ["animal_axes", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE", "PAIRED"]
 
@@ -41,9 +41,8 @@ __all__ = ["animal_axes", "mirror_normal", "turned_mesh", "turned_back", "AXIS_T
 AXIS_TOLERANCE = 5.0
 #: Mirrored samples (of the surface samples) per evaluation of the mirror measure.
 _QUERIES = 400
-#: The floor is an edge facing within this angle (degrees) of the approximate down: that
-#: down is the outline's principal axis nearest it, and four axes 90° apart leave 45° at most.
-_FLOOR_CONE = 45.0
+#: Hull edges, best by contact, whose frames are judged by orient's up score.
+_CANDIDATES = 4
 
 
 def _mirror_cost(S: np.ndarray, tree: cKDTree, n: np.ndarray, c: float) -> float:
@@ -149,69 +148,73 @@ def _hull_edges(Q: np.ndarray):
     return hull.equations[:, :2], np.linalg.norm(ends[:, 1] - ends[:, 0], axis=1)
 
 
-def _floor_normal(P: np.ndarray, V: np.ndarray, lateral: np.ndarray, down: np.ndarray | None) -> np.ndarray | None:
-    """The outward normal (3,) of the side-view hull edge the animal rests on, or None when
-    the outline has no hull.
-
-    Among the sample hull's edges facing within `_FLOOR_CONE` of ``down`` (any edge when
-    None), the one the mesh stands on best by orient's contact measure: a wide footprint
-    of four separate paws, a sitting rump or a lying belly with its legs (a line along
-    the back of the hind legs touches two limbs, not four paws). Then, since a sample
-    rarely lies on a sole's lowest corner, the longest edge of the vertex hull (``V``,
-    (N, 3)) within `AXIS_TOLERANCE` of it: the line from the front paws to the hind ones,
-    not a toe's bevel. ``P`` (M, 3) are surface samples.
-    """
+def _floor_candidates(P: np.ndarray, lateral: np.ndarray) -> list:
+    """Up to `_CANDIDATES` outward normals (3,) of side-view hull edges the mesh could rest
+    on, best first by orient's contact measure (a wide footprint of separate patches),
+    each at least 2 × `AXIS_TOLERANCE` from the ones before it."""
     u, v = _tangents(lateral)
     edges = _hull_edges(np.column_stack([P @ u, P @ v]))
     if edges is None:
-        return None
-    d2 = None if down is None else np.array([down @ u, down @ v])
-    best, best_score = None, -1.0
+        return []
+    scored = []
     for a, b in edges[0]:
-        if d2 is not None and float(np.dot([a, b], d2)) < np.cos(np.radians(_FLOOR_CONE)):
-            continue
         out = a * u + b * v
-        score = _contact_score(P, -out, np.stack([lateral, np.cross(lateral, out)]))
-        if score > best_score:
-            best, best_score = np.array([a, b]), score
-    if best is None:
-        return None
+        scored.append((_contact_score(P, -out, np.stack([lateral, np.cross(lateral, out)])), out))
+    scored.sort(key=lambda t: -t[0])
+    picks = []
+    for _, out in scored:
+        if all(out @ q < np.cos(np.radians(2 * AXIS_TOLERANCE)) for q in picks):
+            picks.append(out)
+        if len(picks) == _CANDIDATES:
+            break
+    return picks
+
+
+def _refined_floor(V: np.ndarray, lateral: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``out`` moved onto the longest vertex-hull edge within `AXIS_TOLERANCE` of it: a
+    sample rarely lies on a sole's lowest corner, and the line from the front paws to the
+    hind ones is the longest edge there (not a toe's bevel). ``V`` (N, 3) vertices."""
+    u, v = _tangents(lateral)
     fine = _hull_edges(np.column_stack([V @ u, V @ v]))
-    if fine is not None:
-        near = fine[0] @ best >= np.cos(np.radians(AXIS_TOLERANCE))
-        if near.any():
-            best = fine[0][near][int(np.argmax(fine[1][near]))]
-    out = best[0] * u + best[1] * v
-    return out / np.linalg.norm(out)
+    if fine is None:
+        return out
+    d2 = np.array([out @ u, out @ v])
+    near = fine[0] @ d2 >= np.cos(np.radians(AXIS_TOLERANCE))
+    if not near.any():
+        return out
+    a, b = fine[0][near][int(np.argmax(fine[1][near]))]
+    best = a * u + b * v
+    return best / np.linalg.norm(best)
 
 
 def animal_axes(mesh: Mesh, samples: int = 6000) -> np.ndarray | None:
     """The rotation R (3, 3) that turns ``mesh``'s file frame (``p ↦ R @ p``) onto the
-    animal's axes (the mid-plane's normal and the floor's on file axes), or None when the
-    file's axes already are the animal's within `AXIS_TOLERANCE`.
+    animal's axes (rows: the mid-plane's normal, up, their cross), or None when the
+    mid-plane already lies on a file axis within `AXIS_TOLERANCE`.
 
-    Which turned axis is up and which end is the head is left to `detect_orientation`.
+    Up is the reverse of the floor's normal: of the hull edges the mesh could rest on
+    (`_floor_candidates`), the one under which it stands best by orient's structural
+    up score (`_up_score`: the midline body above the limbs, the limbs hanging from it,
+    separate floor contacts). Which end is the head is left to `detect_orientation`.
     """
     if not isinstance(mesh, Mesh):
         raise TypeError(f"mesh: expected a quadrig Mesh (load_mesh), got {type(mesh).__name__}")
     w = mesh.welded()
     P = surface_samples(w.vertices, w.faces, samples)
-    n, _, _ = mirror_normal(P)
+    n, _, plane = mirror_normal(P)
     if _off_axis(n) <= AXIS_TOLERANCE:
         return None
-    # The mid-plane onto file X, the outline's principal axes onto Y and Z; the file-axis
-    # detection then says which of them is about up.
-    u, v = _tangents(n)
-    Q = np.column_stack([P @ u, P @ v])
-    _, E = np.linalg.eigh(np.cov((Q - Q.mean(axis=0)).T))
-    R1 = _frame(n, E[0, 1] * u + E[1, 1] * v)
-    up1 = R1.T @ detect_orientation(turned_mesh(mesh, R1), samples=samples).up
-    if abs(float(up1 @ n)) > 0.5:  # the detection took the mid-plane's normal for up: any edge may be the floor
-        up1 = None
-    floor = _floor_normal(P, w.vertices, n, None if up1 is None else -up1)
-    if floor is None:
-        return R1 if up1 is None else _frame(n, up1)
-    return _frame(n, -floor)
+    best, best_score = None, -np.inf
+    for out in _floor_candidates(P, n):
+        R = _frame(n, -out)
+        turned = turned_mesh(mesh, R)
+        Pt = P @ R.T
+        score = _up_score(Pt, sagittal(turned, Pt, 0, plane), 0, 1.0)  # grid dimension 0 is +Y, up
+        if score > best_score:
+            best, best_score = out, score
+    if best is None:  # no outline (a flat mesh): the mid-plane alone
+        return _frame(n, _tangents(n)[0])
+    return _frame(n, -_refined_floor(w.vertices, n, best))
 
 
 def turned_mesh(mesh: Mesh, R: np.ndarray) -> Mesh:
