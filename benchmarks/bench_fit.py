@@ -358,8 +358,8 @@ def main(argv=None) -> int:
 
 def _variants(sk) -> None:
     """Section 8: the automatic fit on every posed and bushy-tail variant, and on the extra
-    poses (`variants.EXTRA_POSES`, rescaled copies); with the orientation given, also the
-    shape fit before the pose stage (`FitResult.standing`)."""
+    poses (`variants.EXTRA_POSES`, `variants.TRUNK_POSES`, rescaled copies); with the
+    orientation given, also the shape fit before the pose stage (`FitResult.standing`)."""
     try:
         import variants as vr  # benchmarks/variants.py, beside this script
     except ImportError:
@@ -373,7 +373,9 @@ def _variants(sk) -> None:
     for path in vr.rigged_models(MODELS):
         rig = vr.load_rig(path)
         found = vr.posed(rig) + [v for v in (vr.bushy_tail(rig, False), vr.bushy_tail(rig, True)) if v is not None]
-        extra = vr.extra_variants(rig)
+        sit = next(v for v in found if v.name.endswith(".sitting"))
+        extra = vr.extra_variants(rig) + vr.posed(rig, list(vr.TRUNK_POSES)) + [vr.rescaled(sit, 0.01),
+                                                                                vr.rescaled(sit, 100.0)]
         extra_ids = {id(v) for v in extra}
         for v in found + extra:
             mesh = mesh_from_arrays(v.vertices, v.faces)

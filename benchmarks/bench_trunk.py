@@ -1,95 +1,70 @@
-"""Trunk pitch from the legs' junctions: can it pose the trunk of a sitting or lying animal?
+"""The trunk's pose (`quadrig.fit.trunk`): how well its reading holds, and what it gains.
 
 Run: ``.venv/bin/python benchmarks/bench_trunk.py [--models N]``
 
-`find_limbs` gives each leg's junction with the trunk (the free part's last centroid)
-in any pose. The line from the hind pair's junctions to the fore pair's gives a trunk
-axis whatever the legs do. This script measures it against the shared rigs' posed
-variants (`variants.py`, ground truth from each rig's own skeleton), the orientation
-given, angles in the midline plane (degrees, + = front end up):
+Against the shared rigs' posed variants (`variants.py`: ground truth from each rig's own
+skeleton), the orientation given, angles in the midline plane (degrees, + = front up):
 
-1. Noise: on the standing variants and their rescaled copies (x0.01, x100), the angle
-   between the junction axis and the shape fit's trunk (hip midpoint → shoulder
-   midpoint), which lies in the body there. (A turned copy with the orientation given
-   is the same canonical mesh, so it measures nothing new.)
-2. Per pose: how far the shape fit's trunk and the junction axis are from the rig's own
-   trunk (truth hips → shoulders), and the mean joint error (% of body length) of the
-   pose stage run on the shape fit as it is and on the shape fit first turned about its
-   hips onto the junction axis, when they differ by more than three times section 1's
-   RMS and the junctions are at least half a fitted trunk apart.
+1. **Noise.** `trunk_pitch`'s two readings (the head–neck and tail junctions' chord, the
+   principal axis of the trunk's centre line) and their mean on the standing variants and
+   their x0.01/x100 copies, whose trunk is level: RMS and largest (what `NOISE` is), how
+   many the gate lets through (should be none) and how many have two folded legs.
+2. **Per pose** (the shared sitting, lying and play bow, the own `sitting_other` and the
+   sitting rescaled by 0.01 and 100): the reading against the rig's own change of trunk
+   pitch from standing (truth hips → shoulders), how many variants the stage fits again,
+   and the mean joint error (% of body length) of `fit_auto` without the stage (the
+   baseline, `levelled_fit` off) and with it, measured in the same run; CPU seconds per fit.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import time
+from unittest import mock
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 import variants as vr  # benchmarks/variants.py, beside this script
-from quadrig.fit.auto import estimate_targets, fit_auto
+import quadrig.fit.pose as pose_stage
+from quadrig.fit.auto import fit_auto
 from quadrig.fit.limbs import find_limbs
 from quadrig.fit.orient import axis_name, detect_orientation
-from quadrig.fit.pose import LEG_CHAINS, pose_to_mesh, turn_subtree
+from quadrig.fit.pose import LEG_CHAINS
+from quadrig.fit.trunk import GATE, NOISE, folded_legs, trunk_pitch
 from quadrig.geometry import mesh_from_arrays
 from quadrig.skeleton import reference_skeleton
 
-POSES = ("sitting", "lying", "play_bow")
+POSES = ("sitting", "lying", "play_bow", "sitting_other", "sitting.x0.01", "sitting.x100")
 
 
-def _pitch(u: np.ndarray, v: np.ndarray, left: np.ndarray) -> float:
-    """Signed angle (degrees) from u to v (3,) about ``left`` (3,), both projected into
-    the plane normal to it."""
-    u, v = u - (u @ left) * left, v - (v @ left) * left
-    return float(np.degrees(np.arctan2(np.cross(u, v) @ left, u @ v)))
-
-
-def _mid(P: dict, joint: str) -> np.ndarray:
-    return (P[joint + "_l"] + P[joint + "_r"]) / 2
-
-
-def _turned_about_hips(sk, R: np.ndarray):
-    """``sk`` turned as a whole by R (3, 3), file frame, about its hip midpoint."""
-    r = sk.index("root")
-    hips = (sk.position("hip_l") + sk.position("hip_r")) / 2
-    out = turn_subtree(sk, r, R)
-    t = out.translations.copy()
-    t[r] += hips - (out.position("hip_l") + out.position("hip_r")) / 2
-    return out.with_locals(translations=t)
-
-
-def _measure(v, sk):
-    """(fit trunk vs junctions, fit vs truth, junctions vs truth) in degrees, the error of
-    the pose stage as it is and after the trunk turn (fractions of body length), and
-    whether the junctions were far enough apart; None when a leg is missing."""
+def _limbs(v):
     mesh = mesh_from_arrays(v.vertices, v.faces)
-    kw = dict(up=axis_name(v.up), forward=axis_name(v.forward))
-    fit = fit_auto(mesh, sk, **kw)
-    orient = detect_orientation(mesh, **kw)
+    o = detect_orientation(mesh, axis_name(v.up), axis_name(v.forward))
     w = mesh.welded()
-    limbs = find_limbs(orient.to_canonical(w.vertices), w.faces, trace=tuple(LEG_CHAINS))
-    if not all(k in limbs.legs for k in LEG_CHAINS):
-        return None
-    J = {k: orient.to_file(lb.line[lb.free - 1][None])[0] for k, lb in limbs.legs.items()}
-    shape = fit.standing if fit.standing is not None else fit.skeleton
-    F = {n: shape.position(n) for n in ("hip_l", "hip_r", "shoulder_l", "shoulder_r")}
-    left = np.asarray(v.forward, float)
-    left = np.cross(np.asarray(v.up, float), left)
-    left /= np.linalg.norm(left)
-    a = _mid(F, "shoulder") - _mid(F, "hip")
-    b = (J["front_l"] + J["front_r"]) / 2 - (J["hind_l"] + J["hind_r"]) / 2
-    t = _mid(v.truth, "shoulder") - _mid(v.truth, "hip")
-    est = estimate_targets(mesh, orient)
-    names = [n for n in v.truth if sk.has(n)]
+    return mesh, o, find_limbs(o.to_canonical(w.vertices), w.faces, trace=tuple(LEG_CHAINS))
+
+
+def _truth_pitch(v, o) -> float:
+    T = {n: o.to_canonical(p) for n, p in v.truth.items()}
+    d = (T["shoulder_l"] + T["shoulder_r"]) / 2 - (T["hip_l"] + T["hip_r"]) / 2
+    return float(np.degrees(np.arctan2(d[1], d[2])))
+
+
+def _error(fit, v) -> float:
+    names = [n for n in v.truth if fit.skeleton.has(n)]
     body = float(np.ptp(v.vertices @ v.forward))
+    return float(np.mean([np.linalg.norm(fit.skeleton.position(n) - v.truth[n]) for n in names])) / body
 
-    def err(s):
-        posed = pose_to_mesh(mesh, dataclasses.replace(fit, skeleton=s, standing=None), est, orient)
-        return float(np.mean([np.linalg.norm(posed.skeleton.position(n) - v.truth[n]) for n in names])) / body
 
-    return dict(ang=_pitch(a, b, left), fit=_pitch(t, a, left), junc=_pitch(t, b, left),
-                apart=bool(np.linalg.norm(b) >= 0.5 * np.linalg.norm(a)), a=a, b=b, left=left, err=err, shape=shape)
+def _fit(mesh, sk, v, stage: bool):
+    kw = dict(up=axis_name(v.up), forward=axis_name(v.forward))
+    t = time.process_time()
+    if stage:
+        fit = fit_auto(mesh, sk, **kw)
+    else:
+        with mock.patch.object(pose_stage, "levelled_fit", lambda *a, **k: None):
+            fit = fit_auto(mesh, sk, **kw)
+    return fit, time.process_time() - t
 
 
 def main(argv=None) -> int:
@@ -99,37 +74,47 @@ def main(argv=None) -> int:
     sk = reference_skeleton()
     paths = vr.rigged_models()
     paths = paths[:args.models] if args.models else paths
-    noise, rows = [], {k: [] for k in POSES}
+    readings, gated, folded, rows = [], 0, 0, {k: [] for k in POSES}
     for path in paths:
         rig = vr.load_rig(path)
-        found = {v.name.split(".", 1)[1]: v for v in vr.posed(rig)}
-        for v in (found["standing"], vr.rescaled(found["standing"], 0.01), vr.rescaled(found["standing"], 100.0)):
-            m = _measure(v, sk)
-            if m is not None:
-                noise.append(m["ang"])
-        for kind in POSES:
-            if kind in found and (m := _measure(found[kind], sk)) is not None:
-                rows[kind].append(m)
-    noise = np.array(noise)
-    rms = float(np.sqrt(np.mean(noise ** 2)))
-    print(f"1. junction axis vs shape-fit trunk on {len(noise)} standing meshes (rigs, x0.01, x100): "
-          f"RMS {rms:.1f}°, max |{np.abs(noise).max():.1f}|°")
-    gate = 3.0 * rms
-    print(f"\n2. trunk pitch against the rig's (mean |°|), pose-stage error (% body length); turn when"
-          f" |angle| > {gate:.1f}° and junctions apart")
-    print(f"{'pose':<10} {'n':>3} {'fit°':>6} {'junc°':>6} {'turned':>7} {'error':>6} {'w/ turn':>8}")
-    for kind, ms in rows.items():
-        e0, e1, turned = [], [], 0
-        for m in ms:
-            e0.append(m["err"](m["shape"]))
-            if abs(m["ang"]) > gate and m["apart"]:
-                R = Rotation.from_rotvec(m["left"] * np.radians(m["ang"])).as_matrix()
-                e1.append(m["err"](_turned_about_hips(m["shape"], R)))
-                turned += 1
-            else:
-                e1.append(e0[-1])
-        print(f"{kind:<10} {len(ms):>3} {np.mean([abs(m['fit']) for m in ms]):>6.1f}"
-              f" {np.mean([abs(m['junc']) for m in ms]):>6.1f} {turned:>7} {100 * np.mean(e0):>6.1f} {100 * np.mean(e1):>8.1f}")
+        st, sit = vr.posed(rig, ["standing", "sitting"])
+        for v in (st, vr.rescaled(st, 0.01), vr.rescaled(st, 100.0)):
+            _, _, limbs = _limbs(v)
+            tp = trunk_pitch(limbs)
+            readings.append((tp.chord, tp.axis, (tp.chord + tp.axis) / 2))
+            gated += not tp.level
+            folded += folded_legs(limbs) >= 2
+        base = _truth_pitch(st, _limbs(st)[1])
+        found = {**{v.name.split(".", 1)[1]: v for v in vr.posed(rig, ["sitting", "lying", "play_bow",
+                                                                          "sitting_other"])},
+                 "sitting.x0.01": vr.rescaled(sit, 0.01), "sitting.x100": vr.rescaled(sit, 100.0)}
+        for kind, v in found.items():
+            mesh, o, limbs = _limbs(v)
+            tp = trunk_pitch(limbs)
+            on = not (tp.level and folded_legs(limbs) < 2)
+            f0, t0 = _fit(mesh, sk, v, False)
+            f1, t1 = _fit(mesh, sk, v, True)
+            rows[kind].append((np.degrees(tp.pitch), _truth_pitch(v, o) - base, on, _error(f0, v), _error(f1, v),
+                               t0, t1))
+    R = np.degrees(np.array(readings, dtype=float))
+    print(f"1. trunk reading on {len(R)} standing meshes (rigs, x0.01, x100), degrees; NOISE {np.degrees(NOISE):.1f},"
+          f" gate {GATE:g} x noise")
+    for k, name in enumerate(("junction chord", "centre-line axis", "mean (the pitch)")):
+        x = R[:, k][np.isfinite(R[:, k])]
+        print(f"   {name:<18} RMS {np.sqrt(np.mean(x ** 2)):5.1f}  max |{np.abs(x).max():5.1f}|  ({len(x)} read)")
+    print(f"   gate passed on {gated} (goal 0); two or more folded legs on {folded} (goal 0)")
+    print("\n2. per pose: pitch read | rig's pitch change (mean |deg|, error of the reading), fitted again,"
+          "\n   mean joint error % body length without | with the stage, CPU s per fit without | with")
+    print(f"{'pose':<15} {'n':>3} {'read':>6} {'rig':>6} {'|err|':>6} {'again':>6} {'without':>8} {'with':>6}"
+          f" {'cpu':>6} {'cpu+':>6}")
+    for kind, rs in rows.items():
+        if not rs:
+            continue
+        a = np.array(rs, dtype=float)
+        print(f"{kind:<15} {len(a):>3} {np.mean(np.abs(a[:, 0])):>6.1f} {np.mean(np.abs(a[:, 1])):>6.1f}"
+              f" {np.mean(np.abs(a[:, 0] - a[:, 1])):>6.1f} {int(a[:, 2].sum()):>6} {100 * a[:, 3].mean():>8.1f}"
+              f" {100 * a[:, 4].mean():>6.1f} {a[:, 5].mean():>6.2f} {a[:, 6].mean():>6.2f}")
+    print(f"load average {' '.join(f'{x:.2f}' for x in __import__('os').getloadavg())}")
     return 0
 
 

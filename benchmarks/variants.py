@@ -23,6 +23,8 @@ read from the landmarks, never assumed):
 - **Extra poses** (`EXTRA_POSES`, `extra_variants`): other angles, the other side, a
   hind leg raised and combined poses, and a mid-stride rescaled by 0.01 and 100, so the
   fit is also judged on poses it was not built on.
+- **Trunk poses** (`TRUNK_POSES`): another sitting (hind legs folded less, head turned),
+  for the trunk's stage.
 - **Turns** (`ROTATIONS_24`): the 24 proper axis-aligned rotations, applied to the
   vertices, the truth and the up/forward axes; **rescaled** copies (`rescaled`).
 
@@ -241,6 +243,17 @@ EXTRA_POSES = {
 }
 
 
+#: Trunk poses beyond the shared set (`benchmarks/bench_trunk.py`, bench_fit section 8): a
+#: sitting with the hind legs folded less (so another sit angle) and the head turned.
+TRUNK_POSES = {
+    "sitting_other": {"plant": (-85.0, -5.0, "trunk"),
+                      "body@hip": [("lat", "sit")], "shoulder_l": [("lat", "-sit")], "shoulder_r": [("lat", "-sit")],
+                      "neck_base": [("lat", "0.3sit"), ("up", 25)], "tail_base": [("lat", "level-sit")],
+                      "hip_l": [("lat", -25)], "hip_r": [("lat", -25)], "knee_l": [("lat", 70)],
+                      "knee_r": [("lat", 70)], "hock_l": [("lat", -40)], "hock_r": [("lat", -40)]},
+}
+
+
 def _leg_chain(rig: Rig, root: str, end: str) -> list:
     """Rig joints from a leg's root joint down to its lowest mapped one (effective hierarchy)."""
     names = LEGS[end]
@@ -313,7 +326,7 @@ def pose_rig(rig: Rig, pose: dict, sit: float | None = None):
         if a == "level-sit":  # the tail laid straight back, whatever the body's pitch
             return -tail_elevation(rig) - sit
         if isinstance(a, str):
-            return {"sit": 1.0, "-sit": -1.0, "0.5sit": 0.5}[a] * sit
+            return {"sit": 1.0, "-sit": -1.0, "0.5sit": 0.5, "0.3sit": 0.3}[a] * sit
         return float(a)
 
     def about(p, rots):
@@ -359,8 +372,8 @@ def _variant(rig: Rig, label: str, V, P) -> Variant:
 
 def posed(rig: Rig, poses=None) -> list:
     """A `Variant` per pose name in ``poses`` (default: all of `POSES`); names come from
-    `POSES` or `EXTRA_POSES`."""
-    table = {**POSES, **EXTRA_POSES}
+    `POSES`, `EXTRA_POSES` or `TRUNK_POSES`."""
+    table = {**POSES, **EXTRA_POSES, **TRUNK_POSES}
     return [_variant(rig, name, *pose_rig(rig, table[name])) for name in (poses or POSES)]
 
 

@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from quadrig.fit.auto import fit_auto
-from quadrig.fit.limbs import Limb, Limbs, find_limbs
+from quadrig.fit.limbs import Limb, Limbs, find_limbs, forget_limbs, match_limbs_as
 from quadrig.fit.orient import Orientation, axis_name, detect_orientation
 from quadrig.fit.pose import LEG_CHAINS
 from quadrig.fit.trunk import GATE, NOISE, folded_legs, levelled, trunk_pitch, unposed_legs
@@ -164,3 +164,27 @@ def test_standing_rigs_keep_a_level_trunk_at_any_scale():
             limbs = find_limbs(o.to_canonical(w.vertices), w.faces, trace=tuple(LEG_CHAINS))
             assert trunk_pitch(limbs).level, v.name
             assert folded_legs(limbs) < 2, v.name
+
+
+def test_limbs_matched_in_one_frame_are_seen_in_another():
+    rig = _rig("quaternius-husky")
+    v = variants.posed(rig, ["sitting"])[0]
+    mesh = mesh_from_arrays(v.vertices, v.faces)
+    o = detect_orientation(mesh, axis_name(v.up), axis_name(v.forward))
+    w = mesh.welded()
+    V = o.to_canonical(w.vertices)
+    R = Rotation.from_euler("x", 30, degrees=True).as_matrix()
+    t = np.array([0.0, 0.2, -0.1])
+    V2 = V @ R.T + t
+    here = find_limbs(V, w.faces, trace=("hind_l",))
+    match_limbs_as(V2, w.faces, V, R, t)
+    there = find_limbs(V2, w.faces, trace=("hind_l",))
+    assert set(there.legs) == set(here.legs)
+    for k in here.legs:
+        np.testing.assert_allclose(there.legs[k].tip, R @ here.legs[k].tip + t, atol=1e-9)
+    np.testing.assert_allclose(there.legs["hind_l"].axis, here.legs["hind_l"].axis @ R.T + t, atol=1e-9)
+    np.testing.assert_allclose(there.head.line, here.head.line @ R.T + t, atol=1e-9)
+    # Forgotten, the turned mesh is analysed on its own again (its own belt and matching).
+    forget_limbs(V2, w.faces)
+    own = find_limbs(V2, w.faces, trace=False)
+    assert not np.allclose(own.samples, there.samples)

@@ -21,6 +21,10 @@ mesh than the standing one is not posed, nor a leg too short to reach the end of
 branch (the branch is another limb's: an ear, a horn). The neck and head turn as one about the neck
 base's up axis when the snout leaves the skeleton's midline plane.
 
+A trunk that is not level (a sitting animal's, a play bow's) or legs folded under it (lying):
+`quadrig.fit.trunk` first fits the shape again in the trunk's levelled frame, and the fit
+that meets its own targets best (standing or levelled) is the one posed.
+
 Frames: the skeleton is posed in the file frame (the frame of `FitResult.skeleton`);
 curves come in quadrig's canonical frame (+Y up, +Z forward) and are mapped there.
 """
