@@ -23,8 +23,7 @@ lengths:
   leg's axis traced from the paw (`Limb.axis`, arc length from the tip to the root's
   nearest point): a length that holds in any pose.
 - **Fit and pose** (`levelled_fit`): eq. 12 against those targets in the levelled frame,
-  the root's height free (the floor there is not the animal's), then the inside rounds
-  for the joints off the legs. The standing skeleton (`FitResult.standing`, on the floor
+  the root's height free (the floor there is not the animal's). The standing skeleton (`FitResult.standing`, on the floor
   of the mesh's frame) and the posed one share every bone: the posed one's root turns
   about its place on the floor to put the pelvis where the levelled fit has it, and the
   pelvis turns the trunk onto the levelled fit's. The pose stage (`pose_to_mesh`) keeps
@@ -215,7 +214,6 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
     floor; its ``orientation``, ``T_file_skel``, ``yaw`` and ``translation`` are the
     standing placement's (in ``orientation``).
     """
-    from .inside import inside_refit  # (inside and pose import this module's caller)
     from .pose import _project  # the pose stage's own polyline projection
 
     tp = trunk_pitch(limbs)
@@ -242,10 +240,6 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
     targets.update({n: lev.to_file(p) for n, p in unposed_legs(skeleton, roots, lengths).items() if n in targets})
     kw = {**kw, "orientation": lev, "root_free": ("x", "y", "z", "yaw"), "root_fixed": {}}
     fit = fit_landmarks(skeleton, targets, weights, **kw)
-    # Trunk, neck, head and tail joints outside the mesh get targets inside (the legs hang
-    # where no leg is until the pose stage lays them along their axes).
-    legs = tuple(n for names in LEG_JOINTS.values() for n in names[1:])
-    fit = inside_refit(mesh, skeleton, fit, targets, weights, est, lev, kw, keep=legs)
     standing, posed, yaw, root_c = _standing_and_posed(fit, orientation, floor_y)
     out = dataclasses.replace(fit, skeleton=posed, standing=standing, orientation=orientation,
                               T_file_skel=_T_file_skel(orientation, yaw, root_c), yaw=yaw, translation=root_c)
