@@ -13,7 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from quadrig.fit.auto import estimate_targets, fit_auto
-from quadrig.fit.inside import _centred_inside, _in_plane, _swing_joint, _swings, _turns
+from quadrig.fit.inside import _centred_inside, _in_plane, _place_chain, _refolds, _swings, _turns
 from quadrig.fit.landmarks import fit_landmarks
 from quadrig.fit.orient import axis_name
 from quadrig.fit.pose import LEG_CHAINS
@@ -86,7 +86,8 @@ def test_a_swing_moves_one_joint_and_keeps_the_bones():
     P0 = SK.world_positions()
     axis = P0[idx[2]] - P0[idx[0]]
     R = Rotation.from_rotvec(0.5 * np.pi * axis / np.linalg.norm(axis)).as_matrix()
-    swung = _swing_joint(SK, idx, 1, R)
+    q = P0[idx[0]] + R @ (P0[idx[1]] - P0[idx[0]])
+    swung = _place_chain(SK, idx[:3], np.array([P0[idx[0]], q, P0[idx[2]]]))
     P = swung.world_positions()
     np.testing.assert_allclose(P[idx[1]], P0[idx[0]] + R @ (P0[idx[1]] - P0[idx[0]]), atol=1e-12)
     others = np.ones(len(P0), dtype=bool)
@@ -105,6 +106,23 @@ def test_swings_and_turns_start_nearest():
     Q = P[1] + R.apply(P[2] - P[1])
     np.testing.assert_allclose(np.linalg.norm(Q - P[1], axis=1), np.linalg.norm(P[2] - P[1]), rtol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(Q - P[3], axis=1), np.linalg.norm(P[2] - P[3]), rtol=1e-12)
+
+
+def test_a_refold_keeps_the_root_the_paw_and_the_bones():
+    chain = LEG_CHAINS["hind_l"]
+    idx = [SK.index(n) for n in chain]
+    P = SK.world_positions()[idx]
+    E, A = _refolds(P)
+    assert len(E) > 100
+    lengths = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    for got, want in ((np.linalg.norm(E - P[0], axis=1), lengths[0]), (np.linalg.norm(A - E, axis=1), lengths[1]),
+                      (np.linalg.norm(P[3] - A, axis=1), lengths[2])):
+        np.testing.assert_allclose(got, want, rtol=1e-9)
+    folded = _place_chain(SK, idx, np.array([P[0], E[50], A[50], P[3]]))
+    Q = folded.world_positions()
+    np.testing.assert_allclose(Q[idx], [P[0], E[50], A[50], P[3]], atol=1e-12)
+    below = [j for j in range(SK.num_joints) if j not in idx[1:3]]
+    np.testing.assert_allclose(Q[below], SK.world_positions()[below], atol=1e-12)  # the toes stay too
 
 
 def test_leg_joints_the_pose_leaves_outside_come_inside(models_dir, monkeypatch):

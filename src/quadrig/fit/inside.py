@@ -366,17 +366,36 @@ def _pick(ok: np.ndarray, depth: np.ndarray) -> int | None:
     return int(np.flatnonzero(ok & (d >= 0.5 * d.max()))[0])
 
 
-def _swing_joint(sk: Skeleton, idx: list, k: int, R: np.ndarray) -> Skeleton:
-    """``sk`` with joint idx[k] of a chain turned by R (3, 3) about the line through its
-    chain neighbours, by local rotations: its parent's bone turns onto the new place, then
-    its own bone onto the next joint's old place, and that joint's subtree turns back."""
-    P = sk.world_positions()
-    W = sk.world_rotation_matrices()
-    a, j, c = idx[k - 1], idx[k], idx[k + 1]
-    q = P[a] + R @ (P[j] - P[a])
-    sk = turn_subtree(sk, a, _shortest_arc(P[j] - P[a], q - P[a]))
-    sk = turn_subtree(sk, j, _shortest_arc(sk.world_positions()[c] - q, P[c] - q))
-    return turn_subtree(sk, c, W[c] @ sk.world_rotation_matrices()[c].T)
+def _place_chain(sk: Skeleton, idx: list, Q: np.ndarray) -> Skeleton:
+    """``sk`` with the chain joints idx moved to Q (len(idx), 3), each at its bone's length
+    from the one before, by local rotations: each bone turns onto its new direction, and
+    the last joint's subtree turns back to its world orientation (what hangs below stays)."""
+    W_last = sk.world_rotation_matrices()[idx[-1]]
+    for k in range(len(idx) - 1):
+        P = sk.world_positions()
+        sk = turn_subtree(sk, idx[k], _shortest_arc(P[idx[k + 1]] - P[idx[k]], Q[k + 1] - Q[k]))
+    return turn_subtree(sk, idx[-1], W_last @ sk.world_rotation_matrices()[idx[-1]].T)
+
+
+def _refolds(P: np.ndarray):
+    """Places (E, W), each (M, 3), for the upper joint and the ankle of the leg chain P
+    (4, 3) that keep the root, the paw and every bone's length: the upper joint turned
+    about the root (`_turns`, nearest first), the ankle where its two bones meet nearest
+    its own place. Places the bones cannot join are left out."""
+    E = P[0] + _turns(P, 1).apply(P[1] - P[0])
+    l2, l3 = np.linalg.norm(P[2] - P[1]), np.linalg.norm(P[3] - P[2])
+    u = P[3] - E
+    d = np.linalg.norm(u, axis=1)
+    ok = (d < l2 + l3) & (d > abs(l2 - l3)) & (d > 0)
+    E, u, d = E[ok], u[ok] / d[ok, None], d[ok, None]
+    a = (d * d + l2 * l2 - l3 * l3) / (2.0 * d)  # the circle of ankles: centre E + a·u, radius r
+    r = np.sqrt(np.maximum(l2 * l2 - a * a, 0.0))
+    c = E + a * u
+    v = P[2] - c
+    v = v - (v * u).sum(axis=1, keepdims=True) * u  # the ankle's own place, in the circle's plane
+    n = np.linalg.norm(v, axis=1, keepdims=True)
+    keep = n[:, 0] > 0
+    return E[keep], (c + r * v / np.where(n > 0, n, 1.0))[keep]
 
 
 def inside_posed(mesh: Mesh, fit: FitResult, est: AutoTargets, orient: Orientation, keep=()) -> FitResult:
@@ -392,8 +411,10 @@ def inside_posed(mesh: Mesh, fit: FitResult, est: AutoTargets, orient: Orientati
     Each leg chain, from the root down: a joint outside between two others swings about
     the line through them (`_swings`), a paw turns about its ankle (`_turns`); it takes
     the place nearest its own that lies inside and at least half as deep in the mesh as
-    the deepest place tried (`_pick`). A joint with no place inside stays. (Turning a
-    joint with what hangs below it brought more in, but moved the paws off the floor.) Returns ``fit`` itself when
+    the deepest place tried (`_pick`). Where no swing brings a joint in, the upper joint
+    and the ankle refold together between the root and the paw (`_refolds`), both
+    inside. A joint with no place inside stays. (Turning a joint with what hangs below
+    it brought more in, but moved the paws off the floor.) Returns ``fit`` itself when
     no joint moves, else with ``skeleton`` and ``errors`` (against ``fit.targets``) anew.
     """
     sk = fit.skeleton
@@ -417,8 +438,18 @@ def inside_posed(mesh: Mesh, fit: FitResult, est: AutoTargets, orient: Orientati
             cand = P[k - 1] + R.apply(P[k] - P[k - 1])
             j = _pick(mesh.contains(cand), surface.query(cand)[0])
             if j is not None:
-                sk = turn_subtree(sk, idx[k - 1], R[j].as_matrix()) if last else _swing_joint(sk, idx, k, R[j].as_matrix())
+                Q = P.copy()
+                Q[k] = cand[j]
+                sk = turn_subtree(sk, idx[k - 1], R[j].as_matrix()) if last else _place_chain(sk, idx[k - 1:k + 2], Q[k - 1:k + 2])
                 moved = True
+            elif not last:
+                # No swing brings it in: both middle joints refold between the root and the paw.
+                E, A = _refolds(P)
+                ok = mesh.contains(np.vstack([E, A])).reshape(2, -1).all(axis=0)
+                j = _pick(ok, surface.query(E if k == 1 else A)[0])
+                if j is not None:
+                    sk = _place_chain(sk, idx, np.array([P[0], E[j], A[j], P[3]]))
+                    moved = True
     if not moved:
         return fit
     P = sk.world_positions()
