@@ -16,8 +16,9 @@ Run: ``.venv/bin/python benchmarks/bench_orient.py [--quick] [--no-fit] [--own]`
 4. Own variants beyond the shared ones (``--own``): the extra poses of
    `variants.extra_variants`, thicker bushy tails (0.4), bodies inflated along their
    vertex normals by 8 % of the height (standing, sitting, lying), and a play bow turned
-   by a random axis turn and rescaled by 1e-3; the detection and the limbs' head vote
-   (`orient_confirm._head_by_limbs`, no fits): right, wrong and not warned, false alarms.
+   by a random axis turn and rescaled by 1e-3; the detection, the limbs' head vote and
+   the legs' confirmation of up (`orient_confirm._head_by_limbs`, no fits): right, wrong
+   and not warned, false alarms.
 
 Models: Quaternius (CC0), Fox (mesh CC0, rig CC BY 4.0), shiba by zixisun02 (CC BY 4.0),
 Spot by Keenan Crane (public domain), koala by Yahoo Japan (CC BY 3.0), cat by BillyD

@@ -210,7 +210,8 @@ def test_confirm_keeps_the_better_scoring_hypothesis(monkeypatch):
     (The limbs' head vote is silenced: on a capsule it reads sampling noise.)"""
     from quadrig.fit import orient_confirm
 
-    monkeypatch.setattr(orient_confirm, "limb_head_votes", lambda mesh, orientation: (0.0, 0.0))
+    monkeypatch.setattr(orient_confirm, "_root_vote", lambda limbs: 0.0)
+    monkeypatch.setattr(orient_confirm, "_feet_vote", lambda limbs: 0.0)
     cap = _capsule()
     mesh = mesh_from_arrays(cap.vertices, cap.faces)
     o = detect_orientation(mesh)

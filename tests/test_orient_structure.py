@@ -269,13 +269,34 @@ def test_head_end_follows_the_feet_turned_and_rescaled(posed_variants):
 def test_up_is_right_or_warned_on_inflated_sitting_rigs(models_dir):
     """A sitting body inflated along its normals (thick legs, folded under it) scores weakly
     under every up; a lead between two weak scores is no certainty (the fox's gave 0.46 on
-    the wrong up when the up margin was the runner-up/best ratio)."""
+    the wrong up when the up margin was the runner-up/best ratio), and legs that stand in
+    the wrong frame but not on its floor confirm nothing (the fox's gave 0.48 on +z when
+    the legs' confirmation counted feet a twentieth of the height above the floor)."""
     wrong = []
     for path in variants.rigged_models(models_dir):
         v = variants.posed(variants.load_rig(path), ["sitting"])[0]
         n = trimesh.Trimesh(v.vertices, v.faces, process=False).vertex_normals
-        V = v.vertices + 0.08 * float(np.ptp(v.vertices @ v.up)) * n
-        o = detect_orientation(mesh_from_arrays(V, v.faces))
-        if not np.allclose(o.up, v.up) and o.confidence >= WARN_BELOW:
-            wrong.append((v.name, o.describe(), round(o.confidence, 2)))
+        m = mesh_from_arrays(v.vertices + 0.08 * float(np.ptp(v.vertices @ v.up)) * n, v.faces)
+        for o in (detect_orientation(m), _head_by_limbs(m, detect_orientation(m))):
+            if not np.allclose(o.up, v.up) and o.confidence >= WARN_BELOW:
+                wrong.append((v.name, o.describe(), round(o.confidence, 2)))
     assert wrong == []
+
+
+@pytest.mark.parametrize("name", ["fox.head_turned", "fox.leg_raised"])
+def test_standing_legs_confirm_an_unsure_up(posed_variants, name):
+    """A turned head or a raised foreleg breaks the side view's mirror and leaves the up
+    margin weak (0.12 and 0.33, times quadruped 0.75), so the CLI warned on a
+    plain standing animal. Three or four legs standing on the floor in the detected frame,
+    and none in the runner-up's, confirm it."""
+    from quadrig.fit.orient_confirm import _limbs, _up_by_legs
+
+    v = next(w for w in posed_variants if w.name == name)
+    m = mesh_from_arrays(v.vertices, v.faces)
+    d = detect_orientation(m)
+    assert d.up_margin * d.quadruped_confidence < WARN_BELOW  # unsure before the legs
+    o = _up_by_legs(m, d, _limbs(m, d))
+    assert np.allclose(o.up, v.up) and o.up_margin * o.quadruped_confidence >= WARN_BELOW
+    assert o.up_margin <= o.lateral_margin  # the legs say nothing of the lateral axis
+    o = _head_by_limbs(m, d)
+    assert np.allclose(o.forward, v.forward) and o.confidence >= WARN_BELOW

@@ -106,11 +106,17 @@ class Orientation:
     head_cues : tuple of float in [−1, 1], the votes for the head at +``forward`` (the
         detection's: the thin tail and the mean of height and weight of `head_evidence`;
         the confirm appends the limbs'); empty when forward was given.
+    lateral_margin : float in [0, 1], the lateral axis' mirror margin alone (1 − best/runner-up
+        of `_mirror`; 1 when both axes were given).
+    up_rival : tuple of (up, forward) axis names, the frame of the runner-up up candidate
+        (its forward the lateral axis × up, either end), empty when up was given or there
+        was none; `quadrig.fit.orient_confirm` stands the legs in it to confirm an unsure up.
     hypotheses : tuple of (up, forward) axis-name pairs worth fitting to confirm the
         choice, the chosen one first, then the head end reversed when the head vote is
-        below `CONFIRM_BELOW`. A doubt about up lowers ``confidence`` (the CLI warns) but
-        is not fitted: the fit's measure does not tell a sitting animal from one lying on
-        its chest, nor the shared cat's stretch from a begging pose.
+        below `CONFIRM_BELOW`. A doubt about up lowers ``confidence`` (the CLI warns)
+        unless the standing legs confirm it (`quadrig.fit.orient_confirm`); it is not
+        fitted: the fit's measure does not tell a sitting animal from one lying on its
+        chest, nor the shared cat's stretch from a begging pose.
     """
 
     up: np.ndarray
@@ -127,6 +133,8 @@ class Orientation:
     head_vote: float = 1.0
     head_agreement: float = 1.0
     head_cues: tuple = ()
+    lateral_margin: float = 1.0
+    up_rival: tuple = ()
 
     @property
     def R_file_canon(self) -> np.ndarray:
@@ -470,7 +478,7 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     P = surface_samples(w.vertices, w.faces, samples)
     detected = tuple(n for n, a in (("up", u), ("forward", f)) if a is None)
     conf_lat = conf_up = conf_fwd = agree = 1.0
-    cues = ()
+    cues, up_rival = (), ()
     hypotheses = []
     if detected:
         mirror, planes = _mirror(P)
@@ -493,6 +501,8 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
         if u is None:
             conf_up = (float(np.clip((best[0] - rival[0]) / max(best[0], _UP_FULL), 0.0, 1.0))
                        if best[0] > 0 and rival is not None else float(best[0] > 0))
+            if rival is not None:
+                up_rival = (axis_name(rival[1]), axis_name(np.cross(_AXES[rival[2]], rival[1])))
         elif rival is not None:
             conf_up = conf_lat  # up given: which horizontal axis is lateral is the only doubt
         _, u_best, k = best
@@ -525,4 +535,4 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     margin = min(conf_lat, conf_up, conf_fwd)
     confidence = margin * q if detected else 1.0
     return Orientation(u.copy(), f.copy(), R, t, floor, detected, confidence, q, tuple(hypotheses), margin,
-                       min(conf_lat, conf_up), conf_fwd, agree, cues)
+                       min(conf_lat, conf_up), conf_fwd, agree, cues, conf_lat, up_rival)

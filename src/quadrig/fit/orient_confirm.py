@@ -9,6 +9,8 @@ how sure it is (`Orientation.confidence`). `confirmed_fit` then
    where it leaves the trunk, a tail root thin, and a planted foot extends forward of
    the leg above it. The head end is the sign of the mean of these votes and the
    detection's (`mean_vote`); its strength, |mean|, is the head vote's new confidence.
+   Where the up is unsure, three or four legs standing on the floor in the detected
+   frame, and fewer in the runner-up up's, confirm it (`_up_by_legs`).
 2. **fits both head ends** when that mean is still a coin toss (below `CONFIRM_BELOW`),
    keeping the fit that scores better by
 
@@ -19,7 +21,7 @@ how sure it is (`Orientation.confidence`). `confirmed_fit` then
    more; an alternative under which the fit fails (no legs found on that floor) drops
    out. The measure is weak (fitting both ends of every shared file and posed variant, it
    prefers the reversed fit on about a third), so it only decides where the structure
-   cannot. An unsure up is warned about, not fitted.
+   cannot. An up the legs do not confirm is warned about, not fitted.
 
 The confidence then reported: with s the structure's margin (`Orientation.margin`) and
 m = (best − runner-up) / (|best| + |runner-up|) the fits' margin, 1 − (1 − s)(1 − m)
@@ -112,9 +114,14 @@ def limb_head_votes(mesh: Mesh, orientation: Orientation) -> tuple:
     - **root** (`_root_vote`): a neck is thick where it leaves the trunk, a tail root thin.
     - **feet** (`_feet_vote`): a planted foot extends forward of the leg above it.
     """
-    w = mesh.welded()
-    limbs = find_limbs(orientation.to_canonical(w.vertices), w.faces, trace=False)
+    limbs = _limbs(mesh, orientation)
     return _root_vote(limbs), _feet_vote(limbs)
+
+
+def _limbs(mesh: Mesh, orientation: Orientation):
+    """`find_limbs` of ``mesh`` in the canonical frame of ``orientation``."""
+    w = mesh.welded()
+    return find_limbs(orientation.to_canonical(w.vertices), w.faces, trace=False)
 
 
 def _root_vote(limbs) -> float:
@@ -133,20 +140,12 @@ def _root_vote(limbs) -> float:
     return float(np.tanh(np.log(max(rh, 1e-300) / max(rt, 1e-300)))) if rh > 0 and rt > 0 else 0.0
 
 
-def _feet_vote(limbs) -> float:
-    """Toes point forward. For each leg found (not mirrored) that
-
-    - stands on the floor: its lowest sample within a foot's height (`_COLUMN`'s lower
-      bound) of the lowest foot's (a raised foot, or a stub taken for a leg, is not);
-    - stands upright: its free part rises more than it runs, within 45° of upright on
-      the whole (a leg folded under a lying or sitting body, or raised, is not);
-    - has its foot under it: the column `_COLUMN` of the height above the sole is steeper
-      than 45° from it;
-
-    the offset along +Z of the sole's centroid (its samples within a band of its lowest)
-    from the column's, in band widths. The vote is the mean of tanh of those offsets, 0
-    when no leg qualifies. Paws, hooves and a hind foot's metatarsus all run forward-down
-    to the ground, whether the animal stands, sits or bows."""
+def _standing_legs(limbs) -> list:
+    """The legs found (not mirrored) that stand, as (lowest height, (n, 3) samples of the
+    free part), canonical frame: on the floor (the lowest sample within a foot's height,
+    `_COLUMN`'s lower bound, of the lowest foot's; a raised foot or a stub taken for a leg
+    is not) and upright (the free part rises more than it runs, within 45° of upright on
+    the whole; a leg folded under a lying or sitting body, or raised, is not)."""
     S = limbs.samples
     H = float(S[:, 1].max())
     legs = []
@@ -155,11 +154,20 @@ def _feet_vote(limbs) -> float:
         if len(P):
             legs.append((float(P[:, 1].min()), P, lb.free_line))
     floor = min((y0 for y0, _, _ in legs), default=0.0)
+    return [(y0, P) for y0, P, line in legs if y0 <= floor + _COLUMN[0] * H and
+            (line[-1, 1] - line[0, 1]) * np.sqrt(2.0) >= np.linalg.norm(np.diff(line, axis=0), axis=1).sum()]
+
+
+def _feet_vote(limbs) -> float:
+    """Toes point forward. For each of the `_standing_legs` whose foot is under it (the
+    column `_COLUMN` of the height above the sole is steeper than 45° from it), the offset
+    along +Z of the sole's centroid (its samples within a band of its lowest) from the
+    column's, in band widths. The vote is the mean of tanh of those offsets, 0 when no leg
+    qualifies. Paws, hooves and a hind foot's metatarsus all run forward-down to the
+    ground, whether the animal stands, sits or bows."""
+    H = float(limbs.samples[:, 1].max())
     votes = []
-    for y0, P, line in legs:
-        if y0 > floor + _COLUMN[0] * H or \
-                (line[-1, 1] - line[0, 1]) * np.sqrt(2.0) < np.linalg.norm(np.diff(line, axis=0), axis=1).sum():
-            continue
+    for y0, P in _standing_legs(limbs):
         sole = P[P[:, 1] < y0 + limbs.band]
         col = P[(P[:, 1] > y0 + _COLUMN[0] * H) & (P[:, 1] < y0 + _COLUMN[1] * H)]
         if len(sole) < 3 or len(col) < 3:
@@ -170,20 +178,48 @@ def _feet_vote(limbs) -> float:
     return float(np.mean(votes)) if votes else 0.0
 
 
+def _up_by_legs(mesh: Mesh, o: Orientation, limbs) -> Orientation:
+    """``o`` with its up margin raised where the legs confirm its up: at least three of the
+    four `_standing_legs` in its frame (one may be raised) stand on the floor itself (their
+    soles within a band of it: the animal rests on its feet), and more than in the frame
+    of the runner-up up (``o.up_rival``), under which a standing animal's legs lie along
+    the floor or point away from it. The legs' margin is their lead over four; the up margin
+    becomes min(lateral margin, max(up margin, legs' margin)) (the legs say nothing of
+    which horizontal axis is lateral). Only where the up doubt alone would warn (up margin
+    × quadruped confidence below `WARN_BELOW`): elsewhere there is nothing to gain."""
+    if "up" not in o.detected or not o.up_rival or o.up_margin * o.quadruped_confidence >= WARN_BELOW:
+        return o
+    def planted(lb) -> int:  # standing legs whose soles touch the floor itself
+        return sum(y0 <= lb.band for y0, _ in _standing_legs(lb))
+
+    n = planted(limbs)
+    if n < 3:
+        return o
+    u, f = (parse_axis(a, "up_rival") for a in o.up_rival)
+    R = np.stack([np.cross(u, f), u, f])
+    w = mesh.welded()
+    V = w.vertices @ R.T
+    V[:, 1] -= V[:, 1].min()
+    lead = (n - planted(find_limbs(V, w.faces, trace=False))) / 4.0
+    return dataclasses.replace(o, up_margin=max(o.up_margin, min(o.lateral_margin, lead)))
+
+
 def _head_by_limbs(mesh: Mesh, o: Orientation) -> Orientation:
-    """``o`` with its head end decided by the mean of its own votes (``head_cues``) and
-    `limb_head_votes` (`mean_vote`; reversed when that mean is negative), its head vote
-    (|mean|), agreement, margin, confidence and hypotheses updated; unchanged when forward
-    was given."""
+    """``o`` with its up confirmed by the legs (`_up_by_legs`) and its head end decided by
+    the mean of its own votes (``head_cues``) and the limbs' (`limb_head_votes`;
+    `mean_vote`; reversed when that mean is negative), its head vote (|mean|), agreement,
+    margin, confidence and hypotheses updated; unchanged when forward was given."""
     if "forward" not in o.detected:
         return o
-    cues = tuple(o.head_cues) + tuple(limb_head_votes(mesh, o))
+    limbs = _limbs(mesh, o)
+    o = _up_by_legs(mesh, o, limbs)
+    cues = tuple(o.head_cues) + (_root_vote(limbs), _feet_vote(limbs))
     c = mean_vote(cues)
     u, f = axis_name(o.up), axis_name(o.forward if c >= 0 else -o.forward)
     if c < 0:
         given = detect_orientation(mesh, u, f)  # the same frame as the fit's (and its limbs)
         o = dataclasses.replace(given, detected=o.detected, quadruped_confidence=o.quadruped_confidence,
-                                up_margin=o.up_margin)
+                                up_margin=o.up_margin, lateral_margin=o.lateral_margin, up_rival=o.up_rival)
         cues = tuple(-v for v in cues)
     head = abs(c)
     margin = min(o.up_margin, head)
