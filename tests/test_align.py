@@ -54,14 +54,15 @@ def test_a_file_on_the_animal_axes_is_not_turned():
 def test_a_toy_turned_any_way_is_turned_back_upright(R):
     V, F = _toy()
     mesh = mesh_from_arrays(V @ R.T, F)
-    A = animal_axes(mesh)
+    turn = animal_axes(mesh)
     up, forward = R @ [0.0, 1.0, 0.0], R @ [0.0, 0.0, 1.0]
-    if A is None:  # R keeps the mid-plane on a file axis (a pitch alone is not turned back)
+    if turn is None:  # R keeps the mid-plane on a file axis (a pitch alone is not turned back)
         assert np.abs(R[:, 0]).max() > np.cos(np.radians(AXIS_TOLERANCE))
         return
-    o = detect_orientation(turned_mesh(mesh, A))
-    assert _angle(A.T @ o.up, up) < 2.0
-    assert _angle(A.T @ o.forward, forward) < 2.0
+    o = detect_orientation(turned_mesh(mesh, turn.R))
+    assert _angle(turn.R.T @ o.up, up) < 2.0
+    assert _angle(turn.R.T @ o.forward, forward) < 2.0
+    assert 0.0 <= turn.margin <= 1.0
 
 
 def test_shared_files_are_not_turned(models_dir):

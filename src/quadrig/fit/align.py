@@ -25,6 +25,7 @@ frame and a fit back out of it.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize
@@ -32,17 +33,20 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh
 from .orient import _MIRROR_UNSURE, _PAIRED as PAIRED
-from .orient import _contact_score, _up_score, sagittal, surface_samples
+from .orient import _UP_FULL, _contact_score, _up_score, sagittal, surface_samples
 
-__all__ = ["animal_axes", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE", "PAIRED"]
+__all__ = ["Turn", "animal_axes", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE", "PAIRED"]
 
 #: A mid-plane or floor within this angle (degrees) of a file axis is that axis: the
 #: axis-aligned detection reads heights and side views that a few degrees do not change.
 AXIS_TOLERANCE = 5.0
 #: Mirrored samples (of the surface samples) per evaluation of the mirror measure.
 _QUERIES = 400
-#: Hull edges, best by contact, whose frames are judged by orient's up score.
+#: Hull edges, best by contact, whose frames are judged by orient's up score, and the
+#: angle (degrees) between any two of them: floors this far apart are different
+#: hypotheses (a sitting animal tilted onto its haunches), whose scores' gap is the margin.
 _CANDIDATES = 4
+_APART = 20.0
 
 
 def _mirror_cost(S: np.ndarray, tree: cKDTree, n: np.ndarray, c: float) -> float:
@@ -151,7 +155,7 @@ def _hull_edges(Q: np.ndarray):
 def _floor_candidates(P: np.ndarray, lateral: np.ndarray) -> list:
     """Up to `_CANDIDATES` outward normals (3,) of side-view hull edges the mesh could rest
     on, best first by orient's contact measure (a wide footprint of separate patches),
-    each at least 2 × `AXIS_TOLERANCE` from the ones before it."""
+    each at least `_APART` from the ones before it."""
     u, v = _tangents(lateral)
     edges = _hull_edges(np.column_stack([P @ u, P @ v]))
     if edges is None:
@@ -163,7 +167,7 @@ def _floor_candidates(P: np.ndarray, lateral: np.ndarray) -> list:
     scored.sort(key=lambda t: -t[0])
     picks = []
     for _, out in scored:
-        if all(out @ q < np.cos(np.radians(2 * AXIS_TOLERANCE)) for q in picks):
+        if all(out @ q < np.cos(np.radians(_APART)) for q in picks):
             picks.append(out)
         if len(picks) == _CANDIDATES:
             break
@@ -187,9 +191,25 @@ def _refined_floor(V: np.ndarray, lateral: np.ndarray, out: np.ndarray) -> np.nd
     return best / np.linalg.norm(best)
 
 
-def animal_axes(mesh: Mesh, samples: int = 6000) -> np.ndarray | None:
-    """The rotation R (3, 3) that turns ``mesh``'s file frame (``p ↦ R @ p``) onto the
-    animal's axes (rows: the mid-plane's normal, up, their cross), or None when the
+@dataclass(frozen=True)
+class Turn:
+    """The rotation onto the animal's axes found by `animal_axes`.
+
+    Attributes
+    ----------
+    R : (3, 3) float64 rotation, file frame → turned frame (``p ↦ R @ p``); rows are the
+        mid-plane's normal, up and their cross, in the file frame.
+    margin : float in [0, 1], how sure the floor is: the best candidate's lead over the
+        runner-up in orient's up score, over max(best, orient's `_UP_FULL`) (orient's own up
+        margin); `turned_back` lowers the fit's orientation confidence to it.
+    """
+
+    R: np.ndarray
+    margin: float
+
+
+def animal_axes(mesh: Mesh, samples: int = 6000) -> Turn | None:
+    """The `Turn` of ``mesh``'s file frame onto the animal's axes, or None when the
     mid-plane already lies on a file axis within `AXIS_TOLERANCE`.
 
     Up is the reverse of the floor's normal: of the hull edges the mesh could rest on
@@ -204,17 +224,18 @@ def animal_axes(mesh: Mesh, samples: int = 6000) -> np.ndarray | None:
     n, _, plane = mirror_normal(P)
     if _off_axis(n) <= AXIS_TOLERANCE:
         return None
-    best, best_score = None, -np.inf
+    scored = []
     for out in _floor_candidates(P, n):
         R = _frame(n, -out)
-        turned = turned_mesh(mesh, R)
         Pt = P @ R.T
-        score = _up_score(Pt, sagittal(turned, Pt, 0, plane), 0, 1.0)  # grid dimension 0 is +Y, up
-        if score > best_score:
-            best, best_score = out, score
-    if best is None:  # no outline (a flat mesh): the mid-plane alone
-        return _frame(n, _tangents(n)[0])
-    return _frame(n, -_refined_floor(w.vertices, n, best))
+        scored.append((_up_score(Pt, sagittal(turned_mesh(mesh, R), Pt, 0, plane), 0, 1.0), out))  # dim 0: +Y
+    if not scored:  # no outline (a flat mesh): the mid-plane alone
+        return Turn(_frame(n, _tangents(n)[0]), 0.0)
+    scored.sort(key=lambda t: -t[0])
+    best = scored[0][0]
+    lead = best - scored[1][0] if len(scored) > 1 else best
+    margin = float(np.clip(lead / max(best, _UP_FULL), 0.0, 1.0)) if best > 0 else 0.0
+    return Turn(_frame(n, -_refined_floor(w.vertices, n, scored[0][1])), margin)
 
 
 def turned_mesh(mesh: Mesh, R: np.ndarray) -> Mesh:
@@ -223,15 +244,20 @@ def turned_mesh(mesh: Mesh, R: np.ndarray) -> Mesh:
     return dataclasses.replace(mesh, vertices=V, up=None, forward=None)
 
 
-def turned_back(fit, R: np.ndarray):
-    """A `FitResult` made in the frame ``mesh`` was turned into by ``R`` (`turned_mesh`),
-    in the file's own frame: every file-frame position and axis turned by ``R.T``."""
+def turned_back(fit, turn: Turn):
+    """A `FitResult` made in the frame a mesh was turned into by ``turn`` (`turned_mesh`
+    with ``turn.R``), in the file's own frame: every file-frame position and axis turned
+    by ``R.T``, and the orientation's confidence no higher than the floor's margin allows."""
     from .landmarks import place_skeleton
 
+    R = turn.R
     T = np.eye(4)
     T[:3, :3] = R.T
     o = fit.orientation
-    orientation = dataclasses.replace(o, up=R.T @ o.up, forward=R.T @ o.forward, R_canon_file=o.R_canon_file @ R)
+    margin, up_margin = min(o.margin, turn.margin), min(o.up_margin, turn.margin)
+    orientation = dataclasses.replace(o, up=R.T @ o.up, forward=R.T @ o.forward, R_canon_file=o.R_canon_file @ R,
+                                      margin=margin, up_margin=up_margin,
+                                      confidence=min(o.confidence, margin * o.quadruped_confidence))
     return dataclasses.replace(
         fit, skeleton=place_skeleton(fit.skeleton, T), T_file_skel=T @ fit.T_file_skel, orientation=orientation,
         targets={k: R.T @ np.asarray(p) for k, p in fit.targets.items()},

@@ -115,15 +115,15 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
         raise TypeError(f"constants: expected AutoConstants, got {type(constants).__name__}")
     skeleton = skeleton or reference_skeleton()
     if (up if up is not None else mesh.up) is None and (forward if forward is not None else mesh.forward) is None:
-        R = animal_axes(mesh)  # a file turned off the animal's axes (a scan) is fitted turned onto them
-        if R is not None:
+        turn = animal_axes(mesh)  # a file turned off the animal's axes (a scan) is fitted turned onto them
+        if turn is not None:
             if landmarks is not None:
                 _check_landmarks(landmarks, landmark_weights, skeleton)
-                landmarks = {n: R @ np.asarray(p, dtype=np.float64) for n, p in landmarks.items()}
-            fit = fit_auto(turned_mesh(mesh, R), skeleton, samples=samples,
+                landmarks = {n: turn.R @ np.asarray(p, dtype=np.float64) for n, p in landmarks.items()}
+            fit = fit_auto(turned_mesh(mesh, turn.R), skeleton, samples=samples,
                            regularization=regularization, constants=constants, landmarks=landmarks,
                            landmark_weights=landmark_weights, rigs=rigs)
-            return dataclasses.replace(turned_back(fit, R), seconds=time.perf_counter() - t_start)
+            return dataclasses.replace(turned_back(fit, turn), seconds=time.perf_counter() - t_start)
     if (up if up is not None else mesh.up) is None or (forward if forward is not None else mesh.forward) is None:
         # Detected axes are confirmed by fits under each hypothesis when unsure (orient_confirm).
         fit = confirmed_fit(mesh, lambda u, f: fit_auto(mesh, skeleton, u, f, samples=samples,
