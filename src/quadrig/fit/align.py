@@ -35,7 +35,7 @@ from ..geometry import Mesh
 from .orient import _MIRROR_UNSURE, _PAIRED as PAIRED
 from .orient import _UP_FULL, _contact_score, _up_score, sagittal, surface_samples
 
-__all__ = ["Turn", "animal_axes", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE", "PAIRED"]
+__all__ = ["Turn", "animal_axes", "stands_on_paws", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE", "PAIRED"]
 
 #: A mid-plane or floor within this angle (degrees) of a file axis is that axis: the
 #: axis-aligned detection reads heights and side views that a few degrees do not change.
@@ -244,17 +244,32 @@ def turned_mesh(mesh: Mesh, R: np.ndarray) -> Mesh:
     return dataclasses.replace(mesh, vertices=V, up=None, forward=None)
 
 
-def turned_back(fit, turn: Turn):
+def stands_on_paws(mesh: Mesh, fit) -> bool:
+    """Whether the animal of ``fit`` (a `FitResult` of ``mesh``) stands on its paws: no two
+    legs folded and the trunk level (`quadrig.fit.trunk`). A sitting or lying animal rests
+    on more than its paws, so the floor `animal_axes` reads from its contacts is a guess."""
+    from .limbs import find_limbs
+    from .trunk import folded_legs, trunk_pitch
+
+    w = mesh.welded()
+    limbs = find_limbs(fit.orientation.to_canonical(w.vertices), w.faces, trace=False)
+    return folded_legs(limbs) < 2 and trunk_pitch(limbs).pitch == 0.0
+
+
+def turned_back(fit, turn: Turn, mesh: Mesh | None = None):
     """A `FitResult` made in the frame a mesh was turned into by ``turn`` (`turned_mesh`
-    with ``turn.R``), in the file's own frame: every file-frame position and axis turned
-    by ``R.T``, and the orientation's confidence no higher than the floor's margin allows."""
+    with ``turn.R``; ``mesh`` is that turned mesh), in the file's own frame: every
+    file-frame position and axis turned by ``R.T``, and the orientation's confidence no
+    higher than the floor's margin allows, none when the animal does not stand on its
+    paws there (`stands_on_paws`)."""
     from .landmarks import place_skeleton
 
     R = turn.R
     T = np.eye(4)
     T[:3, :3] = R.T
     o = fit.orientation
-    margin, up_margin = min(o.margin, turn.margin), min(o.up_margin, turn.margin)
+    floor = turn.margin if mesh is None or stands_on_paws(mesh, fit) else 0.0
+    margin, up_margin = min(o.margin, floor), min(o.up_margin, floor)
     orientation = dataclasses.replace(o, up=R.T @ o.up, forward=R.T @ o.forward, R_canon_file=o.R_canon_file @ R,
                                       margin=margin, up_margin=up_margin,
                                       confidence=min(o.confidence, margin * o.quadruped_confidence))

@@ -120,10 +120,11 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
             if landmarks is not None:
                 _check_landmarks(landmarks, landmark_weights, skeleton)
                 landmarks = {n: turn.R @ np.asarray(p, dtype=np.float64) for n, p in landmarks.items()}
-            fit = fit_auto(turned_mesh(mesh, turn.R), skeleton, samples=samples,
+            turned = turned_mesh(mesh, turn.R)
+            fit = fit_auto(turned, skeleton, samples=samples,
                            regularization=regularization, constants=constants, landmarks=landmarks,
                            landmark_weights=landmark_weights, rigs=rigs)
-            return dataclasses.replace(turned_back(fit, turn), seconds=time.perf_counter() - t_start)
+            return dataclasses.replace(turned_back(fit, turn, turned), seconds=time.perf_counter() - t_start)
     if (up if up is not None else mesh.up) is None or (forward if forward is not None else mesh.forward) is None:
         # Detected axes are confirmed by fits under each hypothesis when unsure (orient_confirm).
         fit = confirmed_fit(mesh, lambda u, f: fit_auto(mesh, skeleton, u, f, samples=samples,
