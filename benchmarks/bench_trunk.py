@@ -29,7 +29,7 @@ import quadrig.fit.pose as pose_stage
 from quadrig.fit.auto import fit_auto
 from quadrig.fit.limbs import find_limbs
 from quadrig.fit.orient import axis_name, detect_orientation
-from quadrig.fit.pose import LEG_CHAINS
+from quadrig.fit.bones import LEG_CHAINS
 from quadrig.fit.trunk import GATE, NOISE, folded_legs, trunk_pitch
 from quadrig.geometry import mesh_from_arrays
 from quadrig.skeleton import reference_skeleton

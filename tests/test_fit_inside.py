@@ -16,7 +16,7 @@ from quadrig.fit.auto import estimate_targets, fit_auto
 from quadrig.fit.inside import _centred_inside, _in_plane, _place_chain, _refolds, _swings, _turns
 from quadrig.fit.landmarks import fit_landmarks
 from quadrig.fit.orient import axis_name
-from quadrig.fit.pose import LEG_CHAINS
+from quadrig.fit.bones import LEG_CHAINS
 from quadrig.geometry import mesh_from_arrays
 from quadrig.io.mesh import load_mesh
 from quadrig.skeleton import SEMANTIC_JOINTS, reference_skeleton

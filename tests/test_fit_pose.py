@@ -16,7 +16,8 @@ from scipy.spatial.transform import Rotation
 
 from quadrig.fit.auto import fit_auto
 from quadrig.fit.orient import axis_name
-from quadrig.fit.pose import IN_LIMB, LEG_CHAINS, _in_limb, _pose_chain, _reaches, pose_to_mesh, sphere_exit, turn_subtree
+from quadrig.fit.bones import LEG_CHAINS, turn_subtree
+from quadrig.fit.pose import IN_LIMB, _in_limb, _pose_chain, _reaches, pose_to_mesh, sphere_exit
 from quadrig.geometry import mesh_from_arrays
 from quadrig.skeleton import SEMANTIC_JOINTS, Skeleton, reference_skeleton
 

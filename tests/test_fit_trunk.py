@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 from quadrig.fit.auto import fit_auto
 from quadrig.fit.limbs import Limb, Limbs, find_limbs, forget_limbs, match_limbs_as
 from quadrig.fit.orient import Orientation, axis_name, detect_orientation
-from quadrig.fit.pose import LEG_CHAINS
+from quadrig.fit.bones import LEG_CHAINS
 from quadrig.fit.trunk import GATE, NOISE, folded_legs, levelled, trunk_pitch, unposed_legs
 from quadrig.geometry import mesh_from_arrays
 from quadrig.skeleton import reference_skeleton

@@ -27,7 +27,7 @@ from .errors import joint_errors
 from .estimate import HEAD_TURNED, AutoTargets, _at_height, _leg_column, _mid_depth, _side
 from .landmarks import FitResult, fit_landmarks
 from .orient import Orientation
-from .pose import LEG_CHAINS, _shortest_arc, turn_subtree
+from .bones import LEG_CHAINS, shortest_arc, turn_subtree
 
 #: Refits that pull joints found outside the mesh back in: at most this many rounds
 #: per rule, the new targets with this weight factor; the second rule targets the
@@ -373,7 +373,7 @@ def _place_chain(sk: Skeleton, idx: list, Q: np.ndarray) -> Skeleton:
     W_last = sk.world_rotation_matrices()[idx[-1]]
     for k in range(len(idx) - 1):
         P = sk.world_positions()
-        sk = turn_subtree(sk, idx[k], _shortest_arc(P[idx[k + 1]] - P[idx[k]], Q[k + 1] - Q[k]))
+        sk = turn_subtree(sk, idx[k], shortest_arc(P[idx[k + 1]] - P[idx[k]], Q[k + 1] - Q[k]))
     return turn_subtree(sk, idx[-1], W_last @ sk.world_rotation_matrices()[idx[-1]].T)
 
 

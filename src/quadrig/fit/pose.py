@@ -35,11 +35,11 @@ import dataclasses
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
 from ..geometry import Mesh
 from ..ik import fabrik
 from ..skeleton import Skeleton
+from .bones import LEG_CHAINS, NECK_CHAIN, project_onto, shortest_arc, turn_subtree
 from .errors import joint_errors
 from .estimate_neck import _arc_lengths, _point_at_arc
 from .landmarks import FitResult
@@ -47,45 +47,11 @@ from .limbs import find_limbs
 from .orient import Orientation
 from .trunk import levelled_fit
 
-__all__ = ["pose_to_mesh", "LEG_CHAINS", "NECK_CHAIN", "turn_subtree", "sphere_exit"]
+__all__ = ["pose_to_mesh", "sphere_exit"]
 
-#: Leg chains from the limb root down to the paw (joint names), by `find_limbs` leg key.
-LEG_CHAINS = {f"{end}_{s}": tuple(f"{j}_{s}" for j in joints)
-              for end, joints in (("front", ("shoulder", "elbow", "wrist", "front_paw")),
-                                  ("hind", ("hip", "knee", "hock", "hind_paw")))
-              for s in "lr"}
-#: The neck–head chain from the neck base to the nose.
-NECK_CHAIN = ("neck_base", "neck_upper", "head", "nose")
 #: A joint within this many limb radii of the centre curve is in its limb (a radius is
 #: the RMS distance of a ring's surface from its centre: a flattened limb reaches past it).
 IN_LIMB = 1.5
-
-
-def turn_subtree(skeleton: Skeleton, joint: int, R_world: np.ndarray) -> Skeleton:
-    """``skeleton`` with the subtree of ``joint`` turned by the world rotation ``R_world``
-    (3, 3) about the joint's own position: only that joint's local rotation changes."""
-    W = skeleton.world_rotation_matrices()
-    p = skeleton.parents[joint]
-    Wp = W[p] if p >= 0 else np.eye(3)
-    q = skeleton.rotations.copy()
-    local = Rotation.from_matrix(Wp.T @ R_world @ Wp) * Rotation.from_quat(q[joint])
-    q[joint] = local.as_quat()
-    return skeleton.with_locals(rotations=q)
-
-
-def _shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation taking direction a onto direction b about their common normal."""
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    axis = np.cross(a, b)
-    s, c = float(np.linalg.norm(axis)), float(a @ b)
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        # Opposite: half a turn about any axis normal to a.
-        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        s = float(np.linalg.norm(axis))
-    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
 
 
 def sphere_exit(curve: np.ndarray, start: float, centre: np.ndarray, radius: float):
@@ -111,21 +77,6 @@ def sphere_exit(curve: np.ndarray, start: float, centre: np.ndarray, radius: flo
     return None
 
 
-def _project(curve: np.ndarray, p: np.ndarray, start: float = 0.0) -> tuple[float, float]:
-    """(arc length, distance) of the point of ``curve`` (K, 3) nearest to p, at or beyond ``start``."""
-    seg = np.diff(curve, axis=0)
-    lens = np.linalg.norm(seg, axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(lens)])
-    t = np.clip(np.einsum("kj,kj->k", p - curve[:-1], seg) / np.maximum(lens * lens, 1e-300), 0.0, 1.0)
-    s = arc[:-1] + t * lens
-    t = np.where(s < start, np.clip((start - arc[:-1]) / np.maximum(lens, 1e-300), 0.0, 1.0), t)
-    s = arc[:-1] + t * lens
-    d = np.linalg.norm(curve[:-1] + t[:, None] * seg - p, axis=1)
-    d = np.where(s + 1e-12 >= start, d, np.inf)
-    k = int(np.argmin(d))
-    return float(s[k]), float(d[k])
-
-
 def _at_arc(curve: np.ndarray, s: float, values: np.ndarray) -> float:
     return float(np.interp(s, _arc_lengths(curve), values))
 
@@ -134,9 +85,9 @@ def _in_limb(skeleton: Skeleton, idx, curve: np.ndarray, radius: np.ndarray, mes
     """Do the joints ``idx`` below the chain's root all lie in their limb: inside the mesh
     and within `IN_LIMB` radii of the centre curve, in order down it?"""
     P = skeleton.world_positions()
-    s, _ = _project(curve, P[idx[0]])
+    s, _ = project_onto(curve, P[idx[0]])
     for b in idx[1:]:
-        s, d = _project(curve, P[b], s)
+        s, d = project_onto(curve, P[b], s)
         if d > IN_LIMB * _at_arc(curve, s, radius):
             return False
     return bool(mesh.contains(P[idx[1:]]).all())
@@ -168,7 +119,7 @@ def _pose_chain(skeleton: Skeleton, chain, curve: np.ndarray, end: np.ndarray) -
     idx = [skeleton.index(n) for n in chain]
     P = skeleton.world_positions()[idx]
     lengths = np.linalg.norm(np.diff(P, axis=0), axis=1)
-    s, _ = _project(curve, end)
+    s, _ = project_onto(curve, end)
     Q = [end]
     for k in range(len(idx) - 2, 0, -1):
         hit = sphere_exit(curve, s, Q[-1], float(lengths[k]))
@@ -189,7 +140,7 @@ def _pose_chain(skeleton: Skeleton, chain, curve: np.ndarray, end: np.ndarray) -
         cur = skeleton.world_positions()[idx]
         a, b = cur[k + 1] - cur[k], solved[k + 1] - cur[k]
         if np.linalg.norm(b) > 1e-12 * lengths[k]:
-            skeleton = turn_subtree(skeleton, idx[k], _shortest_arc(a, b))
+            skeleton = turn_subtree(skeleton, idx[k], shortest_arc(a, b))
     return skeleton
 
 
@@ -292,7 +243,7 @@ def _posed(mesh: Mesh, fit: FitResult, est, frame: Orientation, orientation: Ori
             u, v = P[b] - P[a], end - P[a]
             u, v = u - (u @ up) * up, v - (v @ up) * up
             if min(np.linalg.norm(u), np.linalg.norm(v)) > 1e-12 * np.linalg.norm(P[b] - P[a]):
-                skeleton = turn_subtree(skeleton, a, _shortest_arc(u, v))
+                skeleton = turn_subtree(skeleton, a, shortest_arc(u, v))
         else:
             posed_chain = _pose_chain(skeleton, chain, curve, end)
             # Do no harm: a leg the pose would leave with more joints outside the mesh stays.

@@ -45,6 +45,7 @@ from scipy.spatial.transform import Rotation
 
 from ..geometry import Mesh
 from ..skeleton import Skeleton
+from .bones import project_onto, shortest_arc, turn_subtree
 from .estimate_neck import _arc_lengths
 from .landmarks import FitResult, _T_file_skel, fit_landmarks, place_skeleton
 from .limbs import Limbs, forget_limbs, match_limbs_as
@@ -170,7 +171,6 @@ def _standing_and_posed(fit: FitResult, orientation: Orientation, floor_y: float
     skeleton standing on the floor of ``orientation`` (its root at height ``floor_y``
     there, heading ``yaw`` radians about +Y, at ``root`` (3,), canonical), and the same
     bones posed with the trunk where ``fit`` has it (file frame, both)."""
-    from .pose import _shortest_arc, turn_subtree  # the pose stage's own local turns
 
     canon = fit.skeleton_canonical
     r, pel = canon.index("root"), canon.index("pelvis")
@@ -185,7 +185,7 @@ def _standing_and_posed(fit: FitResult, orientation: Orientation, floor_y: float
     yaw = float(np.arctan2(fwd[0], fwd[2])) if np.hypot(fwd[0], fwd[2]) > 0 else float(fit.yaw)
     standing = place_skeleton(canon, _T_file_skel(orientation, yaw, root_c))
     S = standing.world_positions()
-    posed = turn_subtree(standing, r, _shortest_arc(S[pel] - S[r], P_L[pel] - S[r]))
+    posed = turn_subtree(standing, r, shortest_arc(S[pel] - S[r], P_L[pel] - S[r]))
     W_L, W = fit.skeleton.world_rotation_matrices(), posed.world_rotation_matrices()
     posed = turn_subtree(posed, pel, W_L[pel] @ W[pel].T)
     return standing, posed, yaw, root_c
@@ -214,7 +214,6 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
     floor; its ``orientation``, ``T_file_skel``, ``yaw`` and ``translation`` are the
     standing placement's (in ``orientation``).
     """
-    from .pose import _project  # the pose stage's own polyline projection
 
     tp = trunk_pitch(limbs)
     if tp.level and folded_legs(limbs) < 2:
@@ -236,7 +235,7 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
         if lb is None or lb.axis is None or len(lb.axis) < 2 or names[0] not in targets:
             continue
         roots[key] = est.targets[names[0]]
-        lengths[key] = _project(orientation.to_file(lb.axis), targets[names[0]])[0]
+        lengths[key] = project_onto(orientation.to_file(lb.axis), targets[names[0]])[0]
     targets.update({n: lev.to_file(p) for n, p in unposed_legs(skeleton, roots, lengths).items() if n in targets})
     kw = {**kw, "orientation": lev, "root_free": ("x", "y", "z", "yaw"), "root_fixed": {}}
     fit = fit_landmarks(skeleton, targets, weights, **kw)
