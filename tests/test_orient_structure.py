@@ -77,7 +77,7 @@ def test_side_view_separates_midline_body_from_limbs():
     assert sag.axial[cell(1.35, 0.0)]  # the trunk's middle
     assert sag.axial[cell(1.55, -1.4)]  # the tail, on the mid-plane
     assert sag.limb[cell(0.5, 0.8)] and sag.limb[cell(0.5, -0.8)]  # the legs, off it
-    scores = {(d, s): O._up_score(P, sag, d, s) for d in (0, 1) for s in (1.0, -1.0)}
+    scores = {(d, s): O.up_score(P, sag, d, s) for d in (0, 1) for s in (1.0, -1.0)}
     assert max(scores, key=scores.get) == (0, 1.0)  # +y: standing on its legs
 
 

@@ -6,7 +6,7 @@ file is turned onto the animal's axes, both read from structure that holds in an
 
 - **the mid-plane**: a quadruped mirrors onto itself across it. Its normal is the
   direction whose mirror maps the surface samples closest onto themselves (the closest
-  `PAIRED` of them, since a turned head or a raised leg has no mirror image), refined
+  `PAIRED` of them (orient's), since a turned head or a raised leg has no mirror image), refined
   continuously from the file axes and the samples' principal axes (`mirror_normal`);
 - **the floor**: an animal at rest, standing, sitting or lying, rests on the floor, so
   seen from the side the floor is an edge of the outline's convex hull. The edges with
@@ -32,10 +32,9 @@ from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh
-from .orient import _MIRROR_UNSURE, _PAIRED as PAIRED
-from .orient import _UP_FULL, _contact_score, _up_score, sagittal, surface_samples
+from .orient import MIRROR_UNSURE, PAIRED, UP_FULL, contact_score, sagittal, surface_samples, up_score
 
-__all__ = ["Turn", "animal_axes", "stands_on_paws", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE", "PAIRED"]
+__all__ = ["Turn", "animal_axes", "stands_on_paws", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE"]
 
 #: A mid-plane or floor within this angle (degrees) of a file axis is that axis: the
 #: axis-aligned detection reads heights and side views that a few degrees do not change.
@@ -80,7 +79,7 @@ def mirror_normal(P: np.ndarray) -> tuple[np.ndarray, float, float]:
     Each file axis and principal axis of ``P`` is tried; the two best are refined by
     Nelder–Mead over the normal's tilt and the plane's offset, unless a file axis that
     mirrors about as well as the best start does better than its tilts by `AXIS_TOLERANCE`
-    every way. A file axis that mirrors within orient's margin (`_MIRROR_UNSURE`) of the
+    every way. A file axis that mirrors within orient's margin (`MIRROR_UNSURE`) of the
     refined plane is returned instead of it.
     """
     P = np.asarray(P, dtype=np.float64)
@@ -91,7 +90,7 @@ def mirror_normal(P: np.ndarray) -> tuple[np.ndarray, float, float]:
     starts = sorted(((_plane_cost(S, P, tree, n)[0], tuple(n)) for n in np.concatenate([np.eye(3), E.T])))
     for cost0, n0 in starts:
         n0 = np.array(n0)
-        if cost0 > starts[0][0] / (1.0 - _MIRROR_UNSURE):
+        if cost0 > starts[0][0] / (1.0 - MIRROR_UNSURE):
             break
         if _off_axis(n0) > AXIS_TOLERANCE:
             continue
@@ -121,7 +120,7 @@ def mirror_normal(P: np.ndarray) -> tuple[np.ndarray, float, float]:
         if best is None or r.fun < best[1]:
             best = (n / np.linalg.norm(n), float(r.fun), c0 + r.x[2] * diag)
     axis_cost, k = min((_plane_cost(S, P, tree, a)[0], k) for k, a in enumerate(np.eye(3)))
-    if axis_cost * (1.0 - _MIRROR_UNSURE) <= best[1]:
+    if axis_cost * (1.0 - MIRROR_UNSURE) <= best[1]:
         # A file axis within orient's margin of the best plane is as sure a mid-plane.
         c, plane = _plane_cost(S, P, tree, np.eye(3)[k])
         return np.eye(3)[k], c / diag, plane
@@ -163,7 +162,7 @@ def _floor_candidates(P: np.ndarray, lateral: np.ndarray) -> list:
     scored = []
     for a, b in edges[0]:
         out = a * u + b * v
-        scored.append((_contact_score(P, -out, np.stack([lateral, np.cross(lateral, out)])), out))
+        scored.append((contact_score(P, -out, np.stack([lateral, np.cross(lateral, out)])), out))
     scored.sort(key=lambda t: -t[0])
     picks = []
     for _, out in scored:
@@ -200,7 +199,7 @@ class Turn:
     R : (3, 3) float64 rotation, file frame → turned frame (``p ↦ R @ p``); rows are the
         mid-plane's normal, up and their cross, in the file frame.
     margin : float in [0, 1], how sure the floor is: the best candidate's lead over the
-        runner-up in orient's up score, over max(best, orient's `_UP_FULL`) (orient's own up
+        runner-up in orient's up score, over max(best, orient's `UP_FULL`) (orient's own up
         margin); `turned_back` lowers the fit's orientation confidence to it.
     """
 
@@ -214,7 +213,7 @@ def animal_axes(mesh: Mesh, samples: int = 6000) -> Turn | None:
 
     Up is the reverse of the floor's normal: of the hull edges the mesh could rest on
     (`_floor_candidates`), the one under which it stands best by orient's structural
-    up score (`_up_score`: the midline body above the limbs, the limbs hanging from it,
+    up score (`up_score`: the midline body above the limbs, the limbs hanging from it,
     separate floor contacts). Which end is the head is left to `detect_orientation`.
     """
     if not isinstance(mesh, Mesh):
@@ -228,13 +227,13 @@ def animal_axes(mesh: Mesh, samples: int = 6000) -> Turn | None:
     for out in _floor_candidates(P, n):
         R = _frame(n, -out)
         Pt = P @ R.T
-        scored.append((_up_score(Pt, sagittal(turned_mesh(mesh, R), Pt, 0, plane), 0, 1.0), out))  # dim 0: +Y
+        scored.append((up_score(Pt, sagittal(turned_mesh(mesh, R), Pt, 0, plane), 0, 1.0), out))  # dim 0: +Y
     if not scored:  # no outline (a flat mesh): the mid-plane alone
         return Turn(_frame(n, _tangents(n)[0]), 0.0)
     scored.sort(key=lambda t: -t[0])
     best = scored[0][0]
     lead = best - scored[1][0] if len(scored) > 1 else best
-    margin = float(np.clip(lead / max(best, _UP_FULL), 0.0, 1.0)) if best > 0 else 0.0
+    margin = float(np.clip(lead / max(best, UP_FULL), 0.0, 1.0)) if best > 0 else 0.0
     return Turn(_frame(n, -_refined_floor(w.vertices, n, scored[0][1])), margin)
 
 

@@ -12,7 +12,7 @@ in every pose, not from where a standing animal's surface lies:
   tail: inside the mesh on the mid-plane) from the paired limbs (legs, ears: seen from
   the side, off the mid-plane). Among the four signed axes of that plane, up is the one
   under which the midline body lies above the limbs, the limbs hang from it, and it
-  rests on separate floor contacts (`_up_score`). A sitting animal's legs are still
+  rests on separate floor contacts (`up_score`). A sitting animal's legs are still
   below its body, a lying one's still folded under it.
 - **forward**: the third axis. Which end is the head is voted on (`head_evidence`): the
   mean of a thin raised tube at one end's top (a tail), the end whose surface sits
@@ -21,7 +21,7 @@ in every pose, not from where a standing animal's surface lies:
   tail's, the feet that point forward) to that mean.
 
 ``Orientation.confidence`` is the lowest of the lateral margin (1 − runner-up/best), the
-up margin (the best's lead over the runner-up over max(best, `_UP_FULL`)) and the head
+up margin (the best's lead over the runner-up over max(best, `UP_FULL`)) and the head
 vote's strength (|mean vote|, `_forward_vote`), times the quadruped
 confidence. `quadrig.fit.orient_confirm` fits the skeleton with the head at either end
 (``Orientation.hypotheses``), keeps the better fit by its documented measure, and
@@ -43,7 +43,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from ..geometry import Mesh, parse_axis
 
 __all__ = ["CONFIRM_BELOW", "Orientation", "detect_orientation", "surface_samples", "axis_name", "head_evidence",
-           "mean_vote", "quadruped_confidence", "vote_agreement"]
+           "mean_vote", "quadruped_confidence", "vote_agreement", "contact_score", "up_score", "sagittal",
+           "UP_FULL", "MIRROR_UNSURE", "PAIRED"]
 
 _AXES = np.eye(3)
 _SLAB = 0.04  # contact slab, fraction of the up extent
@@ -56,13 +57,13 @@ _BODY = 0.35  # the surface above this fraction of the height is the body (not t
 #: (the votes cancel out; fitting both ends is then no worse than the vote).
 CONFIRM_BELOW = 0.1
 #: Every axis within this mirror margin of the most symmetric one is tried as the lateral axis.
-_MIRROR_UNSURE = 0.3
-#: `_up_score` of the dorsal and hanging principles both at full strength: the up margin is
+MIRROR_UNSURE = 0.3
+#: `up_score` of the dorsal and hanging principles both at full strength: the up margin is
 #: the best's lead over the runner-up over the larger of the best and this (a ratio of two
 #: weak scores, as an inflated or folded body gives, is no certainty).
-_UP_FULL = 2.0
+UP_FULL = 2.0
 #: The share of the mirrored samples, the closest, that `midline` asks to land on the surface.
-_PAIRED = 0.8
+PAIRED = 0.8
 
 
 def axis_name(v) -> str:
@@ -94,7 +95,7 @@ class Orientation:
         reversed head end.
     margin : float in [0, 1], the structure's certainty: the lowest of the lateral axis'
         mirror margin, the best up's lead over the runner-up ((best − second) /
-        max(best, `_UP_FULL`) of `_up_score`) and the head vote's strength ``head_vote``.
+        max(best, `UP_FULL`) of `up_score`) and the head vote's strength ``head_vote``.
     quadruped_confidence : float in [0, 1], how much the shape looks like a standing
         quadruped (`quadruped_confidence`).
     up_margin : float in [0, 1], the lower of the lateral and the up margins (1 when up was given).
@@ -256,7 +257,7 @@ def midline(P: np.ndarray, k: int, n: int = 1000) -> float:
     """The file coordinate along axis ``k`` (mesh units) of the plane that mirrors the
     surface samples ``P`` (N, 3) best onto themselves: the minimum, within a quarter of the
     extent of `_mirror_plane`'s estimate, of the mirrored samples' mean distance to their
-    nearest samples over the closest `_PAIRED` of them (an unpaired part, a turned head or
+    nearest samples over the closest `PAIRED` of them (an unpaired part, a turned head or
     a raised leg, has no mirror image and would pull a plain mean)."""
     from scipy.optimize import minimize_scalar
 
@@ -271,7 +272,7 @@ def midline(P: np.ndarray, k: int, n: int = 1000) -> float:
     def cost(c):
         Q[:, k] = 2 * c - S[:, k]
         d = np.sort(tree.query(Q)[0])
-        return float(d[:max(1, int(_PAIRED * len(d)))].mean())
+        return float(d[:max(1, int(PAIRED * len(d)))].mean())
 
     return float(minimize_scalar(cost, bounds=(c0 - half, c0 + half), method="bounded",
                                  options={"xatol": 1e-4 * half}).x)
@@ -321,7 +322,7 @@ def sagittal(mesh: Mesh, P: np.ndarray, lateral: int, plane: float) -> Sagittal:
     return Sagittal(axes, axial, sil & ~ndimage.binary_dilation(axial))
 
 
-def _contact_score(P: np.ndarray, up: np.ndarray, floor_axes: np.ndarray | None = None) -> float:
+def contact_score(P: np.ndarray, up: np.ndarray, floor_axes: np.ndarray | None = None) -> float:
     """How well the mesh stands on the side opposite ``up`` (0 = not at all): the contact
     slab's hull over the footprint's × its separate patches (min(n, 4)/4, four paws) ×
     (1 − ½ · the share of the surface near that floor: legs are thin, a back is not).
@@ -339,7 +340,7 @@ def _contact_score(P: np.ndarray, up: np.ndarray, floor_axes: np.ndarray | None 
     return support * min(_patches(Q, sel), 4) / 4.0 * (1.0 - 0.5 * low)
 
 
-def _up_score(P: np.ndarray, sag: Sagittal, dim: int, sign: float) -> float:
+def up_score(P: np.ndarray, sag: Sagittal, dim: int, sign: float) -> float:
     """How well the body stands on the floor below grid dimension ``dim`` × ``sign`` of the
     side view ``sag`` (higher is better), the sum of three principles that hold in any pose:
 
@@ -347,7 +348,7 @@ def _up_score(P: np.ndarray, sag: Sagittal, dim: int, sign: float) -> float:
        (legs): its cells' mean height minus the limb cells' mean height, in [−1, 1];
     2. **hanging**: column by column, limb cells with mid-plane body only above them minus
        those with it only below them (ears, horns), over the limb cells, in [−1, 1];
-    3. **contact**: it stands on separate floor contacts (`_contact_score`, in [0, 1]).
+    3. **contact**: it stands on separate floor contacts (`contact_score`, in [0, 1]).
     """
     ha, hl, _ = sag.heights(dim, sign)
     A, L = (sag.axial, sag.limb) if dim == 0 else (sag.axial.T, sag.limb.T)
@@ -360,7 +361,7 @@ def _up_score(P: np.ndarray, sag: Sagittal, dim: int, sign: float) -> float:
     hanging = float((L & above & ~below).sum() - (L & below & ~above).sum()) / n
     u = np.zeros(3)
     u[sag.axes[dim]] = sign
-    return dorsal + hanging + _contact_score(P, u)
+    return dorsal + hanging + contact_score(P, u)
 
 
 def _thin_top(P: np.ndarray, sel: np.ndarray, y: np.ndarray, H: float, lat: np.ndarray, ax: np.ndarray) -> bool:
@@ -487,19 +488,19 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
         if len(lats) > 1:
             conf_lat = 1.0 - float(mirror[lats[0]]) / float(mirror[lats[1]]) if mirror[lats[1]] > 0 else 0.0
         cands = []  # (score, up, lateral axis)
-        for k in [a for a in lats if (1.0 - _MIRROR_UNSURE) * mirror[a] <= mirror[lats[0]]]:
+        for k in [a for a in lats if (1.0 - MIRROR_UNSURE) * mirror[a] <= mirror[lats[0]]]:
             sag = sagittal(mesh, P, k, planes[k]) if u is None else None
             for dim in (0, 1):
                 for s in (1.0, -1.0):
                     up_k = _AXES[(sag.axes if sag is not None else [a for a in range(3) if a != k])[dim]] * s
                     if (u is not None and not np.allclose(up_k, u)) or (f is not None and abs(up_k @ f) > 0.5):
                         continue
-                    cands.append((_up_score(P, sag, dim, s) if sag is not None else 1.0, up_k, k))
+                    cands.append((up_score(P, sag, dim, s) if sag is not None else 1.0, up_k, k))
         cands.sort(key=lambda c: -c[0])
         best = cands[0]
         rival = next((c for c in cands[1:] if not (np.allclose(c[1], best[1]) and c[2] == best[2])), None)
         if u is None:
-            conf_up = (float(np.clip((best[0] - rival[0]) / max(best[0], _UP_FULL), 0.0, 1.0))
+            conf_up = (float(np.clip((best[0] - rival[0]) / max(best[0], UP_FULL), 0.0, 1.0))
                        if best[0] > 0 and rival is not None else float(best[0] > 0))
             if rival is not None:
                 up_rival = (axis_name(rival[1]), axis_name(np.cross(_AXES[rival[2]], rival[1])))
