@@ -15,11 +15,11 @@ not free keeps its ``u``, so it follows the scale.
 
 Robustness. The LM stops on first-order optimality and relative progress (see
 `_lm_box`), not after a count of evaluations, and then restarts out of the local
-minima the model is known to have (`_restart_starts`): a tail curled the wrong way
+minima the model is known to have (`quadrig.fit.lm_restarts.restart_starts`): a tail curled the wrong way
 (when the tail fits worse than the rest) and an ankle angle beyond its leg's reach
 (where the cost is flat in it). Each restart is a short trial, kept only if it gets
 below the cost already reached; after one is kept, the minima are looked for again
-from its solution (`_RESTART_ROUNDS`), since a leg brought into reach may still lie
+from its solution (`RESTART_ROUNDS`), since a leg brought into reach may still lie
 beyond it at the end.
 
 Speed (the 10 ms goal for a live drag): the placement and scale columns of the
@@ -46,6 +46,7 @@ from ..skeleton.params import ANGLE_PARAMS, LENGTH_PARAMS
 from .errors import JointErrors, joint_errors
 from .landmark_files import landmark_weights_from_json, landmarks_from_json, load_landmark_weights, load_landmarks
 from .lm_box import _forward_differences, _lm_box, stall_fraction
+from .lm_restarts import RESTART_ROUNDS, TRIAL_NFEV, restart_starts
 from .orient import Orientation
 
 __all__ = ["FitResult", "fit_landmarks", "load_landmarks", "landmarks_from_json", "load_landmark_weights",
@@ -350,82 +351,6 @@ def _rest_derivatives(model) -> np.ndarray:
     return D
 
 
-#: Evaluations (a Jacobian counting one) a restart may take before it must have gone
-#: below the cost already reached.
-_TRIAL_NFEV = 15
-#: Rounds of restarts: after one gains, the known minima are looked for again from there.
-_RESTART_ROUNDS = 3
-#: Tail curls (radians) `fit_landmarks` restarts from when the tail fits worse than the
-#: rest (a raised tail can be reached curling either way: two basins).
-_CURL_STARTS = (-1.5, 1.5)
-#: The tail "fits worse" when its targets' mean squared residual exceeds this factor
-#: times the other targets'.
-_TAIL_WORSE = 4.0
-#: Where a restart puts an ankle angle that lay beyond its leg's reach: this fraction
-#: of the reachable range inside it.
-_REACH_MARGIN = 0.05
-#: Per leg pair: its ankle angle, the root joint `ParamModel.ankle_reach` takes, and the
-#: parameters that shape the leg with it (upper-bone share, lower share, stretch).
-_LEG_RESTARTS = (("ankle_angle", "hip_l", ("femur_ratio", "metatarsus_ratio", "hind_leg_stretch")),
-                 ("front_ankle_angle", "shoulder_l", ("humerus_ratio", "metacarpus_ratio", "front_leg_stretch")))
-#: A leg too short to reach restarts with its stretch raised until this range of
-#: ankle angles (radians) is reachable.
-_REACH_SPAN = 0.2
-#: The tail's parameters: a tail-curl restart measures their Jacobian columns again.
-_TAIL_PARAMS = ("tail_length", "tail_curl", "tail_pitch", "tail_drop", "tail_back")
-
-
-def _restart_starts(prob: "_Problem", x: np.ndarray, f: np.ndarray, tail_rows: np.ndarray,
-                    yaw0: float, tr0: np.ndarray) -> list:
-    """Starting points for restarts from the LM solution x with residuals f, out of the
-    local minima the model is known to have: a list of (x_start, related), ``related``
-    the indices of the variables whose Jacobian columns the change affects most.
-
-    - Tail curl: when the tail's targets (``tail_rows``, a mask over the targets) fit
-      worse than the others by `_TAIL_WORSE`, the curl restarts from each of
-      `_CURL_STARTS` (the LM curled the tail the wrong way).
-    - Out-of-reach ankle angles: an ankle angle beyond its leg's reach leaves the leg
-      straight at the nearest reachable angle, so the cost is flat in it and the LM
-      cannot bring it back; it restarts `_REACH_MARGIN` inside the reach. A leg too
-      short to reach at all restarts lengthened (its stretch) until `_REACH_SPAN` is,
-      its angle in the middle of that reach (at its edge the leg is straight again).
-    """
-    starts = []
-    e2 = (f[: 3 * len(tail_rows)].reshape(-1, 3) ** 2).sum(axis=1)
-    if "tail_curl" in prob.free and tail_rows.any():
-        tail, other = e2[tail_rows].mean(), e2[~tail_rows].mean() if (~tail_rows).any() else 0.0
-        if tail > _TAIL_WORSE * other + (1e-8 * prob.s0) ** 2:
-            related = {prob.free.index(n) for n in _TAIL_PARAMS if n in prob.free}
-            starts += [(prob.with_values(x, {"tail_curl": c, "tail_pitch": 0.0}), related) for c in _CURL_STARTS]
-    params = ControlParams.from_vector(prob.decode(x, yaw0, tr0)[0])
-    moved = {}
-    for name, leg, shape in _LEG_RESTARTS:
-        if name not in prob.free:
-            continue
-        lo, hi = prob.model.ankle_reach(params, leg)
-        stretch = shape[2]
-        if hi <= lo and stretch in prob.free:
-            # A leg too short to reach its paw at all (straight, flat in its angle and
-            # shares): lengthen it until a range of angles is reachable.
-            top = prob.b1[stretch][1]
-            p = params
-            while hi - lo < _REACH_SPAN and getattr(p, stretch) < top:
-                p = p.replace(**{stretch: min(getattr(p, stretch) * 1.05, top)})
-                lo, hi = prob.model.ankle_reach(p, leg)
-            moved[stretch] = getattr(p, stretch)
-            if hi > lo:
-                moved[name] = 0.5 * (lo + hi)  # the middle of the reach it now has
-                continue
-        phi, m = getattr(params, name), _REACH_MARGIN * max(hi - lo, 0.0)
-        if hi > lo and not lo - 1e-9 <= phi <= hi + 1e-9:
-            moved[name] = min(max(phi, lo + m), hi - m)
-    if moved:
-        related = {prob.free.index(n) for name, _, shape in _LEG_RESTARTS if name in moved or shape[2] in moved
-                   for n in (name,) + shape if n in prob.free}
-        starts.append((prob.with_values(x, moved), related))
-    return starts
-
-
 def _check_names(names, skeleton: Skeleton, label: str):
     unknown = [n for n in names if not skeleton.has(n)]
     if unknown:
@@ -464,7 +389,7 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
         finite-difference Jacobian, from the start only: the reference).
     max_nfev : int or None, cap on objective evaluations.
     restarts : bool, whether method "lm" then tries the known local minima
-        (`_restart_starts`); False for a refit from an ``init`` that already went
+        (`quadrig.fit.lm_restarts.restart_starts`); False for a refit from an ``init`` that already went
         through them, which should stay in its basin.
 
     Returns
@@ -569,11 +494,11 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
             cap = max_nfev or 200 * (len(x0) + 1)
             x, f, J = _lm_box(fun, x0, lo, hi, tol, cap, jac, J0, floor)
             cost = float(f @ f)
-            for _ in range(_RESTART_ROUNDS if restarts else 0):
+            for _ in range(RESTART_ROUNDS if restarts else 0):
                 if cost <= floor:
                     break
                 gained = False
-                for xs, related in _restart_starts(prob, x, f, tail_rows, yaw0, tr0):
+                for xs, related in restart_starts(prob, x, f, tail_rows, yaw0, tr0):
                     # The start differs from x in a few variables: only their columns (and
                     # those of the parameters they interact with) are measured again.
                     cols = sorted(set(np.flatnonzero(xs != x).tolist()) | related)
@@ -581,8 +506,8 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                     Js = J.copy()
                     Js[:, cols] = _forward_differences(fun, xs, fs, hi, cols)[:, cols]
                     # A short trial first: most restarts do not lead below the cost
-                    # already reached, and are dropped after `_TRIAL_NFEV` evaluations.
-                    xr, fr, Jr = _lm_box(fun, xs, lo, hi, tol, _TRIAL_NFEV, jac, Js, floor, fs)
+                    # already reached, and are dropped after `TRIAL_NFEV` evaluations.
+                    xr, fr, Jr = _lm_box(fun, xs, lo, hi, tol, TRIAL_NFEV, jac, Js, floor, fs)
                     # It must gain more than the LM's stopping leaves ungained: a trial that
                     # falls back into the same minimum ties it to rounding, and is dropped.
                     if float(fr @ fr) < cost * (1.0 - stall_fraction(tol)):
