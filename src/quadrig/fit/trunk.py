@@ -209,14 +209,16 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
 
     Returns
     -------
-    (FitResult, AutoTargets, Orientation of the levelled frame they are in) or None. The
+    (FitResult, AutoTargets, Orientation of the levelled frame they are in) or None (also
+    for ``matched=False`` when the trunk is level: that frame is the standing one). The
     FitResult's ``skeleton`` is posed with the trunk and ``standing`` stands on the
     floor; its ``orientation``, ``T_file_skel``, ``yaw`` and ``translation`` are the
     standing placement's (in ``orientation``).
     """
 
     tp = trunk_pitch(limbs)
-    if tp.level and folded_legs(limbs) < 2:
+    if tp.level and (folded_legs(limbs) < 2 or not matched):
+        # (A level trunk's frame is the standing one: its limbs matched there are the matched fit's.)
         return None
     lev = levelled(orientation, tp.pitch, mesh)
     if matched:
