@@ -87,27 +87,27 @@ def mirror_normal(P: np.ndarray) -> tuple[np.ndarray, float, float]:
     tree = cKDTree(P)
     diag = max(float(np.linalg.norm(np.ptp(P, axis=0))), 1e-300)
     _, E = np.linalg.eigh(np.cov((P - P.mean(axis=0)).T))
-    starts = sorted(((_plane_cost(S, P, tree, n)[0], tuple(n)) for n in np.concatenate([np.eye(3), E.T])))
-    for cost0, n0 in starts:
-        n0 = np.array(n0)
-        if cost0 > starts[0][0] / (1.0 - MIRROR_UNSURE):
+    normals = np.concatenate([np.eye(3), E.T])  # the file axes first
+    planes = [_plane_cost(S, P, tree, n) for n in normals]  # (cost, offset) of each start
+    order = sorted(range(len(normals)), key=lambda i: (planes[i][0], tuple(normals[i])))
+    for i in order:
+        if planes[i][0] > planes[order[0]][0] / (1.0 - MIRROR_UNSURE):
             break
-        if _off_axis(n0) > AXIS_TOLERANCE:
+        if _off_axis(normals[i]) > AXIS_TOLERANCE:
             continue
         # A file axis that mirrors about as well as the best start, and better than every
         # tilt by the tolerance, has the mid-plane's normal within it: no refinement needed
         # (the modelled case; a turned head can make another plane mirror as well).
-        n0 = np.eye(3)[int(np.argmax(np.abs(n0)))]
-        c0, plane = _plane_cost(S, P, tree, n0)
+        k = int(np.argmax(np.abs(normals[i])))
+        n0, (c0, plane) = normals[k], planes[k]
         u, v = _tangents(n0)
         t = np.tan(np.radians(AXIS_TOLERANCE))
         if all(_plane_cost(S, P, tree, (n0 + t * d) / np.linalg.norm(n0 + t * d))[0] > c0 for d in (u, -u, v, -v)):
             return n0, c0 / diag, plane
     best = None
-    for _, n0 in starts[:2]:
-        n0 = np.array(n0)
+    for i in order[:2]:
+        n0, c0 = normals[i], planes[i][1]
         u, v = _tangents(n0)
-        c0 = _plane_cost(S, P, tree, n0)[1]
 
         def cost(x, n0=n0, u=u, v=v, c0=c0):
             n = n0 + x[0] * u + x[1] * v
@@ -119,11 +119,10 @@ def mirror_normal(P: np.ndarray) -> tuple[np.ndarray, float, float]:
         n = n0 + r.x[0] * u + r.x[1] * v
         if best is None or r.fun < best[1]:
             best = (n / np.linalg.norm(n), float(r.fun), c0 + r.x[2] * diag)
-    axis_cost, k = min((_plane_cost(S, P, tree, a)[0], k) for k, a in enumerate(np.eye(3)))
-    if axis_cost * (1.0 - MIRROR_UNSURE) <= best[1]:
+    k = min(range(3), key=lambda k: (planes[k][0], k))
+    if planes[k][0] * (1.0 - MIRROR_UNSURE) <= best[1]:
         # A file axis within orient's margin of the best plane is as sure a mid-plane.
-        c, plane = _plane_cost(S, P, tree, np.eye(3)[k])
-        return np.eye(3)[k], c / diag, plane
+        return normals[k], planes[k][0] / diag, planes[k][1]
     return best[0], best[1] / diag, best[2]
 
 
