@@ -49,13 +49,13 @@ def stride_times(clip: Clip, skeleton, phases: int = 8) -> np.ndarray:
     (sample it with `cycle_time`). Any other clip shorter than a stride gives its
     phases over the whole clip.
     """
-    return _stride(clip, skeleton, phases)[0]
-
-
-def _stride(clip: Clip, skeleton, phases: int) -> tuple[np.ndarray, bool]:
-    """`stride_times` and whether they span a whole stride (not a shorter clip)."""
     times = clip.times()
-    _, P = poses_world(skeleton, clip.sample(skeleton, times))
+    return _stride(clip, skeleton, phases, times, poses_world(skeleton, clip.sample(skeleton, times))[1])[0]
+
+
+def _stride(clip: Clip, skeleton, phases: int, times: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, bool]:
+    """`stride_times` and whether they span a whole stride (not a shorter clip), from the
+    clip's key ``times`` and the joints' world positions ``P`` (T, J, 3) at them."""
     ch = leg_chains(skeleton)[0]
     _, td, _ = contact_events(P[:, ch.joints[3], 1], times, 1e-3 * 0.025 * ch.length)
     if td.size >= 2:
@@ -79,11 +79,11 @@ def contact_sheet(clip: Clip, skeleton, out, *, mesh: SheetMesh | None = None, p
         raise TypeError(f"clip: expected a Clip, got {type(clip).__name__}")
     if not (isinstance(phases, int) and 1 <= phases <= 32):
         raise ValueError(f"phases: expected an integer in [1, 32], got {phases!r}")
-    ts, whole = _stride(clip, skeleton, phases)
-    ts = cycle_time(clip, ts)
-    R, P = poses_world(skeleton, clip.sample(skeleton, ts))
     times = clip.times()
     _, P_all = poses_world(skeleton, clip.sample(skeleton, times))
+    ts, whole = _stride(clip, skeleton, phases, times, P_all)
+    ts = cycle_time(clip, ts)
+    R, P = poses_world(skeleton, clip.sample(skeleton, ts))
     chains = leg_chains(skeleton)
     paws = [c.joints[3] for c in chains]
     eps = 1e-3 * 0.025 * np.array([c.length for c in chains])
