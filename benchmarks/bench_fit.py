@@ -33,8 +33,8 @@ detected forward axis) and given in percent. Sections:
    contact, a pelvis on the tail base, a withers or pelvis below the trunk's middle, a
    neck base up the neck rather than over the shoulder joints).
 7. Every shared file: the automatic fit's wall and CPU time (goals: ≤ 0.3 s up to 10k
-   vertices, ≤ 1 s above), its profile's top stages (what fit_auto calls, by
-   cumulative time), the semantic joints it leaves outside the mesh, and how far each
+   vertices, ≤ 1 s above), its profile's top stages (what fit_auto and its orientation
+   confirmation call, by cumulative CPU time), the semantic joints it leaves outside the mesh, and how far each
    limb joint lies off its limb's middle (`_off_centre`).
 8. Posed and bushy-tail variants (`benchmarks/variants.py`: each rig posed by its own
    skeleton and weights, so every pose has its ground truth): mean error per pose,
@@ -502,8 +502,10 @@ def _off_centre(mesh, fit) -> dict:
 
 def _stages(prof, top: int = 4) -> list:
     """The ``top`` stages of ``fit_auto`` in a cProfile, (seconds, name) by cumulative
-    time: the quadrig functions it calls directly, timed for those calls only, leaving
-    out those on its own recursion (the orientation confirmation calls fit_auto again)."""
+    time: the quadrig functions that it and the functions through which it calls itself
+    (the orientation confirmation fits each hypothesis with fit_auto) call directly, so
+    the confirmation's own stages (the detection, the limb analysis of its head vote)
+    count beside the fit's; a stage called on both levels counts its calls on both."""
     import pstats
 
     st = pstats.Stats(prof).stats
@@ -514,10 +516,11 @@ def _stages(prof, top: int = 4) -> list:
             if caller not in above and caller not in auto:
                 above.add(caller)
                 todo.append(caller)
+    callers = set(auto) | above
     rows = []
     for f, v in st.items():
-        if "quadrig" in f[0] and f not in above and f not in auto:
-            cum = sum(v[4][a][3] for a in auto if a in v[4])
+        if "quadrig" in f[0] and f not in callers:
+            cum = sum(v[4][a][3] for a in callers if a in v[4])
             if cum > 0:
                 rows.append((cum, f[2]))
     return sorted(rows, reverse=True)[:top]
@@ -538,7 +541,7 @@ def _per_file(sk, quick: bool) -> None:
     files = sorted(p for p in MODELS.glob("*/*") if p.suffix in (".glb", ".gltf", ".obj"))
     reps = 1 if quick else 3
     print(f"\n7. fit_auto per shared file: wall and CPU s (median of {reps} first fits, loading excluded; load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}), the profile's top stages (cumulative s under cProfile), "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}), the profile's top stages (cumulative CPU s under cProfile, of the profiled fit's CPU s: the profiler's own cost inflates both), "
           f"semantic joints outside the mesh, limb joints off their limb's middle by more than 0.5 laterally and in the bone's vertical plane (_off_centre)")
     print(f"{'file':<46} {'verts':>6} {'wall':>6} {'cpu':>6} {'out':>4} {'lat':>4} {'sag':>4} "
           f"{'worst lateral':<18} top stages")
@@ -553,17 +556,19 @@ def _per_file(sk, quick: bool) -> None:
             runs.append((time.perf_counter() - t0, time.process_time() - c0))
         wall, cpu = (statistics.median(r[k] for r in runs) for k in (0, 1))
         _forget_limbs()
-        prof = cProfile.Profile()
+        prof = cProfile.Profile(time.process_time)
+        c0 = time.process_time()
         prof.enable()
         fit_auto(mesh, sk)
         prof.disable()
+        profiled = time.process_time() - c0
         P = np.array([fit.skeleton.position(n) for n in SEMANTIC_JOINTS])
         out = int((~mesh.contains(P)).sum())
         off = _off_centre(mesh, fit)
         far = max(off, key=lambda n: off[n][0])
         size = "small" if len(mesh.vertices) <= 10_000 else "large"
         worst[size] = max(worst[size], (wall, path.name))
-        stages = ", ".join(f"{name} {cum:.3f}" for cum, name in _stages(prof))
+        stages = f"(of {profiled:.3f}) " + ", ".join(f"{name} {cum:.3f}" for cum, name in _stages(prof))
         print(f"{path.parent.name + '/' + path.name:<46} {len(mesh.vertices):>6} {wall:6.3f} {cpu:6.3f} {out:>4} "
               f"{sum(a > 0.5 for a, _ in off.values()):>4} {sum(b > 0.5 for _, b in off.values()):>4} "
               f"{far + f' {off[far][0]:.2f}':<18} {stages}")
