@@ -125,10 +125,36 @@ def test_a_refold_keeps_the_root_the_paw_and_the_bones():
     np.testing.assert_allclose(Q[below], SK.world_positions()[below], atol=1e-12)  # the toes stay too
 
 
+def test_a_refold_tries_the_ankle_round_its_circle():
+    """Where the ankle's own side of the root–paw line is outside, a refold finds ankles on
+    the other side, every place it returns is inside and keeps the bones, and the
+    nearest comes first."""
+    chain = LEG_CHAINS["hind_l"]
+    P = SK.world_positions()[[SK.index(n) for n in chain]]
+    axis = (P[3] - P[0]) / np.linalg.norm(P[3] - P[0])
+    side = P[2] - P[0] - ((P[2] - P[0]) @ axis) * axis  # from the root–paw line towards the ankle
+    side /= np.linalg.norm(side)
+
+    def contains(X):  # only the half-space away from the ankle's own side is inside
+        return (X - P[0]) @ side < -1e-3 * float(np.linalg.norm(P[3] - P[0]))
+
+    assert not contains(P[2:3]).any()  # the ankle's own place is outside
+    E, A = _refolds(P)
+    same = np.all(E == E[0], axis=1)  # the ankles tried with the nearest upper place
+    assert same.sum() > 2 and contains(A[same]).any() and not contains(A[same]).all()
+    E, A = _refolds(P, contains)
+    assert len(A) > 0 and contains(A).all() and contains(E).all()
+    moved = np.linalg.norm(E - P[1], axis=1) + np.linalg.norm(A - P[2], axis=1)
+    assert np.all(np.diff(moved) >= 0)
+    lengths = np.linalg.norm(np.diff(P, axis=0), axis=1)
+    np.testing.assert_allclose(np.linalg.norm(A - E, axis=1), lengths[1], rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(P[3] - A, axis=1), lengths[2], rtol=1e-9)
+
+
 def test_leg_joints_the_pose_leaves_outside_come_inside(models_dir, monkeypatch):
     """Posed variants whose pose stage leaves leg joints outside the mesh: the final
     inside check brings some in and none out, by rotations only, and leaves every leg
-    joint that was inside where it was."""
+    joint that was inside where it was (but the other middle joint of a refold)."""
     import quadrig.fit.auto as auto
     from quadrig.fit.inside import inside_posed
     from quadrig.fit.orient import detect_orientation
@@ -149,7 +175,11 @@ def test_leg_joints_the_pose_leaves_outside_come_inside(models_dir, monkeypatch)
         P1 = np.array([checked.skeleton.position(n) for n in legs])
         in0, in1 = mesh.contains(P0), mesh.contains(P1)
         assert (in1 | ~in0).all(), v.name  # none goes out
-        np.testing.assert_allclose(P1[in0], P0[in0], rtol=0, atol=1e-12 * float(np.ptp(v.vertices)))
+        # A joint inside stays, unless it is a middle joint refolded with the other one.
+        mid = np.array([k % 3 < 2 for k in range(len(legs))])
+        other_out = np.array([~in0[k + 1 if k % 3 == 0 else k - 1] if k % 3 < 2 else False for k in range(len(legs))])
+        stay = in0 & ~(mid & other_out)
+        np.testing.assert_allclose(P1[stay], P0[stay], rtol=0, atol=1e-12 * float(np.ptp(v.vertices)))
         np.testing.assert_allclose(checked.skeleton.bone_lengths(), fit.skeleton.bone_lengths(), rtol=1e-9, atol=1e-12)
         np.testing.assert_array_equal(checked.skeleton.translations[1:], fit.skeleton.translations[1:])
         before_all += int((~in0).sum())

@@ -60,6 +60,8 @@ _POSED = frozenset(n for chain in LEG_CHAINS.values() for n in chain[1:])
 #: `inside_posed`: a joint swings at most this far (radians) from where the pose put it,
 #: tried at this many angles each way.
 _SWING, _SWING_STEPS = 0.5 * np.pi, 24
+#: `inside_posed`'s refold tries the ankle at this many places round the circle where its bones meet.
+_RING = 12
 
 
 def _in_plane(name: str, p: np.ndarray) -> np.ndarray:
@@ -377,12 +379,16 @@ def _place_chain(sk: Skeleton, idx: list, Q: np.ndarray) -> Skeleton:
     return turn_subtree(sk, idx[-1], W_last @ sk.world_rotation_matrices()[idx[-1]].T)
 
 
-def _refolds(P: np.ndarray):
+def _refolds(P: np.ndarray, contains=None):
     """Places (E, W), each (M, 3), for the upper joint and the ankle of the leg chain P
     (4, 3) that keep the root, the paw and every bone's length: the upper joint turned
-    about the root (`_turns`, nearest first), the ankle where its two bones meet nearest
-    its own place. Places the bones cannot join are left out."""
+    about the root (`_turns`), the ankle at `_RING` places on the circle where its two
+    bones meet, its own place's side first; ordered by how far both joints move, nearest
+    first. Places the bones cannot join are left out, and with ``contains`` ((N, 3) → (N,)
+    bool) those where either joint is outside (an upper joint outside is not ringed)."""
     E = P[0] + _turns(P, 1).apply(P[1] - P[0])
+    if contains is not None:
+        E = E[contains(E)]
     l2, l3 = np.linalg.norm(P[2] - P[1]), np.linalg.norm(P[3] - P[2])
     u = P[3] - E
     d = np.linalg.norm(u, axis=1)
@@ -392,10 +398,19 @@ def _refolds(P: np.ndarray):
     r = np.sqrt(np.maximum(l2 * l2 - a * a, 0.0))
     c = E + a * u
     v = P[2] - c
-    v = v - (v * u).sum(axis=1, keepdims=True) * u  # the ankle's own place, in the circle's plane
+    v = v - (v * u).sum(axis=1, keepdims=True) * u  # towards the ankle's own place, in the circle's plane
     n = np.linalg.norm(v, axis=1, keepdims=True)
     keep = n[:, 0] > 0
-    return E[keep], (c + r * v / np.where(n > 0, n, 1.0))[keep]
+    E, u, r, c, e1 = E[keep], u[keep], r[keep], c[keep], v[keep] / n[keep]
+    e2 = np.cross(u, e1)
+    t = np.arange(_RING) * (2.0 * np.pi / _RING)
+    W = c[:, None] + r[:, :, None] * (np.cos(t)[:, None] * e1[:, None] + np.sin(t)[:, None] * e2[:, None])
+    E, W = np.repeat(E, _RING, axis=0), W.reshape(-1, 3)
+    if contains is not None:
+        ins = contains(W)
+        E, W = E[ins], W[ins]
+    order = np.argsort(np.linalg.norm(E - P[1], axis=1) + np.linalg.norm(W - P[2], axis=1), kind="stable")
+    return E[order], W[order]
 
 
 def inside_posed(mesh: Mesh, fit: FitResult, est: AutoTargets, orient: Orientation, keep=()) -> FitResult:
@@ -433,6 +448,8 @@ def inside_posed(mesh: Mesh, fit: FitResult, est: AutoTargets, orient: Orientati
         # Moving one joint leaves the others where they are, so only those outside move.
         for k in (k for k in range(1, len(chain)) if out[chain[k]]):
             P = sk.world_positions()[idx]
+            if mesh.contains(P[k:k + 1])[0]:
+                continue  # a refold of the joint above brought it in
             last = k + 1 == len(chain)
             R = _turns(P, k) if last else _swings(P, k)
             cand = P[k - 1] + R.apply(P[k] - P[k - 1])
@@ -444,9 +461,10 @@ def inside_posed(mesh: Mesh, fit: FitResult, est: AutoTargets, orient: Orientati
                 moved = True
             elif not last:
                 # No swing brings it in: both middle joints refold between the root and the paw.
-                E, A = _refolds(P)
-                ok = mesh.contains(np.vstack([E, A])).reshape(2, -1).all(axis=0)
-                j = _pick(ok, surface.query(E if k == 1 else A)[0])
+                E, A = _refolds(P, mesh.contains)
+                # Both joints move: each must lie at least half as deep as the deepest tried.
+                j = _pick(np.ones(len(E), dtype=bool), np.minimum(surface.query(E)[0], surface.query(A)[0])) \
+                    if len(E) else None
                 if j is not None:
                     sk = _place_chain(sk, idx, np.array([P[0], E[j], A[j], P[3]]))
                     moved = True
