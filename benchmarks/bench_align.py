@@ -5,7 +5,8 @@ it is (its axes on the file's) and turned by random rotations (seeded), the turn
 both with `animal_axes` and with its axes taken as the animal's as before (the baseline,
 same run); orientation detected every time. Printed per pose: the mean joint error over
 the body length, axis-aligned against turned; how many turned fits find up within 10°
-and the head end right, and how many of the others went without the CLI's warning; how
+and the head end right, how many of the others went without the CLI's warning, and how
+many right ones were warned about all the same (false alarms, with `animal_axes`); how
 often `animal_axes` turns an axis-aligned file (it should not); CPU seconds of the fits
 and of `animal_axes` alone on the axis-aligned files.
 
@@ -84,6 +85,7 @@ def main(argv=None) -> None:
             turn, t_axes = _cpu(animal_axes, mesh)
             base, t_base = _cpu(fit_auto, mesh, sk)
             e, right, unwarned, t_turned = np.zeros(2), np.zeros(2, int), np.zeros(2, int), []
+            alarms = 0  # right with animal_axes, and warned all the same
             for k in range(args.turns):
                 R = Rotation.random(random_state=1000 * k + len(rows)).as_matrix()
                 tv = vr.turned(v, R, f"turn{k}")
@@ -95,9 +97,10 @@ def main(argv=None) -> None:
                     e[i] += err(f, tv.truth) / args.turns
                     right[i] += ok
                     unwarned[i] += not ok and not warned
+                    alarms += i == 0 and ok and warned
             kind = v.name.split(".", 1)[1]
             rows.setdefault(kind, []).append((err(base, v.truth), *e, *right, *unwarned, turn is not None,
-                                              t_base, np.median(t_turned), t_axes))
+                                              t_base, np.median(t_turned), t_axes, alarms))
             print(f"{v.name:<36} {100 * err(base, v.truth):9.1f} {100 * e[0]:9.1f} {100 * e[1]:11.1f} "
                   f"{right[0]:>3}/{args.turns:<2} {unwarned[0]:>8} {right[1]:>3}/{args.turns:<2} {unwarned[1]:>8} "
                   f"{t_base:11.3f} {np.median(t_turned):10.3f}" + ("   (axis-aligned file turned!)" if turn else ""),
@@ -111,7 +114,8 @@ def main(argv=None) -> None:
         m = len(R) * n
         print(f"{kind:<14} {len(R):>3} models {100 * R[:, 0].mean():5.1f} | {100 * R[:, 1].mean():5.1f} | "
               f"{100 * R[:, 2].mean():5.1f}   right {int(R[:, 3].sum())}/{m} | {int(R[:, 4].sum())}/{m}   "
-              f"unwarned wrong {int(R[:, 5].sum())} | {int(R[:, 6].sum())}   aligned files turned {int(R[:, 7].sum())}   "
+              f"unwarned wrong {int(R[:, 5].sum())} | {int(R[:, 6].sum())}   false alarms {int(R[:, 11].sum())}   "
+              f"aligned files turned {int(R[:, 7].sum())}   "
               f"cpu median: fit {statistics.median(R[:, 8]):.3f} s aligned, {statistics.median(R[:, 9]):.3f} s turned; "
               f"animal_axes on aligned {statistics.median(R[:, 10]):.3f} s")
 

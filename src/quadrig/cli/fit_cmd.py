@@ -33,8 +33,8 @@ def add_parser(sub) -> None:
                    help="add these landmarks (and their optional \"weights\") to the automatic estimate")
     p.add_argument("--landmarks-only", action="store_true",
                    help="with --landmarks: fit the landmarks alone, without the mesh's estimate")
-    p.add_argument("--up", metavar="AXIS", help="up axis of the file, e.g. +y or -z (default: detected)")
-    p.add_argument("--forward", metavar="AXIS", help="forward (head) axis, e.g. +z or -x (default: detected)")
+    p.add_argument("--up", metavar="AXIS", help="up axis of the file, e.g. +y or -z, or with --forward a direction X,Y,Z (default: detected)")
+    p.add_argument("--forward", metavar="AXIS", help="forward (head) axis, e.g. +z or -x, or a direction X,Y,Z (default: detected)")
     p.add_argument("-o", "--out", metavar="OUT.json|OUT.glb", help="write the params (.json) or the skeleton (.glb)")
     p.add_argument("--truth", metavar="L.json",
                    help="compare with these joint positions (Table 1: ideal, actual, error)")

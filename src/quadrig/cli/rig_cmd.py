@@ -37,8 +37,8 @@ def add_parser(sub) -> None:
     fit.add_argument("--landmarks", metavar="L.json", help="fit to landmark joint positions (file frame)")
     fit.add_argument("--params", metavar="P.json", help="use these control parameters (placed on the mesh)")
     fit.add_argument("--keep-skeleton", action="store_true", help="re-weight the file's own artist skeleton")
-    p.add_argument("--up", metavar="AXIS", help="up axis of the file (+y, -z, ...), default: detected")
-    p.add_argument("--forward", metavar="AXIS", help="forward axis of the file, default: detected")
+    p.add_argument("--up", metavar="AXIS", help="up axis of the file (+y, -z, ..., or with --forward a direction X,Y,Z), default: detected")
+    p.add_argument("--forward", metavar="AXIS", help="forward axis of the file (or a direction X,Y,Z), default: detected")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(run=run)
 

@@ -11,7 +11,9 @@ file is turned onto the animal's axes, both read from structure that holds in an
 - **the floor**: an animal at rest, standing, sitting or lying, rests on the floor, so
   seen from the side the floor is an edge of the outline's convex hull. The edges with
   the best floor contacts are candidates, and the one under which the mesh stands best
-  by orient's own up score is the floor (`animal_axes`).
+  by orient's own up score is the floor (`animal_axes`). An animal at rest has its centre
+  of mass over its floor contacts, so how far a tilt would topple it on that floor bounds
+  how sure the floor is (orient's `support_margin`).
 
 `animal_axes` returns the rotation onto those axes, or None when the mid-plane already
 lies on a file axis within `AXIS_TOLERANCE`, so files modelled on their axes are fitted
@@ -32,9 +34,10 @@ from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh
-from .orient import MIRROR_UNSURE, PAIRED, UP_FULL, contact_score, sagittal, surface_samples, up_score
+from .orient import (MIRROR_UNSURE, PAIRED, UP_FULL, contact_score, given_axes, sagittal, support_margin,
+                     surface_samples, up_score)
 
-__all__ = ["Turn", "animal_axes", "stands_on_paws", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE"]
+__all__ = ["Turn", "animal_axes", "given_turn", "stands_on_paws", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE"]
 
 #: A mid-plane or floor within this angle (degrees) of a file axis is that axis: the
 #: axis-aligned detection reads heights and side views that a few degrees do not change.
@@ -197,9 +200,11 @@ class Turn:
     ----------
     R : (3, 3) float64 rotation, file frame → turned frame (``p ↦ R @ p``); rows are the
         mid-plane's normal, up and their cross, in the file frame.
-    margin : float in [0, 1], how sure the floor is: the best candidate's lead over the
-        runner-up in orient's up score, over max(best, orient's `UP_FULL`) (orient's own up
-        margin); `turned_back` lowers the fit's orientation confidence to it.
+    margin : float in [0, 1], how sure the floor is: the lower of the best candidate's lead
+        over the runner-up in orient's up score, over max(best, orient's `UP_FULL`) (orient's
+        own up margin), and how firmly the body rests on that floor (orient's
+        `support_margin`, the tangent of the tilt that topples it); `turned_back` lowers the
+        fit's orientation confidence to it.
     """
 
     R: np.ndarray
@@ -233,7 +238,19 @@ def animal_axes(mesh: Mesh, samples: int = 6000) -> Turn | None:
     best = scored[0][0]
     lead = best - scored[1][0] if len(scored) > 1 else best
     margin = float(np.clip(lead / max(best, UP_FULL), 0.0, 1.0)) if best > 0 else 0.0
-    return Turn(_frame(n, -_refined_floor(w.vertices, n, scored[0][1])), margin)
+    R = _frame(n, -_refined_floor(w.vertices, n, scored[0][1]))
+    # A floor the body would topple off (a sitting animal tilted onto its front paws) is no rest.
+    return Turn(R, min(margin, float(np.clip(support_margin(P, R[1], R[2]), 0.0, 1.0))))
+
+
+def given_turn(up, forward) -> Turn | None:
+    """The `Turn` onto the animal's axes given as directions (``"X,Y,Z"``, file frame; see
+    orient's `given_axes`), margin 1; None unless both are given and one is off the file
+    axes (the file-axis detection takes those as they are)."""
+    u, f = given_axes(up, forward)
+    if u is None or f is None or (_off_axis(u) < 1e-6 and _off_axis(f) < 1e-6):
+        return None
+    return Turn(_frame(np.cross(u, f), u), 1.0)
 
 
 def turned_mesh(mesh: Mesh, R: np.ndarray) -> Mesh:

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..geometry import Mesh
 from ..skeleton import Skeleton, reference_skeleton
-from .align import animal_axes, turned_back, turned_mesh
+from .align import animal_axes, given_turn, turned_back, turned_mesh
 from .calibrate import calibrate_constants, conditioned_constants, measure_constants, shared_rig_measures
 from .estimate import DEFAULT_CONSTANTS, HEAD_TURNED, AutoConstants, AutoTargets, estimate_targets
 from .estimate_neck import _yawed
@@ -80,7 +80,8 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     ----------
     mesh : Mesh (``load_mesh``), any orientation, watertight or not, one or several parts.
     skeleton : rest Skeleton (default `reference_skeleton()`).
-    up, forward : optional axis overrides (``"+y"``, ``"-x"``, …).
+    up, forward : optional axis overrides (``"+y"``, ``"-x"``, …, or both as directions
+        ``"X,Y,Z"`` in the file frame for a file turned off the animal's axes).
     samples : int, surface samples used by the estimation.
     regularization : float, pull of the parameters towards the rest proportions.
     constants : AutoConstants, where joints sit relative to the measured geometry
@@ -114,17 +115,21 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     if not isinstance(constants, AutoConstants):
         raise TypeError(f"constants: expected AutoConstants, got {type(constants).__name__}")
     skeleton = skeleton or reference_skeleton()
-    if (up if up is not None else mesh.up) is None and (forward if forward is not None else mesh.forward) is None:
-        turn = animal_axes(mesh)  # a file turned off the animal's axes (a scan) is fitted turned onto them
-        if turn is not None:
-            if landmarks is not None:
-                _check_landmarks(landmarks, landmark_weights, skeleton)
-                landmarks = {n: turn.R @ np.asarray(p, dtype=np.float64) for n, p in landmarks.items()}
-            turned = turned_mesh(mesh, turn.R)
-            fit = fit_auto(turned, skeleton, samples=samples,
-                           regularization=regularization, constants=constants, landmarks=landmarks,
-                           landmark_weights=landmark_weights, rigs=rigs)
-            return dataclasses.replace(turned_back(fit, turn, turned), seconds=time.perf_counter() - t_start)
+    u_in, f_in = (up if up is not None else mesh.up), (forward if forward is not None else mesh.forward)
+    # A file turned off the animal's axes (a scan) is fitted turned onto them: axes given as
+    # directions, or else read from the mesh.
+    turn = animal_axes(mesh) if u_in is None and f_in is None else given_turn(u_in, f_in)
+    if turn is not None:
+        if landmarks is not None:
+            _check_landmarks(landmarks, landmark_weights, skeleton)
+            landmarks = {n: turn.R @ np.asarray(p, dtype=np.float64) for n, p in landmarks.items()}
+        turned = turned_mesh(mesh, turn.R)
+        axes = ("+y", "+z") if u_in is not None else (None, None)
+        fit = fit_auto(turned, skeleton, *axes, samples=samples,
+                       regularization=regularization, constants=constants, landmarks=landmarks,
+                       landmark_weights=landmark_weights, rigs=rigs)
+        return dataclasses.replace(turned_back(fit, turn, turned if u_in is None else None),
+                                   seconds=time.perf_counter() - t_start)
     if (up if up is not None else mesh.up) is None or (forward if forward is not None else mesh.forward) is None:
         # Detected axes are confirmed by fits under each hypothesis when unsure (orient_confirm).
         fit = confirmed_fit(mesh, lambda u, f: fit_auto(mesh, skeleton, u, f, samples=samples,

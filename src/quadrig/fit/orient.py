@@ -29,7 +29,8 @@ updates the confidence; the CLI prints one stderr line naming ``--up``/``--forwa
 below its threshold. ``quadruped_confidence`` says how much the shape looks like a
 standing quadruped at all (`quadruped_confidence`).
 
-Both axes can be overridden (``up=``, ``forward=``, as ``"+y"``, ``"-x"``, …).
+Both axes can be overridden (``up=``, ``forward=``, as ``"+y"``, ``"-x"``, …, or together as
+directions ``"X,Y,Z"`` for a file turned off the animal's axes).
 """
 
 from __future__ import annotations
@@ -42,12 +43,15 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh, parse_axis
 
-__all__ = ["CONFIRM_BELOW", "Orientation", "detect_orientation", "surface_samples", "axis_name", "head_evidence",
+__all__ = ["CONFIRM_BELOW", "Orientation", "detect_orientation", "given_axes", "surface_samples", "axis_name",
+           "direction_name",
+           "head_evidence",
            "mean_vote", "quadruped_confidence", "vote_agreement", "contact_score", "up_score", "sagittal",
-           "UP_FULL", "MIRROR_UNSURE", "PAIRED"]
+           "UP_FULL", "MIRROR_UNSURE", "PAIRED", "SLAB", "support_margin"]
 
 _AXES = np.eye(3)
-_SLAB = 0.04  # contact slab, fraction of the up extent
+#: The contact slab: the surface within this fraction of the up extent of the floor touches it.
+SLAB = 0.04
 _GRID = 64  # side-view grid cells along its longer side
 _LOW = 0.3  # "near the floor" band, fraction of the up extent
 _END = 0.25  # end regions, fraction of the body length
@@ -71,6 +75,18 @@ def axis_name(v) -> str:
     v = np.asarray(v, dtype=np.float64)
     i = int(np.argmax(np.abs(v)))
     return ("+" if v[i] > 0 else "-") + "xyz"[i]
+
+
+def _on_axis(v) -> bool:
+    return bool(np.abs(np.asarray(v, dtype=np.float64)).max() > 1.0 - 1e-9)
+
+
+def direction_name(v) -> str:
+    """`axis_name` of a direction (3,) on a file axis, else its unit vector as ``"0.1234,0.9876,0.0988"``: text
+    that `quadrig.geometry.parse_axis` (and so ``--up``/``--forward``) reads back."""
+    v = np.asarray(v, dtype=np.float64)
+    v = v / np.linalg.norm(v)
+    return axis_name(v) if _on_axis(v) else ",".join(f"{c + 0.0:.4f}" for c in np.round(v, 4))
 
 
 @dataclass(frozen=True)
@@ -156,10 +172,8 @@ class Orientation:
         return (p - self.t_canon_file) @ self.R_canon_file
 
     def describe(self) -> str:
-        """``"up +y, forward -x"``; axes off the file's (a turned scan) as vectors."""
-        def name(v):
-            return axis_name(v) if np.abs(v).max() > 1.0 - 1e-9 else "(" + ", ".join(f"{c:.3f}" for c in v) + ")"
-        return f"up {name(self.up)}, forward {name(self.forward)}"
+        """``"up +y, forward -x"``; axes off the file's (a turned scan) as vectors (`direction_name`)."""
+        return f"up {direction_name(self.up)}, forward {direction_name(self.forward)}"
 
 
 def surface_samples(vertices: np.ndarray, faces: np.ndarray, n: int = 6000, seed: int = 0,
@@ -333,11 +347,26 @@ def contact_score(P: np.ndarray, up: np.ndarray, floor_axes: np.ndarray | None =
     others = [a for a in _AXES if abs(a @ up) < 0.5] if floor_axes is None else floor_axes
     Q = P @ np.array(others).T
     full = _hull_area(Q)
-    sel = h < _SLAB * ext
+    sel = h < SLAB * ext
     hull = _hull(Q[sel])
     support = float(hull.volume) / full if hull is not None and full > 0 else 0.0
     low = float((h < _LOW * ext).mean())
     return support * min(_patches(Q, sel), 4) / 4.0 * (1.0 - 0.5 * low)
+
+
+def support_margin(P: np.ndarray, up: np.ndarray, forward: np.ndarray) -> float:
+    """How firmly surface samples ``P`` (N, 3) rest on the floor below ``up``: the tangent
+    of the tilt about the lateral axis that would topple them, i.e. the distance along
+    ``forward`` from the area centroid to the nearer end of the floor contacts (the
+    `SLAB`), over the centroid's height; negative when the centroid overhangs the contacts
+    (a body that does not rest so). Scale-free and pose-free: a body at rest has its
+    centre of mass over its support."""
+    h = P @ up
+    floor = float(h.min())
+    s = P[h < floor + SLAB * (float(h.max()) - floor)] @ forward
+    c = P.mean(axis=0)
+    d = min(float(c @ forward - s.min()), float(s.max() - c @ forward))
+    return d / max(float(c @ up) - floor, 1e-300)
 
 
 def up_score(P: np.ndarray, sag: Sagittal, dim: int, sign: float) -> float:
@@ -394,7 +423,7 @@ def head_evidence(P: np.ndarray, up: np.ndarray, axis: np.ndarray) -> np.ndarray
     thin_b, thin_f = _thin_top(P, back, y, H, lat, axis), _thin_top(P, front, y, H, lat, axis)
     thin = 0.0 if thin_b == thin_f else (1.0 if thin_b else -1.0)
     height = float(np.tanh((y[front].mean() - y[back].mean()) / (0.15 * H)))
-    contact = t[y < _SLAB * H]
+    contact = t[y < SLAB * H]
     mid = 0.5 * (np.percentile(contact, 5) + np.percentile(contact, 95)) if len(contact) else 0.5
     weight = float(np.tanh((t[y > _BODY * H].mean() - mid) / 0.05))
     return np.array([thin, height, weight])
@@ -442,13 +471,35 @@ def quadruped_confidence(P: np.ndarray, up: np.ndarray, forward: np.ndarray) -> 
     y = P @ up
     y = y - y.min()
     H = max(float(y.max()), 1e-300)
-    others = [a for a in _AXES if abs(a @ up) < 0.5]
-    Q = P @ np.array(others).T
+    Q = P @ np.stack([np.cross(up, forward), forward]).T
     legs = max(_patches(Q, (y >= (b - 0.02) * H) & (y < (b + 0.02) * H)) for b in (0.04, 0.10, 0.20, 0.30))
     length = float(np.ptp(P @ forward))
     width = float(np.ptp(P @ np.cross(up, forward)))
     elong = np.clip((length / max(width, 1e-300) - 1.0) / 0.6, 0.0, 1.0)
     return float(min(legs, 4) / 4.0 * elong)
+
+
+def given_axes(up, forward) -> tuple:
+    """(up, forward) as (3,) unit vectors, None where not given; ``up``, ``forward`` as
+    `quadrig.geometry.parse_axis` reads them. Forward is made ⟂ up.
+
+    Raises
+    ------
+    ValueError when both are given within 60° of each other, or one alone as a direction
+    off the file axes (the other is detected among the file axes, none ⟂ it).
+    """
+    u, f = parse_axis(up, "up"), parse_axis(forward, "forward")
+    if u is not None and f is not None and abs(u @ f) > 0.5:
+        raise ValueError(f"up, forward: expected two different axes, got up={direction_name(u)} and "
+                         f"forward={direction_name(f)}")
+    for name, a, other in (("up", u, f), ("forward", f, u)):
+        if a is not None and other is None and not _on_axis(a):
+            raise ValueError(f"{name}: a direction off the file axes ({direction_name(a)}) needs "
+                             f"{'forward' if name == 'up' else 'up'} given too")
+    if u is not None and f is not None:
+        f = f - (f @ u) * u
+        f = f / np.linalg.norm(f)
+    return u, f
 
 
 def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -> Orientation:
@@ -457,7 +508,8 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     Parameters
     ----------
     mesh : Mesh in its file frame.
-    up, forward : optional overrides (``"+y"``, ``"-x"``, …); default to ``mesh.up`` /
+    up, forward : optional overrides (``"+y"``, ``"-x"``, …, or directions ``"X,Y,Z"`` off
+        the file axes, both then given; forward is made ⟂ up); default to ``mesh.up`` /
         ``mesh.forward`` and else are detected among the six signed file axes.
     samples : int, surface samples used by the detection.
 
@@ -467,14 +519,12 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
 
     Raises
     ------
-    ValueError when ``up`` and ``forward`` are given along the same axis.
+    ValueError when ``up`` and ``forward`` are given along the same axis (within 60°), or
+    one alone as a direction off the file axes.
     """
     if not isinstance(mesh, Mesh):
         raise TypeError(f"mesh: expected a quadrig Mesh (load_mesh), got {type(mesh).__name__}")
-    u = parse_axis(up if up is not None else mesh.up, "up")
-    f = parse_axis(forward if forward is not None else mesh.forward, "forward")
-    if u is not None and f is not None and abs(u @ f) > 0.5:
-        raise ValueError(f"up, forward: expected two different axes, got up={axis_name(u)} and forward={axis_name(f)}")
+    u, f = given_axes(up if up is not None else mesh.up, forward if forward is not None else mesh.forward)
     w = mesh.welded()
     P = surface_samples(w.vertices, w.faces, samples)
     detected = tuple(n for n, a in (("up", u), ("forward", f)) if a is None)
@@ -520,7 +570,7 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
             hypotheses.append((axis_name(u_best), axis_name(-f_best)))
         u, f = best[1], parse_axis(hypotheses[0][1], "forward")
     else:
-        hypotheses.append((axis_name(u), axis_name(f)))
+        hypotheses.append((direction_name(u), direction_name(f)))
     u = np.asarray(u, dtype=np.float64)
     f = np.asarray(f, dtype=np.float64)
     left = np.cross(u, f)
@@ -529,8 +579,12 @@ def detect_orientation(mesh: Mesh, up=None, forward=None, samples: int = 6000) -
     lo, hi = V.min(axis=0), V.max(axis=0)
     # x = 0 on the mirror plane (the midline), which a turned head or a raised leg does not
     # pull aside as it does the bounding box's centre.
-    k = int(np.argmax(np.abs(left)))
-    t = np.array([-left[k] * midline(P, k), -lo[1], -(lo[2] + hi[2]) / 2])
+    if _on_axis(left):
+        k = int(np.argmax(np.abs(left)))
+        mid = left[k] * midline(P, k)
+    else:  # given directions off the file axes: the midline along the canonical X
+        mid = midline(P @ R.T, 0)
+    t = np.array([-mid, -lo[1], -(lo[2] + hi[2]) / 2])
     floor = float((w.vertices @ u).min())
     q = quadruped_confidence(P, u, f)
     margin = min(conf_lat, conf_up, conf_fwd)

@@ -44,7 +44,7 @@ from .orient import CONFIRM_BELOW, Orientation, axis_name, detect_orientation, m
 __all__ = ["CONFIRM_BELOW", "WARN_BELOW", "QUADRUPED_WARN_BELOW", "confidence_json", "confirmed_fit", "fit_score",
            "limb_head_votes", "orientation_lines", "orientation_warning", "quadruped_warning"]
 
-#: Orientation confidence below which the CLI warns (names --up / --forward).
+#: Orientation confidence below which the CLI warns (names --up / --forward, axes or directions).
 WARN_BELOW = 0.25
 #: Quadruped confidence below which the CLI says the shape does not look like a quadruped.
 QUADRUPED_WARN_BELOW = 0.5
@@ -239,7 +239,8 @@ def orientation_warning(orientation: Orientation, path: str = "mesh") -> str | N
     if not orientation.detected or orientation.confidence >= WARN_BELOW:
         return None
     return (f"{path}: orientation unsure (confidence {orientation.confidence:.2f}, took {orientation.describe()}); "
-            "if the rig faces the wrong way or lies on its side, give --up and --forward")
+            "if the rig faces the wrong way or lies on its side, give --up=AXIS and --forward=AXIS "
+            "(file axes like +y, or directions like 0,0.8,0.6 for a turned file)")
 
 
 def quadruped_warning(orientation: Orientation, path: str = "mesh") -> str | None:
