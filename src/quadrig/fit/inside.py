@@ -239,6 +239,7 @@ def _inside_rounds(stage: _Stage, start: _State, propose, mirror: bool, local: b
         if not proposed:
             break
         t2, w2 = dict(state.targets), dict(state.weights)
+        grown = set()  # each weight grows once a round, a mirrored pair's too
         for n, q in proposed.items():
             pairs = [(n, q)]
             if mirror and _side(n)[1]:
@@ -246,7 +247,9 @@ def _inside_rounds(stage: _Stage, start: _State, propose, mirror: bool, local: b
             for m, qm in pairs:
                 if stage.skeleton.has(m) and m not in stage.marks:  # a landmark is never moved
                     t2[m] = stage.orient.to_file(qm)
-                    w2[m] = max(w2.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
+                    if m not in grown:
+                        w2[m] = max(w2.get(m, 0.0), 1.0) * _INSIDE_WEIGHT
+                        grown.add(m)
         moved = [n for n in t2 if n not in stage.targets or not np.array_equal(t2[n], stage.targets[n])]
         kw = _local_refit(stage.kw, state.fit, moved) if local else stage.kw
         fit = _refit(stage, t2, w2, state.fit.params, kw)
