@@ -20,7 +20,8 @@ minima the model is known to have (`quadrig.fit.lm_restarts.restart_starts`): a 
 (where the cost is flat in it). Each restart is a short trial, kept only if it gets
 below the cost already reached; after one is kept, the minima are looked for again
 from its solution (`RESTART_ROUNDS`), since a leg brought into reach may still lie
-beyond it at the end.
+beyond it at the end (a kind of restart whose trial did not gain is not tried again:
+the tail's and the legs' minima barely interact).
 
 Speed (the 10 ms goal for a live drag): the placement and scale columns of the
 Jacobian are analytic, the others come from `ParamModel.derivatives` (exact through
@@ -494,11 +495,14 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
             cap = max_nfev or 200 * (len(x0) + 1)
             x, f, J = _lm_box(fun, x0, lo, hi, tol, cap, jac, J0, floor)
             cost = float(f @ f)
+            lost = set()  # the kinds of restart whose trial did not gain
             for _ in range(RESTART_ROUNDS if restarts else 0):
                 if cost <= floor:
                     break
                 gained = False
-                for xs, related in restart_starts(prob, x, f, tail_rows, yaw0, tr0):
+                for kind, xs, related in restart_starts(prob, x, f, tail_rows, yaw0, tr0):
+                    if kind in lost:
+                        continue  # tried in vain from an earlier solution
                     # The start differs from x in a few variables: only their columns (and
                     # those of the parameters they interact with) are measured again.
                     cols = sorted(set(np.flatnonzero(xs != x).tolist()) | related)
@@ -515,6 +519,7 @@ def fit_landmarks(skeleton: Skeleton, targets: dict, weights: dict | None = None
                         x, f, J, cost = xr, fr, Jr, float(fr @ fr)
                         gained = True
                         break  # the known minima are looked for again from the new solution
+                    lost.add(kind)
                 if not gained:
                     break
         else:

@@ -14,7 +14,8 @@ __all__ = ["restart_starts", "TRIAL_NFEV", "RESTART_ROUNDS"]
 #: Evaluations (a Jacobian counting one) a restart may take before it must have gone
 #: below the cost already reached.
 TRIAL_NFEV = 15
-#: Rounds of restarts: after one gains, the known minima are looked for again from there.
+#: Rounds of restarts: after one gains, the known minima are looked for again from there
+#: (but those a trial already left in vain: the tail's and the legs' barely interact).
 RESTART_ROUNDS = 3
 #: Tail curls (radians) `fit_landmarks` restarts from when the tail fits worse than the
 #: rest (a raised tail can be reached curling either way: two basins).
@@ -39,8 +40,9 @@ _TAIL_PARAMS = ("tail_length", "tail_curl", "tail_pitch", "tail_drop", "tail_bac
 def restart_starts(prob, x: np.ndarray, f: np.ndarray, tail_rows: np.ndarray,
                     yaw0: float, tr0: np.ndarray) -> list:
     """Starting points for restarts from the LM solution x with residuals f, out of the
-    local minima the model is known to have: a list of (x_start, related), ``related``
-    the indices of the variables whose Jacobian columns the change affects most.
+    local minima the model is known to have: a list of (kind, x_start, related), ``kind``
+    naming the minimum it leaves (``"tail_curl=-1.5"``, ``"legs"``), ``related`` the
+    indices of the variables whose Jacobian columns the change affects most.
     ``prob`` is `fit_landmarks`' problem (its free names, model, bounds, encoding).
 
     - Tail curl: when the tail's targets (``tail_rows``, a mask over the targets) fit
@@ -58,7 +60,8 @@ def restart_starts(prob, x: np.ndarray, f: np.ndarray, tail_rows: np.ndarray,
         tail, other = e2[tail_rows].mean(), e2[~tail_rows].mean() if (~tail_rows).any() else 0.0
         if tail > _TAIL_WORSE * other + (1e-8 * prob.s0) ** 2:
             related = {prob.free.index(n) for n in _TAIL_PARAMS if n in prob.free}
-            starts += [(prob.with_values(x, {"tail_curl": c, "tail_pitch": 0.0}), related) for c in _CURL_STARTS]
+            starts += [(f"tail_curl={c:g}", prob.with_values(x, {"tail_curl": c, "tail_pitch": 0.0}), related)
+                       for c in _CURL_STARTS]
     params = ControlParams.from_vector(prob.decode(x, yaw0, tr0)[0])
     moved = {}
     for name, leg, shape in _LEG_RESTARTS:
@@ -84,5 +87,5 @@ def restart_starts(prob, x: np.ndarray, f: np.ndarray, tail_rows: np.ndarray,
     if moved:
         related = {prob.free.index(n) for name, _, shape in _LEG_RESTARTS if name in moved or shape[2] in moved
                    for n in (name,) + shape if n in prob.free}
-        starts.append((prob.with_values(x, moved), related))
+        starts.append(("legs", prob.with_values(x, moved), related))
     return starts
