@@ -231,7 +231,7 @@ def main(argv=None) -> int:
     full = calibrate_constants([case[5] for case in loo_cases])
     drift = max([abs(a - b) for n in full.torso for a, b in zip(full.torso[n], DEFAULT_CONSTANTS.torso[n])]
                 + [abs(a - b) for n in full.leg for a, b in zip(full.leg[n], DEFAULT_CONSTANTS.leg[n])]
-                + [abs(getattr(full, f) - getattr(DEFAULT_CONSTANTS, f)) for f in ("head_arc", "neck_arc", "paw_lift")])
+                + [abs(getattr(full, f) - getattr(DEFAULT_CONSTANTS, f)) for f in ("head_arc", "neck_arc", "paw_lift", "knee_top")])
     print(f"defaults vs a calibration on all {len(loo_cases)} rigs: largest difference {drift:.3f} (rounding)")
     _convention_diagnostic(sk, loo_cases, Lo)
 

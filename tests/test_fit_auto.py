@@ -510,12 +510,16 @@ def test_given_joints_replace_the_estimate_and_move_their_neighbours(models_dir)
     # Joints that depend on neither stay.
     for n in ("hip_l", "shoulder_r", "front_paw_l", "tail_base"):
         np.testing.assert_array_equal(est.targets[n], base.targets[n])
-    # A given hip: its knee and hock at their fractions of its height.
-    hip = base.targets["hip_l"] + [0.0, 0.05 * L, 0.0]
-    legs = estimate_targets(mesh, o, given={"hip_l": hip}).targets
-    for n in ("knee", "hock"):
-        assert legs[f"{n}_l"][1] == pytest.approx(DEFAULT_CONSTANTS.leg[n][0] * hip[1])
+    # A given shoulder: its elbow and wrist at their fractions of its height. A given hip
+    # moves neither knee nor hock: they sit where the leg's own shape puts them.
+    sh = base.targets["shoulder_l"] + [0.0, 0.05 * L, 0.0]
+    legs = estimate_targets(mesh, o, given={"shoulder_l": sh}).targets
+    for n in ("elbow", "wrist"):
+        assert legs[f"{n}_l"][1] == pytest.approx(DEFAULT_CONSTANTS.leg[n][0] * sh[1])
         np.testing.assert_array_equal(legs[f"{n}_r"], base.targets[f"{n}_r"])
+    legs = estimate_targets(mesh, o, given={"hip_l": base.targets["hip_l"] + [0.0, 0.05 * L, 0.0]}).targets
+    for n in ("knee_l", "hock_l"):
+        np.testing.assert_array_equal(legs[n], base.targets[n])
     # A given paw: its leg's joints move sideways with it (towards the midline here, so they stay inside).
     paw = base.targets["front_paw_l"] - [0.01 * L, 0.0, 0.0]
     legs = estimate_targets(mesh, o, given={"front_paw_l": paw}).targets
@@ -523,3 +527,33 @@ def test_given_joints_replace_the_estimate_and_move_their_neighbours(models_dir)
         np.testing.assert_allclose(legs[n], base.targets[n] - [0.01 * L, 0.0, 0.0], atol=1e-9 * L, err_msg=n)
     for n in ("shoulder_r", "elbow_r", "hip_l", "knee_l"):
         np.testing.assert_array_equal(legs[n], base.targets[n])
+
+
+def test_rear_bend_finds_a_bent_back_contour_and_not_a_straight_one():
+    """_rear_bend: the height of the back contour's point farthest behind its chord; None
+    for a straight leg (its facets' noise well within the leg's radius) or too few rows."""
+    from quadrig.fit.estimate_legs import _rear_bend
+
+    y = np.linspace(0.0, 1.0, 11)
+    # The contour runs back to y = 0.3, then forward (a hock 0.3 behind the chord, radius 0.1).
+    rows = np.column_stack([y, np.zeros(11), np.zeros(11), np.full(11, 0.1), -0.3 + np.abs(y - 0.3) - 0.7 * y])
+    assert _rear_bend(rows, above=-1.0) == pytest.approx(0.3)
+    assert _rear_bend(rows, above=0.35) is None  # what is left above the bend is straight
+    straight = rows.copy()
+    straight[:, 4] = -0.5 * y + 0.02 * np.sin(7 * y)  # facets: 0.2 of the radius off a line
+    assert _rear_bend(straight, above=-1.0) is None
+    assert _rear_bend(rows[:2], above=-1.0) is None
+
+
+def test_the_hock_sits_where_the_hind_leg_bends(models_dir):
+    """On the rigs whose hind legs bend at the hock, the estimated hock is at the rig's hock
+    height within 4 % of the body length (at a fixed fraction of the hip's height it was
+    10 % off on the deer, whose hock sits high)."""
+    for rel in ("quaternius-deer/Deer", "quaternius-husky/Husky", "fox/Fox"):
+        mesh = load_mesh(models_dir / f"{rel}.glb")
+        o = detect_orientation(mesh)
+        est = estimate_targets(mesh, o)
+        truth = load_landmarks(models_dir / f"{rel}.landmarks.json")
+        for s in "lr":
+            dy = est.targets[f"hock_{s}"][1] - o.to_canonical(truth[f"hock_{s}"])[1]
+            assert abs(dy) < 0.04 * est.body_length, (rel, s, dy / est.body_length)

@@ -35,7 +35,7 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
     -------
     dict key → float, keys ``"torso.<name>.0"`` / ``".1"``, ``"spine.<name>.0"`` / ``".1"``,
     ``"leg.<name>.0"`` / ``".1"``,
-    ``"head_arc"``, ``"neck_arc"``, ``"paw_lift"`` (the fields of `AutoConstants`).
+    ``"head_arc"``, ``"neck_arc"``, ``"paw_lift"``, ``"knee_top"`` (the fields of `AutoConstants`).
     """
     L, H, b = est.body_length, est.height, est.body
     T = {n: np.asarray(v, dtype=np.float64) for n, v in truth.items()}
@@ -58,6 +58,8 @@ def measure_constants(est: AutoTargets, truth: dict) -> dict:
             out[f"leg.{n}.0"] = T[n][1] / T[root][1]
             zs = [_at_height(_leg_column(est, n, s), T[n][1])[1] for s in "lr"]
             out[f"leg.{n}.1"] = (T[n][2] - float(np.mean(zs))) / L
+    if "knee" in T:
+        out["knee_top"] = T["knee"][1] / float(np.mean([est.leg_tops[f"hind_{s}"] for s in "lr"]))
     paws = [T[n][1] for n in ("front_paw", "hind_paw") if n in T]
     if paws:
         out["paw_lift"] = float(np.mean(paws)) / H

@@ -12,9 +12,10 @@ through `detect_orientation`.
    into left and right at the midline. From each paw a column of horizontal
    cross-sections is followed upwards (each centred on the previous one) until the
    slab meets the midline: that is the belly, the top of the free leg. The column's
-   centres give the paw, wrist/hock and elbow/knee at fractions of the leg height,
-   so the joints sit centred in the limb. The paw joint lies on the leg's axis just
-   above the sole.
+   centres give the paw, wrist and elbow at fractions of the leg height, so the
+   joints sit centred in the limb; the hock where the hind leg's back contour bends
+   (the calcaneus), the knee just below the leg's top. The paw joint lies on the
+   leg's axis just above the sole.
 2. **Torso.** Over each leg pair the back's top and the belly bound the body; the
    pelvis is placed at a fraction of that depth, the tail base at a fraction of the
    back's height, the hips and shoulders at a fraction of the body length above the
@@ -70,11 +71,13 @@ TORSO_JOINTS = ("pelvis", "hip", "shoulder", "neck_base", "tail_base")
 #: put back on the line: three measures from different references, whose errors differ.
 SPINE_JOINTS = ("withers", "neck_base")
 #: Leg joints: (fraction of the leg root's height, forward offset from the leg
-#: column's centre at that height, fraction of the body length).
+#: column's centre at that height, fraction of the body length). A standing hind leg's
+#: knee sits at `AutoConstants.knee_top` of its leg's top instead, and the hock's
+#: fraction applies only to a leg whose back contour shows no bend (`_rear_bend`).
 LEG_JOINTS = ("knee", "hock", "elbow", "wrist")
 #: `AutoConstants`' fields of (height, forward) pairs, with their joints; and its single numbers.
 _PAIR_FIELDS = (("torso", TORSO_JOINTS), ("spine", SPINE_JOINTS), ("leg", LEG_JOINTS))
-_NUMBER_FIELDS = ("head_arc", "neck_arc", "paw_lift")
+_NUMBER_FIELDS = ("head_arc", "neck_arc", "paw_lift", "knee_top")
 
 
 @dataclass(frozen=True)
@@ -99,13 +102,16 @@ class AutoConstants:
         the chord's length above it), see `_on_spine`; the withers' chord runs from the
         pelvis to the neck base, the neck base's from the pelvis to the head.
     leg : dict name (`LEG_JOINTS`) → (fraction of the leg root's height, forward offset
-        from the leg column / body length).
+        from the leg column / body length); the hock's height used only for a straight
+        leg (its bend gives the hock), the knee's for a folded one (see ``knee_top``).
     head_arc : float, the head joint's arc length behind the nose along the head–neck
         centreline, fraction of the body length.
     neck_arc : float, the neck base's place on that centreline between the head joint
         (0) and the point nearest the body's mid-depth above the front legs (1).
     paw_lift : float, height of the paw joints above the floor, fraction of the mesh
         height (inside the paw rather than on its sole).
+    knee_top : float, a standing hind leg's knee height, fraction of the leg's top (the
+        belly over it): the stifle sits just below the flank's fold.
     """
 
     torso: dict = dataclasses.field(default_factory=lambda: {
@@ -117,6 +123,7 @@ class AutoConstants:
     head_arc: float = 0.21
     neck_arc: float = 0.6
     paw_lift: float = 0.024
+    knee_top: float = 0.92
 
     def __post_init__(self):
         for field, names in _PAIR_FIELDS:
@@ -164,8 +171,9 @@ class AutoTargets:
     samples : (n, 3) float64 surface samples, canonical frame.
     body : dict of the torso measurements: "belly_hind", "back_hind", "z_hind",
         "belly_front", "back_front", "z_front" (canonical heights and z, mesh units).
-    leg_columns : dict leg ("front_l", …) → (K, 4) float64 rows (height, x, z, radius)
-        of the leg's traced cross-sections, from the paw up to the belly.
+    leg_columns : dict leg ("front_l", …) → (K, 5) float64 rows (height, x, z, radius,
+        rear z) of the leg's traced cross-sections, from the paw up to the belly; rear z
+        is a section's hindmost point (the leg's back contour).
     head_pivot : (3,) float64, head_yaw : float radians. A head turned aside (its
         snout straightened into the midline plane falls outside the mesh) has its
         "nose" and "head" targets (`HEAD_TURNED`) straightened: they are where the turned
@@ -291,7 +299,7 @@ def estimate_targets(mesh: Mesh, orientation: Orientation, samples: int = 8000,
         names = ("shoulder", "elbow", "wrist", "front_paw") if front else ("hip", "knee", "hock", "hind_paw")
         root = f"{names[0]}_{s}"  # a given leg root: the joints below sit at fractions of its height
         joints = _leg_joints(legs[f"{part}_{s}"], names, tuple(given[root][1:]) if root in given else torso(names[0]),
-                             constants.leg, constants.paw_lift, L, H)
+                             constants.leg, constants.paw_lift, constants.knee_top, L, H)
         paw = f"{names[3]}_{s}"
         if paw in given:
             # A given paw says where its rig puts the leg's axis across the body: the joints

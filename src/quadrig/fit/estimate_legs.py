@@ -6,7 +6,8 @@ is on the floor moves to the middle of its floor contact; only when a structural
 ends off the floor while the floor shows four paw-sized contacts (or a pair does not
 mirror) does the floor slab decide. From each paw a column of horizontal
 cross-sections is followed upwards until it meets the belly (`_trace_leg`): the leg
-joints below the root sit on that column's centres.
+joints below the root sit on that column's centres, the hock at the height where the
+hind leg's back contour bends (`_rear_bend`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from .limbs import find_limbs
 _SLAB, _CONTACT = 0.05, 0.06
 #: The widest floor contact a paw makes (fraction of the body length; a hoof, a pad).
 _PAW_PATCH = 0.2
+#: The leg column's slice spacing (fraction of the height).
+_STEP = 0.02
 #: A leg pair whose paws' x sum exceeds this fraction of the width does not mirror.
 _PAIR_ASYMMETRY = 0.15
 _LEGS = (  # name suffix, front?, left?
@@ -113,17 +116,18 @@ def _structure_paws(V: np.ndarray, F: np.ndarray, W: float, L: float, H: float) 
 
 
 def _trace_leg(S, H, W, paw_xz, r0, front, left, z_split):
-    """Follow one leg up from its paw; returns (K, 4) rows (y, x, z, radius) and the top height."""
+    """Follow one leg up from its paw; returns (K, 5) rows (y, x, z, radius, rear z: the
+    cross-section's hindmost z, the leg's back contour) and the top height."""
     side = S[:, 0] > 0 if left else S[:, 0] < 0
     half = S[:, 2] > z_split if front else S[:, 2] <= z_split
     Q = S[side & half]
     mid = np.abs(S[:, 0]) < 0.08 * W
     c = np.array(paw_xz, dtype=np.float64)
     r = max(r0, 0.02 * H)
-    dy = 0.02 * H
+    dy = _STEP * H
     rows = []
     top = None
-    y = 0.02 * H
+    y = _STEP * H
     while y < 0.95 * H:
         slab = Q[np.abs(Q[:, 1] - y) < dy]
         near = slab[np.hypot(slab[:, 0] - c[0], slab[:, 2] - c[1]) < 2.0 * r]
@@ -141,13 +145,29 @@ def _trace_leg(S, H, W, paw_xz, r0, front, left, z_split):
             r = min(max(r, 0.5 * rad), 1.5 * np.median([q[3] for q in rows]))
         else:
             r = max(r, 0.5 * rad)
-        rows.append((y, c[0], c[1], rad))
+        rows.append((y, c[0], c[1], rad, float(near[:, 2].min())))
         y += dy
     if top is None:
         top = rows[-1][0] if rows else 0.5 * H
     if not rows:
-        rows.append((0.0, paw_xz[0], paw_xz[1], r0))
+        rows.append((0.0, paw_xz[0], paw_xz[1], r0, paw_xz[1] - r0))
     return np.array(rows), float(top)
+
+
+def _rear_bend(rows: np.ndarray, above: float) -> float | None:
+    """Height of the leg's bend back (the hock's point, the calcaneus): the point of its
+    back contour (``rows``' rear z, `_trace_leg`) farthest behind the chord between the
+    contour's ends, over the rows above height ``above`` (the foot's own contour is
+    left out); None for fewer than three such rows or a contour less than `_BEND` of
+    the leg's median radius behind its chord (a straight leg: no bend to find). Rows
+    (K, 5), canonical, mesh units."""
+    r = rows[rows[:, 0] > above]
+    if len(r) < 3:
+        return None
+    y, z = r[:, 0], r[:, 4]
+    behind = z - (z[0] + (z[-1] - z[0]) * (y - y[0]) / (y[-1] - y[0]))
+    k = int(np.argmin(behind))
+    return float(y[k]) if -behind[k] > _BEND * np.median(r[:, 3]) and 0 < k < len(r) - 1 else None
 
 
 def _at_height(rows: np.ndarray, y: float) -> np.ndarray:
@@ -157,14 +177,20 @@ def _at_height(rows: np.ndarray, y: float) -> np.ndarray:
 
 
 
+#: A leg stands upright when its column holds it in this share of the slices from its
+#: sole to its top at least; a folded (lying, sitting) or raised leg leaves slices empty.
+_UPRIGHT = 0.9
+#: A leg's back contour bends at the hock when it lies this fraction of the leg's
+#: radius behind the chord of its ends: a straight leg's facets stay well within it.
+_BEND = 0.4
 #: Height (fraction of the mesh height) at which the leg column's centre gives the
 #: paw joint's forward position.
 _PAW_AXIS = 0.08
 
 
 def _trace_legs(V: np.ndarray, F: np.ndarray, S: np.ndarray, W: float, L: float, H: float) -> dict:
-    """The four legs: leg key ("front_l", …) → (paw (x, z), column rows (K, 4) of (y, x, z,
-    radius) from the paw up to the belly, the belly's height, the sole's height (0 on
+    """The four legs: leg key ("front_l", …) → (paw (x, z), column rows (K, 5) of (y, x, z,
+    radius, rear z) from the paw up to the belly, the belly's height, the sole's height (0 on
     the floor, more for a raised paw)). V (n, 3), F (m, 3) the welded mesh and S (k, 3)
     its surface samples, canonical; W, L, H the width, body length and height."""
     slab = S[S[:, 1] < _SLAB * H]
@@ -192,20 +218,32 @@ def _trace_legs(V: np.ndarray, F: np.ndarray, S: np.ndarray, W: float, L: float,
     return legs
 
 
-def _leg_joints(leg: tuple, names: tuple, root: tuple, leg_constants: dict, paw_lift: float, L: float,
-                H: float) -> dict:
+def _leg_joints(leg: tuple, names: tuple, root: tuple, leg_constants: dict, paw_lift: float, knee_top: float,
+                L: float, H: float) -> dict:
     """One leg's joints (canonical (3,) each) on its column ``leg`` (`_trace_legs`' value):
     ``names`` (root, mid, lower, paw) such as ("hip", "knee", "hock", "hind_paw") without
     their side, ``root`` the root's (height, z); the mid and lower joints at
     `AutoConstants.leg` fractions of the root's height, the paw `paw_lift` of the height
-    ``H`` above its sole."""
+    ``H`` above its sole. On a hind leg standing upright on the floor (`_UPRIGHT`) the
+    hock sits where the leg bends back (`_rear_bend`, the anatomy's hock) and the knee ``knee_top`` of the
+    leg's top (the belly over it) when that lies between the hock and the hip; a raised,
+    folded or straight leg keeps their fractions of the root's height."""
     paw, rows, top, y0 = leg
     root_y, root_z = root
     out = {names[0]: np.array([_at_height(rows, top)[0], root_y, root_z])}
+    heights = {n: leg_constants[n][0] * root_y for n in names[1:3]}
+    if names[2] == "hock" and y0 < _SLAB * H and len(rows) * _STEP * H >= _UPRIGHT * (top - y0):
+        bend = _rear_bend(rows, _PAW_AXIS * H)
+        if bend is not None and bend < root_y:
+            heights["hock"] = bend
+        # The stifle sits just below where a standing leg leaves the trunk (the flank's
+        # fold), however high the hip: its height is a fraction of the leg's top.
+        if heights["hock"] < knee_top * top < root_y:
+            heights["knee"] = knee_top * top
     for name in names[1:3]:
-        f, fz = leg_constants[name]
-        xz = _at_height(rows, f * root_y)
-        out[name] = np.array([xz[0], f * root_y, xz[1] + fz * L])
+        y = heights[name]
+        xz = _at_height(rows, y)
+        out[name] = np.array([xz[0], y, xz[1] + leg_constants[name][1] * L])
     pz = _at_height(rows, y0 + _PAW_AXIS * H)[1]
     out[names[3]] = np.array([paw[0], y0 + paw_lift * H, pz])
     return out
