@@ -283,7 +283,7 @@ def main(argv=None) -> int:
     model = param_model(sk)
     rng = np.random.default_rng(0)
     twenty = SEMANTIC_JOINTS[:20]
-    times, cpu = [], []
+    times, cpu, evals = [], [], []
     reps = 10 if args.quick else 40
     for i in range(reps):
         s = float(rng.uniform(0.5, 5.0))
@@ -294,13 +294,15 @@ def main(argv=None) -> int:
         P = model.world_positions(p)
         targets = {n: P[sk.index(n)] + rng.normal(0, 0.01 * s, 3) for n in twenty}
         t0, c0 = time.perf_counter(), time.process_time()
-        fit_landmarks(sk, targets, tol=1e-8)
+        fit = fit_landmarks(sk, targets, tol=1e-8)
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
+        evals.append(fit.iterations)
     # CPU time beside wall time: on a shared machine the wall time includes waiting.
     print(f"landmark fit, all {len(model.rest_params().to_dict())} params + placement, 20 targets: "
           f"median {1e3 * statistics.median(times):.2f} ms, p90 {1e3 * np.percentile(times, 90):.2f} ms "
-          f"(CPU median {1e3 * statistics.median(cpu):.2f} ms) over {reps} fits (goal ≤ 10 ms)")
+          f"(CPU median {1e3 * statistics.median(cpu):.2f} ms; {sum(evals)} evaluations in all, a Jacobian counting one, "
+          f"which the load does not change) over {reps} fits (goal ≤ 10 ms)")
     # The shape fit's Jacobian: exact through the linear and rotation edits, the leg IK
     # (`LegEdits.solve_one`) differenced once per variant that moves or shapes a leg.
     shape = [n for n in PARAM_NAMES if n != "scale"]
