@@ -8,7 +8,7 @@ skeleton), the orientation given, angles in the midline plane (degrees, + = fron
 1. **Noise.** `trunk_pitch`'s two readings (the head–neck and tail junctions' chord, the
    principal axis of the trunk's centre line) and their mean on the standing variants and
    their x0.01/x100 copies, whose trunk is level: RMS and largest (what `NOISE` is), how
-   many the gate lets through (should be none) and how many have two folded legs.
+   many the gate lets through (should be none) and how many have a folded pair of legs (none).
 2. **Per pose** (the shared sitting, lying and play bow, the own `sitting_other` and the
    sitting rescaled by 0.01 and 100): the reading against the rig's own change of trunk
    pitch from standing (truth hips → shoulders), how many variants the stage fits again,
@@ -30,7 +30,7 @@ from quadrig.fit.auto import fit_auto
 from quadrig.fit.limbs import find_limbs
 from quadrig.fit.orient import axis_name, detect_orientation
 from quadrig.fit.bones import LEG_CHAINS
-from quadrig.fit.trunk import GATE, NOISE, folded_legs, trunk_pitch
+from quadrig.fit.trunk import GATE, NOISE, folded_pairs, trunk_pitch
 from quadrig.geometry import mesh_from_arrays
 from quadrig.skeleton import reference_skeleton
 
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
             tp = trunk_pitch(limbs)
             readings.append((tp.chord, tp.axis, (tp.chord + tp.axis) / 2))
             gated += not tp.level
-            folded += folded_legs(limbs) >= 2
+            folded += bool(folded_pairs(limbs))
         base = _truth_pitch(st, _limbs(st)[1])
         found = {**{v.name.split(".", 1)[1]: v for v in vr.posed(rig, ["sitting", "lying", "play_bow",
                                                                           "sitting_other"])},
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         for kind, v in found.items():
             mesh, o, limbs = _limbs(v)
             tp = trunk_pitch(limbs)
-            on = not (tp.level and folded_legs(limbs) < 2)
+            on = not (tp.level and not folded_pairs(limbs))
             f0, t0 = _fit(mesh, sk, v, False)
             f1, t1 = _fit(mesh, sk, v, True)
             rows[kind].append((np.degrees(tp.pitch), _truth_pitch(v, o) - base, on, _error(f0, v), _error(f1, v),
@@ -102,7 +102,7 @@ def main(argv=None) -> int:
     for k, name in enumerate(("junction chord", "centre-line axis", "mean (the pitch)")):
         x = R[:, k][np.isfinite(R[:, k])]
         print(f"   {name:<18} RMS {np.sqrt(np.mean(x ** 2)):5.1f}  max |{np.abs(x).max():5.1f}|  ({len(x)} read)")
-    print(f"   gate passed on {gated} (goal 0); two or more folded legs on {folded} (goal 0)")
+    print(f"   gate passed on {gated} (goal 0); a folded pair on {folded} (goal 0)")
     print("\n2. per pose: pitch read | rig's pitch change (mean |deg|, error of the reading), fitted again,"
           "\n   mean joint error % body length without | with the stage, CPU s per fit without | with")
     print(f"{'pose':<15} {'n':>3} {'read':>6} {'rig':>6} {'|err|':>6} {'again':>6} {'without':>8} {'with':>6}"

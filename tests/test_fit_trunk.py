@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -19,8 +20,10 @@ from quadrig.fit.auto import fit_auto
 from quadrig.fit.limbs import Limb, Limbs, find_limbs, forget_limbs, match_limbs_as
 from quadrig.fit.orient import Orientation, axis_name, detect_orientation
 from quadrig.fit.bones import LEG_CHAINS
-from quadrig.fit.trunk import GATE, NOISE, folded_legs, levelled, trunk_pitch, unposed_legs
+import quadrig.fit.trunk as trunk_stage
+from quadrig.fit.trunk import GATE, NOISE, folded, folded_legs, folded_pairs, hangs, levelled, trunk_pitch, unposed_legs
 from quadrig.geometry import mesh_from_arrays
+from quadrig.io.mesh import load_mesh
 from quadrig.skeleton import reference_skeleton
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -31,22 +34,32 @@ def _line(a, b, k=6):
     return np.linspace(a, b, k)
 
 
-def _limbs(head_line, head_free, tail_line, tail_free, legs=None) -> Limbs:
+def _leg(line, free):
+    line = np.asarray(line, float)
+    return Limb(line, np.full(len(line), 0.05), free, line[0])
+
+
+#: Four legs that hang: straight up from the floor to the trunk.
+HANGING = {f"{e}_{s}": _leg(_line([0.3 if s == "l" else -0.3, 0, z], [0.3 if s == "l" else -0.3, 1.0, z], 6), 6)
+           for e, z in (("front", 0.8), ("hind", -0.8)) for s in "lr"}
+
+
+def _limbs(head_line, head_free, tail_line, tail_free, legs=None, band=0.1) -> Limbs:
     def limb(line, free):
         return Limb(np.asarray(line, float), np.full(len(line), 0.1), free, np.asarray(line[0], float))
 
     S = np.zeros((4, 3))
-    return Limbs(legs or {}, limb(head_line, head_free), limb(tail_line, tail_free), (), np.zeros(3), S,
-                 np.zeros(4), np.zeros(4, dtype=int), 0.1)
+    return Limbs(HANGING if legs is None else legs, limb(head_line, head_free), limb(tail_line, tail_free), (),
+                 np.zeros(3), S, np.zeros(4), np.zeros(4, dtype=int), band)
 
 
-def _pitched(deg):
+def _pitched(deg, legs=None):
     """Head and tail branches of a trunk rising ``deg`` degrees from the rump to the chest."""
     u = np.array([0.0, np.sin(np.radians(deg)), np.cos(np.radians(deg))])
     centre = np.array([0.0, 1.0, 0.0])
     head = np.vstack([centre + 2.0 * u + [0, 0.8, 0.3], _line(centre + u, centre, 5)])  # nose, then junction → centre
     tail = np.vstack([centre - 2.0 * u - [0, 0.3, 0.5], _line(centre - u, centre, 5)])
-    return _limbs(head, 2, tail, 2)
+    return _limbs(head, 2, tail, 2, legs)
 
 
 def test_the_trunks_pitch_is_read_from_its_end_branches():
@@ -74,22 +87,38 @@ def test_trunk_pitch_refuses_what_is_not_limbs():
         trunk_pitch({"head": None})
 
 
-def test_a_folded_leg_is_told_from_a_hanging_one():
-    def leg(axis, free_top):
-        axis = np.asarray(axis, float)
-        line = np.vstack([axis[:free_top + 1], [[0.3, 1.5, 0.0]]])
-        return Limb(line, np.full(len(line), 0.05), free_top + 1, axis[0], None, axis, np.full(len(axis), 0.05))
+def test_a_pitch_needs_the_legs_at_its_high_end_to_hang():
+    # Rising 40° to the chest: the forelegs hold the high end up; folded, nothing does.
+    front_folded = {**HANGING, "front_l": _leg([[0.3, 0.5, 0.8], [0.3, 0.1, 0.6], [0.3, 0.1, 0.2]], 3)}
+    assert trunk_pitch(_pitched(40.0, front_folded)).level
+    assert not trunk_pitch(_pitched(-40.0, front_folded)).level  # (a bow is held by the hind legs)
+    hind_folded = {**HANGING, "hind_r": _leg([[-0.3, 0.5, -0.8], [-0.3, 0.1, -0.6], [-0.3, 0.1, -0.2]], 3)}
+    assert not trunk_pitch(_pitched(40.0, hind_folded)).level
+    assert trunk_pitch(_pitched(-40.0, hind_folded)).level
+    assert trunk_pitch(_pitched(40.0, {k: v for k, v in HANGING.items() if k != "front_r"})).level
 
-    hanging = leg(_line([0.3, 0, 0], [0.3, 1.0, 0], 6), 5)
-    # Folded under the body: up a little, then forward along the floor.
-    folded = leg(np.vstack([_line([0.3, 0, 0], [0.3, 0.2, 0.0], 3), _line([0.3, 0.2, 0.1], [0.3, 0.3, 0.8], 4)]), 6)
-    base = _pitched(0.0)
-    assert folded_legs(Limbs({"front_l": hanging, "hind_l": hanging}, *[getattr(base, f) for f in
-                                                                          ("head", "tail", "extras", "centre", "samples",
-                                                                           "distance", "node", "band")])) == 0
-    assert folded_legs(Limbs({"front_l": hanging, "hind_l": folded, "hind_r": folded},
-                             *[getattr(base, f) for f in ("head", "tail", "extras", "centre", "samples", "distance",
-                                                          "node", "band")])) == 2
+
+def test_a_folded_leg_is_told_from_a_hanging_one_and_from_a_stub():
+    band = 0.1
+    hanging = HANGING["front_l"]
+    # Folded under the body: the paw raised forward of where the leg lies.
+    tucked = _leg([[0.3, 0.5, 0.9], [0.3, 0.3, 0.7], [0.3, 0.1, 0.5], [0.3, 0.1, 0.2], [0.3, 0.2, 0.0]], 5)
+    # A short, thick leg whose free part is its sole: it runs along the floor but ends at the paw.
+    stub = _leg([[0.3, 0.02, 0.9], [0.3, 0.05, 0.7], [0.3, 0.08, 0.5], [0.3, 0.15, 0.45]], 4)
+    assert hangs(hanging) and not folded(hanging, band)
+    assert not hangs(tucked) and folded(tucked, band)
+    assert not hangs(stub) and not folded(stub, band)
+    assert folded_legs(_limbs(*_ends(), legs={**HANGING, "front_l": tucked, "hind_r": tucked})) == 2
+    # Two folded legs of different pairs leave the trunk standing on the others; a whole pair does not.
+    assert folded_pairs(_limbs(*_ends(), legs={**HANGING, "front_l": tucked, "hind_r": tucked})) == ()
+    assert folded_pairs(_limbs(*_ends(), legs={**HANGING, "front_l": tucked, "front_r": tucked})) == ("front",)
+    assert folded_pairs(_limbs(*_ends(), legs={**HANGING, "front_l": stub, "front_r": stub})) == ()
+    assert folded_pairs(_limbs(*_ends(), legs={"front_l": tucked})) == ()
+
+
+def _ends():
+    p = _pitched(0.0)
+    return p.head.line, p.head.free, p.tail.line, p.tail.free
 
 
 def test_the_levelled_frame_lays_a_pitched_trunk_flat_on_its_floor():
@@ -163,7 +192,7 @@ def test_standing_rigs_keep_a_level_trunk_at_any_scale():
             w = mesh.welded()
             limbs = find_limbs(o.to_canonical(w.vertices), w.faces, trace=tuple(LEG_CHAINS))
             assert trunk_pitch(limbs).level, v.name
-            assert folded_legs(limbs) < 2, v.name
+            assert not folded_pairs(limbs), v.name
 
 
 def test_limbs_matched_in_one_frame_are_seen_in_another():
@@ -188,3 +217,15 @@ def test_limbs_matched_in_one_frame_are_seen_in_another():
     forget_limbs(V2, w.faces)
     own = find_limbs(V2, w.faces, trace=False)
     assert not np.allclose(own.samples, there.samples)
+
+
+def test_no_standing_shared_file_is_fitted_again_levelled(models_dir):
+    # Every file in ../shared/models stands (the short-legged shiba and Spot, the crouched
+    # koala, the stretching cat): its legs hang or end at their paws and its trunk is level,
+    # so no levelled shape fit is made, whichever orientation hypotheses the fit weighs.
+    files = sorted(p for ext in ("glb", "gltf", "obj") for p in models_dir.glob(f"*/*.{ext}"))
+    assert len(files) == 17
+    for path in files:
+        with mock.patch.object(trunk_stage, "levelled", wraps=trunk_stage.levelled) as spy:
+            fit_auto(load_mesh(path))
+        assert spy.call_count == 0, path.name

@@ -5,7 +5,7 @@ depths along +Z. A sitting dog's trunk rises ~40° from the rump to the withers,
 measures a squat, level body with its head in the chest; a lying dog's folded legs
 measure as short legs. This stage reads the trunk's pitch and the legs' folding from
 the curve skeleton (`find_limbs`, in the mesh's own frame) and, where the trunk is not
-level beyond what the reading can tell or at least two legs are folded, fits the shape
+level beyond what the reading can tell or a pair of legs is folded, fits the shape
 again in a frame turned with the trunk (`levelled`), its legs from pose-invariant
 lengths:
 
@@ -15,9 +15,17 @@ lengths:
   principal axis of the trunk part of their centre lines (junction → the torso's
   centre). The pitch is their mean; it counts only beyond `GATE` times the larger of
   their half-difference (this mesh's own disagreement) and `NOISE` (what the reading
-  scatters by on standing animals).
-- **Folded legs** (`folded_legs`): a leg whose junction with the trunk rises less than
-  half its free part's length above its tip does not hang.
+  scatters by on standing animals), and only when the legs at the trunk's high end hang
+  (`hangs`): a trunk at rest is pitched by folding the legs at its low end, and is held
+  up at the other (a sitting animal's forelegs, a bowing one's hind legs).
+- **Folded legs** (`folded`, `folded_pairs`): a leg whose junction with the trunk rises
+  less than half its free part's length above its tip does not hang; it is folded when
+  its paw is also raised above the part where the leg lies. A standing paw is its leg's
+  lowest point, whatever the leg's proportions: the rings of distance from the trunk cut
+  a short, thick leg obliquely, so its free part is little more than its sole, which runs
+  along the floor. Legs fold in pairs (both hind legs of a sitting animal, both forelegs
+  lying or bowing): one folded leg, or two of different pairs (a raised leg, a bump taken
+  for a leg), leave the trunk standing on the others.
 - **Legs** (`unposed_legs`): the levelled frame's leg targets are the reference
   skeleton's own leg, hung from the estimated leg root and scaled to the length of the
   leg's axis traced from the paw (`Limb.axis`, arc length from the tip to the root's
@@ -51,7 +59,7 @@ from .landmarks import FitResult, _T_file_skel, fit_landmarks, place_skeleton
 from .limbs import Limbs, forget_limbs, match_limbs_as
 from .orient import Orientation
 
-__all__ = ["TrunkPitch", "trunk_pitch", "folded_legs", "levelled", "unposed_legs", "levelled_fit", "NOISE", "GATE", "LEG_JOINTS"]
+__all__ = ["TrunkPitch", "trunk_pitch", "hangs", "folded", "folded_legs", "folded_pairs", "levelled", "unposed_legs", "levelled_fit", "NOISE", "GATE", "LEG_JOINTS"]
 
 #: Scatter (radians) of the trunk's reading on standing animals, whose trunk is level: the
 #: RMS of the mean reading over the shared standing rigs and their x0.01/x100 copies
@@ -118,19 +126,41 @@ def trunk_pitch(limbs: Limbs) -> TrunkPitch:
         return TrunkPitch(0.0, chord, axis, NOISE)
     noise = max(abs(chord - axis) / 2, NOISE)
     mean = (chord + axis) / 2
-    return TrunkPitch(mean if abs(mean) > GATE * noise else 0.0, chord, axis, noise)
+    # A trunk at rest is pitched by folding the legs at its low end; those at its high end
+    # hold it up, so they hang (a sitting animal's forelegs, a bowing one's hind legs).
+    high = [limbs.legs.get(f"{'front' if mean > 0 else 'hind'}_{s}") for s in "lr"]
+    held = all(lb is not None and hangs(lb) for lb in high)
+    return TrunkPitch(mean if held and abs(mean) > GATE * noise else 0.0, chord, axis, noise)
+
+
+def hangs(leg) -> bool:
+    """Whether ``leg`` (a `Limb`, canonical) hangs: its junction with the trunk rises at least
+    half its free part's length (its centre line's arc from the tip) above its tip."""
+    line = np.vstack([leg.tip, leg.free_line])
+    return bool(line[-1, 1] - line[0, 1] >= 0.5 * float(_arc_lengths(line)[-1]))
+
+
+def folded(leg, band: float) -> bool:
+    """Whether ``leg`` (a `Limb`, canonical) is folded: it does not `hangs`, and its paw is
+    raised: the tip's ring lies more than ``band`` (mesh units, the rings' spacing) above
+    the free part's lowest ring. A standing paw is its leg's lowest point, so a short,
+    thick leg whose free part is little more than its sole (the rings of distance from the
+    trunk cut such a leg obliquely and close only near the foot) stands."""
+    line = leg.free_line
+    return not hangs(leg) and float(line[0, 1] - line[:, 1].min()) > band
 
 
 def folded_legs(limbs: Limbs) -> int:
-    """How many of ``limbs``' legs are folded: their junction with the trunk rises less than
-    half their free part's length (its centre line's arc) above their tip; a hanging
-    leg rises nearly all of it."""
-    n = 0
-    for lb in limbs.legs.values():
-        line = np.vstack([lb.tip, lb.free_line])
-        arc = float(_arc_lengths(line)[-1])
-        n += bool(line[-1, 1] - line[0, 1] < 0.5 * arc)
-    return n
+    """How many of ``limbs``' legs are `folded`."""
+    return sum(folded(lb, limbs.band) for lb in limbs.legs.values())
+
+
+def folded_pairs(limbs: Limbs) -> tuple:
+    """The leg pairs ("front", "hind") of ``limbs`` with both legs `folded`: a lying, sitting
+    or bowing animal folds its legs in pairs; a single folded leg, or two of different
+    pairs (a raised leg, a bump taken for a leg), leave the trunk standing on the others."""
+    return tuple(e for e in ("front", "hind")
+                 if all(k in limbs.legs and folded(limbs.legs[k], limbs.band) for k in (f"{e}_l", f"{e}_r")))
 
 
 def levelled(orientation: Orientation, pitch: float, mesh: Mesh) -> Orientation:
@@ -217,7 +247,7 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
     """
 
     tp = trunk_pitch(limbs)
-    if tp.level and (folded_legs(limbs) < 2 or not matched):
+    if tp.level and (not folded_pairs(limbs) or not matched):
         # (A level trunk's frame is the standing one: its limbs matched there are the matched fit's.)
         return None
     lev = levelled(orientation, tp.pitch, mesh)
