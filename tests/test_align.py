@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from quadrig.fit.align import AXIS_TOLERANCE, animal_axes, mirror_normal, turned_mesh
+from quadrig.fit.align import AXIS_TOLERANCE, animal_axes, mirror_normal, support_margin, turned_mesh
 from quadrig.fit.auto import fit_auto
-from quadrig.fit.orient import detect_orientation, support_margin
+from quadrig.fit.orient import detect_orientation
 from quadrig.fit.orient_confirm import WARN_BELOW
 from quadrig.geometry import mesh_from_arrays
 from quadrig.io.mesh import load_mesh
@@ -237,3 +237,13 @@ def test_cli_bad_directions_exit_non_zero_with_one_line(models_dir, tmp_path, ca
         err = capsys.readouterr().err
         assert len(err.strip().splitlines()) == 1 and match in err, err
         assert not out.exists()
+
+
+def test_a_turned_sitting_sheep_is_fitted_right_or_warned(models_dir):
+    # End to end: what the CLI prints for a turned sitting animal tilted onto a standing-like floor.
+    from quadrig.fit.orient_confirm import orientation_warning
+
+    rig = variants.load_rig(next((models_dir / "quaternius-farm-sheep").glob("*.glb")))
+    tv = variants.turned(variants.posed(rig, ["sitting"])[0], Rotation.random(random_state=3).as_matrix())
+    o = fit_auto(mesh_from_arrays(tv.vertices, tv.faces)).orientation
+    assert (_angle(o.up, tv.up) < 10.0 and o.forward @ tv.forward > 0.5) or orientation_warning(o) is not None

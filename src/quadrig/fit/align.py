@@ -13,7 +13,7 @@ file is turned onto the animal's axes, both read from structure that holds in an
   the best floor contacts are candidates, and the one under which the mesh stands best
   by orient's own up score is the floor (`animal_axes`). An animal at rest has its centre
   of mass over its floor contacts, so how far a tilt would topple it on that floor bounds
-  how sure the floor is (orient's `support_margin`).
+  how sure the floor is (`support_margin`).
 
 `animal_axes` returns the rotation onto those axes, or None when the mid-plane already
 lies on a file axis within `AXIS_TOLERANCE`, so files modelled on their axes are fitted
@@ -34,10 +34,11 @@ from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh
-from .orient import (MIRROR_UNSURE, PAIRED, UP_FULL, contact_score, given_axes, sagittal, support_margin,
-                     surface_samples, up_score)
+from .orient import (MIRROR_UNSURE, PAIRED, SLAB, UP_FULL, contact_score, given_axes, sagittal, surface_samples,
+                     up_score)
 
-__all__ = ["Turn", "animal_axes", "given_turn", "stands_on_paws", "mirror_normal", "turned_mesh", "turned_back", "AXIS_TOLERANCE"]
+__all__ = ["Turn", "animal_axes", "given_turn", "support_margin", "stands_on_paws", "mirror_normal", "turned_mesh",
+           "turned_back", "AXIS_TOLERANCE"]
 
 #: A mid-plane or floor within this angle (degrees) of a file axis is that axis: the
 #: axis-aligned detection reads heights and side views that a few degrees do not change.
@@ -142,6 +143,21 @@ def _frame(lateral: np.ndarray, up: np.ndarray) -> np.ndarray:
     return np.stack([x, y, np.cross(x, y)])
 
 
+def support_margin(P: np.ndarray, up: np.ndarray, forward: np.ndarray) -> float:
+    """How firmly surface samples ``P`` (N, 3) rest on the floor below ``up``: the tangent
+    of the tilt about the lateral axis that would topple them, i.e. the distance along
+    ``forward`` from the area centroid to the nearer end of the floor contacts (orient's
+    `SLAB`), over the centroid's height; negative when the centroid overhangs the contacts
+    (a body that does not rest so). Scale-free and pose-free: a body at rest has its
+    centre of mass over its support."""
+    h = P @ up
+    floor = float(h.min())
+    s = P[h < floor + SLAB * (float(h.max()) - floor)] @ forward
+    c = P.mean(axis=0)
+    d = min(float(c @ forward - s.min()), float(s.max() - c @ forward))
+    return d / max(float(c @ up) - floor, 1e-300)
+
+
 def _hull_edges(Q: np.ndarray):
     """(outward unit normals (E, 2), lengths (E,)) of the 2-D convex hull of ``Q``'s edges,
     or None when the points span no area."""
@@ -202,9 +218,9 @@ class Turn:
         mid-plane's normal, up and their cross, in the file frame.
     margin : float in [0, 1], how sure the floor is: the lower of the best candidate's lead
         over the runner-up in orient's up score, over max(best, orient's `UP_FULL`) (orient's
-        own up margin), and how firmly the body rests on that floor (orient's
-        `support_margin`, the tangent of the tilt that topples it); `turned_back` lowers the
-        fit's orientation confidence to it.
+        own up margin), and how firmly the body rests on that floor (`support_margin`, the
+        tangent of the tilt that topples it); `turned_back` lowers the fit's orientation
+        confidence to it.
     """
 
     R: np.ndarray

@@ -47,7 +47,7 @@ __all__ = ["CONFIRM_BELOW", "Orientation", "detect_orientation", "given_axes", "
            "direction_name",
            "head_evidence",
            "mean_vote", "quadruped_confidence", "vote_agreement", "contact_score", "up_score", "sagittal",
-           "UP_FULL", "MIRROR_UNSURE", "PAIRED", "SLAB", "support_margin"]
+           "UP_FULL", "MIRROR_UNSURE", "PAIRED", "SLAB"]
 
 _AXES = np.eye(3)
 #: The contact slab: the surface within this fraction of the up extent of the floor touches it.
@@ -352,21 +352,6 @@ def contact_score(P: np.ndarray, up: np.ndarray, floor_axes: np.ndarray | None =
     support = float(hull.volume) / full if hull is not None and full > 0 else 0.0
     low = float((h < _LOW * ext).mean())
     return support * min(_patches(Q, sel), 4) / 4.0 * (1.0 - 0.5 * low)
-
-
-def support_margin(P: np.ndarray, up: np.ndarray, forward: np.ndarray) -> float:
-    """How firmly surface samples ``P`` (N, 3) rest on the floor below ``up``: the tangent
-    of the tilt about the lateral axis that would topple them, i.e. the distance along
-    ``forward`` from the area centroid to the nearer end of the floor contacts (the
-    `SLAB`), over the centroid's height; negative when the centroid overhangs the contacts
-    (a body that does not rest so). Scale-free and pose-free: a body at rest has its
-    centre of mass over its support."""
-    h = P @ up
-    floor = float(h.min())
-    s = P[h < floor + SLAB * (float(h.max()) - floor)] @ forward
-    c = P.mean(axis=0)
-    d = min(float(c @ forward - s.min()), float(s.max() - c @ forward))
-    return d / max(float(c @ up) - floor, 1e-300)
 
 
 def up_score(P: np.ndarray, sag: Sagittal, dim: int, sign: float) -> float:
