@@ -224,7 +224,7 @@ def test_cli_fit_with_directions_is_the_upright_fit_turned(models_dir, tmp_path,
 @pytest.mark.parametrize("axes,match", [
     (["--up=1,2"], "up: expected one of +x, -x, +y, -y, +z, -z or a direction"),
     (["--up=0,0,0", "--forward=+z"], "up: expected a direction of finite non-zero length"),
-    (["--up=0,0.8,0.6"], "up: a direction off the file axes (0.0000,0.8000,0.6000) needs forward given too"),
+    (["--forward=0,0.8,0.6"], "forward: a direction off the file axes (0.0000,0.8000,0.6000) needs up given too"),
     (["--up=0,0.8,0.6", "--forward=0,0.7,0.7"], "up, forward: expected two different axes"),
 ])
 def test_cli_bad_directions_exit_non_zero_with_one_line(models_dir, tmp_path, capsys, axes, match):
@@ -247,3 +247,23 @@ def test_a_turned_sitting_sheep_is_fitted_right_or_warned(models_dir):
     tv = variants.turned(variants.posed(rig, ["sitting"])[0], Rotation.random(random_state=3).as_matrix())
     o = fit_auto(mesh_from_arrays(tv.vertices, tv.faces)).orientation
     assert (_angle(o.up, tv.up) < 10.0 and o.forward @ tv.forward > 0.5) or orientation_warning(o) is not None
+
+
+@pytest.mark.parametrize("yaw,up", [(30.0, "+y"), (-70.0, "+y"), (None, None)])
+def test_up_alone_finds_the_mid_plane_about_it(models_dir, yaw, up):
+    """A scan whose up is known but yawed any way about it: --up alone is enough."""
+    from quadrig.fit.align import given_turn
+    from quadrig.fit.orient import direction_name
+
+    mesh = load_mesh(models_dir / "quaternius-husky" / "Husky.glb")
+    upright = fit_auto(mesh)
+    R = (Rotation.from_euler("y", yaw, degrees=True) if yaw is not None else
+         Rotation.random(random_state=7)).as_matrix()
+    turned = turned_mesh(mesh, R)
+    up = up or direction_name(R[:, 1])
+    assert given_turn(mesh, "+y", None) is None  # on its axes: the file-axis detection as before
+    fit = fit_auto(turned, up=up)
+    L = float(np.ptp(mesh.vertices, axis=0).max())
+    J0, J = upright.skeleton.world_positions(), fit.skeleton.world_positions() @ R
+    assert np.linalg.norm(J - J0, axis=1).max() < 0.01 * L
+    assert _angle(fit.orientation.forward, R @ upright.orientation.forward) < 1.0

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from ..geometry import Mesh
+from ..geometry import Mesh, parse_axis
 from .orient import (MIRROR_UNSURE, PAIRED, SLAB, UP_FULL, contact_score, given_axes, sagittal, surface_samples,
                      up_score)
 
@@ -259,10 +259,54 @@ def animal_axes(mesh: Mesh, samples: int = 6000) -> Turn | None:
     return Turn(R, min(margin, float(np.clip(support_margin(P, R[1], R[2]), 0.0, 1.0))))
 
 
-def given_turn(up, forward) -> Turn | None:
-    """The `Turn` onto the animal's axes given as directions (``"X,Y,Z"``, file frame; see
-    orient's `given_axes`), margin 1; None unless both are given and one is off the file
-    axes (the file-axis detection takes those as they are)."""
+def _mid_plane_about(P: np.ndarray, u: np.ndarray) -> np.ndarray | None:
+    """The unit normal (3,) ⟂ ``u`` of the plane that mirrors surface samples ``P`` (N, 3)
+    best onto themselves (every `AXIS_TOLERANCE`, then refined), or None when ``u`` is a
+    file axis and so is that normal, by `mirror_normal`'s rules: a file axis ⟂ ``u`` that
+    mirrors better than its yaws by `AXIS_TOLERANCE`, or within orient's `MIRROR_UNSURE`
+    of the best, or within `AXIS_TOLERANCE` of the best normal (as `animal_axes`)."""
+    from scipy.optimize import minimize_scalar
+
+    S = P[:: max(1, len(P) // _QUERIES)]
+    tree = cKDTree(P)
+    step = np.radians(AXIS_TOLERANCE)
+    on_axis = _off_axis(u) < 1e-6
+    axes = [e for e in np.eye(3) if abs(e @ u) < 0.5] if on_axis else []
+    costs = [_plane_cost(S, P, tree, n0)[0] for n0 in axes]
+    for n0, c0 in zip(axes, costs):
+        d = np.tan(step) * np.cross(u, n0)
+        if all(_plane_cost(S, P, tree, (n0 + s * d) / np.linalg.norm(n0 + s * d))[0] > c0 for s in (1, -1)):
+            return None  # the modelled case, without the search
+    a, b = _tangents(u)
+
+    def cost(phi):
+        return _plane_cost(S, P, tree, np.cos(phi) * a + np.sin(phi) * b)[0]
+
+    phis = np.arange(0.0, np.pi, step)
+    p0 = phis[int(np.argmin([cost(p) for p in phis]))]
+    r = minimize_scalar(cost, bounds=(p0 - step, p0 + step), method="bounded", options={"xatol": 1e-4})
+    n = np.cos(r.x) * a + np.sin(r.x) * b
+    if on_axis and (_off_axis(n) <= AXIS_TOLERANCE or min(costs) * (1.0 - MIRROR_UNSURE) <= r.fun):
+        return None
+    return n
+
+
+def given_turn(mesh: Mesh, up, forward, samples: int = 6000) -> Turn | None:
+    """The `Turn` onto the animal's axes given (margin 1), or None when the file-axis
+    detection takes them as they are.
+
+    - both given (``"+y"`` or directions ``"X,Y,Z"``, file frame; orient's `given_axes`):
+      their frame, None when both are file axes;
+    - ``up`` alone (a scan whose up is known, yawed any way about it): the mid-plane ⟂ up
+      that mirrors the surface best (`_mid_plane_about`), the head end left to the
+      detection; None when that is a file axis and up is one too;
+    - neither, or ``forward`` alone: None (``forward`` alone must be a file axis, `given_axes`).
+    """
+    u, f = parse_axis(up, "up"), parse_axis(forward, "forward")
+    if u is not None and f is None:
+        w = mesh.welded()
+        n = _mid_plane_about(surface_samples(w.vertices, w.faces, samples), u)
+        return None if n is None else Turn(_frame(n, u), 1.0)
     u, f = given_axes(up, forward)
     if u is None or f is None or (_off_axis(u) < 1e-6 and _off_axis(f) < 1e-6):
         return None

@@ -80,8 +80,8 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     ----------
     mesh : Mesh (``load_mesh``), any orientation, watertight or not, one or several parts.
     skeleton : rest Skeleton (default `reference_skeleton()`).
-    up, forward : optional axis overrides (``"+y"``, ``"-x"``, …, or both as directions
-        ``"X,Y,Z"`` in the file frame for a file turned off the animal's axes).
+    up, forward : optional axis overrides (``"+y"``, ``"-x"``, …, or as directions ``"X,Y,Z"``
+        in the file frame for a file turned off the animal's axes: up alone, or both).
     samples : int, surface samples used by the estimation.
     regularization : float, pull of the parameters towards the rest proportions.
     constants : AutoConstants, where joints sit relative to the measured geometry
@@ -118,13 +118,13 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     u_in, f_in = (up if up is not None else mesh.up), (forward if forward is not None else mesh.forward)
     # A file turned off the animal's axes (a scan) is fitted turned onto them: axes given as
     # directions, or else read from the mesh.
-    turn = animal_axes(mesh) if u_in is None and f_in is None else given_turn(u_in, f_in)
+    turn = animal_axes(mesh) if u_in is None and f_in is None else given_turn(mesh, u_in, f_in)
     if turn is not None:
         if landmarks is not None:
             _check_landmarks(landmarks, landmark_weights, skeleton)
             landmarks = {n: turn.R @ np.asarray(p, dtype=np.float64) for n, p in landmarks.items()}
         turned = turned_mesh(mesh, turn.R)
-        axes = ("+y", "+z") if u_in is not None else (None, None)
+        axes = ("+y" if u_in is not None else None, "+z" if f_in is not None else None)
         fit = fit_auto(turned, skeleton, *axes, samples=samples,
                        regularization=regularization, constants=constants, landmarks=landmarks,
                        landmark_weights=landmark_weights, rigs=rigs)

@@ -239,8 +239,8 @@ def orientation_warning(orientation: Orientation, path: str = "mesh") -> str | N
     if not orientation.detected or orientation.confidence >= WARN_BELOW:
         return None
     return (f"{path}: orientation unsure (confidence {orientation.confidence:.2f}, took {orientation.describe()}); "
-            "if the rig faces the wrong way or lies on its side, give --up=AXIS and --forward=AXIS "
-            "(file axes like +y, or directions like 0,0.8,0.6 for a turned file)")
+            "if the rig faces the wrong way or lies on its side, give --up and/or --forward "
+            "(file axes like --up=+y, or for a turned file directions like --up=0,0.8,0.6)")
 
 
 def quadruped_warning(orientation: Orientation, path: str = "mesh") -> str | None:
