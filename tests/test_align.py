@@ -213,6 +213,7 @@ def test_cli_fit_with_directions_is_the_upright_fit_turned(models_dir, tmp_path,
         assert main(["fit", str(src), *axes, "--json"]) == 0
         out, err = capsys.readouterr()
         assert "orientation unsure" not in err  # given axes are certain
+        assert json.loads(out)["orientation_confidence"] == 1.0
         docs[name] = json.loads(out)["joints"]
     L = float(np.ptp(mesh.vertices, axis=0).max())
     J0 = np.array([docs["upright"][n] for n in docs["upright"]])

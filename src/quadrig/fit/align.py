@@ -336,7 +336,7 @@ def turned_back(fit, turn: Turn, mesh: Mesh | None = None):
     with ``turn.R``; ``mesh`` is that turned mesh), in the file's own frame: every
     file-frame position and axis turned by ``R.T``, and the orientation's confidence no
     higher than the floor's margin allows, none when the animal does not stand on its
-    paws there (`stands_on_paws`)."""
+    paws there (`stands_on_paws`); 1 as given when no axis was detected (`given_turn`)."""
     from .landmarks import place_skeleton
 
     R = turn.R
@@ -345,9 +345,10 @@ def turned_back(fit, turn: Turn, mesh: Mesh | None = None):
     o = fit.orientation
     floor = turn.margin if mesh is None or stands_on_paws(mesh, fit) else 0.0
     margin, up_margin = min(o.margin, floor), min(o.up_margin, floor)
+    # Axes all given (directions) stay certain, as `detect_orientation` has them.
+    confidence = min(o.confidence, margin * o.quadruped_confidence) if o.detected else o.confidence
     orientation = dataclasses.replace(o, up=R.T @ o.up, forward=R.T @ o.forward, R_canon_file=o.R_canon_file @ R,
-                                      margin=margin, up_margin=up_margin,
-                                      confidence=min(o.confidence, margin * o.quadruped_confidence))
+                                      margin=margin, up_margin=up_margin, confidence=confidence)
     return dataclasses.replace(
         fit, skeleton=place_skeleton(fit.skeleton, T), T_file_skel=T @ fit.T_file_skel, orientation=orientation,
         targets={k: R.T @ np.asarray(p) for k, p in fit.targets.items()},
