@@ -101,3 +101,40 @@ def test_threejs_check_reports_a_corrupt_file(threejs, tmp_path):
     out = subprocess.run([sys.executable, str(CHECK), str(bad)], capture_output=True, text=True, timeout=300)
     assert out.returncode == 1
     assert out.stderr.count("\n") == 1 and "three.js could not load" in out.stderr
+
+
+def _served(error: type[Exception], capfd) -> str:
+    """stderr of the check's server after one request whose handler raised ``error``."""
+    import http.client
+    import http.server
+    import importlib.util
+    import threading
+
+    spec = importlib.util.spec_from_file_location("_threejs_check", CHECK)
+    tc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tc)
+
+    class Raising(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):
+            raise error("raised by the handler")
+
+    class Joined(tc._Server):
+        daemon_threads = False  # server_close then waits for the request's thread
+
+    server = Joined(("127.0.0.1", 0), Raising)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    conn = http.client.HTTPConnection("127.0.0.1", server.server_address[1], timeout=10)
+    conn.request("GET", "/three/build/three.module.js")
+    with pytest.raises((http.client.HTTPException, ConnectionError)):
+        conn.getresponse()
+    conn.close()
+    server.shutdown()
+    server.server_close()
+    return capfd.readouterr().err
+
+
+def test_the_check_is_silent_when_the_browser_leaves_but_not_on_other_errors(capfd):
+    # The page closes as soon as it reports; a fetch cut short then must not reach stderr.
+    assert _served(ConnectionResetError, capfd) == ""
+    assert _served(BrokenPipeError, capfd) == ""
+    assert "raised by the handler" in _served(ValueError, capfd)

@@ -61,6 +61,19 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
         pass
 
 
+class _Server(http.server.ThreadingHTTPServer):
+    """The page's server, silent about requests the browser abandons."""
+
+    daemon_threads = True
+
+    def handle_error(self, request, client_address) -> None:
+        # The page is closed as soon as it reports, while three.js may still be fetching: a
+        # reset or broken pipe then is the browser leaving, not an error of the check.
+        if isinstance(sys.exc_info()[1], ConnectionError):
+            return
+        super().handle_error(request, client_address)
+
+
 def check(path: Path, sample: str | None = None, timeout_s: float = 120.0) -> dict:
     """Load ``path`` in three.js and return the page's report (see the module docstring)."""
     import numpy as np
@@ -75,7 +88,7 @@ def check(path: Path, sample: str | None = None, timeout_s: float = 120.0) -> di
     if not (THREE / "build" / "three.module.js").is_file():
         raise FileNotFoundError(f"three.js is not installed in {THREE} (run `npm ci`)")
     handler = functools.partial(_Handler, model=Path(path).resolve())
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    server = _Server(("127.0.0.1", 0), handler)
     threading.Thread(target=server.serve_forever, daemon=True).start()
     url = f"http://127.0.0.1:{server.server_address[1]}/check.html?file=/model.glb"
     if sample:
