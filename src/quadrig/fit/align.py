@@ -30,7 +30,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize import minimize, minimize_scalar
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ..geometry import Mesh, parse_axis
@@ -265,8 +265,6 @@ def _mid_plane_about(P: np.ndarray, u: np.ndarray) -> np.ndarray | None:
     file axis and so is that normal, by `mirror_normal`'s rules: a file axis ⟂ ``u`` that
     mirrors better than its yaws by `AXIS_TOLERANCE`, or within orient's `MIRROR_UNSURE`
     of the best, or within `AXIS_TOLERANCE` of the best normal (as `animal_axes`)."""
-    from scipy.optimize import minimize_scalar
-
     S = P[:: max(1, len(P) // _QUERIES)]
     tree = cKDTree(P)
     step = np.radians(AXIS_TOLERANCE)
