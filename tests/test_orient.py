@@ -218,11 +218,12 @@ def test_confirm_keeps_the_better_scoring_hypothesis(monkeypatch):
     assert len(o.hypotheses) >= 2
     calls = []
 
-    def fit_oriented(u, f):
+    def fit_oriented(given):
+        u, f = axis_name(given.up), axis_name(given.forward)
         calls.append((u, f))
         if len(calls) == 2 and len(o.hypotheses) > 2:
             raise ValueError("found no paws")
-        return _FakeFit(detect_orientation(mesh, u, f), 1.0 / len(calls))
+        return _FakeFit(given, 1.0 / len(calls))
 
     got = confirmed_fit(mesh, fit_oriented, score=lambda m, fit: -fit.total_rss)
     assert calls == list(o.hypotheses)
@@ -230,11 +231,30 @@ def test_confirm_keeps_the_better_scoring_hypothesis(monkeypatch):
     assert got.orientation.detected == o.detected and got.orientation.hypotheses == o.hypotheses
     assert 0.0 <= got.orientation.confidence <= 1.0
 
-    def failing(u, f):
+    def failing(given):
         raise ValueError("found no paws")
 
     with pytest.raises(ValueError, match="no paws"):  # the detected hypothesis' error is the caller's
         confirmed_fit(mesh, failing)
+
+
+def test_the_detected_orientation_handed_to_the_fit_is_the_given_axes_one(models_dir):
+    """confirmed_fit hands its detection to the detected hypothesis' fit (`_as_given`) instead
+    of detecting it again with the axes given: every field is what that detection gives,
+    but the quadruped confidence, which the result takes from the detection anyway. On
+    every shared file, whichever end the limbs' vote turned to."""
+    from quadrig.fit.orient_confirm import _as_given, _head_by_limbs
+
+    files = sorted(p for p in models_dir.glob("*/*") if p.suffix in (".glb", ".gltf", ".obj"))
+    assert len(files) >= 17
+    for path in files:
+        m = load_mesh(path)
+        got = _as_given(_head_by_limbs(m, detect_orientation(m)))
+        want = detect_orientation(m, *got.hypotheses[0])
+        for f in dataclasses.fields(want):
+            if f.name != "quadruped_confidence":
+                a, b = getattr(got, f.name), getattr(want, f.name)
+                assert np.array_equal(a, b) if isinstance(b, np.ndarray) else a == b, (path.name, f.name, a, b)
 
 
 def test_fit_score_prefers_the_right_way_round(models_dir):

@@ -132,14 +132,22 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
                                    seconds=time.perf_counter() - t_start)
     if (up if up is not None else mesh.up) is None or (forward if forward is not None else mesh.forward) is None:
         # Detected axes are confirmed by fits under each hypothesis when unsure (orient_confirm).
-        fit = confirmed_fit(mesh, lambda u, f: fit_auto(mesh, skeleton, u, f, samples=samples,
-                                                        regularization=regularization, constants=constants,
-                                                        landmarks=landmarks, landmark_weights=landmark_weights,
-                                                        rigs=rigs),
+        fit = confirmed_fit(mesh, lambda o: _fit_oriented(mesh, skeleton, o, samples, regularization, constants,
+                                                          landmarks, landmark_weights, rigs),
                             up, forward)
         return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
+    if landmarks is not None:
+        _check_landmarks(landmarks, landmark_weights, skeleton)  # before the axes, as ever
+    fit = _fit_oriented(mesh, skeleton, detect_orientation(mesh, up, forward), samples, regularization, constants,
+                        landmarks, landmark_weights, rigs)
+    return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
+
+
+def _fit_oriented(mesh: Mesh, skeleton: Skeleton, orient, samples, regularization, constants, landmarks,
+                  landmark_weights, rigs) -> FitResult:
+    """`fit_auto` of ``mesh`` in the `Orientation` ``orient`` (both axes given, as
+    ``detect_orientation(mesh, up, forward)`` gives them), its other arguments as there."""
     marks, mark_w = _check_landmarks(landmarks, landmark_weights, skeleton) if landmarks is not None else ({}, {})
-    orient = detect_orientation(mesh, up, forward)
     # The landmarks join the estimate itself: joints placed relative to them follow them.
     given = {n: orient.to_canonical(p) for n, p in marks.items()}
     rigs = tuple(shared_rig_measures().values()) if rigs is None else tuple(rigs)
@@ -176,5 +184,4 @@ def fit_auto(mesh: Mesh, skeleton: Skeleton | None = None, up=None, forward=None
     # The standing shape posed as the mesh is (a trunk that is not level: shape fitted again with it).
     fit = pose_to_mesh(mesh, fit, est, orient, keep=marks, trunk=None if marks else (
         skeleton, lambda o: estimate_targets(mesh, o, samples, constants), kw))
-    fit = inside_posed(mesh, fit, est, orient, keep=marks)  # leg joints the pose leaves outside
-    return dataclasses.replace(fit, seconds=time.perf_counter() - t_start)
+    return inside_posed(mesh, fit, est, orient, keep=marks)  # leg joints the pose leaves outside

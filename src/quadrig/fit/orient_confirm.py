@@ -39,7 +39,8 @@ import numpy as np
 from ..geometry import Mesh, parse_axis
 from ..skeleton import SEMANTIC_JOINTS
 from .limbs import find_limbs
-from .orient import CONFIRM_BELOW, Orientation, axis_name, detect_orientation, mean_vote, vote_agreement
+from .orient import (CONFIRM_BELOW, Orientation, axis_name, detect_orientation, direction_name, mean_vote,
+                     vote_agreement)
 
 __all__ = ["CONFIRM_BELOW", "WARN_BELOW", "QUADRUPED_WARN_BELOW", "confidence_json", "confirmed_fit", "fit_score",
            "limb_head_votes", "orientation_lines", "orientation_warning", "quadruped_warning"]
@@ -70,8 +71,9 @@ def confirmed_fit(mesh: Mesh, fit_oriented, up=None, forward=None, score=fit_sco
     Parameters
     ----------
     mesh : Mesh, file frame.
-    fit_oriented : callable (up, forward) → FitResult, the fit with both axes given
-        (``"+y"``, ``"-z"``, …), e.g. ``fit_auto`` with its other arguments bound.
+    fit_oriented : callable Orientation → FitResult, the fit in an orientation with both
+        axes given (as ``detect_orientation(mesh, up, forward)`` gives it; the detected
+        hypothesis' is the detection's own, `_as_given`, not detected again).
     up, forward : optional overrides; with both given there is nothing to confirm.
     score : callable (mesh, FitResult) → float, higher is better (`fit_score`).
 
@@ -82,11 +84,11 @@ def confirmed_fit(mesh: Mesh, fit_oriented, up=None, forward=None, score=fit_sco
     """
     o = _head_by_limbs(mesh, detect_orientation(mesh, up, forward))
     if len(o.hypotheses) < 2:
-        return _with(fit_oriented(*o.hypotheses[0]), o, o.confidence)
+        return _with(fit_oriented(_as_given(o)), o, o.confidence)
     scored = []
     for k, (u, f) in enumerate(o.hypotheses):
         try:
-            fit = fit_oriented(u, f)
+            fit = fit_oriented(_as_given(o) if k == 0 else detect_orientation(mesh, u, f))
         except (ValueError, KeyError, IndexError):
             # No legs on that floor (or an estimator that cannot read the shape so turned):
             # this hypothesis is not the animal standing. The detected one's errors propagate.
@@ -95,7 +97,7 @@ def confirmed_fit(mesh: Mesh, fit_oriented, up=None, forward=None, score=fit_sco
             continue
         scored.append((score(mesh, fit), fit))
     if not scored:
-        return _with(fit_oriented(*o.hypotheses[0]), o, o.confidence)
+        return _with(fit_oriented(_as_given(o)), o, o.confidence)
     scored.sort(key=lambda sf: -sf[0])
     best, fit = scored[0]
     runner = scored[1][0] if len(scored) > 1 else -1.0
@@ -226,6 +228,19 @@ def _head_by_limbs(mesh: Mesh, o: Orientation) -> Orientation:
     hyp = ((u, f),) + (((u, axis_name(-parse_axis(f, "forward"))),) if head < CONFIRM_BELOW else ())
     return dataclasses.replace(o, head_vote=head, head_agreement=vote_agreement(cues), head_cues=cues, margin=margin,
                                confidence=margin * o.quadruped_confidence, hypotheses=hyp)
+
+
+def _as_given(o: Orientation) -> Orientation:
+    """The detected ``o`` as ``detect_orientation(mesh, up, forward)`` gives it with its axes
+    given: the same map and floor (the detection computes them just so), nothing detected,
+    every margin 1. (Its quadruped confidence stays the detection's, which `_with` puts on
+    the result anyway.)"""
+    if not o.detected:
+        return o
+    return dataclasses.replace(o, detected=(), confidence=1.0, hypotheses=((direction_name(o.up),
+                                                                            direction_name(o.forward)),),
+                               margin=1.0, up_margin=1.0, head_vote=1.0, head_agreement=1.0, head_cues=(),
+                               lateral_margin=1.0, up_rival=())
 
 
 def _with(fit, detected: Orientation, confidence: float):
