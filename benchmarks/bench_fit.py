@@ -18,7 +18,8 @@ detected forward axis) and given in percent. Sections:
 2. Six landmarks (4 paws, head, pelvis) added to the automatic fit (`fit_auto(...,
    landmarks=, rigs=)`, the rigs that condition its constants being the other eleven:
    leave-one-out), error on the other joints; beside it the same six fitted alone, and
-   the mesh alone on those joints (1b's fit): together they should beat both.
+   the mesh alone on those joints (1b's fit): together they should beat both. As a
+   diagnostic (as 1c), the same fit with the rig's own constants, per model and per joint.
 3. The paper's failure case (a horse too long and narrow for the skeleton): fit to all
    landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
 4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), synthetic
@@ -166,7 +167,7 @@ def main(argv=None) -> int:
     sk = reference_skeleton()
     rigged = sorted(MODELS.glob("*/*.landmarks.json"))
     per_joint = {n: {"target": [], "auto": [], "loo": [], "floor": []} for n in SEMANTIC_JOINTS}
-    rows, six_rows, loo_cases, anatomy_rows = [], [], [], []
+    rows, six_rows, loo_cases, anatomy_rows, six_joints = [], [], [], [], {}
     print("1. automatic fit vs artist landmarks (error / body length, %)")
     # CPU time beside wall time: on a shared machine the wall time includes waiting.
     print(f"{'model':<24} {'verts':>6} {'sec':>6} {'cpu':>6} {'mean':>6} {'max':>6}  {'worst joint':<16}"
@@ -236,27 +237,36 @@ def main(argv=None) -> int:
     _convention_diagnostic(sk, loo_cases, Lo)
 
     # 2. Six landmarks, the rigs that condition the constants being the other ones (leave-one-out).
-    for k, (name, mesh, truth, names, body, _, _, _) in enumerate(loo_cases):
+    for k, (name, mesh, truth, names, body, own, _, _) in enumerate(loo_cases):
         six = {n: truth[n] for n in SIX if n in truth}
         rest = [n for n in names if n not in six]
         others = [case[5] for i, case in enumerate(loo_cases) if i != k]
         e6 = _errors(fit_auto(mesh, sk, landmarks=six, rigs=others), truth, rest, body)
+        # The same fit with the rig's own constants (its conventions known exactly; a
+        # diagnostic, as 1c): what is left of the gap is the rigs' conventions, not the measures.
+        e6own = _errors(fit_auto(mesh, sk, landmarks=six, rigs=[own, own]), truth, rest, body)
+        for n in rest:
+            six_joints.setdefault(n.removesuffix("_l").removesuffix("_r"), []).append((e6[n], e6own[n]))
         alone = _errors(fit_landmarks(sk, six, orientation=detect_orientation(mesh), regularization=1e-2), truth, rest,
                         body)
         six_rows.append((name, len(six), np.mean(list(e6.values())), max(e6.values()), max(e6, key=e6.get),
                          np.mean(list(alone.values())), max(alone.values()),
-                         np.mean([loo_errors[k][n] for n in rest])))
+                         np.mean([loo_errors[k][n] for n in rest]), np.mean(list(e6own.values()))))
     print("\n2. 6 landmarks (4 paws, head, pelvis) added to the automatic fit: error on the other joints (%);")
     print("   constants from the other rigs nearest the landmarks' conventions (conditioned_constants, leave-one-out)")
     print("   beside it the mesh alone on the same joints: 1b's leave-one-out fit, without the landmarks")
     print(f"{'model':<24} {'given':>5} {'mean':>6} {'max':>6}  {'worst':<12} {'(landmarks alone: mean':>23} {'max)':>5}"
-          f" {'(mesh alone: mean)':>19}")
-    for name, k, mean, mx, worst, a_mean, a_max, m_mean in six_rows:
+          f" {'(mesh alone: mean)':>19} {'(own constants: mean)':>22}")
+    for name, k, mean, mx, worst, a_mean, a_max, m_mean, o_mean in six_rows:
         print(f"{name:<24} {k:>5} {_pct(mean):>6} {_pct(mx):>6}  {worst:<12} {_pct(a_mean):>23} {_pct(a_max):>5}"
-              f" {_pct(m_mean):>19}")
+              f" {_pct(m_mean):>19} {_pct(o_mean):>22}")
     print(f"{'average':<24} {'':>5} {_pct(np.mean([r[2] for r in six_rows])):>6} "
           f"{_pct(np.mean([r[3] for r in six_rows])):>6}  {'':<12} {_pct(np.mean([r[5] for r in six_rows])):>23} "
-          f"{_pct(np.mean([r[6] for r in six_rows])):>5} {_pct(np.mean([r[7] for r in six_rows])):>19}")
+          f"{_pct(np.mean([r[6] for r in six_rows])):>5} {_pct(np.mean([r[7] for r in six_rows])):>19} "
+          f"{_pct(np.mean([r[8] for r in six_rows])):>22}")
+    print("per joint, conditioned | own constants: " + ", ".join(
+        f"{n} {_pct(np.mean([a for a, _ in v])).strip()} | {_pct(np.mean([b for _, b in v])).strip()}"
+        for n, v in sorted(six_joints.items(), key=lambda kv: -np.mean([a - b for a, b in kv[1]]))))
     better = sum(r[2] < min(r[5], r[7]) for r in six_rows)
     print(f"landmarks and mesh together beat both alone on {better}/{len(six_rows)} models")
     six_mean = np.mean([r[2] for r in six_rows])
