@@ -16,7 +16,11 @@ read from the landmarks, never assumed):
   semantic joint about the animal's lateral, up or forward axis. Quaternius rigs hang
   their feet off IK targets or off the root: a deforming joint outside the body's
   hierarchy is attached to the nearest joint inside it, so the feet follow the legs.
-  The posed mesh is put back on its floor (lowest vertex at the bind pose's floor).
+  The posed body is then set at rest (`rest_rotation`): an animal at rest has its centre
+  of mass over its floor contacts, so a pose whose centre overhangs them (a sitting
+  sheep on its hind paws alone, a lying fox on its tail tip) is tipped about the contacts'
+  end it overhangs and rolled over its side-view hull until it rests, truth and joints
+  with it; then put back on its floor (lowest vertex at the bind pose's floor).
 - **Bushy tails** (`bushy_tail`): every vertex is pushed away from the tail bone
   chain by ``1 + gain · w`` with w its skin weight on the tail joints, after the tail
   is posed horizontal or raised.
@@ -42,6 +46,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from quadrig.io.gltf_read import read_rig
@@ -365,7 +370,68 @@ def pose_rig(rig: Rig, pose: dict, sit: float | None = None):
     return V - drop * rig.up, P - drop * rig.up
 
 
+#: Vertices this close to the floor (of the height) touch it, as orient's `SLAB` (the
+#: contact slab `align.support_margin` reads): a posed body whose centre of mass is over
+#: their hull already rests and is left as it is.
+CONTACT_SLAB = 0.04
+
+
+def surface_centroid(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(3,) area-weighted centroid of the triangles (the centre of mass of a uniform skin):
+    defined for open and multi-part meshes too (four rigs here are not closed), and the
+    centre `align.support_margin` judges a floor by."""
+    T = V[F]
+    a = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    return (a[:, None] * T.mean(axis=1)).sum(axis=0) / max(float(a.sum()), 1e-300)
+
+
+def _overhang(V: np.ndarray, c: np.ndarray, up: np.ndarray, forward: np.ndarray) -> int:
+    """How the body of vertices ``V`` (N, 3) with centre of mass ``c`` (3,) stands on the
+    floor below unit ``up``: 0 when it rests (``c`` strictly between the foremost and
+    hindmost of its floor contacts, the vertices within `CONTACT_SLAB` of the height,
+    along ``forward``), +1 when ``c`` overhangs them ahead, −1 behind."""
+    h = V @ up
+    s = V[h < float(h.min()) + CONTACT_SLAB * float(np.ptp(h))] @ forward
+    f = float(c @ forward)
+    return 1 if f >= s.max() else -1 if f <= s.min() else 0
+
+
+def rest_rotation(V: np.ndarray, F: np.ndarray, up: np.ndarray, forward: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pitch at which mesh (``V`` (N, 3), ``F``) let go on the floor below unit ``up``
+    comes to rest: (R (3, 3), t (3,)), x ↦ R @ x + t; ``forward`` (3,) ⟂ ``up``.
+
+    Seen from the side, a rigid body at rest lies on an edge of its outline's convex hull
+    with its centre of mass (`surface_centroid`) over the contacts there (`_overhang`).
+    The body as posed is kept (R = I, t = 0) when it rests so; otherwise it tips about its
+    contacts' end that the centre overhangs and rolls over its hull the way it falls,
+    through the hull's edges in turn, until it rests on one; the lowest point is put back
+    at the floor's height. Only the pitch, about the lateral axis: the poses are near
+    mirror-symmetric, and a real animal on three legs shifts its weight over them rather
+    than topples (rolled rigidly over its raised foreleg, the llama lies on its face)."""
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    forward = np.asarray(forward, dtype=np.float64) / np.linalg.norm(forward)
+    c = surface_centroid(V, F)
+    fall = _overhang(V, c, up, forward)
+    if fall == 0:
+        return np.eye(3), np.zeros(3)
+    lateral = np.cross(up, forward)
+    side = ConvexHull(np.column_stack([V @ forward, V @ up]))
+    # Pitching nose up by a turns the side view counter-clockwise by a; an edge whose outward
+    # normal is (nf, nu) lies on the floor (normal (0, −1)) at a = atan2(−nf, −nu). Falling
+    # forward pitches the nose down (a < 0), through the edges in order.
+    pitches = sorted({float(np.arctan2(-nf, -nu)) for nf, nu in side.equations[:, :2]})
+    for a in (sorted(p for p in pitches if p < 0)[::-1] if fall > 0 else [p for p in pitches if p > 0]):
+        R = Rotation.from_rotvec(-a * lateral).as_matrix()  # +a about −lateral raises the nose
+        W = V @ R.T
+        if _overhang(W, R @ c, up, forward) == 0:
+            return R, (float((V @ up).min()) - float((W @ up).min())) * up
+    raise ValueError("rest_rotation: rolled over the whole side view without coming to rest (a flat mesh?)")
+
+
 def _variant(rig: Rig, label: str, V, P) -> Variant:
+    """The posed mesh ``V`` and joints ``P`` set at rest on the floor (`rest_rotation`), as a `Variant`."""
+    R, t = rest_rotation(V, rig.faces, rig.up, rig.forward)
+    V, P = V @ R.T + t, P @ R.T + t
     truth = {n: P[j].copy() for n, j in rig.semantic.items()}
     return Variant(f"{rig.model}.{label}", V, rig.faces, truth, rig.up, rig.forward, P, rig.parents)
 
