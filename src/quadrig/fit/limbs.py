@@ -30,8 +30,8 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
-from trimesh.remesh import subdivide_to_size
 
+from ..geometry import subdivide_to_size, unique_rows
 from .orient import surface_samples
 
 __all__ = ["Limb", "Limbs", "find_limbs", "surface_graph", "LIMB_CONSTANTS", "TRACEABLE"]
@@ -167,8 +167,7 @@ def _cluster(V: np.ndarray, F: np.ndarray, cell: float):
     if float(np.median(e)) >= cell:
         return V, F
     q = np.floor((V - V.min(axis=0)) / cell).astype(np.int64)
-    _, inv = np.unique(q, axis=0, return_inverse=True)
-    inv = inv.reshape(-1)
+    inv = unique_rows(q)[2]
     n = int(inv.max()) + 1
     Vc = np.stack([np.bincount(inv, V[:, k], minlength=n) for k in range(3)], axis=1) / np.bincount(inv, minlength=n)[:, None]
     Fc = inv[F]
@@ -197,7 +196,7 @@ def _subdivide(V: np.ndarray, F: np.ndarray, edge: float, max_faces: float = np.
     Vs, Fs = subdivide_to_size(V, F, edge, max_iter=8)
     # Midpoints of one edge are computed from the same two ends: equal to rounding.
     q = np.round(Vs / (1e-9 * float(np.ptp(Vs, axis=0).max()) + 1e-300)).astype(np.int64)
-    _, first, inv = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    _, first, inv = unique_rows(q)
     return Vs[first], inv.reshape(-1)[Fs]
 
 
@@ -224,7 +223,7 @@ def _pieces(bands: np.ndarray, corners: np.ndarray, nv: int):
     L = np.concatenate(links)
     L = remap[L]
     L = L[(L >= 0).all(axis=1) & (L[:, 0] != L[:, 1])]
-    return piece, np.unique(L, axis=0)
+    return piece, unique_rows(L)[0]
 
 
 #: Analyses of the last meshes asked for, by content (the estimate and the pose stage
