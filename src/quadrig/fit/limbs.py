@@ -543,15 +543,35 @@ def _match(cands, S, H, L, c):
     # A paw is off the midline (a tail hanging low, or lying on the floor, is on it).
     feet = (lb for lb in cands
             if lb.tip[1] < c["leg_tip_height"] * H and abs(lb.tip[0] - x_mid) > c["leg_off_midline"] * W)
-    for lb in sorted(feet, key=lambda lb: lb.tip[1]):
+    feet = sorted(feet, key=lambda lb: lb.tip[1])
+    for lb in feet:
         # Two tips in one foot (a split sole) are one leg.
         if all(np.linalg.norm(lb.tip - o.tip) > c["same_leg"] * L for o in low):
             low.append(lb)
-        if len(low) == 4:
-            break
-    # Front and hind by the mean z of each leg's free part, left and right within a pair
-    # by the side of the tip (a leg crossing under the body keeps its pair).
-    low.sort(key=lambda lb: -float(np.mean(lb.free_line[:, 2])))
+    # Four legs stand two on each side. When the four lowest tips do not, legs are taken by
+    # left–right pairs (two tips that are each other's nearest mirror image across the
+    # midline), lowest pair first: a low branch with no such partner (a bushy tail's fork
+    # lying on the floor beside a lying animal's folded legs) only makes up the four.
+    left = [lb for lb in low if lb.tip[0] > x_mid]
+    right = [lb for lb in low if lb.tip[0] <= x_mid]
+    pairs = []
+    if sum(lb.tip[0] > x_mid for lb in low[:4]) != 2 and left and right:
+        def nearest(lb, among):
+            m = _mirror(lb.tip, x_mid)
+            return min(among, key=lambda o: float(np.linalg.norm(o.tip - m)))
+
+        pairs = [(a, b) for a in left for b in right if nearest(a, right) is b and nearest(b, left) is a]
+        pairs = sorted(pairs, key=lambda ab: max(ab[0].tip[1], ab[1].tip[1]))[:2]
+    chosen = [lb for ab in pairs for lb in ab]
+    low = (chosen + [lb for lb in low if all(lb is not o for o in chosen)])[:4]
+    # Front and hind by the mean z of each leg's free part (of each pair's two legs when both
+    # pairs are found), left and right within a pair by the side of the tip (a leg crossing
+    # under the body keeps its pair).
+    if len(pairs) == 2:
+        pairs.sort(key=lambda ab: -float(np.mean([np.mean(lb.free_line[:, 2]) for lb in ab])))
+        low = [lb for ab in pairs for lb in ab]
+    else:
+        low.sort(key=lambda lb: -float(np.mean(lb.free_line[:, 2])))
     legs = {}
     for end, pair in (("front", low[:2]), ("hind", low[2:4])):
         pair = sorted(pair, key=lambda lb: -lb.tip[0])
