@@ -23,11 +23,15 @@ how sure it is (`Orientation.confidence`). `confirmed_fit` then
    prefers the reversed fit on about a third), so it only decides where the structure
    cannot. An up the legs do not confirm is warned about, not fitted.
 
-The confidence then reported: with s the structure's margin (`Orientation.margin`) and
-m = (best − runner-up) / (|best| + |runner-up|) the fits' margin, 1 − (1 − s)(1 − m)
-when the fits agree with the structure and m · (1 − s) when they overrule it, times the
-quadruped confidence (as the detection's). Below `WARN_BELOW` the CLI prints
-`orientation_warning`.
+The fits are a second vote on the head end, with s the structure's margin
+(`Orientation.margin`) and m = (best − runner-up) / (|best| + |runner-up|) the fits'
+margin: the surer of the two decides. Agreeing with the structure, the fits give
+1 − (1 − s)(1 − m); disagreeing, the structure stands when m ≤ s, with s − m, and the
+fits overrule it otherwise, with m − s; times the quadruped confidence (as the
+detection's). On the unsure posed variants the fits' preference is no better than the
+structure's (the structure's end was right on 17 of 18, the fits' on 13; a bowing
+sheep's back-to-front fit has more joints inside and a smaller error), so a weak fit
+margin does not overturn it. Below `WARN_BELOW` the CLI prints `orientation_warning`.
 """
 
 from __future__ import annotations
@@ -95,17 +99,22 @@ def confirmed_fit(mesh: Mesh, fit_oriented, up=None, forward=None, score=fit_sco
             if k == 0:
                 raise
             continue
-        scored.append((score(mesh, fit), fit))
+        scored.append((score(mesh, fit), fit, k))
     if not scored:
         return _with(fit_oriented(_as_given(o)), o, o.confidence)
+    detected = scored[0][1]  # the structure's hypothesis (its failure propagates above)
     scored.sort(key=lambda sf: -sf[0])
-    best, fit = scored[0]
+    best, fit, k = scored[0]
     runner = scored[1][0] if len(scored) > 1 else -1.0
     m = float(np.clip((best - runner) / max(abs(best) + abs(runner), 1e-300), 0.0, 1.0))
-    same = np.allclose(fit.orientation.up, o.up) and np.allclose(fit.orientation.forward, o.forward)
     s = o.margin
-    conf = (1.0 - (1.0 - s) * (1.0 - m) if same else m * (1.0 - s)) * o.quadruped_confidence
-    return _with(fit, o, conf)
+    if k == 0:
+        conf = 1.0 - (1.0 - s) * (1.0 - m)
+    elif m <= s:  # the fits are less sure than the structure: it stands
+        fit, conf = detected, s - m
+    else:
+        conf = m - s
+    return _with(fit, o, conf * o.quadruped_confidence)
 
 
 def limb_head_votes(mesh: Mesh, orientation: Orientation) -> tuple:
