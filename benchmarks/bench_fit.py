@@ -512,23 +512,23 @@ def _off_centre(mesh, fit) -> dict:
     return {n: (float(a), float(b)) for n, (a, b) in zip(names, off)}
 
 
+#: The functions through which `fit_auto` reaches its stages: itself (a turned file is
+#: fitted by fit_auto turned), the orientation confirmation, the fit in one orientation
+#: and the lambda between them, as (file name, function name).
+_THROUGH = {("auto.py", "fit_auto"), ("auto.py", "_fit_oriented"), ("auto.py", "<lambda>"),
+            ("orient_confirm.py", "confirmed_fit")}
+
+
 def _stages(prof, top: int = 4) -> list:
     """The ``top`` stages of ``fit_auto`` in a cProfile, (seconds, name) by cumulative
-    time: the quadrig functions that it and the functions through which it calls itself
-    (the orientation confirmation fits each hypothesis with fit_auto) call directly, so
-    the confirmation's own stages (the detection, the limb analysis of its head vote)
-    count beside the fit's; a stage called on both levels counts its calls on both."""
+    time: the quadrig functions that it calls directly or through `_THROUGH` (the
+    orientation confirmation fits each hypothesis), so the confirmation's own stages (the
+    detection, the limb analysis of its head vote) count beside the fit's; a stage called
+    on both levels counts its calls on both."""
     import pstats
 
     st = pstats.Stats(prof).stats
-    auto = [f for f in st if f[2] == "fit_auto" and f[0].endswith("auto.py")]
-    above, todo = set(), list(auto)
-    while todo:  # every function through which fit_auto calls itself
-        for caller in st[todo.pop()][4]:
-            if caller not in above and caller not in auto:
-                above.add(caller)
-                todo.append(caller)
-    callers = set(auto) | above
+    callers = {f for f in st if (Path(f[0]).name, f[2]) in _THROUGH}
     rows = []
     for f, v in st.items():
         if "quadrig" in f[0] and f not in callers:
