@@ -16,7 +16,6 @@ whips. Any tail length works: a short stiff tail follows the wag, a long one lag
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import bilinear, lfilter, lfilter_zi
 from scipy.spatial.transform import Rotation
 
 from .gait_table import G
@@ -99,6 +98,8 @@ def head_neck(body: Body, plan: GaitPlan, R_loc: np.ndarray, t_loc: np.ndarray, 
 
 def _spring(x: np.ndarray, dt: float, omega: float) -> np.ndarray:
     """Response of the damped spring ω² / (s² + 2ζωs + ω²) to ``x`` sampled every ``dt`` s, at rest at x[0]."""
+    from scipy.signal import bilinear, lfilter, lfilter_zi  # scipy.signal takes ~1 s to import: only for clips
+
     b, a = bilinear([omega**2], [1.0, 2 * _TAIL_DAMPING * omega, omega**2], fs=1.0 / dt)
     return lfilter(b, a, x, zi=lfilter_zi(b, a) * x[0])[0]
 
