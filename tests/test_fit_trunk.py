@@ -21,7 +21,8 @@ from quadrig.fit.limbs import Limb, Limbs, find_limbs, forget_limbs, match_limbs
 from quadrig.fit.orient import Orientation, axis_name, detect_orientation
 from quadrig.fit.bones import LEG_CHAINS
 import quadrig.fit.trunk as trunk_stage
-from quadrig.fit.trunk import GATE, NOISE, folded, folded_legs, folded_pairs, hangs, levelled, trunk_pitch, unposed_legs
+from quadrig.fit.trunk import (GATE, NOISE, ROOT_RADII, folded, folded_legs, folded_pairs, hangs, leg_root, levelled,
+                               trunk_pitch, unposed_legs)
 from quadrig.geometry import mesh_from_arrays
 from quadrig.io.mesh import load_mesh
 from quadrig.skeleton import reference_skeleton
@@ -137,6 +138,17 @@ def test_the_levelled_frame_lays_a_pitched_trunk_flat_on_its_floor():
     assert C[:, 2].min() == pytest.approx(-C[:, 2].max())
     np.testing.assert_allclose(lev.to_file(C), V, atol=1e-12)
     np.testing.assert_allclose(lev.up, R[:, 1], atol=1e-12)
+
+
+def test_a_legs_root_is_where_its_axis_widens_into_the_trunk():
+    # A leg 0.05 thick for six rings, then the trunk: the first ring past ROOT_RADII leg radii.
+    axis = _line([0.3, 0.0, 0.5], [0.3, 1.0, 0.5], 11)
+    radius = np.array([0.05] * 6 + [0.1, 0.05 * ROOT_RADII + 0.01, 0.3, 0.4, 0.5])
+    leg = Limb(axis, np.full(11, 0.05), 6, axis[0], axis=axis, axis_radius=radius)
+    np.testing.assert_allclose(leg_root(leg), axis[7])
+    thin = Limb(axis, np.full(11, 0.05), 6, axis[0], axis=axis, axis_radius=np.full(11, 0.05))
+    assert leg_root(thin) is None
+    assert leg_root(_leg(axis, 6)) is None  # no traced axis
 
 
 def test_unposed_legs_hang_the_rest_leg_at_the_measured_length():

@@ -27,9 +27,12 @@ lengths:
   lying or bowing): one folded leg, or two of different pairs (a raised leg, a bump taken
   for a leg), leave the trunk standing on the others.
 - **Legs** (`unposed_legs`): the levelled frame's leg targets are the reference
-  skeleton's own leg, hung from the estimated leg root and scaled to the length of the
+  skeleton's own leg, hung from the leg root and scaled to the length of the
   leg's axis traced from the paw (`Limb.axis`, arc length from the tip to the root's
-  nearest point): a length that holds in any pose.
+  nearest point): a length that holds in any pose. The root is where that axis widens
+  into the trunk (`leg_root`), read from the leg's structure whatever its pose (the
+  estimate's root, from heights over the floor, measures a standing leg), or the
+  estimate's where the axis does not widen so.
 - **Fit and pose** (`levelled_fit`): eq. 12 against those targets in the levelled frame,
   the root's height free (the floor there is not the animal's). The standing skeleton (`FitResult.standing`, on the floor
   of the mesh's frame) and the posed one share every bone: the posed one's root turns
@@ -59,7 +62,7 @@ from .landmarks import FitResult, _T_file_skel, fit_landmarks, place_skeleton
 from .limbs import Limbs, forget_limbs, match_limbs_as
 from .orient import Orientation
 
-__all__ = ["TrunkPitch", "trunk_pitch", "hangs", "folded", "folded_legs", "folded_pairs", "levelled", "unposed_legs", "levelled_fit", "NOISE", "GATE", "LEG_JOINTS"]
+__all__ = ["TrunkPitch", "trunk_pitch", "hangs", "folded", "folded_legs", "folded_pairs", "levelled", "leg_root", "own_radius", "ROOT_RADII", "unposed_legs", "levelled_fit", "NOISE", "GATE", "LEG_JOINTS"]
 
 #: Scatter (radians) of the trunk's reading on standing animals, whose trunk is level: the
 #: RMS of the mean reading over the shared standing rigs and their x0.01/x100 copies
@@ -67,6 +70,9 @@ __all__ = ["TrunkPitch", "trunk_pitch", "hangs", "folded", "folded_legs", "folde
 NOISE = np.radians(4.5)
 #: A pitch counts beyond this many times the readings' noise (three standard deviations).
 GATE = 3.0
+#: A leg's axis has entered the trunk where its ring is this many times the leg's own radius
+#: wide: the leg root (shoulder, hip joint) sits there, whatever the leg's pose.
+ROOT_RADII = 3.0
 #: Each leg's joints, root to paw, by `find_limbs` leg key (the toe below the paw follows it).
 LEG_JOINTS = {f"{end}_{s}": tuple(f"{j}_{s}" for j in joints)
               for end, joints in (("front", ("shoulder", "elbow", "wrist", "front_paw")),
@@ -161,6 +167,23 @@ def folded_pairs(limbs: Limbs) -> tuple:
     pairs (a raised leg, a bump taken for a leg), leave the trunk standing on the others."""
     return tuple(e for e in ("front", "hind")
                  if all(k in limbs.legs and folded(limbs.legs[k], limbs.band) for k in (f"{e}_l", f"{e}_r")))
+
+
+def own_radius(leg) -> float:
+    """A leg's own radius (mesh units): the median radius of the fifth of its traced axis's
+    rings nearest the tip (`Limb.axis_radius`)."""
+    r = leg.axis_radius
+    return float(np.median(r[:max(2, len(r) // 5)]))
+
+
+def leg_root(leg):
+    """(3,) where ``leg`` (a `Limb` with its traced axis, canonical) joins the trunk: the first
+    ring of its axis wider than `ROOT_RADII` times the leg's own radius (the median over the
+    fifth of its rings nearest the tip); None when the axis never widens so (traced short)."""
+    if leg.axis is None or len(leg.axis) < 3:
+        return None
+    wide = np.flatnonzero(leg.axis_radius > ROOT_RADII * own_radius(leg))
+    return None if len(wide) == 0 else np.array(leg.axis[wide[0]], dtype=np.float64)
 
 
 def levelled(orientation: Orientation, pitch: float, mesh: Mesh) -> Orientation:
@@ -262,11 +285,22 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
     targets = {n: lev.to_file(p) for n, p in est.targets.items() if skeleton.has(n)}
     weights = {n: est.weights[n] for n in targets}
     roots, lengths = {}, {}
+    # The leg roots from the legs' own structure (their heights over this frame's floor
+    # measure a standing leg, not a folded one), where the forelegs' lie ahead of the hind
+    # legs' (else a leg was found twice or the pairs swapped: the estimate's roots stay).
+    found = {k: leg_root(lb) for k, lb in limbs.legs.items() if lb.axis is not None}
+    found = {k: lev.to_canonical(orientation.to_file(p)) for k, p in found.items() if p is not None}
+    ends = {e: [p[2] for k, p in found.items() if k.startswith(e)] for e in ("front", "hind")}
+    own = max((own_radius(lb) for lb in limbs.legs.values() if lb.axis is not None), default=0.0)
+    if not (ends["front"] and ends["hind"] and np.mean(ends["front"]) - np.mean(ends["hind"]) > own):
+        found = {}
     for key, names in LEG_JOINTS.items():
         lb = limbs.legs.get(key)
         if lb is None or lb.axis is None or len(lb.axis) < 2 or names[0] not in targets:
             continue
-        roots[key] = est.targets[names[0]]
+        if key in found:
+            targets[names[0]] = lev.to_file(found[key])
+        roots[key] = lev.to_canonical(targets[names[0]])
         lengths[key] = project_onto(orientation.to_file(lb.axis), targets[names[0]])[0]
     targets.update({n: lev.to_file(p) for n, p in unposed_legs(skeleton, roots, lengths).items() if n in targets})
     kw = {**kw, "orientation": lev, "root_free": ("x", "y", "z", "yaw"), "root_fixed": {}}
