@@ -31,7 +31,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from ..geometry import subdivide_to_size, unique_rows
+from ..geometry import merge_on_grid, subdivide_to_size, unique_rows
 from .orient import surface_samples
 
 __all__ = ["Limb", "Limbs", "find_limbs", "surface_graph", "LIMB_CONSTANTS", "TRACEABLE"]
@@ -159,25 +159,9 @@ def surface_graph(V: np.ndarray, F: np.ndarray):
     return G
 
 
-def _cluster(V: np.ndarray, F: np.ndarray, cell: float):
-    """(V, F) with the vertices of each grid cell of side ``cell`` merged into their mean
-    and the triangles that collapse dropped, when the mesh is much finer than that
-    (a dense scan keeps its shape at the scale of a band, and costs a fraction)."""
-    e = np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1)
-    if float(np.median(e)) >= cell:
-        return V, F
-    q = np.floor((V - V.min(axis=0)) / cell).astype(np.int64)
-    inv = unique_rows(q)[2]
-    n = int(inv.max()) + 1
-    Vc = np.stack([np.bincount(inv, V[:, k], minlength=n) for k in range(3)], axis=1) / np.bincount(inv, minlength=n)[:, None]
-    Fc = inv[F]
-    Fc = Fc[(Fc[:, 0] != Fc[:, 1]) & (Fc[:, 1] != Fc[:, 2]) & (Fc[:, 0] != Fc[:, 2])]
-    return Vc, Fc
-
-
 def _subdivide(V: np.ndarray, F: np.ndarray, edge: float, max_faces: float = np.inf):
-    """(V, F) split until no edge is longer than ``edge``, with the split points shared
-    between neighbouring triangles (trimesh returns a triangle soup). A face split k
+    """(V, F) split until no edge is longer than ``edge``, the split points merged by
+    position (which also fixes the vertex order the analysis breaks ties on). A face split k
     times becomes 4**k, so long slivers (a low-poly cylinder's sides) can ask for
     millions: ``edge`` is then raised until the split gives at most ``max_faces``."""
     e = np.linalg.norm(V[F[:, [1, 2, 0]]] - V[F], axis=2).max(axis=1)
@@ -366,7 +350,7 @@ def _analyse(V: np.ndarray, F: np.ndarray, constants: dict):
     h = c["band"] * L
     # Edges no longer than a band: samples that share a vertex are then near each other,
     # so a band's pieces follow the surface (a low-poly chest triangle would join two legs).
-    V, F = _subdivide(*_cluster(V, F, c["cluster"] * h), h, c["faces_per_sample"] * c["samples_max"])
+    V, F = _subdivide(*merge_on_grid(V, F, c["cluster"] * h), h, c["faces_per_sample"] * c["samples_max"])
     area = float(np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum()) / 2
     n_s = int(np.clip(40 * area / (h * h), c["samples_min"], c["samples_max"]))
     S, fi, bary = surface_samples(V, F, n_s, seed=1, with_faces=True)

@@ -2,6 +2,7 @@
 
 from .cotangent_laplacian import CotangentLaplacian, cotangent_laplacian
 from .face_normals import face_normals
+from .merge_on_grid import merge_on_grid
 from .mesh import Mesh, MeshPart, mesh_from_arrays
 from .parse_axis import parse_axis
 from .point_segment_distance import PointSegmentDistance, point_segment_distance
@@ -13,6 +14,6 @@ from .winding_number import WindingNumberTree, winding_number
 
 __all__ = [
     "CotangentLaplacian", "Mesh", "MeshPart", "PointSegmentDistance", "WeldedMesh", "WindingNumberTree",
-    "cotangent_laplacian", "face_normals", "mesh_from_arrays", "parse_axis", "point_segment_distance",
+    "cotangent_laplacian", "face_normals", "merge_on_grid", "mesh_from_arrays", "parse_axis", "point_segment_distance",
     "subdivide_to_size", "unique_rows", "vertex_normals", "weld", "winding_number",
 ]
