@@ -141,12 +141,10 @@ def test_fit_writes_nothing_when_the_report_fails_after_the_params(hq):
 
 def test_animate_writes_nothing_when_a_late_output_breaks(hq, monkeypatch):
     """A bug while drawing the footfall diagram (the last output): no GLB, no BVH, one line and a log."""
-    import quadrig.cli.animate_cmd as cmd
-
     def broken(*a, **k):
         raise RuntimeError("drawing failed")
 
-    monkeypatch.setattr(cmd, "footfall_diagram", broken)
+    monkeypatch.setattr("quadrig.anim.metrics.footfall_diagram", broken)  # animate_cmd imports it when it runs
     monkeypatch.setenv("QUADRIG_LOG_DIR", str(hq.tmp.parent / f"{hq.tmp.name}-logs"))
     rig = hq.copy(hq.rigged, "in.glb")
     hq.run("animate", rig, "-o", hq.tmp / "o.glb", "--bvh", hq.tmp / "o.bvh", "--footfall", hq.tmp / "f.png",

@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 from scipy.spatial.transform import Rotation
 
 from .. import limits
@@ -204,6 +203,8 @@ def _interp(times: np.ndarray, values: np.ndarray, t: np.ndarray, smooth: bool) 
         return np.broadcast_to(values[0], (t.size, 3)).copy()
     tc = np.clip(t, times[0], times[-1])
     if smooth:
+        from scipy.interpolate import PchipInterpolator  # scipy.interpolate is slow to import: only for smooth keys
+
         return PchipInterpolator(times, values, axis=0)(tc)
     return np.stack([np.interp(tc, times, values[:, k]) for k in range(3)], axis=1)
 

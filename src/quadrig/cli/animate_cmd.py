@@ -20,15 +20,7 @@ import warnings
 
 import numpy as np
 
-from ..anim.frame import clip_to_file, terrain_to_canonical, to_canonical
-from ..anim.gait import generate_gait
-from ..anim.keys import bake_keys, keys_to_canonical, load_keys
-from ..anim.metrics import footfall_diagram, motion_metrics
-from ..anim.path import parse_path
-from ..anim.terrain import load_terrain
-from ..io.bvh import write_bvh
 from ..files.atomic import OutputPlan, reading
-from ..io.gltf_anim import add_clips_to_glb, read_glb_skeleton
 from ._common import add_limit_options, limits_from
 
 __all__ = ["add_parser", "run", "parse_speed"]
@@ -118,6 +110,16 @@ def run(args) -> int:
 
 def _animate(args, speed, look) -> dict:
     """Make the clip and write every output (staged in the active plan); the JSON summary."""
+    # The animation and glTF stacks are imported here, not when the CLI builds its parser for another command.
+    from ..anim.frame import clip_to_file, terrain_to_canonical, to_canonical
+    from ..anim.gait import generate_gait
+    from ..anim.keys import bake_keys, keys_to_canonical, load_keys
+    from ..anim.metrics import footfall_diagram, motion_metrics
+    from ..anim.path import parse_path
+    from ..anim.terrain import load_terrain
+    from ..io.bvh import write_bvh
+    from ..io.gltf_anim import add_clips_to_glb, read_glb_skeleton
+
     with reading("RIGGED.glb", args.rigged):
         glb = read_glb_skeleton(args.rigged)
         try:

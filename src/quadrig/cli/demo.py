@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 from ..examples import example_path
-from ..pipeline import process_mesh
 
 
 def add_parser(sub) -> None:
@@ -23,6 +22,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    from ..pipeline import process_mesh  # the whole pipeline: imported when the demo runs, not for the parser
+
     out = Path(args.out)
     t0 = time.perf_counter()
     # The husky's hip is about 0.5 m high: that sets g in mesh units for the gait speeds.

@@ -11,17 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..fit.auto import fit_auto
-from ..fit.landmarks import fit_landmarks, load_landmark_weights, load_landmarks
-from ..fit.orient import detect_orientation
-from ..fit.orient_confirm import orientation_lines
-from ..fit.report import truth_table, write_report
 from ..files.atomic import OutputPlan, atomic_write_text, reading
-from ..io.gltf import write_skeleton_glb
-from ..io.mesh import load_mesh
-from ..pipeline import check_landmarks, check_mesh_size
-from ..skeleton import reference_skeleton
-from ..skeleton.params_io import params_document
 
 _OUT_SUFFIXES = (".json", ".glb")
 
@@ -44,6 +34,16 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    # The fit stack is imported here, not when the CLI builds its parser for another command.
+    from ..fit.auto import fit_auto
+    from ..fit.landmarks import fit_landmarks, load_landmark_weights, load_landmarks
+    from ..fit.orient import detect_orientation
+    from ..fit.orient_confirm import orientation_lines
+    from ..fit.report import truth_table
+    from ..io.mesh import load_mesh
+    from ..pipeline import check_landmarks, check_mesh_size
+    from ..skeleton import reference_skeleton
+
     if args.out and Path(args.out).suffix.lower() not in _OUT_SUFFIXES:
         raise ValueError(f"-o: expected a .json (params) or .glb (skeleton) path, got {args.out!r}")
     if args.landmarks_only and not args.landmarks:
@@ -70,12 +70,18 @@ def run(args) -> int:
             fit = fit_auto(mesh, rest)
         table = truth_table(fit, truth) if truth is not None else None
         if args.out and Path(args.out).suffix.lower() == ".glb":
+            from ..io.gltf import write_skeleton_glb  # pygltflib: only for a .glb output
+
             write_skeleton_glb(args.out, fit.skeleton)
         elif args.out:
+            from ..skeleton.params_io import params_document
+
             doc = params_document(fit.params)
             doc["units"] = "mesh units"
             atomic_write_text(args.out, json.dumps(doc, indent=2) + "\n")
         if args.report:
+            from ..fit.report import write_report
+
             write_report(args.report, mesh, fit, truth)
     for line in orientation_lines(fit.orientation, args.mesh):
         print(line, file=sys.stderr)

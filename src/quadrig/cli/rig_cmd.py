@@ -18,11 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from ..files.atomic import OutputPlan, reading
-from ..fit.orient import detect_orientation
-from ..fit.orient_confirm import confidence_json, orientation_lines
-from ..io.gltf import write_rigged_glb
-from ..io.mesh import load_mesh
-from ..pipeline import rig_mesh
 
 __all__ = ["add_parser", "run"]
 
@@ -44,6 +39,13 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    # The fit, skin and glTF stacks are imported here, not when the CLI builds its parser for another command.
+    from ..fit.orient import detect_orientation
+    from ..fit.orient_confirm import confidence_json, orientation_lines
+    from ..io.gltf import write_rigged_glb
+    from ..io.mesh import load_mesh
+    from ..pipeline import rig_mesh
+
     src = Path(args.mesh)
     out = Path(args.out)
     if out.suffix.lower() != ".glb":

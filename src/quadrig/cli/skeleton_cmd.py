@@ -6,9 +6,6 @@ import json
 import sys
 
 from ..files.atomic import OutputPlan, reading
-from ..io.gltf import write_skeleton_glb
-from ..skeleton import apply_params, reference_skeleton, rest_params
-from ..skeleton.params_io import load_params
 
 
 def add_parser(sub) -> None:
@@ -20,6 +17,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    # The skeleton and glTF stacks are imported here, not when the CLI builds its parser for another command.
+    from ..io.gltf import write_skeleton_glb
+    from ..skeleton import apply_params, reference_skeleton, rest_params
+    from ..skeleton.params_io import load_params
+
     rest = reference_skeleton()
     with OutputPlan({"-o": args.out}, {"--params": args.params}):
         with reading("--params", args.params):
