@@ -1,6 +1,8 @@
 """quadrig's public surface: what `import quadrig` gives, and the results' conventions."""
 
 import dataclasses
+import subprocess
+import sys
 
 import numpy as np
 
@@ -49,3 +51,12 @@ def test_results_are_dataclasses_not_tuples():
     # One convention: reached is a bool per chain, residual the end's distance to its target.
     np.testing.assert_allclose(r.residual, [0.0, 3.8, 0.0], atol=1e-12)
     assert {f.name for f in dataclasses.fields(PlacedParams)} == {"skeleton", "params"}
+
+
+def test_subpackages_are_attributes_of_a_bare_import():
+    # A fresh interpreter: `import quadrig` alone, then each stage reached as an attribute.
+    code = ("import sys, quadrig; assert 'quadrig.anim' not in sys.modules; "
+            "print(quadrig.anim.generate_gait.__name__, quadrig.fit.fit_auto.__name__, quadrig.skin.__name__, "
+            "quadrig.pipeline.__name__)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["generate_gait", "fit_auto", "quadrig.skin", "quadrig.pipeline"]

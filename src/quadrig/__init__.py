@@ -60,8 +60,17 @@ __all__ = [
 ]
 
 
+#: The subpackages and modules, reachable as attributes (``quadrig.anim``) without importing them first.
+_SUBMODULES = frozenset(("anim", "batch", "cli", "files", "fit", "geometry", "ik", "io", "limits", "pipeline",
+                         "skeleton", "skin", "viewer"))
+
+
 def __getattr__(name: str):
     """The public name ``name``, imported from its submodule on first use (PEP 562)."""
+    if name in _SUBMODULES:
+        module = importlib.import_module(f".{name}", __name__)
+        globals()[name] = module
+        return module
     try:
         source = _SOURCES[name]
     except KeyError:
