@@ -24,7 +24,7 @@ detected forward axis) and given in percent. Sections:
    landmarks with only the paper's three parameters (PARAMS_PAPER) vs with all of them.
 4. Time of a full-vector landmark fit to 20 targets (goal ≤ 10 ms), synthetic
    recovery on many seeds (robustness), and the automatic fit on the 50k-vertex
-   koala (goal ≤ 1 s).
+   koala (goal ≤ 1 s), timed in a fresh process as a user's ``quadrig fit`` runs it.
 5. Per joint, averaged over the models that map it: error of the estimated target,
    of the automatic fit (also leave-one-out), and of the floor; so one sees whether
    error comes from the estimate (geometry against rig convention), from the solve
@@ -33,8 +33,8 @@ detected forward axis) and given in percent. Sections:
    docs/anatomy.md (outside the mesh, off its limb's axis, a paw above its ground
    contact, a pelvis on the tail base, a withers or pelvis below the trunk's middle, a
    neck base up the neck rather than over the shoulder joints).
-7. Every shared file: the automatic fit's wall and CPU time (goals: ≤ 0.3 s up to 10k
-   vertices, ≤ 1 s above), its profile's top stages (what fit_auto and its orientation
+7. Every shared file: the automatic fit's wall and CPU time in a fresh process (goals:
+   ≤ 0.3 s up to 10k vertices, ≤ 1 s above), its profile's top stages (what fit_auto and its orientation
    confirmation call, by cumulative CPU time), the semantic joints it leaves outside the mesh, and how far each
    limb joint lies off its limb's middle (`_off_centre`).
 8. Posed and bushy-tail variants (`benchmarks/variants.py`: each rig posed by its own
@@ -50,8 +50,10 @@ koala by Yahoo Japan (CC BY 3.0).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -160,7 +162,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer timing repeats")
     ap.add_argument("--seeds", type=int, default=100, help="synthetic recoveries in section 4")
+    ap.add_argument("--fresh-fit", nargs=3, metavar=("MESH", "HOLED", "REPS"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.fresh_fit:
+        path, holed, reps = args.fresh_fit
+        print(json.dumps(_timed_fits(Path(path), holed == "1", int(reps))))
+        return 0
     if not MODELS.is_dir():
         print(f"models folder {MODELS} not found")
         return 1
@@ -333,17 +340,13 @@ def main(argv=None) -> int:
     koala = MODELS / "koala-yahoojapan-thingiverse" / "koala.obj"
     if koala.exists():
         mesh = load_mesh(koala)
-        t0, c0 = time.perf_counter(), time.process_time()
-        fit_auto(mesh, sk)
-        print(f"automatic fit on koala.obj ({len(mesh.vertices)} vertices): {time.perf_counter() - t0:.3f} s "
-              f"(CPU {time.process_time() - c0:.3f} s; goal ≤ 1 s, loading excluded)")
+        sec, cpu = _fresh_fit(koala, 1)
+        print(f"automatic fit on koala.obj ({len(mesh.vertices)} vertices): {sec:.3f} s "
+              f"(CPU {cpu:.3f} s; goal ≤ 1 s, {_FRESH})")
         # The same mesh with a hole: not watertight, so inside tests use the winding number.
-        w = mesh.welded()
-        holed = mesh_from_arrays(w.vertices, w.faces[10:])
-        t0, c0 = time.perf_counter(), time.process_time()
-        fit_auto(holed, sk)
-        print(f"automatic fit on koala.obj with 10 triangles removed (open mesh): {time.perf_counter() - t0:.3f} s "
-              f"(CPU {time.process_time() - c0:.3f} s; goal ≤ 1 s; load average now "
+        sec, cpu = _fresh_fit(koala, 1, holed=True)
+        print(f"automatic fit on koala.obj with 10 triangles removed (open mesh): {sec:.3f} s "
+              f"(CPU {cpu:.3f} s; goal ≤ 1 s, {_FRESH}; load average now "
               f"{' '.join(f'{x:.2f}' for x in os.getloadavg())})")
 
     print("\n5. per joint, mean over the models that map it (error / body length, %)")
@@ -545,6 +548,49 @@ def _forget_limbs() -> None:
     getattr(limbs, "_ANALYSES", {}).clear()
 
 
+#: How `_fresh_fit` times: what the timing lines say of it.
+_FRESH = "first fit in a fresh process after a warm-up fit on the bundled example, loading excluded"
+
+
+def _holed(mesh):
+    """``mesh`` welded with its first 10 triangles removed: an open mesh (section 4)."""
+    w = mesh.welded()
+    return mesh_from_arrays(w.vertices, w.faces[10:])
+
+
+def _timed_fits(path: Path, holed: bool, reps: int) -> list:
+    """In this process: one warm-up fit on the bundled example (imports, one-time setup),
+    then ``reps`` first fits of the mesh at ``path`` (each freshly loaded, the limbs memo
+    emptied; ``holed``: `_holed`), [(wall s, CPU s)] per fit, loading excluded."""
+    from quadrig.examples import example_path
+
+    sk = reference_skeleton()
+    fit_auto(load_mesh(example_path()), sk)
+    runs = []
+    for _ in range(reps):
+        mesh = load_mesh(path)
+        mesh = _holed(mesh) if holed else mesh
+        _forget_limbs()
+        t0, c0 = time.perf_counter(), time.process_time()
+        fit_auto(mesh, sk)
+        runs.append((time.perf_counter() - t0, time.process_time() - c0))
+    return runs
+
+
+def _fresh_fit(path: Path, reps: int, holed: bool = False) -> tuple[float, float]:
+    """Median (wall s, CPU s) of `_timed_fits` run in a fresh interpreter with this
+    process's quadrig: as a user's ``quadrig fit MESH`` runs, whatever state the earlier sections leave here."""
+    import quadrig
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(quadrig.__file__).resolve().parents[1])]
+                                        + [p for p in [env.get("PYTHONPATH")] if p])
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--fresh-fit", str(path), "1" if holed else "0",
+                          str(reps)], env=env, capture_output=True, text=True, check=True).stdout
+    runs = json.loads(out.splitlines()[-1])
+    return tuple(statistics.median(r[k] for r in runs) for k in (0, 1))
+
+
 def _per_file(sk, quick: bool) -> None:
     """Section 7: fit_auto's time on every shared file, its profile's top stages, and
     whether every joint ends inside the mesh and centred in its limb."""
@@ -552,26 +598,20 @@ def _per_file(sk, quick: bool) -> None:
 
     files = sorted(p for p in MODELS.glob("*/*") if p.suffix in (".glb", ".gltf", ".obj"))
     reps = 1 if quick else 3
-    print(f"\n7. fit_auto per shared file: wall and CPU s (median of {reps} first fits, loading excluded; load average "
-          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}), the profile's top stages (cumulative CPU s under cProfile, of the profiled fit's CPU s: the profiler's own cost inflates both), "
+    print(f"\n7. fit_auto per shared file: wall and CPU s (median of {reps}, each a {_FRESH}; load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}), the profile's top stages (cumulative CPU s under cProfile in this process, of the profiled fit's CPU s: the profiler's own cost inflates both), "
           f"semantic joints outside the mesh, limb joints off their limb's middle by more than 0.5 laterally and in the bone's vertical plane (_off_centre)")
     print(f"{'file':<46} {'verts':>6} {'wall':>6} {'cpu':>6} {'out':>4} {'lat':>4} {'sag':>4} "
           f"{'worst lateral':<18} top stages")
     worst = {"small": (0.0, ""), "large": (0.0, "")}
     for path in files:
         mesh = load_mesh(path)
-        runs = []
-        for _ in range(reps):
-            _forget_limbs()
-            t0, c0 = time.perf_counter(), time.process_time()
-            fit = fit_auto(mesh, sk)
-            runs.append((time.perf_counter() - t0, time.process_time() - c0))
-        wall, cpu = (statistics.median(r[k] for r in runs) for k in (0, 1))
+        wall, cpu = _fresh_fit(path, reps)
         _forget_limbs()
         prof = cProfile.Profile(time.process_time)
         c0 = time.process_time()
         prof.enable()
-        fit_auto(mesh, sk)
+        fit = fit_auto(mesh, sk)
         prof.disable()
         profiled = time.process_time() - c0
         P = np.array([fit.skeleton.position(n) for n in SEMANTIC_JOINTS])
