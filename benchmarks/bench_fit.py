@@ -585,9 +585,11 @@ def _fresh_fit(path: Path, reps: int, holed: bool = False) -> tuple[float, float
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(Path(quadrig.__file__).resolve().parents[1])]
                                         + [p for p in [env.get("PYTHONPATH")] if p])
-    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--fresh-fit", str(path), "1" if holed else "0",
-                          str(reps)], env=env, capture_output=True, text=True, check=True).stdout
-    runs = json.loads(out.splitlines()[-1])
+    run = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--fresh-fit", str(path), "1" if holed else "0",
+                          str(reps)], env=env, capture_output=True, text=True)
+    if run.returncode != 0:  # the child's own error, not only its exit code
+        raise RuntimeError(f"fresh-process fit of {path} failed (exit {run.returncode}): {run.stderr.strip()[-2000:]}")
+    runs = json.loads(run.stdout.splitlines()[-1])
     return tuple(statistics.median(r[k] for r in runs) for k in (0, 1))
 
 
