@@ -20,8 +20,10 @@ from quadrig.fit.auto import fit_auto
 from quadrig.fit.limbs import Limb, Limbs, find_limbs, forget_limbs, match_limbs_as
 from quadrig.fit.orient import Orientation, axis_name, detect_orientation
 from quadrig.fit.bones import LEG_CHAINS
+import quadrig.fit.pose as pose_stage
 import quadrig.fit.trunk as trunk_stage
-from quadrig.fit.trunk import (GATE, NOISE, ROOT_RADII, folded, folded_legs, folded_pairs, hangs, leg_root, levelled,
+from quadrig.fit.trunk import (GATE, NOISE, ROOT_RADII, folded, folded_legs, folded_pairs, hangs, leg_root, leg_roots,
+                               levelled,
                                trunk_pitch, unposed_legs)
 from quadrig.geometry import mesh_from_arrays
 from quadrig.io.mesh import load_mesh
@@ -151,6 +153,29 @@ def test_a_legs_root_is_where_its_axis_widens_into_the_trunk():
     assert leg_root(_leg(axis, 6)) is None  # no traced axis
 
 
+def _widening(x, z):
+    """A leg at (x, z) whose axis (paw up) is 0.05 thick for six rings, then widens at ring 7."""
+    axis = _line([x, 0.0, z], [x, 1.0, z], 11)
+    radius = np.array([0.05] * 6 + [0.1, 0.05 * ROOT_RADII + 0.01, 0.3, 0.4, 0.5])
+    return Limb(axis, np.full(11, 0.05), 6, axis[0], axis=axis, axis_radius=radius)
+
+
+def test_leg_roots_need_the_forelegs_ahead_of_the_hind_legs():
+    legs = {f"{e}_{s}": _widening(0.3 if s == "l" else -0.3, z) for e, z in (("front", 0.8), ("hind", -0.8))
+            for s in "lr"}
+    got = leg_roots(_pitched(0, legs))
+    assert set(got) == set(legs)
+    np.testing.assert_allclose(got["front_l"], legs["front_l"].axis[7])
+    moved = leg_roots(_pitched(0, legs), lambda p: p + [0.0, 0.0, 1.0])
+    np.testing.assert_allclose(moved["hind_r"], legs["hind_r"].axis[7] + [0, 0, 1])
+    # The pairs swapped, or within a leg radius of each other (a leg found twice): none.
+    swapped = {k: _widening(lb.axis[0, 0], -lb.axis[0, 2]) for k, lb in legs.items()}
+    assert leg_roots(_pitched(0, swapped)) == {}
+    close = {k: _widening(lb.axis[0, 0], 0.01 * np.sign(lb.axis[0, 2])) for k, lb in legs.items()}
+    assert leg_roots(_pitched(0, close)) == {}
+    assert leg_roots(_pitched(0, {k: v for k, v in legs.items() if k.startswith("front")})) == {}
+
+
 def test_unposed_legs_hang_the_rest_leg_at_the_measured_length():
     sk = reference_skeleton()
     root = np.array([0.1, 2.0, -0.5])
@@ -234,10 +259,13 @@ def test_limbs_matched_in_one_frame_are_seen_in_another():
 def test_no_standing_shared_file_is_fitted_again_levelled(models_dir):
     # Every file in ../shared/models stands (the short-legged shiba and Spot, the crouched
     # koala, the stretching cat): its legs hang or end at their paws and its trunk is level,
-    # so no levelled shape fit is made, whichever orientation hypotheses the fit weighs.
+    # so no levelled shape fit is made, whichever orientation hypotheses the fit weighs; nor
+    # a standing one again with the roots of a pair of legs that do not hang.
     files = sorted(p for ext in ("glb", "gltf", "obj") for p in models_dir.glob(f"*/*.{ext}"))
     assert len(files) == 17
     for path in files:
-        with mock.patch.object(trunk_stage, "levelled", wraps=trunk_stage.levelled) as spy:
+        with mock.patch.object(trunk_stage, "levelled", wraps=trunk_stage.levelled) as spy, \
+                mock.patch.object(pose_stage, "fit_landmarks", wraps=pose_stage.fit_landmarks) as again:
             fit_auto(load_mesh(path))
         assert spy.call_count == 0, path.name
+        assert again.call_count == 0, path.name

@@ -183,5 +183,5 @@ def _fit_oriented(mesh: Mesh, skeleton: Skeleton, orient, samples, regularizatio
         fit = dataclasses.replace(fit, targets={**fit.targets, **turned})
     # The standing shape posed as the mesh is (a trunk that is not level: shape fitted again with it).
     fit = pose_to_mesh(mesh, fit, est, orient, keep=marks, trunk=None if marks else (
-        skeleton, lambda o: estimate_targets(mesh, o, samples, constants), kw))
+        skeleton, lambda o, given=None: estimate_targets(mesh, o, samples, constants, given), kw))
     return inside_posed(mesh, fit, est, orient, keep=marks)  # leg joints the pose leaves outside

@@ -23,7 +23,10 @@ base's up axis when the snout leaves the skeleton's midline plane.
 
 A trunk that is not level (a sitting animal's, a play bow's) or legs folded under it (lying):
 `quadrig.fit.trunk` first fits the shape again in the trunk's levelled frame, and the fit
-that meets its own targets best (standing or levelled) is the one posed.
+that meets its own targets best (standing or levelled) is the one posed. A pair of legs
+that do not hang (folded, lying, bowing) first has the standing shape fitted again with
+their roots where their axes widen into the trunk (`trunk.leg_roots`): the estimate's
+roots, from heights over the floor, measure standing legs.
 
 Frames: the skeleton is posed in the file frame (the frame of `FitResult.skeleton`);
 curves come in quadrig's canonical frame (+Y up, +Z forward) and are mapped there.
@@ -42,10 +45,10 @@ from ..skeleton import Skeleton
 from .bones import LEG_CHAINS, NECK_CHAIN, project_onto, shortest_arc, turn_subtree
 from .errors import joint_errors
 from .estimate_neck import _arc_lengths, _point_at_arc
-from .landmarks import FitResult
+from .landmarks import FitResult, fit_landmarks
 from .limbs import find_limbs
 from .orient import Orientation
-from .trunk import levelled_fit
+from .trunk import LEG_JOINTS, hangs, leg_roots, levelled_fit
 
 __all__ = ["pose_to_mesh", "sphere_exit"]
 
@@ -153,9 +156,12 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
     est : AutoTargets of the mesh (canonical frame): its head–neck centreline and samples.
     orientation : Orientation of the mesh (the one ``est`` was made in).
     keep : joint names not to move (landmarks): a chain holding one is left as it is.
-    trunk : optional (rest Skeleton, function Orientation → AutoTargets, shape fit
-        keyword arguments): read the trunk's pitch and, when it is not level, make the
-        shape fit again in the trunk's levelled frame first (`quadrig.fit.trunk`).
+    trunk : optional (rest Skeleton, function (Orientation, given=None) → AutoTargets
+        (`estimate_targets`' ``given``), shape fit keyword arguments): read the trunk's
+        pitch and, when it is not level, make the shape fit again in the trunk's levelled
+        frame first (`quadrig.fit.trunk`); a pair of legs that do not hang
+        (`trunk.hangs`) has the standing shape fitted again with their roots from their
+        structure (`trunk.leg_roots`).
 
     Returns
     -------
@@ -175,6 +181,19 @@ def pose_to_mesh(mesh: Mesh, fit: FitResult, est, orientation: Orientation, keep
         # that meets its own targets best is posed (E over the same mesh: the frame where
         # a standing skeleton explains the estimate best is the one the trunk stands in).
         best = (float(fit.total_rss), fit, est, orientation)
+        # A pair of legs that do not hang (folded, lying, bowing): their roots from where their
+        # axes widen into the trunk, not from heights over the floor (which measure a standing
+        # leg). Legs rest in pairs: one leg that does not hang (a raised one, a short thick leg
+        # that `hangs` cannot tell) keeps the estimate's root.
+        found = leg_roots(limbs)
+        given = {LEG_JOINTS[k][0]: p for k, p in found.items()
+                 if all(f"{k[:-1]}{s}" in found and not hangs(limbs.legs[f"{k[:-1]}{s}"]) for s in "lr")}
+        if given:
+            skeleton, estimate, kw = trunk
+            e = estimate(orientation, given)
+            targets = {n: orientation.to_file(p) for n, p in e.targets.items() if skeleton.has(n)}
+            f = fit_landmarks(skeleton, targets, {n: e.weights[n] for n in targets}, **kw)
+            best = (float(f.total_rss), f, e, orientation)
         for matched in (True, False):
             got = levelled_fit(mesh, *trunk, limbs=limbs, orientation=orientation,
                                floor_y=float(fit.translation[1]), matched=matched)

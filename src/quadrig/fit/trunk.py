@@ -62,7 +62,7 @@ from .landmarks import FitResult, _T_file_skel, fit_landmarks, place_skeleton
 from .limbs import Limbs, forget_limbs, match_limbs_as
 from .orient import Orientation
 
-__all__ = ["TrunkPitch", "trunk_pitch", "hangs", "folded", "folded_legs", "folded_pairs", "levelled", "leg_root", "own_radius", "ROOT_RADII", "unposed_legs", "levelled_fit", "NOISE", "GATE", "LEG_JOINTS"]
+__all__ = ["TrunkPitch", "trunk_pitch", "hangs", "folded", "folded_legs", "folded_pairs", "levelled", "leg_root", "leg_roots", "own_radius", "ROOT_RADII", "unposed_legs", "levelled_fit", "NOISE", "GATE", "LEG_JOINTS"]
 
 #: Scatter (radians) of the trunk's reading on standing animals, whose trunk is level: the
 #: RMS of the mean reading over the shared standing rigs and their x0.01/x100 copies
@@ -186,6 +186,20 @@ def leg_root(leg):
     return None if len(wide) == 0 else np.array(leg.axis[wide[0]], dtype=np.float64)
 
 
+def leg_roots(limbs: Limbs, to=None) -> dict:
+    """`leg_root` of each of ``limbs``' traced legs (canonical (3,), or mapped by ``to``,
+    a function (3,) → (3,)), by `LEG_JOINTS` key; {} unless the forelegs' roots lie ahead
+    (+Z after ``to``) of the hind legs' by more than a leg's own radius (else a leg was
+    found twice or the pairs swapped)."""
+    found = {k: leg_root(lb) for k, lb in limbs.legs.items() if lb.axis is not None}
+    found = {k: (p if to is None else to(p)) for k, p in found.items() if p is not None}
+    ends = {e: [p[2] for k, p in found.items() if k.startswith(e)] for e in ("front", "hind")}
+    own = max((own_radius(lb) for lb in limbs.legs.values() if lb.axis is not None), default=0.0)
+    if not (ends["front"] and ends["hind"] and np.mean(ends["front"]) - np.mean(ends["hind"]) > own):
+        return {}
+    return found
+
+
 def levelled(orientation: Orientation, pitch: float, mesh: Mesh) -> Orientation:
     """``orientation`` turned about its canonical +X by ``pitch`` (radians, the trunk's: + =
     front up), so a trunk of that pitch is level; the floor at ``mesh``'s lowest point
@@ -254,7 +268,7 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
     mesh : Mesh (file frame). skeleton : the rest Skeleton.
     limbs : `find_limbs` of the mesh in ``orientation``'s canonical frame, legs traced.
     orientation : the mesh's Orientation (+Y up).
-    estimate : function (Orientation) → AutoTargets (the estimate in that frame).
+    estimate : function (Orientation, given=None) → AutoTargets (the estimate in that frame).
     kw : keyword arguments of the shape fit (`fit_landmarks`); the root's height is freed.
     floor_y : float, the standing root's height in ``orientation``'s canonical frame.
     matched : bool, whether the levelled frame's estimate takes ``limbs`` as its limbs
@@ -288,12 +302,7 @@ def levelled_fit(mesh: Mesh, skeleton: Skeleton, estimate, kw: dict, *, limbs: L
     # The leg roots from the legs' own structure (their heights over this frame's floor
     # measure a standing leg, not a folded one), where the forelegs' lie ahead of the hind
     # legs' (else a leg was found twice or the pairs swapped: the estimate's roots stay).
-    found = {k: leg_root(lb) for k, lb in limbs.legs.items() if lb.axis is not None}
-    found = {k: lev.to_canonical(orientation.to_file(p)) for k, p in found.items() if p is not None}
-    ends = {e: [p[2] for k, p in found.items() if k.startswith(e)] for e in ("front", "hind")}
-    own = max((own_radius(lb) for lb in limbs.legs.values() if lb.axis is not None), default=0.0)
-    if not (ends["front"] and ends["hind"] and np.mean(ends["front"]) - np.mean(ends["hind"]) > own):
-        found = {}
+    found = leg_roots(limbs, lambda p: lev.to_canonical(orientation.to_file(p)))
     for key, names in LEG_JOINTS.items():
         lb = limbs.legs.get(key)
         if lb is None or lb.axis is None or len(lb.axis) < 2 or names[0] not in targets:
